@@ -1,0 +1,223 @@
+"""The library's gait file: one step of a periodic gait on a time grid, as NPZ.
+
+Every gait the library produces (controlled-symmetries and passive limit cycles,
+DMOC optima, optimal periodic gaits) is written in this one format, and the ROS 2
+node, the bag exporter and the stability tools read it.
+
+How a gait is sampled between nodes (the way DMOC defines it)
+-------------------------------------------------------------
+* positions: linear in time on each interval ``[t_k, t_{k+1}]`` (the midpoint rule of
+  the discrete Lagrangian takes ``q`` linear and ``dq = (q_{k+1} - q_k)/h`` there);
+* velocities: linear between the nodal velocities ``dq_k`` stored in the file (for DMOC
+  gaits those are the discrete Legendre transforms, for simulated gaits the ODE state);
+* inputs: constant on each interval, equal to the interval average
+  ``(u_k + u_{k+1})/2``: with ``delta q`` linear on the interval, that constant force does
+  exactly the virtual work ``(h/4)(u_k + u_{k+1}) . (delta q_k + delta q_{k+1})`` of the
+  discrete forces ``u_k^- = u_k^+``.
+
+File fields (NPZ)
+-----------------
+``format`` (str), ``name`` (str), ``time`` [s] (N+1,), ``theta_s``, ``theta_ns`` [rad]
+(N+1,), ``dtheta_s``, ``dtheta_ns`` [rad/s] (N+1,), ``u`` [N m] (N+1, n_u),
+``input_names`` (n_u,), ``input_map`` (2, n_u), ``actuation`` (str), and JSON strings
+``params`` (physical parameters, SI), ``meta`` (free summary: costs, solver status...),
+``conventions`` (angle convention, units, sampling rule).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .conventions import LEG_SWAP, STATE_FIELDS, Actuation, input_map, input_names
+from .io import atomic_save_npz
+from .parameters import CompassParameters
+
+Array = NDArray[Any]
+
+FORMAT = "compass_dmoc.gait/1"
+
+CONVENTIONS_TEXT = (
+    "absolute leg angles, counter-clockwise from the upward gravity vertical, biped walks "
+    "toward +x; q = (theta_s, theta_ns) [rad], dq [rad/s], time [s], u [N m] mapped to "
+    "generalized forces by input_map; positions linear and inputs constant (interval "
+    "average) between nodes; velocities linear between nodal values; the last node is the "
+    "pre-impact state, after which the legs swap (theta^+ = (theta_ns^-, theta_s^-))."
+)
+
+
+class GaitFileError(ValueError):
+    """A gait file is missing, corrupt, or not a compass_dmoc gait."""
+
+
+@dataclass(frozen=True)
+class Gait:
+    """One step of a periodic gait on nodes ``t_0 = 0 < ... < t_N = T``.
+
+    Attributes
+    ----------
+    name : str
+    time : (N+1,) s
+    q : (N+1, 2) rad, ``(theta_s, theta_ns)``
+    dq : (N+1, 2) rad/s
+    u : (N+1, n_u) N m, nodal inputs for ``actuation``
+    actuation : str, see :class:`~compass_dmoc.conventions.Actuation`
+    params : CompassParameters
+    meta : dict, JSON-serializable summary (costs, solver status, ...)
+    """
+
+    name: str
+    time: Array
+    q: Array
+    dq: Array
+    u: Array
+    actuation: str
+    params: CompassParameters = field(default_factory=CompassParameters)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.time, dtype=float)
+        n = t.shape[0] if t.ndim == 1 else -1
+        if n < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0) or abs(t[0]) > 1e-12:
+            raise GaitFileError(
+                "time must be a strictly increasing (N+1,) array from 0 with N >= 1"
+            )
+        act = Actuation(self.actuation)
+        nu = input_map(act).shape[1]
+        for label, arr, cols in (("q", self.q, 2), ("dq", self.dq, 2), ("u", self.u, nu)):
+            a = np.asarray(arr, dtype=float)
+            if a.shape != (n, cols):
+                raise GaitFileError(f"{label} must have shape ({n}, {cols}), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise GaitFileError(f"{label} has non-finite entries")
+        object.__setattr__(self, "time", t)
+        object.__setattr__(self, "q", np.asarray(self.q, dtype=float))
+        object.__setattr__(self, "dq", np.asarray(self.dq, dtype=float))
+        object.__setattr__(self, "u", np.asarray(self.u, dtype=float))
+        object.__setattr__(self, "actuation", act.value)
+
+    # -- derived quantities ------------------------------------------------------------------
+    @property
+    def intervals(self) -> int:
+        """Number of intervals ``N``."""
+        return int(self.time.shape[0] - 1)
+
+    @property
+    def step_time(self) -> float:
+        """``T`` [s]."""
+        return float(self.time[-1])
+
+    @property
+    def input_map(self) -> Array:
+        """``B`` (2, n_u)."""
+        return input_map(self.actuation)
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return input_names(self.actuation)
+
+    @property
+    def start_state(self) -> Array:
+        """Post-impact state at ``t = 0``, ``(theta_s, theta_ns, dtheta_s, dtheta_ns)``."""
+        return np.concatenate([self.q[0], self.dq[0]])
+
+    @property
+    def end_state(self) -> Array:
+        """Pre-impact state at ``t = T``."""
+        return np.concatenate([self.q[-1], self.dq[-1]])
+
+    def interval_inputs(self) -> Array:
+        """Interval averages ``(u_k + u_{k+1})/2`` [N m], shape (N, n_u)."""
+        return 0.5 * (self.u[:-1] + self.u[1:])
+
+    # -- sampling ------------------------------------------------------------------------------
+    def sample(self, t: ArrayLike) -> tuple[Array, Array, Array]:
+        """``(q, dq, u)`` at times ``t`` in ``[0, T]`` by the rule in the module docstring.
+
+        Returns arrays of shapes ``t.shape + (2,)``, ``t.shape + (2,)``, ``t.shape + (n_u,)``.
+        At an interior node the input of the interval that starts there is returned; at
+        ``t = T`` that of the last interval.
+        """
+        tt = np.asarray(t, dtype=float)
+        if np.any(tt < -1e-12) or np.any(tt > self.step_time + 1e-12):
+            raise ValueError(f"sample times must lie in [0, {self.step_time}] s")
+        tt = np.minimum(np.maximum(tt, 0.0), self.step_time)
+        k = np.clip(np.searchsorted(self.time, tt, side="right") - 1, 0, self.intervals - 1)
+        s = ((tt - self.time[k]) / (self.time[k + 1] - self.time[k]))[..., None]
+        q = (1.0 - s) * self.q[k] + s * self.q[k + 1]
+        dq = (1.0 - s) * self.dq[k] + s * self.dq[k + 1]
+        u = self.interval_inputs()[k]
+        return q, dq, u
+
+    def generalized_forces(self) -> Array:
+        """Nodal generalized forces ``B u_k`` [N m], shape (N+1, 2)."""
+        return self.u @ self.input_map.T
+
+    def next_step_start(self) -> Array:
+        """Configuration after the leg swap at the end of the step, ``S q_N``."""
+        return LEG_SWAP @ self.q[-1]
+
+    # -- files -----------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the gait to ``path`` (NPZ, atomically)."""
+        arrays: dict[str, Any] = {
+            "format": np.array(FORMAT),
+            "name": np.array(self.name),
+            "time": self.time,
+            "u": self.u,
+            "input_names": np.array(self.input_names),
+            "input_map": self.input_map,
+            "actuation": np.array(self.actuation),
+            "params": np.array(json.dumps(self.params.to_dict())),
+            "meta": np.array(json.dumps(self.meta)),
+            "conventions": np.array(CONVENTIONS_TEXT),
+        }
+        x = np.hstack([self.q, self.dq])
+        for i, fname in enumerate(STATE_FIELDS):
+            arrays[fname] = x[:, i]
+        return atomic_save_npz(path, **arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Gait:
+        """Read a gait file; raises :class:`GaitFileError` saying what is wrong."""
+        p = Path(path)
+        if not p.is_file():
+            raise GaitFileError(f"gait file {str(p)!r} does not exist")
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise GaitFileError(f"gait file {str(p)!r} is not a readable NPZ file: {exc}") from exc
+        fmt = str(data.get("format", ""))
+        if fmt != FORMAT:
+            raise GaitFileError(f"gait file {str(p)!r} has format {fmt!r}, expected {FORMAT!r}")
+        missing = [
+            k
+            for k in ("name", "time", "u", "actuation", "params", "meta", *STATE_FIELDS)
+            if k not in data
+        ]
+        if missing:
+            raise GaitFileError(f"gait file {str(p)!r} lacks fields {missing}")
+        try:
+            params = CompassParameters(**json.loads(str(data["params"])))
+            meta = json.loads(str(data["meta"]))
+        except (TypeError, ValueError) as exc:
+            raise GaitFileError(f"gait file {str(p)!r} has invalid params/meta: {exc}") from exc
+        x = np.stack([data[f] for f in STATE_FIELDS], axis=1)
+        return cls(
+            name=str(data["name"]),
+            time=data["time"],
+            q=x[:, :2],
+            dq=x[:, 2:],
+            u=np.atleast_2d(data["u"]).reshape(x.shape[0], -1),
+            actuation=str(data["actuation"]),
+            params=params,
+            meta=meta,
+        )
