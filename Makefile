@@ -36,12 +36,13 @@ test: lint
 reproduce: $(STAMP)
 	$(VENV)/bin/compass-dmoc reproduce --out $(OUT)
 
-# Benchmarks need IPOPT for cyipopt (Debian's coinor-libipopt-dev) and CasADi.
+# Benchmarks compare with IPOPT: cyipopt builds against Debian's coinor-libipopt-dev.
+BENCH_DEBS := coinor-libipopt-dev liblapack-dev libblas-dev pkg-config
 bench: $(STAMP)
-	@command -v pkg-config >/dev/null && pkg-config --exists ipopt || \
-		( (apt-get update -qq && apt-get install -y -qq coinor-libipopt-dev pkg-config) >/dev/null )
-	$(PY) -m pip install --quiet -e ".[bench]" cyipopt
-	$(PY) bench/run_all.py
+	@dpkg -s $(BENCH_DEBS) >/dev/null 2>&1 || \
+		( apt-get update -qq && apt-get install -y -qq $(BENCH_DEBS) >/dev/null )
+	$(PY) -m pip install --quiet -e ".[$(EXTRAS),bench]"
+	$(PY) bench/dmoc_solvers.py --out bench/results
 
 clean:
 	rm -rf $(VENV) results .mypy_cache .ruff_cache .pytest_cache

@@ -1,0 +1,131 @@
+r"""Feedback controllers ``u = controller(t, x)`` for a simple hybrid system.
+
+A controller is any object with
+
+* ``__call__(t, x) -> u`` (n_u,) [N m]: the inputs of the system's ``actuation``;
+* ``jacobian(t, x) -> du/dx`` (n_u, n_x), exact, or ``None`` if unavailable (the
+  variational equations then fall back to central differences);
+* ``actuation`` (str) and ``name`` (str).
+
+``t`` is the *step clock*: the time since the start of the current hybrid interval (the
+last reset), so time-indexed controllers (feed-forward plus PD along a gait) restart at
+every impact and the Poincare map of the closed loop stays autonomous. Controllers of the
+state only ignore it.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .conventions import Actuation, input_map
+from .model import CompassModel
+
+Array = NDArray[np.float64]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """``u = controller(t, x)``; see the module docstring."""
+
+    name: str
+    actuation: str
+
+    def __call__(self, t: float, x: ArrayLike) -> Array: ...
+
+    def jacobian(self, t: float, x: ArrayLike) -> Array | None: ...
+
+
+class Passive:
+    """No control: ``u = 0`` (the passive walker).
+
+    Parameters
+    ----------
+    actuation : Actuation
+        The input set of the system it drives (sets ``n_u``).
+    """
+
+    name = "passive"
+
+    def __init__(self, actuation: Actuation | str = Actuation.GENERALIZED) -> None:
+        self.actuation = Actuation(actuation).value
+        self._n_u = input_map(self.actuation).shape[1]
+
+    def __call__(self, t: float, x: ArrayLike) -> Array:
+        return np.zeros(self._n_u)
+
+    def jacobian(self, t: float, x: ArrayLike) -> Array:
+        return np.zeros((self._n_u, np.asarray(x).shape[-1]))
+
+    def __repr__(self) -> str:
+        return f"Passive(actuation={self.actuation!r})"
+
+
+class ControlledSymmetries:
+    r"""Controlled symmetries (Spong & Bullo): ``u = B^{-1} d/dtheta (V - V o Psi_gamma)(theta)``.
+
+    ``Psi_gamma(theta) = (th_s - gamma, th_ns - gamma)`` rotates the world by ``gamma``, so
+
+    .. math::
+
+        B u = N(\theta) - N(\theta - \gamma),
+
+    and the closed loop ``M qdd + C qd + N(theta - gamma) = 0`` is the passive walker on a
+    ground ``gamma`` steeper, in the angles ``theta - gamma`` (``M`` depends only on
+    ``th_s - th_ns``). ``du/dx = B^{-1} (dN/dtheta(theta) - dN/dtheta(theta - gamma), 0)``.
+
+    Parameters
+    ----------
+    model : CompassModel
+        Supplies ``N = dV/dtheta`` and ``dN/dtheta`` (``gravity``, ``gravity_jacobian``).
+    gamma : rad
+        Rotation of the world (the paper: pi/50); positive mimics a downhill slope.
+    actuation : Actuation
+        ``generalized`` (``B = I``, the paper) or ``full`` (ankle and hip torques,
+        ``B = A^T``). Hip-only actuation cannot realize an arbitrary generalized force
+        (``B`` is 2 x 1) and is refused.
+    """
+
+    name = "controlled-symmetries"
+
+    def __init__(
+        self,
+        model: CompassModel,
+        gamma: float,
+        actuation: Actuation | str = Actuation.GENERALIZED,
+    ) -> None:
+        act = Actuation(actuation)
+        if act is Actuation.UNDER:
+            raise ValueError(
+                "controlled symmetries needs an invertible input map B (2 x 2): use actuation "
+                "'generalized' or 'full'; with the hip torque alone (B = A^T[:, 1:]) the "
+                "potential-shaping force N(theta) - N(theta - gamma) is not realizable"
+            )
+        gamma = float(gamma)
+        if not np.isfinite(gamma) or abs(gamma) >= 0.5 * np.pi:
+            raise ValueError(f"gamma must be finite with |gamma| < pi/2 rad, got {gamma!r}")
+        self.model = model
+        self.gamma = gamma
+        self.actuation = act.value
+        self._b_inv = np.linalg.inv(input_map(act))
+
+    def generalized_force(self, x: ArrayLike) -> Array:
+        """``tau = N(theta) - N(theta - gamma)`` (2,) [N m]."""
+        q = np.asarray(x, dtype=float)[:2]
+        return np.asarray(self.model.gravity(q) - self.model.gravity(q - self.gamma), dtype=float)
+
+    def __call__(self, t: float, x: ArrayLike) -> Array:
+        return self._b_inv @ self.generalized_force(x)
+
+    def jacobian(self, t: float, x: ArrayLike) -> Array:
+        """``du/dx`` (2, 4): ``B^{-1} [dN/dq(q) - dN/dq(q - gamma), 0]``."""
+        q = np.asarray(x, dtype=float)[:2]
+        grav_jac = self.model.gravity_jacobian  # type: ignore[attr-defined]
+        out = np.zeros((2, 4))
+        out[:, :2] = self._b_inv @ (grav_jac(q) - grav_jac(q - self.gamma))
+        return out
+
+    def __repr__(self) -> str:
+        return f"ControlledSymmetries(gamma={self.gamma!r}, actuation={self.actuation!r})"

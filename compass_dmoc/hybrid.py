@@ -1,0 +1,621 @@
+r"""Simple hybrid (mechanical) control systems and the compass-gait instance.
+
+A simple hybrid control system (Definition 1 of the paper) is ``HC = (D, U, G, R, f, g)``:
+
+* domain ``D = {x : H(x) >= 0}`` from a unilateral constraint ``H`` (swing-foot height),
+* guard ``G = {x in D : H(x) = 0, dH/dt(x) < 0}``, intersected with an optional extra
+  event condition (for the compass gait: the swing foot is *ahead* of the stance foot),
+* reset map ``R : G -> D``,
+* continuous dynamics ``xdot = f(x) + g(x) u``; inputs ``u`` enter the generalized forces
+  through the input map ``B`` (``tau = B u``).
+
+For a Lagrangian system ``M(q) qdd + C(q, qd) qd + N(q) = B u`` the vector field is
+``f = (qd, M^{-1}(-C qd - N))``, ``g = (0, M^{-1} B)``.
+
+The compass-gait instance (:func:`compass_gait_system`)
+--------------------------------------------------------
+Angles are absolute, counter-clockwise from the upward gravity vertical
+(:mod:`compass_dmoc.conventions`). The hip is at ``l (-sin th_s, cos th_s)`` from the
+stance foot, the swing foot at ``l (sin th_ns - sin th_s, cos th_s - cos th_ns)``. The
+ground through the stance foot descends toward +x with slope ``sigma = params.slope``
+unit tangent ``(cos sigma, -sin sigma)`` and unit normal ``(sin sigma, cos sigma)``.
+Projecting the swing-foot vector on them gives
+
+.. math::
+
+    H(\theta) = l\,(\cos(\theta_s + \sigma) - \cos(\theta_{ns} + \sigma))
+              = -2 l \sin\!\big(\tfrac{\theta_s + \theta_{ns}}{2} + \sigma\big)
+                     \sin\!\big(\tfrac{\theta_s - \theta_{ns}}{2}\big),
+
+    d(\theta) = l\,(\sin(\theta_{ns} + \sigma) - \sin(\theta_s + \sigma))
+
+(height of the swing foot above the ground, and its distance along the ground ahead of
+the stance foot). The factorization shows the two ways the foot reaches the ground:
+``th_s = th_ns`` (legs parallel: mid-stance scuffing, where ``d = 0``; a rigid compass
+dips its swing foot through the ground there and, as in every compass-gait study, that is
+not an impact) and ``th_s + th_ns = -2 sigma`` (heel strike, the guard, with ``d > 0``).
+The post-impact states lie on the same hyperplane ``th_s + th_ns = -2 sigma``, which is
+the Poincare section (:class:`LinearSection`).
+
+The reset is a perfectly plastic, non-slipping impact of the swing foot followed by the
+leg swap: ``theta^+ = (th_ns^-, th_s^-)``, ``dtheta^+ = (dth_ns', dth_s')`` where ``dth'``
+are the post-impact rates in the pre-impact labelling (:func:`impact_map`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .conventions import (
+    ABSOLUTE_FROM_JOINT,
+    JOINT_FROM_ABSOLUTE,
+    LEG_SWAP,
+    STATE_FIELDS,
+    Actuation,
+    input_map,
+)
+from .model import AnalyticCompassModel, CompassModel, PinocchioCompassModel
+from .parameters import CompassParameters
+
+Array = NDArray[np.float64]
+
+#: A heel strike needs the swing foot ahead of the stance foot by more than this fraction of
+#: the leg length; the mid-stance scuff (legs parallel) has the foot exactly level with it.
+SCUFF_TOLERANCE: float = 1e-6
+
+
+# --------------------------------------------------------------------------------------------
+# Poincare section
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LinearSection:
+    r"""A hyperplane ``{x : n . x = c}`` of the state space with a chart of ``n_x - 1`` coordinates.
+
+    The chart keeps every state entry except the one with the largest ``|n_k|`` (the last
+    such entry on a tie), which is solved for: ``x_k = (c - sum_{i != k} n_i x_i) / n_k``.
+    For the compass gait (``n = (1, 1, 0, 0)``, ``c = -2 sigma``) the free coordinates are
+    ``(theta_s, dtheta_s, dtheta_ns)`` and ``theta_ns = -2 sigma - theta_s``.
+
+    Attributes
+    ----------
+    normal : (n_x,) array
+    offset : float
+    names : tuple of the state field names (n_x,)
+    """
+
+    normal: Array
+    offset: float
+    names: tuple[str, ...] = STATE_FIELDS
+
+    def __post_init__(self) -> None:
+        n = np.asarray(self.normal, dtype=float)
+        if n.ndim != 1 or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0.0:
+            raise ValueError("section normal must be a finite, non-zero vector")
+        object.__setattr__(self, "normal", n)
+
+    @property
+    def eliminated(self) -> int:
+        """Index of the state entry solved for by the chart."""
+        a = np.abs(self.normal)
+        return int(a.size - 1 - np.argmax(a[::-1]))
+
+    @property
+    def free(self) -> tuple[int, ...]:
+        """Indices of the state entries that are the section's coordinates."""
+        k = self.eliminated
+        return tuple(i for i in range(self.normal.size) if i != k)
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        return tuple(self.names[i] for i in self.free)
+
+    def residual(self, x: ArrayLike) -> float:
+        """``n . x - c`` (zero on the section)."""
+        return float(self.normal @ np.asarray(x, dtype=float) - self.offset)
+
+    def coordinates(self, x: ArrayLike) -> Array:
+        """``z = C x`` (n_x - 1,): the free entries of ``x``."""
+        return np.asarray(x, dtype=float)[list(self.free)].copy()
+
+    def chart(self, z: ArrayLike) -> Array:
+        """The state on the section with free coordinates ``z``."""
+        z = np.asarray(z, dtype=float)
+        k, free = self.eliminated, list(self.free)
+        x = np.empty(self.normal.size)
+        x[free] = z
+        x[k] = (self.offset - self.normal[free] @ z) / self.normal[k]
+        return x
+
+    def project(self, x: ArrayLike) -> Array:
+        """``chart(coordinates(x))``: onto the section, keeping the free coordinates."""
+        return self.chart(self.coordinates(x))
+
+    def coordinates_jacobian(self) -> Array:
+        """``C = dz/dx`` (n_x - 1, n_x)."""
+        return np.eye(self.normal.size)[list(self.free)]
+
+    def chart_jacobian(self) -> Array:
+        """``T = dx/dz`` (n_x, n_x - 1); its columns span the section's tangent space."""
+        k, free = self.eliminated, list(self.free)
+        t = np.zeros((self.normal.size, len(free)))
+        t[free, range(len(free))] = 1.0
+        t[k] = -self.normal[free] / self.normal[k]
+        return t
+
+
+# --------------------------------------------------------------------------------------------
+# The general system
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SimpleHybridSystem:
+    r"""``HC = (D, U, G, R, f, g)`` with exact derivatives for the Poincare linearization.
+
+    Attributes
+    ----------
+    n_state : int
+        Dimension ``n_x`` of the state.
+    input_map : (n_q, n_u) array
+        ``B``: generalized forces ``tau = B u`` [N m].
+    actuation : str
+        Name of the input set (:class:`~compass_dmoc.conventions.Actuation`).
+    vector_field : callable ``(x, u) -> (n_x,)``
+        ``F(x, u) = f(x) + g(x) u``.
+    vector_field_jacobian : callable ``(x, u) -> (F_x (n_x, n_x), F_u (n_x, n_u))``
+        Exact partial derivatives of ``F``; ``F_u = g(x)``.
+    unilateral_constraint : callable ``x -> float``
+        ``H(x)``; the domain is ``H >= 0``.
+    unilateral_constraint_gradient : callable ``x -> (n_x,)``
+        ``dH/dx``.
+    reset : callable ``x^- -> x^+``
+    reset_jacobian : callable ``x^- -> (n_x, n_x)``
+        ``dR/dx`` at a guard state.
+    guard_condition : callable ``x -> bool``
+        Extra event condition on top of ``H = 0, dH/dt < 0`` (always true by default).
+    failure : callable ``x -> str | None``
+        Reason why ``x`` is a failed state (the biped fell), or ``None``.
+    section : LinearSection or None
+        The Poincare section holding the post-impact states ``R(G)``.
+    kinetic_energy, potential_energy : callables ``x -> float`` or None
+        Energies [J], for energy balances and impact losses.
+    name : str
+    params : CompassParameters or None
+        Physical parameters, when the system is a compass biped.
+    model : CompassModel or None
+        The Lagrangian model behind the vector field, when there is one.
+    info : dict
+        Free description.
+    """
+
+    n_state: int
+    input_map: Array
+    actuation: str
+    vector_field: Callable[[Array, Array], Array]
+    vector_field_jacobian: Callable[[Array, Array], tuple[Array, Array]]
+    unilateral_constraint: Callable[[Array], float]
+    unilateral_constraint_gradient: Callable[[Array], Array]
+    reset: Callable[[Array], Array]
+    reset_jacobian: Callable[[Array], Array]
+    guard_condition: Callable[[Array], bool] = field(default=lambda x: True)
+    failure: Callable[[Array], str | None] = field(default=lambda x: None)
+    section: LinearSection | None = None
+    kinetic_energy: Callable[[Array], float] | None = None
+    potential_energy: Callable[[Array], float] | None = None
+    name: str = "simple hybrid system"
+    params: CompassParameters | None = None
+    model: Any = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_input(self) -> int:
+        return int(np.asarray(self.input_map).shape[1])
+
+    def drift(self, x: ArrayLike) -> Array:
+        """``f(x) = F(x, 0)`` (n_x,)."""
+        return self.vector_field(np.asarray(x, dtype=float), np.zeros(self.n_input))
+
+    def control_matrix(self, x: ArrayLike) -> Array:
+        """``g(x) = dF/du`` (n_x, n_u)."""
+        return self.vector_field_jacobian(np.asarray(x, dtype=float), np.zeros(self.n_input))[1]
+
+    def constraint_rate(self, x: ArrayLike, u: ArrayLike | None = None) -> float:
+        """``dH/dt = dH/dx . F(x, u)``."""
+        x = np.asarray(x, dtype=float)
+        uu = np.zeros(self.n_input) if u is None else np.asarray(u, dtype=float)
+        return float(self.unilateral_constraint_gradient(x) @ self.vector_field(x, uu))
+
+    def in_guard(self, x: ArrayLike, u: ArrayLike | None = None, tol: float = 1e-9) -> bool:
+        """``|H(x)| <= tol``, ``dH/dt < 0`` and the extra guard condition."""
+        x = np.asarray(x, dtype=float)
+        return (
+            abs(self.unilateral_constraint(x)) <= tol
+            and self.constraint_rate(x, u) < 0.0
+            and bool(self.guard_condition(x))
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Compass-gait geometry
+# --------------------------------------------------------------------------------------------
+def swing_foot_height(params: CompassParameters, q: ArrayLike) -> Array:
+    r"""``H = l (cos(th_s + sigma) - cos(th_ns + sigma))`` [m]: swing-foot height above the ground.
+
+    ``q : (..., 2) rad``; ``sigma = params.slope`` [rad] (positive downhill toward +x).
+    """
+    q = np.asarray(q, dtype=float)
+    g = params.slope
+    return params.leg_length * (np.cos(q[..., 0] + g) - np.cos(q[..., 1] + g))
+
+
+def swing_foot_height_gradient(params: CompassParameters, q: ArrayLike) -> Array:
+    """``dH/dq = l (-sin(th_s + sigma), sin(th_ns + sigma))`` [m/rad], shape ``(..., 2)``."""
+    q = np.asarray(q, dtype=float)
+    g = params.slope
+    return params.leg_length * np.stack([-np.sin(q[..., 0] + g), np.sin(q[..., 1] + g)], axis=-1)
+
+
+def ground_distance(params: CompassParameters, q: ArrayLike) -> Array:
+    r"""``d = l (sin(th_ns + sigma) - sin(th_s + sigma))`` [m]: swing foot ahead of the stance foot.
+
+    Signed distance along the ground (positive: the swing foot is ahead, toward +x).
+    """
+    q = np.asarray(q, dtype=float)
+    g = params.slope
+    return params.leg_length * (np.sin(q[..., 1] + g) - np.sin(q[..., 0] + g))
+
+
+def step_length(params: CompassParameters, x: ArrayLike) -> float:
+    r"""Step length [m] of a heel-strike state: the distance along the ground between the feet.
+
+    ``d = l (sin(th_ns + sigma) - sin(th_s + sigma))``; on flat ground at heel strike
+    (``th_ns = -th_s``) this is the paper's ``l (|sin th_s| + |sin th_ns|)``.
+    """
+    x = np.asarray(x, dtype=float)
+    return float(ground_distance(params, x[:2]))
+
+
+def hip_height(params: CompassParameters, q: ArrayLike) -> Array:
+    """``l cos(th_s + sigma)`` [m]: hip height above the ground through the stance foot."""
+    q = np.asarray(q, dtype=float)
+    return params.leg_length * np.cos(q[..., 0] + params.slope)
+
+
+# --------------------------------------------------------------------------------------------
+# Impact map
+# --------------------------------------------------------------------------------------------
+def impact_matrices(params: CompassParameters, q: ArrayLike) -> tuple[Array, Array]:
+    r"""``(Q^+, Q^-)`` (2, 2) [kg m^2] of the impact balance ``Q^+ dtheta^+ = Q^- dtheta^-``.
+
+    Rows: (1) angular momentum of the whole biped about the impacting (new stance) foot,
+    (2) angular momentum of the trailing (old stance) leg about the hip. Both are
+    conserved: the ground impulse acts at the new stance foot, the old stance foot leaves
+    the ground without impulse, and the only impulse on the trailing leg is the hip's.
+    With point masses ``m`` at mid-leg, ``M`` at the hip and ``c = cos(th_s^- - th_ns^-)``
+    (``dtheta^-`` in the pre-impact labelling, ``dtheta^+`` after the swap):
+
+    .. math::
+
+        Q^- = \begin{pmatrix} (m + M) l^2 c - m l^2/4 & -m l^2/4 \\ -m l^2/4 & 0\end{pmatrix},
+        \quad
+        Q^+ = \begin{pmatrix} (5m/4 + M) l^2 - (m l^2/2) c & m l^2/4 - (m l^2/2) c \\
+                              -(m l^2/2) c & m l^2/4 \end{pmatrix}
+
+    (Goswami, Thuilot & Espiau 1998, with ``a = b = l/2``; the first row of ``Q^+`` is
+    the sum of the rows of ``M(theta^+)``, the momentum of a rigid rotation about the foot).
+    """
+    q = np.asarray(q, dtype=float).reshape(2)
+    m, mh, l2 = params.mass_leg, params.mass_hip, params.leg_length**2
+    c = np.cos(q[0] - q[1])
+    q_minus = np.array([[(m + mh) * l2 * c - 0.25 * m * l2, -0.25 * m * l2], [-0.25 * m * l2, 0.0]])
+    q_plus = np.array(
+        [
+            [(1.25 * m + mh) * l2 - 0.5 * m * l2 * c, 0.25 * m * l2 - 0.5 * m * l2 * c],
+            [-0.5 * m * l2 * c, 0.25 * m * l2],
+        ]
+    )
+    return q_plus, q_minus
+
+
+def impact_velocity_matrix(params: CompassParameters, q: ArrayLike) -> Array:
+    """``P(theta^-) = (Q^+)^{-1} Q^-`` (2, 2): ``dtheta^+ = P dtheta^-`` (after the swap)."""
+    q_plus, q_minus = impact_matrices(params, q)
+    return np.asarray(np.linalg.solve(q_plus, q_minus), dtype=float)
+
+
+def closed_form_impact_map(params: CompassParameters, x: ArrayLike) -> Array:
+    r"""Textbook compass-gait reset ``R(x^-) = (S theta^-, P(theta^-) dtheta^-)`` (4,).
+
+    ``S`` swaps the legs, ``P = (Q^+)^{-1} Q^-`` from angular-momentum conservation
+    (:func:`impact_matrices`). Does not depend on the slope or on gravity.
+    """
+    x = np.asarray(x, dtype=float).reshape(4)
+    return np.concatenate([LEG_SWAP @ x[:2], impact_velocity_matrix(params, x[:2]) @ x[2:]])
+
+
+def closed_form_impact_jacobian(params: CompassParameters, x: ArrayLike) -> Array:
+    r"""Exact ``dR/dx`` (4, 4) of :func:`closed_form_impact_map`.
+
+    ``dR/dx = [[S, 0], [dP/dtheta dtheta^-, P]]``; ``P`` depends on ``theta`` only through
+    ``c = cos(th_s - th_ns)``: ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)``,
+    ``dc/dtheta = (-sin(th_s - th_ns), sin(th_s - th_ns))``.
+    """
+    x = np.asarray(x, dtype=float).reshape(4)
+    m, mh, l2 = params.mass_leg, params.mass_hip, params.leg_length**2
+    q_plus, q_minus = impact_matrices(params, x[:2])
+    p = np.linalg.solve(q_plus, q_minus)
+    dq_minus_dc = np.array([[(m + mh) * l2, 0.0], [0.0, 0.0]])
+    dq_plus_dc = -0.5 * m * l2 * np.array([[1.0, 1.0], [1.0, 0.0]])
+    dp_dc = np.linalg.solve(q_plus, dq_minus_dc - dq_plus_dc @ p)
+    s = np.sin(x[0] - x[1])
+    dc_dtheta = np.array([-s, s])
+    jac = np.zeros((4, 4))
+    jac[:2, :2] = LEG_SWAP
+    jac[2:, :2] = np.outer(dp_dc @ x[2:], dc_dtheta)
+    jac[2:, 2:] = p
+    return jac
+
+
+def impact_map(model: CompassModel, x: ArrayLike) -> Array:
+    r"""Reset of the compass gait: plastic swing-foot impact, then the leg swap (4,).
+
+    With a model that offers ``plastic_impact_velocity`` (:class:`PinocchioCompassModel`:
+    ``pin.impulseDynamics`` on the free-base model, ``M_f (v^+ - v^-) = J^T Lambda``,
+    ``J v^+ = 0``) the post-impact rates come from the impulse balance; otherwise
+    (:class:`AnalyticCompassModel`) from the equivalent closed form
+    :func:`closed_form_impact_map`. Then ``theta^+ = (th_ns^-, th_s^-)`` and the rates
+    swap likewise.
+
+    Parameters
+    ----------
+    model : CompassModel
+    x : (4,) pre-impact state ``(theta_s, theta_ns, dtheta_s, dtheta_ns)`` [rad, rad/s]
+    """
+    x = np.asarray(x, dtype=float).reshape(4)
+    impulse = getattr(model, "plastic_impact_velocity", None)
+    if impulse is None:
+        return closed_form_impact_map(model.params, x)
+    v = np.asarray(impulse(x[:2], x[2:]), dtype=float)
+    return np.concatenate([LEG_SWAP @ x[:2], LEG_SWAP @ v[2:]])
+
+
+def impact_energy_loss(model: CompassModel, x: ArrayLike) -> float:
+    """``T(x^-) - T(R(x^-))`` [J] >= 0: kinetic energy dissipated by the impact at ``x^-``."""
+    x = np.asarray(x, dtype=float).reshape(4)
+    xp = impact_map(model, x)
+    return float(model.kinetic_energy(x[:2], x[2:]) - model.kinetic_energy(xp[:2], xp[2:]))
+
+
+# --------------------------------------------------------------------------------------------
+# Continuous dynamics with exact Jacobians
+# --------------------------------------------------------------------------------------------
+def lagrangian_acceleration(
+    model: CompassModel, q: Array, dq: Array, tau: Array
+) -> tuple[Array, Array, Array, Array]:
+    r"""``ddq = M^{-1}(tau - C dq - N)`` and its exact partials, holding ``tau`` fixed.
+
+    Returns ``(ddq (2,), d ddq/dq (2, 2), d ddq/d dq (2, 2), M^{-1} (2, 2))``.
+
+    Analytic model: with ``(C dq)_i = sum_jk Gamma_ijk dq_j dq_k``,
+    ``Gamma_ijk = dM_ij/dq_k - 1/2 dM_jk/dq_i``,
+    ``d ddq/dq_a = M^{-1}(-d(C dq)/dq_a - dN/dq_a - dM/dq_a ddq)``,
+    ``d ddq/d dq = -M^{-1} d(C dq)/d dq``. Pinocchio model: ``computeABADerivatives`` in
+    joint coordinates, mapped by the constant ``A`` (``theta = A^{-1} q_joint``,
+    ``tau_joint = A^{-T} tau``).
+    """
+    if isinstance(model, PinocchioCompassModel):
+        import pinocchio as pin
+
+        a, ainv = JOINT_FROM_ABSOLUTE, ABSOLUTE_FROM_JOINT
+        ddq_dq_j, ddq_dv_j, minv_j = pin.computeABADerivatives(
+            model.model, model.data, a @ q, a @ dq, ainv.T @ tau
+        )
+        minv_j = np.triu(np.asarray(minv_j))
+        minv_j = minv_j + np.triu(minv_j, 1).T
+        ddq = ainv @ np.asarray(model.data.ddq)
+        return (
+            ddq,
+            ainv @ np.asarray(ddq_dq_j) @ a,
+            ainv @ np.asarray(ddq_dv_j) @ a,
+            ainv @ minv_j @ ainv.T,
+        )
+    derivs = getattr(model, "mass_matrix_derivatives", None)
+    if derivs is None:
+        raise TypeError(
+            f"{type(model).__name__} provides neither mass_matrix_derivatives nor Pinocchio; "
+            "the exact dynamics Jacobian needs one of them"
+        )
+    mass = model.mass_matrix(q)
+    minv = np.linalg.inv(mass)
+    d1 = derivs(q, 1)  # [i, j, k]
+    d2 = derivs(q, 2)  # [i, j, k, a]
+    gam = d1 - 0.5 * np.transpose(d1, (2, 0, 1))  # Gamma_ijk = dM_ij/dq_k - 1/2 dM_jk/dq_i
+    cdq = np.einsum("ijk,j,k->i", gam, dq, dq)
+    ddq = minv @ (tau - cdq - model.gravity(q))
+    dcdq_ddq = np.einsum("ilk,k->il", gam, dq) + np.einsum("ikl,k->il", gam, dq)
+    dgam = d2 - 0.5 * np.transpose(d2, (2, 0, 1, 3))
+    dcdq_dq = np.einsum("ijka,j,k->ia", dgam, dq, dq)
+    grav_jac = model.gravity_jacobian(q)  # type: ignore[attr-defined]
+    dm_ddq = np.einsum("ija,j->ia", d1, ddq)
+    return ddq, minv @ (-dcdq_dq - grav_jac - dm_ddq), -minv @ dcdq_ddq, minv
+
+
+def table_one_vector_field(
+    params: CompassParameters, b: Array
+) -> tuple[Callable[[Array, Array], Array], Callable[[Array, Array], tuple[Array, Array]]]:
+    r"""Scalar closed form of :func:`mechanical_vector_field` for the Table-I model (fast path).
+
+    With ``Delta = th_s - th_ns``, ``c = cos Delta``, ``s = sin Delta``,
+    ``a_s = (5m/4 + M) l^2``, ``a_n = m l^2/4``, ``k = m l^2/2``, ``v_s = g l (3m + 2M)/2``,
+    ``v_n = g l m/2``: ``M = [[a_s, -k c], [-k c, a_n]]``,
+    ``r = tau - C dq - N``
+    ``= (tau_s + k s w_ns^2 + v_s sin th_s, tau_ns - k s w_s^2 - v_n sin th_ns)``,
+    ``ddq = M^{-1} r``, ``d ddq/dq_a = M^{-1}(dr/dq_a - dM/dq_a ddq)`` with
+    ``dM/dDelta = [[0, k s], [k s, 0]]``, ``d ddq/dw = M^{-1} dr/dw``. Equal to the
+    generic path of :class:`~compass_dmoc.model.AnalyticCompassModel` (tested).
+    """
+    m, mh, lg, g = params.mass_leg, params.mass_hip, params.leg_length, params.gravity
+    a_s, a_n, k = (1.25 * m + mh) * lg**2, 0.25 * m * lg**2, 0.5 * m * lg**2
+    v_s, v_n = 0.5 * g * lg * (3.0 * m + 2.0 * mh), 0.5 * g * lg * m
+    n_u = b.shape[1]
+
+    def parts(x: Array, u: Array) -> tuple[float, ...]:
+        ts, tns, ws, wns = (float(v) for v in x)
+        tau = b @ u
+        d = ts - tns
+        c, sn = math.cos(d), math.sin(d)
+        det = a_s * a_n - (k * c) ** 2
+        i11, i12, i22 = a_n / det, k * c / det, a_s / det
+        r1 = tau[0] + k * sn * wns * wns + v_s * math.sin(ts)
+        r2 = tau[1] - k * sn * ws * ws - v_n * math.sin(tns)
+        return ts, tns, ws, wns, c, sn, i11, i12, i22, i11 * r1 + i12 * r2, i12 * r1 + i22 * r2
+
+    def vector_field(x: Array, u: Array) -> Array:
+        _, _, ws, wns, _, _, _, _, _, acc_s, acc_ns = parts(x, u)
+        return np.array([ws, wns, acc_s, acc_ns])
+
+    def vector_field_jacobian(x: Array, u: Array) -> tuple[Array, Array]:
+        ts, tns, ws, wns, c, sn, i11, i12, i22, acc_s, acc_ns = parts(x, u)
+        minv = np.array([[i11, i12], [i12, i22]])
+        # d r / d Delta, minus dM/dDelta ddq, then the direct angle terms
+        g1 = k * c * wns * wns - k * sn * acc_ns
+        g2 = -k * c * ws * ws - k * sn * acc_s
+        dr_dq = np.array([[g1 + v_s * math.cos(ts), -g1], [g2, -g2 - v_n * math.cos(tns)]])
+        dr_dw = np.array([[0.0, 2.0 * k * sn * wns], [-2.0 * k * sn * ws, 0.0]])
+        fx = np.zeros((4, 4))
+        fx[0, 2] = fx[1, 3] = 1.0
+        fx[2:, :2] = minv @ dr_dq
+        fx[2:, 2:] = minv @ dr_dw
+        fu = np.zeros((4, n_u))
+        fu[2:] = minv @ b
+        return fx, fu
+
+    return vector_field, vector_field_jacobian
+
+
+def mechanical_vector_field(
+    model: CompassModel, b: Array
+) -> tuple[Callable[[Array, Array], Array], Callable[[Array, Array], tuple[Array, Array]]]:
+    """``F(x, u) = (dq, M^{-1}(B u - C dq - N))`` and its exact Jacobian ``(F_x, F_u)``.
+
+    Generic over the model interface (:func:`lagrangian_acceleration`); Pinocchio models
+    use ``aba``. For exactly :class:`AnalyticCompassModel` use the faster scalar
+    :func:`table_one_vector_field`.
+    """
+
+    def vector_field(x: Array, u: Array) -> Array:
+        q, dq = x[:2], x[2:]
+        tau = b @ u
+        if isinstance(model, PinocchioCompassModel):
+            import pinocchio as pin
+
+            a = JOINT_FROM_ABSOLUTE
+            ddqj = pin.aba(model.model, model.data, a @ q, a @ dq, ABSOLUTE_FROM_JOINT.T @ tau)
+            return np.concatenate([dq, ABSOLUTE_FROM_JOINT @ np.asarray(ddqj)])
+        mass = model.mass_matrix(q)
+        rhs = tau - model.coriolis_matrix(q, dq) @ dq - model.gravity(q)
+        return np.concatenate([dq, np.linalg.solve(mass, rhs)])
+
+    def vector_field_jacobian(x: Array, u: Array) -> tuple[Array, Array]:
+        _, dq_, ddq_, minv = lagrangian_acceleration(model, x[:2], x[2:], b @ u)
+        fx = np.zeros((4, 4))
+        fx[:2, 2:] = np.eye(2)
+        fx[2:, :2] = dq_
+        fx[2:, 2:] = ddq_
+        fu = np.zeros((4, b.shape[1]))
+        fu[2:] = minv @ b
+        return fx, fu
+
+    return vector_field, vector_field_jacobian
+
+
+def compass_gait_system(
+    params: CompassParameters | None = None,
+    model: CompassModel | None = None,
+    actuation: Actuation | str = Actuation.GENERALIZED,
+) -> SimpleHybridSystem:
+    r"""The compass biped as a :class:`SimpleHybridSystem`.
+
+    Parameters
+    ----------
+    params : CompassParameters
+        Masses, leg length, gravity and ground slope (the paper's by default). When a
+        model is given its parameters are used and ``params`` must be ``None`` or equal.
+    model : CompassModel, optional
+        :class:`AnalyticCompassModel` (default, fast) or :class:`PinocchioCompassModel`
+        (dynamics by ``aba``/``computeABADerivatives``, reset by ``impulseDynamics``).
+    actuation : Actuation
+        Input set: generalized forces ``B = I`` (the paper), ``full`` (ankle, hip:
+        ``B = A^T``) or ``under`` (hip only).
+
+    Notes
+    -----
+    * ``H = l (cos(th_s + sigma) - cos(th_ns + sigma))``; guard: ``H = 0``, ``dH/dt < 0``,
+      and the swing foot ahead by more than ``SCUFF_TOLERANCE l`` (:func:`ground_distance`).
+    * Reset: :func:`impact_map`; its Jacobian: :func:`closed_form_impact_jacobian`.
+    * Failure: the hip at or below the ground (``|th_s + sigma| >= pi/2``).
+    * Section: post-impact states, ``th_s + th_ns = -2 sigma``.
+    """
+    if model is None:
+        params = params or CompassParameters()
+        model = AnalyticCompassModel(params)
+    elif params is not None and params != model.params:
+        raise ValueError(f"params {params} differ from the model's {model.params}")
+    p = model.params
+    b = input_map(actuation)
+    if type(model) is AnalyticCompassModel:
+        vf, vf_jac = table_one_vector_field(model.params, b)
+    else:
+        vf, vf_jac = mechanical_vector_field(model, b)
+    mdl = model
+
+    def constraint(x: Array) -> float:
+        return float(swing_foot_height(p, x[:2]))
+
+    def constraint_gradient(x: Array) -> Array:
+        return np.concatenate([swing_foot_height_gradient(p, x[:2]), np.zeros(2)])
+
+    def guard_condition(x: Array) -> bool:
+        return bool(ground_distance(p, x[:2]) > SCUFF_TOLERANCE * p.leg_length)
+
+    def failure(x: Array) -> str | None:
+        if abs(x[0] + p.slope) >= 0.5 * np.pi:
+            return f"fell: stance leg at {x[0]:.3f} rad, hip at or below the ground"
+        return None
+
+    def reset(x: Array) -> Array:
+        return impact_map(mdl, x)
+
+    def reset_jacobian(x: Array) -> Array:
+        return closed_form_impact_jacobian(p, x)
+
+    def kinetic(x: Array) -> float:
+        return float(mdl.kinetic_energy(x[:2], x[2:]))
+
+    def potential(x: Array) -> float:
+        return float(mdl.potential_energy(x[:2]))
+
+    return SimpleHybridSystem(
+        n_state=4,
+        input_map=b,
+        actuation=Actuation(actuation).value,
+        vector_field=vf,
+        vector_field_jacobian=vf_jac,
+        unilateral_constraint=constraint,
+        unilateral_constraint_gradient=constraint_gradient,
+        reset=reset,
+        reset_jacobian=reset_jacobian,
+        guard_condition=guard_condition,
+        failure=failure,
+        section=LinearSection(np.array([1.0, 1.0, 0.0, 0.0]), -2.0 * p.slope),
+        kinetic_energy=kinetic,
+        potential_energy=potential,
+        name="compass gait",
+        params=p,
+        model=mdl,
+        info={"model_name": type(mdl).__name__},
+    )

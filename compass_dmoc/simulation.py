@@ -1,0 +1,381 @@
+r"""Hybrid flow of a :class:`~compass_dmoc.hybrid.SimpleHybridSystem` under forced semantics.
+
+Forced semantics (the paper, Section II): on each hybrid interval the continuous dynamics
+``xdot = f(x) + g(x) u`` run until the *first* time the state reaches the guard
+(``H = 0``, ``dH/dt < 0`` and the extra guard condition); the reset ``R`` is applied there
+and the next interval starts.
+
+Numerics
+--------
+* The dynamics are integrated by one of SciPy's ODE solvers (``DOP853`` by default,
+  ``rtol = 1e-11``, ``atol = 1e-12``) stepped by hand, so that every step's dense output is
+  searched for guard crossings: ``H`` is sampled at 8 sub-points of each step, and a
+  downward sign change is refined by ``brentq`` on the dense output (``xtol = 1e-15`` s).
+  A crossing that fails the extra guard condition (the compass gait's mid-stance scuff)
+  is ignored and integration goes on.
+* The costs are quadrature states integrated with the dynamics (same error control):
+
+  .. math::
+
+      J_1 = \int \|B u\|_2 \, dt \;[\mathrm{N\,m\,s}], \qquad
+      J_2 = \int \|B u\|_2^2 \, dt \;[\mathrm{N^2\,m^2\,s}], \qquad
+      W = \int \dot\theta^T B u \, dt \;[\mathrm{J}],
+
+  over the generalized forces ``tau = B u`` (for the paper's ``B = I`` these are the
+  inputs themselves). ``J_1`` is the number the paper reports (8.0032 N m s for the
+  controlled-symmetries step); ``J_2`` is the squared effort DMOC minimizes; ``W`` is the
+  work of the inputs (energy balance: ``E(t_1) - E(t_0) = W`` on an interval).
+* With ``variational=True`` the state-transition matrix ``Phi = dx(t)/dx(t_0)`` is
+  integrated alongside (``dPhi/dt = (F_x + F_u du/dx) Phi``), for the Poincare map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.integrate as sint
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import brentq
+
+from .controllers import Controller
+from .hybrid import SimpleHybridSystem
+
+Array = NDArray[np.float64]
+
+#: Names of the quadrature states, in the order they follow the state.
+COST_FIELDS: tuple[str, str, str] = ("int_norm_u", "int_norm_u_squared", "work")
+_N_COST = len(COST_FIELDS)
+#: Sub-points per solver step at which the guard function is sampled.
+_GUARD_SAMPLES = 8
+#: A guard crossing needs the interval to have lasted this long [s] (not the reset point).
+_MIN_INTERVAL = 1e-9
+
+
+@dataclass
+class FlowInterval:
+    """One hybrid interval ``[t0, t1]`` of a flow.
+
+    Attributes
+    ----------
+    t0, t1 : s
+        Start and end; ``t1`` is the impact time when ``pre_impact`` is set.
+    t : (K,) s
+        The solver's step times, from ``t0`` to ``t1``.
+    x : (K, n_x)
+        States at ``t`` (rad, rad/s for the compass gait).
+    u : (K, n_u) N m
+        Controller outputs at ``t``.
+    pre_impact, post_impact : (n_x,) or None
+        ``x(t1)`` on the guard and ``R(x(t1))``; ``None`` if the interval ended otherwise.
+    cost : dict
+        ``int_norm_u`` [N m s], ``int_norm_u_squared`` [N^2 m^2 s], ``work`` [J] over
+        the interval (see the module docstring).
+    dense : scipy.integrate.OdeSolution
+        Dense output of the augmented state (state, then the three quadratures).
+    state_transition : (n_x, n_x) or None
+        ``Phi(t1) = dx(t1^-)/dx(t0)`` at fixed final time, if computed.
+    impact_energy_loss : J or None
+        ``T(pre_impact) - T(post_impact)``, if the system knows its kinetic energy.
+    """
+
+    t0: float
+    t1: float
+    t: Array
+    x: Array
+    u: Array
+    pre_impact: Array | None
+    post_impact: Array | None
+    cost: dict[str, float]
+    dense: Any = field(repr=False)
+    state_transition: Array | None = field(default=None, repr=False)
+    impact_energy_loss: float | None = None
+
+    @property
+    def duration(self) -> float:
+        """``t1 - t0`` [s]."""
+        return self.t1 - self.t0
+
+    def state(self, t: ArrayLike) -> Array:
+        """States at times ``t`` in ``[t0, t1]`` (dense output), shape ``t.shape + (n_x,)``."""
+        tt = np.asarray(t, dtype=float)
+        if np.any(tt < self.t0 - 1e-12) or np.any(tt > self.t1 + 1e-12):
+            raise ValueError(f"times must lie in [{self.t0}, {self.t1}] s")
+        n = self.x.shape[1]
+        y = np.asarray(self.dense(np.clip(tt, self.t0, self.t1)))
+        return np.moveaxis(y[:n], 0, -1)
+
+    def quadratures(self, t: ArrayLike) -> Array:
+        """Running cost quadratures (``COST_FIELDS``) at times ``t``, shape ``t.shape + (3,)``."""
+        tt = np.clip(np.asarray(t, dtype=float), self.t0, self.t1)
+        n = self.x.shape[1]
+        y = np.asarray(self.dense(tt))
+        return np.moveaxis(y[n : n + _N_COST], 0, -1)
+
+
+@dataclass
+class HybridFlow:
+    """A hybrid flow: the intervals in order, and why it stopped.
+
+    Attributes
+    ----------
+    intervals : list of FlowInterval
+    status : str
+        ``"completed"`` (the requested number of impacts happened), ``"fell"`` (a failure
+        state, e.g. the hip reached the ground), ``"no_impact"`` (``t_max`` reached without
+        an impact) or ``"solver_failed"``.
+    message : str
+        A readable reason.
+    """
+
+    intervals: list[FlowInterval]
+    status: str
+    message: str
+
+    @property
+    def success(self) -> bool:
+        return self.status == "completed"
+
+    @property
+    def impacts(self) -> int:
+        """Number of resets applied."""
+        return sum(iv.post_impact is not None for iv in self.intervals)
+
+    @property
+    def t_final(self) -> float:
+        return self.intervals[-1].t1 if self.intervals else float("nan")
+
+    @property
+    def final_state(self) -> Array:
+        """State at the end of the flow (after the last reset, if the flow ended with one)."""
+        last = self.intervals[-1]
+        return last.post_impact if last.post_impact is not None else last.x[-1]
+
+    def total_cost(self) -> dict[str, float]:
+        """Sums of the interval costs over the flow."""
+        return {k: float(sum(iv.cost[k] for iv in self.intervals)) for k in COST_FIELDS}
+
+
+def _solver_class(method: str) -> type:
+    cls = getattr(sint, method, None)
+    if not (isinstance(cls, type) and issubclass(cls, sint.OdeSolver)):
+        raise ValueError(f"unknown ODE method {method!r}; use 'DOP853' or 'Radau'")
+    return cls
+
+
+def closed_loop_jacobian(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    t: float,
+    x: Array,
+    u: Array | None = None,
+) -> Array:
+    """``A = F_x + F_u du/dx`` (n_x, n_x) of the closed loop at step-clock time ``t``.
+
+    Uses the controller's exact ``jacobian``; if it returns ``None``, central differences
+    with step ``1e-6`` (relative) replace it. ``u = controller(t, x)`` may be passed in.
+    """
+    if u is None:
+        u = np.asarray(controller(t, x), dtype=float)
+    fx, fu = system.vector_field_jacobian(x, u)
+    du = controller.jacobian(t, x)
+    if du is None:
+        du = np.empty((u.size, x.size))
+        for j in range(x.size):
+            h = 1e-6 * max(1.0, abs(x[j]))
+            e = np.zeros(x.size)
+            e[j] = h
+            du[:, j] = (np.asarray(controller(t, x + e)) - np.asarray(controller(t, x - e))) / (
+                2 * h
+            )
+    return np.asarray(fx + fu @ du)
+
+
+def integrate_interval(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x0: ArrayLike,
+    t0: float = 0.0,
+    t_end: float = 10.0,
+    *,
+    variational: bool = False,
+    rtol: float = 1e-11,
+    atol: float = 1e-12,
+    method: str = "DOP853",
+) -> tuple[FlowInterval, str, str]:
+    """Integrate one hybrid interval from ``(t0, x0)`` to the first guard crossing.
+
+    Returns ``(interval, status, message)`` with status ``"impact"``, ``"fell"``,
+    ``"no_impact"`` (reached ``t_end``) or ``"solver_failed"``. The reset is *not*
+    applied to ``interval`` here; :func:`simulate_hybrid` does that.
+    """
+    x0 = np.asarray(x0, dtype=float).reshape(system.n_state)
+    n, b = system.n_state, np.asarray(system.input_map, dtype=float)
+    n_y = n + _N_COST + (n * n if variational else 0)
+
+    def rhs(t: float, y: Array) -> Array:
+        x = y[:n]
+        s = t - t0
+        u = np.asarray(controller(s, x), dtype=float)
+        tau = b @ u
+        dy = np.empty(n_y)
+        dy[:n] = system.vector_field(x, u)
+        dy[n] = np.sqrt(tau @ tau)
+        dy[n + 1] = tau @ tau
+        dy[n + 2] = x[n // 2 :] @ tau
+        if variational:
+            a = closed_loop_jacobian(system, controller, s, x, u)
+            dy[n + _N_COST :] = (a @ y[n + _N_COST :].reshape(n, n)).ravel()
+        return dy
+
+    y0 = np.zeros(n_y)
+    y0[:n] = x0
+    if variational:
+        y0[n + _N_COST :] = np.eye(n).ravel()
+    solver = _solver_class(method)(rhs, t0, y0, t_bound=t_end, rtol=rtol, atol=atol)
+
+    def guard_fn(dense: Any, t: float) -> float:
+        return float(system.unilateral_constraint(np.asarray(dense(t))[:n]))
+
+    ts, ys, interps = [t0], [y0], []
+    status, message = "no_impact", f"no impact within t_max = {t_end:.6g} s"
+    t_hit: float | None = None
+    while solver.status == "running":
+        t_prev = solver.t
+        msg = solver.step()
+        if solver.status == "failed":
+            status, message = "solver_failed", f"ODE solver failed at t = {t_prev:.6g} s: {msg}"
+            break
+        dense = solver.dense_output()
+        sub = np.linspace(t_prev, solver.t, _GUARD_SAMPLES + 1)
+        hs = [guard_fn(dense, s) for s in sub]
+        for i in range(_GUARD_SAMPLES):
+            if not (hs[i] > 0.0 >= hs[i + 1]):
+                continue
+            root = brentq(
+                lambda s, d=dense: guard_fn(d, s), sub[i], sub[i + 1], xtol=1e-15, rtol=1e-15
+            )
+            if root - t0 < _MIN_INTERVAL:
+                continue
+            if system.guard_condition(np.asarray(dense(root))[:n]):
+                t_hit = float(root)
+                break
+        if t_hit is not None:
+            interps.append(dense)
+            ts.append(t_hit)
+            ys.append(np.asarray(dense(t_hit)))
+            status, message = "impact", f"impact at t = {t_hit:.10g} s"
+            break
+        interps.append(dense)
+        ts.append(solver.t)
+        ys.append(solver.y.copy())
+        reason = system.failure(solver.y[:n])
+        if reason is not None:
+            status, message = "fell", f"{reason} (t = {solver.t:.6g} s)"
+            break
+
+    t_arr = np.asarray(ts)
+    y_arr = np.asarray(ys)
+    x_arr = y_arr[:, :n]
+    u_arr = np.array(
+        [np.asarray(controller(t - t0, x), dtype=float) for t, x in zip(t_arr, x_arr, strict=True)]
+    )
+    u_arr = u_arr.reshape(t_arr.size, system.n_input)
+    cost = {k: float(y_arr[-1, n + i]) for i, k in enumerate(COST_FIELDS)}
+    if len(interps) == 0:
+        raise RuntimeError("the ODE solver took no step")  # pragma: no cover
+    dense_sol = sint.OdeSolution(t_arr, interps)
+    phi = y_arr[-1, n + _N_COST :].reshape(n, n).copy() if variational else None
+    interval = FlowInterval(
+        t0=float(t0),
+        t1=float(t_arr[-1]),
+        t=t_arr,
+        x=x_arr,
+        u=u_arr,
+        pre_impact=x_arr[-1].copy() if status == "impact" else None,
+        post_impact=None,
+        cost=cost,
+        dense=dense_sol,
+        state_transition=phi,
+    )
+    return interval, status, message
+
+
+def simulate_hybrid(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x0: ArrayLike,
+    *,
+    n_steps: int = 1,
+    t_max: float = 10.0,
+    t0: float = 0.0,
+    variational: bool = False,
+    rtol: float = 1e-11,
+    atol: float = 1e-12,
+    method: str = "DOP853",
+) -> HybridFlow:
+    """Simulate the closed-loop hybrid flow from ``x0`` for ``n_steps`` impacts.
+
+    Parameters
+    ----------
+    system : SimpleHybridSystem
+    controller : Controller
+        ``u = controller(s, x)`` with ``s`` the time since the last reset.
+    x0 : (n_x,)
+        Initial state (for a gait: a post-impact state).
+    n_steps : int
+        Stop after this many resets (status ``"completed"``).
+    t_max : s
+        Final time of the whole flow; reaching it without the requested impacts gives
+        status ``"no_impact"``.
+    variational : bool
+        Also integrate the state-transition matrix of each interval.
+    rtol, atol, method
+        ODE solver settings (see the module docstring).
+
+    Returns
+    -------
+    HybridFlow
+        Never raises for a failing gait: a fall or a missing impact is a status.
+    """
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+    if not t_max > t0:
+        raise ValueError(f"t_max must exceed t0 = {t0}, got {t_max}")
+    x = np.asarray(x0, dtype=float).reshape(system.n_state)
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"initial state must be finite, got {x}")
+    intervals: list[FlowInterval] = []
+    t = float(t0)
+    status, message = "completed", ""
+    for _ in range(n_steps):
+        if t >= t_max:
+            status, message = "no_impact", f"reached t_max = {t_max:.6g} s at an impact"
+            break
+        interval, st, msg = integrate_interval(
+            system,
+            controller,
+            x,
+            t,
+            t_max,
+            variational=variational,
+            rtol=rtol,
+            atol=atol,
+            method=method,
+        )
+        intervals.append(interval)
+        if st != "impact":
+            status, message = st, msg
+            break
+        assert interval.pre_impact is not None
+        interval.post_impact = np.asarray(system.reset(interval.pre_impact), dtype=float)
+        if system.kinetic_energy is not None:
+            interval.impact_energy_loss = float(
+                system.kinetic_energy(interval.pre_impact)
+                - system.kinetic_energy(interval.post_impact)
+            )
+        x, t = interval.post_impact, interval.t1
+    if status == "completed":
+        message = f"{len(intervals)} impact(s), last at t = {t:.10g} s"
+    return HybridFlow(intervals=intervals, status=status, message=message)
