@@ -94,3 +94,67 @@ def write_default_urdf(path: Path = DEFAULT_URDF_PATH) -> Path:
 
     atomic_write_text(path, compass_urdf())
     return path
+
+
+#: Where the walking URDF at the default parameters is checked in.
+WALKING_URDF_PATH: Path = DEFAULT_URDF_PATH.parent / "compass_gait_walking.urdf"
+
+
+def walking_urdf(params: CompassParameters | None = None) -> str:
+    """URDF text of the walking compass biped, with left and right legs.
+
+    The form ``robot_state_publisher`` and ``joint_trajectory_controller`` use for a
+    planar walker: a ``hip`` body (the hip point mass M; it translates, it does not
+    rotate) on prismatic joints ``base_x`` (along +x, the walking direction) and ``base_z``
+    (up) from ``world``, and two legs ``left_leg`` / ``right_leg`` (point mass m at mid-leg,
+    foot frame ``left_foot`` / ``right_foot`` at distance l below the hip) on revolute
+    joints ``left_hip`` / ``right_hip`` about ``-y`` at the hip. A positive leg angle turns
+    the leg counter-clockwise in the x-z plane (x right, z up), so each leg joint's angle
+    equals that leg's absolute angle of MODEL.md (foot-to-hip vector from the upward
+    vertical); see :mod:`compass_dmoc.walking` for the stance/swing to left/right map and
+    the base pose. Simple visuals (sphere at the hip, cylinders for the legs) are included
+    for RViz.
+    """
+    p = params or CompassParameters()
+    m, mh, length = p.mass_leg, p.mass_hip, p.leg_length
+    # A walk goes on for as long as the node runs: keep the base limits out of the way.
+    far = 1e9
+
+    def prismatic(name: str, parent: str, child: str, axis: str) -> str:
+        return (
+            f'  <joint name="{name}" type="prismatic">\n'
+            f'    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
+            f'    <origin xyz="0 0 0" rpy="0 0 0"/>\n    <axis xyz="{axis}"/>\n'
+            f'    <limit lower="{-far:.17g}" upper="{far:.17g}" effort="0" velocity="100"/>\n'
+            "  </joint>\n"
+        )
+
+    def visual(geometry: str, z: float) -> str:
+        return (
+            f'    <visual>\n      <origin xyz="0 0 {z:.17g}" rpy="0 0 0"/>\n'
+            f"      <geometry>{geometry}</geometry>\n    </visual>\n"
+        )
+
+    leg_visual = visual(f'<cylinder radius="0.02" length="{length:.17g}"/>', -length / 2)
+    parts = ['<?xml version="1.0"?>\n<robot name="compass_gait_walking">\n']
+    parts.append('  <link name="world"/>\n  <link name="base_x_link"/>\n')
+    hip_visual = visual(f'<sphere radius="{0.05 * length:.17g}"/>', 0.0)
+    parts.append(f'  <link name="hip">\n{_inertial(mh, 0.0)}{hip_visual}  </link>\n')
+    parts.append(prismatic("base_x", "world", "base_x_link", "1 0 0"))
+    parts.append(prismatic("base_z", "base_x_link", "hip", "0 0 1"))
+    for leg in ("left", "right"):
+        leg_inertial = _inertial(m, -length / 2)
+        parts.append(f'  <link name="{leg}_leg">\n{leg_inertial}{leg_visual}  </link>\n')
+        parts.append(f'  <link name="{leg}_foot"/>\n')
+        parts.append(_revolute(f"{leg}_hip", "hip", f"{leg}_leg", 0.0))
+        parts.append(_fixed(f"{leg}_foot_joint", f"{leg}_leg", f"{leg}_foot", -length))
+    parts.append("</robot>\n")
+    return "".join(parts)
+
+
+def write_walking_urdf(path: Path = WALKING_URDF_PATH) -> Path:
+    """Regenerate the checked-in walking URDF (atomically)."""
+    from .io import atomic_write_text
+
+    atomic_write_text(path, walking_urdf())
+    return path

@@ -22,7 +22,7 @@ class UserError(Exception):
 
 
 #: Sub-command modules, in the order ``--help`` lists them.
-COMMANDS: tuple[str, ...] = ("limit_cycle",)
+COMMANDS: tuple[str, ...] = ("limit_cycle", "export_bag")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,270 @@
+"""Export a walk as a ROS 2 bag (``ros2 bag play`` it), written with ``rosbags`` (no ROS needed).
+
+The bag holds the messages the ``gait_publisher`` node publishes, sampled the same way
+(:class:`compass_dmoc.walking.Walk` at ``t_i = i / rate``, walking ``steps`` steps):
+
+* ``/joint_states`` sensor_msgs/msg/JointState at ``rate``;
+* ``/joint_torques`` std_msgs/msg/Float64MultiArray at ``rate`` (actuator torques
+  ``left_ankle, right_ankle, hip``, layout filled);
+* ``/gait_trajectory`` trajectory_msgs/msg/JointTrajectory once, at the start (offered
+  transient local, like the node);
+* ``/gait_step`` std_msgs/msg/UInt32 and ``/stance_leg`` std_msgs/msg/String at the start
+  of every step (transient local).
+
+Message stamps and bag timestamps are ``start_time + t_i``. Output: ``FILE.mcap`` (one
+MCAP file, the rosbag2 metadata inside), ``FILE.db3`` (one sqlite3 file) or, for any
+other name, a rosbag2 directory (``metadata.yaml`` + storage file). Files are written in
+a temporary directory beside the target and moved into place, never half-written.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .gait_file import Gait
+from .walking import (
+    ACTUATOR_TORQUE_NAMES,
+    DEFAULT_TOPICS,
+    JOINT_NAMES,
+    LEG_JOINT_NAMES,
+    Walk,
+    WalkingError,
+    sample_times,
+)
+
+#: Storage plugins by single-file suffix.
+STORAGE_BY_SUFFIX: dict[str, str] = {".mcap": "mcap", ".db3": "sqlite3"}
+#: Type store of the messages (ROS 2 Jazzy definitions).
+TYPESTORE_NAME = "ROS2_JAZZY"
+
+
+class BagError(ValueError):
+    """The bag cannot be written where or how it was asked for."""
+
+
+@dataclass(frozen=True)
+class BagSummary:
+    """What was written.
+
+    Attributes
+    ----------
+    path : the bag (file or directory)
+    storage : "mcap" or "sqlite3"
+    counts : messages per topic
+    start_time_ns, end_time_ns : bag time of the first and last message [ns]
+    steps, rate : steps walked, sampling rate [Hz]
+    """
+
+    path: Path
+    storage: str
+    counts: dict[str, int] = field(default_factory=dict)
+    start_time_ns: int = 0
+    end_time_ns: int = 0
+    steps: int = 1
+    rate: float = 200.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "path": str(self.path),
+            "storage": self.storage,
+            "counts": dict(self.counts),
+            "start_time_ns": self.start_time_ns,
+            "end_time_ns": self.end_time_ns,
+            "duration_s": (self.end_time_ns - self.start_time_ns) * 1e-9,
+            "steps": self.steps,
+            "rate_hz": self.rate,
+        }
+
+
+def _absolute(topic: str) -> str:
+    return topic if topic.startswith("/") else "/" + topic
+
+
+def write_bag(
+    gait: Gait,
+    path: str | os.PathLike[str],
+    *,
+    steps: int = 1,
+    rate: float = 200.0,
+    start_time_ns: int | None = None,
+    first_stance: str = "left",
+    frame_id: str = "world",
+    storage: str | None = None,
+    topics: dict[str, str] | None = None,
+) -> BagSummary:
+    """Write the walk of ``steps`` steps of ``gait`` sampled at ``rate`` [Hz] to ``path``.
+
+    ``start_time_ns`` (default: now) is the stamp of the first sample; ``storage``
+    ("mcap" or "sqlite3") is taken from the suffix for ``.mcap`` / ``.db3`` files and
+    defaults to "mcap" for a bag directory.
+    """
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
+    from rosbags.interfaces import QosTime as QT
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    if steps < 1:
+        raise BagError(f"steps must be >= 1, got {steps}")
+    walk = Walk(gait, first_stance)
+    try:
+        times = sample_times(rate, steps * walk.step_time)
+    except WalkingError as exc:
+        raise BagError(str(exc)) from exc
+    target = Path(path)
+    single = STORAGE_BY_SUFFIX.get(target.suffix)
+    if single is not None and storage is not None and storage != single:
+        raise BagError(
+            f"{target.name!r} has suffix {target.suffix!r} (storage {single}) but storage "
+            f"{storage!r} was asked for"
+        )
+    kind = single or storage or "mcap"
+    if kind not in STORAGE_BY_SUFFIX.values():
+        raise BagError(f"storage must be 'mcap' or 'sqlite3', got {kind!r}")
+    if single is None and target.exists():
+        raise BagError(f"bag directory {str(target)!r} exists already; not overwriting it")
+    if target.is_dir():
+        raise BagError(f"{str(target)!r} is a directory; expected a bag file name")
+    names = {**DEFAULT_TOPICS, **(topics or {})}
+    t0 = time.time_ns() if start_time_ns is None else int(start_time_ns)
+
+    ts = get_typestore(getattr(Stores, TYPESTORE_NAME))
+    types = ts.types
+    header_t = types["std_msgs/msg/Header"]
+    time_t = types["builtin_interfaces/msg/Time"]
+    duration_t = types["builtin_interfaces/msg/Duration"]
+    joint_state_t = types["sensor_msgs/msg/JointState"]
+    array_t = types["std_msgs/msg/Float64MultiArray"]
+    layout_t = types["std_msgs/msg/MultiArrayLayout"]
+    dim_t = types["std_msgs/msg/MultiArrayDimension"]
+    traj_t = types["trajectory_msgs/msg/JointTrajectory"]
+    point_t = types["trajectory_msgs/msg/JointTrajectoryPoint"]
+    uint32_t = types["std_msgs/msg/UInt32"]
+    string_t = types["std_msgs/msg/String"]
+
+    def stamp(ns: int) -> Any:
+        return time_t(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def qos(durability: Any) -> Any:
+        never = QT(sec=0, nsec=0)
+        return Qos(
+            history=QosHistory.KEEP_LAST,
+            depth=1 if durability is QosDurability.TRANSIENT_LOCAL else 50,
+            reliability=QosReliability.RELIABLE,
+            durability=durability,
+            deadline=never,
+            lifespan=never,
+            liveliness=QosLiveliness.AUTOMATIC,
+            liveliness_lease_duration=never,
+            avoid_ros_namespace_conventions=False,
+        )
+
+    s = walk.sample(times, steps)
+    stamps = t0 + np.round(times * 1e9).astype(np.int64)
+    traj = walk.trajectory(steps)
+    layout = layout_t(
+        dim=[
+            dim_t(
+                label=",".join(ACTUATOR_TORQUE_NAMES),
+                size=len(ACTUATOR_TORQUE_NAMES),
+                stride=len(ACTUATOR_TORQUE_NAMES),
+            )
+        ],
+        data_offset=0,
+    )
+    empty = np.zeros(0, dtype=np.float64)
+
+    parent = target.parent if str(target.parent) else Path(".")
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=parent))
+    bag_dir = tmp / (target.stem if single else target.name)
+    counts: dict[str, int] = {}
+    try:
+        plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
+        with Writer(bag_dir, version=9, storage_plugin=plugin) as writer:
+            latched, stream = qos(QosDurability.TRANSIENT_LOCAL), qos(QosDurability.VOLATILE)
+            streamed = ("joint_states", "torques")  # the others are transient local
+            conns = {
+                key: writer.add_connection(
+                    _absolute(names[key]),
+                    msgtype.__msgtype__,
+                    typestore=ts,
+                    offered_qos_profiles=[stream if key in streamed else latched],
+                )
+                for key, msgtype in (
+                    ("trajectory", traj_t),
+                    ("step", uint32_t),
+                    ("stance_leg", string_t),
+                    ("joint_states", joint_state_t),
+                    ("torques", array_t),
+                )
+            }
+
+            def put(key: str, ns: int, msg: Any) -> None:
+                writer.write(conns[key], ns, ts.serialize_cdr(msg, msg.__msgtype__))
+                counts[_absolute(names[key])] = counts.get(_absolute(names[key]), 0) + 1
+
+            points = []
+            for j in range(traj.time_from_start.shape[0]):
+                ns = int(round(float(traj.time_from_start[j]) * 1e9))
+                points.append(
+                    point_t(
+                        positions=traj.position[j].copy(),
+                        velocities=traj.velocity[j].copy(),
+                        accelerations=empty,
+                        effort=traj.effort[j].copy(),
+                        time_from_start=duration_t(
+                            sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000
+                        ),
+                    )
+                )
+            put(
+                "trajectory",
+                int(stamps[0]),
+                traj_t(
+                    header=header_t(stamp=time_t(sec=0, nanosec=0), frame_id=frame_id),
+                    joint_names=list(LEG_JOINT_NAMES),
+                    points=points,
+                ),
+            )
+            current = -1
+            for i in range(len(s)):
+                ns = int(stamps[i])
+                if int(s.step[i]) != current:
+                    current = int(s.step[i])
+                    put("step", ns, uint32_t(data=current))
+                    put("stance_leg", ns, string_t(data=s.stance_leg(i)))
+                put(
+                    "joint_states",
+                    ns,
+                    joint_state_t(
+                        header=header_t(stamp=stamp(ns), frame_id=frame_id),
+                        name=list(JOINT_NAMES),
+                        position=s.position[i].copy(),
+                        velocity=s.velocity[i].copy(),
+                        effort=s.effort[i].copy(),
+                    ),
+                )
+                put("torques", ns, array_t(layout=layout, data=s.actuator_torques[i].copy()))
+        if single:
+            os.replace(bag_dir / f"{bag_dir.name}{target.suffix}", target)
+        else:
+            os.rename(bag_dir, target)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return BagSummary(
+        path=target,
+        storage=kind,
+        counts=counts,
+        start_time_ns=int(stamps[0]),
+        end_time_ns=int(stamps[-1]),
+        steps=steps,
+        rate=float(rate),
+    )
