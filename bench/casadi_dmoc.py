@@ -55,10 +55,12 @@ def build_and_solve(
     params: CompassParameters | None = None,
     tol: float = 1e-10,
 ) -> CasadiResult:
-    """Solve ``min sum_k h ||(u_k + u_{k+1})/2||^2`` s.t. DEL + Legendre BCs (``B = I``).
+    """Solve ``min sum_k h ||ubar_k||^2`` s.t. DEL + Legendre BCs (``B = I``).
 
+    The unknowns are laid out as in :class:`compass_dmoc.dmoc.DMOCProblem`: interior
+    configurations and interval-average generalized forces ``ubar_k`` [N m].
     ``q_guess`` is (N+1, 2) (the ends are fixed to the boundary states), ``u_guess``
-    (N+1, 2) generalized forces [N m].
+    (N, 2) interval averages.
     """
     t0 = time.perf_counter()
     p = params or CompassParameters()
@@ -71,14 +73,14 @@ def build_and_solve(
     mass = ca.Function("M", [qa], [lag(qa, ca.DM.zeros(2))[1]])
 
     q_inner = ca.SX.sym("q", 2, n - 1)
-    u = ca.SX.sym("u", 2, n + 1)
+    u = ca.SX.sym("ubar", 2, n)
     q = ca.horzcat(ca.DM(start[:2]), q_inner, ca.DM(end[:2]))
-    force = [h / 4 * (u[:, k] + u[:, k + 1]) for k in range(n)]
+    force = [h / 2 * u[:, k] for k in range(n)]  # u_k^- = u_k^+ = (h/4)(u_k + u_k+1)
     res = [mass(ca.DM(start[:2])) @ ca.DM(start[2:]) + d1(q[:, 0], q[:, 1]) + force[0]]
     for k in range(1, n):
         res.append(d2(q[:, k - 1], q[:, k]) + d1(q[:, k], q[:, k + 1]) + force[k - 1] + force[k])
     res.append(-mass(ca.DM(end[:2])) @ ca.DM(end[2:]) + d2(q[:, n - 1], q[:, n]) + force[n - 1])
-    cost = sum(h * ca.sumsqr((u[:, k] + u[:, k + 1]) / 2) for k in range(n))
+    cost = sum(h * ca.sumsqr(u[:, k]) for k in range(n))
     x = ca.vertcat(ca.vec(q_inner), ca.vec(u))
     g = ca.vertcat(*res)
     opts: dict[str, Any] = {

@@ -22,7 +22,7 @@ class UserError(Exception):
 
 
 #: Sub-command modules, in the order ``--help`` lists them.
-COMMANDS: tuple[str, ...] = ("limit_cycle", "export_bag")
+COMMANDS: tuple[str, ...] = ("limit_cycle", "dmoc", "reproduce", "export_bag")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,284 @@
+"""Benchmark: the same DMOC NLP, from the same initial guess, with four solvers.
+
+* ``sqp``: our hand-written SQP on ProxSuite (:func:`compass_dmoc.sqp.solve_sqp`);
+* ``ipopt-callbacks``: IPOPT through cyipopt with OUR derivative callbacks (same
+  derivatives: this compares algorithms);
+* ``ipopt-casadi``: IPOPT through CasADi with its compiled AD (what a user would pick
+  instead), the NLP written once more in :mod:`casadi_dmoc`;
+* ``slsqp``: scipy's SLSQP with our gradients and Jacobians (dense).
+
+The problem is the paper's comparison (controlled-symmetries boundary states and step
+time, minimize int ||u||^2, B = I) at N = 25, 100, 400, from the controlled-symmetries
+trajectory and torques resampled on the grid. Reported per solver and N: wall time
+(median of the repeats), iterations, final objective, constraint violation, relative
+difference of the objective to our SQP's. Writes JSON and a log-log plot.
+
+Run: ``make bench`` (or ``python bench/dmoc_solvers.py --out bench/results``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from compass_dmoc.dmoc import DMOCProblem  # noqa: E402
+from compass_dmoc.io import atomic_write_json  # noqa: E402
+from compass_dmoc.periodic import controlled_symmetries_limit_cycle  # noqa: E402
+from compass_dmoc.sqp import SQPOptions, solve_sqp  # noqa: E402
+
+Row = dict[str, Any]
+
+
+def _timed(fn: Callable[[], Row], repeats: int) -> Row:
+    times, row = [], {}
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        row = fn()
+        times.append(time.perf_counter() - t0)
+    row["wall_time_s"] = statistics.median(times)
+    row["wall_times_s"] = times
+    row["repeats"] = repeats
+    return row
+
+
+def run_sqp(problem: DMOCProblem, z0: np.ndarray) -> Row:
+    r = solve_sqp(problem, z0, options=SQPOptions())
+    return {
+        "status": r.status,
+        "iterations": r.iterations,
+        "objective": r.objective,
+        "violation": float(np.max(np.abs(problem.constraints(r.x)))),
+        "qp_time_s": r.time_qp,
+        "x": r.x,
+    }
+
+
+class _IpoptCallbacks:
+    """cyipopt's problem interface over a :class:`DMOCProblem` (our derivatives)."""
+
+    def __init__(self, problem: DMOCProblem, z0: np.ndarray) -> None:
+        self.p = problem
+        jac = problem.jacobian(z0).tocoo()
+        self._jrows, self._jcols = jac.row.copy(), jac.col.copy()
+        hess = problem.lagrangian_hessian(z0, np.ones(problem.n_equalities)).tocoo()
+        lower = hess.row >= hess.col
+        self._hrows, self._hcols, self._hlower = hess.row[lower], hess.col[lower], lower
+
+        self.iterations = 0
+
+    def intermediate(self, alg_mod: int, iter_count: int, *rest: float) -> bool:
+        self.iterations = int(iter_count)
+        return True
+
+    def objective(self, x: np.ndarray) -> float:
+        return float(self.p.objective(x))
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(self.p.gradient(x))
+
+    def constraints(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(self.p.constraints(x))
+
+    def jacobianstructure(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._jrows, self._jcols
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        jac = self.p.jacobian(x).tocoo()
+        assert np.array_equal(jac.row, self._jrows) and np.array_equal(jac.col, self._jcols)
+        return jac.data
+
+    def hessianstructure(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._hrows, self._hcols
+
+    def hessian(self, x: np.ndarray, lam: np.ndarray, sigma: float) -> np.ndarray:
+        # IPOPT's Lagrangian is sigma f + lam^T c; ours is f + lam^T c.
+        with_f = self.p.lagrangian_hessian(x, lam).tocoo().data
+        if sigma == 1.0:
+            return with_f[self._hlower]
+        f_only = self.p.lagrangian_hessian(x, np.zeros_like(lam)).tocoo().data
+        return (with_f + (sigma - 1.0) * f_only)[self._hlower]
+
+
+def run_ipopt_callbacks(problem: DMOCProblem, z0: np.ndarray, tol: float) -> Row:
+    import cyipopt
+
+    lb, ub = problem.bounds()
+    m = problem.n_equalities
+    callbacks = _IpoptCallbacks(problem, z0)
+    nlp = cyipopt.Problem(
+        n=problem.n_variables,
+        m=m,
+        problem_obj=callbacks,
+        lb=np.where(np.isfinite(lb), lb, -1e20),
+        ub=np.where(np.isfinite(ub), ub, 1e20),
+        cl=np.zeros(m),
+        cu=np.zeros(m),
+    )
+    for key, val in (("print_level", 0), ("tol", tol), ("constr_viol_tol", tol), ("sb", "yes")):
+        nlp.add_option(key, val)
+    x, info = nlp.solve(z0)
+    return {
+        "status": info["status_msg"].decode()
+        if isinstance(info["status_msg"], bytes)
+        else str(info["status_msg"]),
+        "iterations": callbacks.iterations,
+        "objective": float(info["obj_val"]),
+        "violation": float(np.max(np.abs(problem.constraints(x)))),
+        "x": x,
+    }
+
+
+def run_casadi(problem: DMOCProblem, z0: np.ndarray, tol: float) -> Row:
+    from casadi_dmoc import build_and_solve
+
+    q, u = problem.split(z0)
+    r = build_and_solve(
+        problem.start_state,
+        problem.end_state,
+        problem.step_time,
+        problem.intervals,
+        q,
+        u,
+        problem.params,
+        tol,
+    )
+    return {
+        "status": r.status,
+        "iterations": r.iterations,
+        "objective": r.objective,
+        "violation": r.violation,
+        "build_time_s": r.build_time_s,
+        "solve_time_s": r.solve_time_s,
+    }
+
+
+def run_slsqp(problem: DMOCProblem, z0: np.ndarray) -> Row:
+    from scipy.optimize import minimize
+
+    cons = {
+        "type": "eq",
+        "fun": problem.constraints,
+        "jac": lambda z: problem.jacobian(z).toarray(),
+    }
+    r = minimize(
+        problem.objective,
+        z0,
+        jac=problem.gradient,
+        constraints=[cons],
+        method="SLSQP",
+        options={"maxiter": 500, "ftol": 1e-12},
+    )
+    return {
+        "status": str(r.message),
+        "iterations": int(r.nit),
+        "objective": float(r.fun),
+        "violation": float(np.max(np.abs(problem.constraints(r.x)))),
+    }
+
+
+def initial_guess(problem: DMOCProblem, gait: Any) -> np.ndarray:
+    """The controlled-symmetries trajectory and torques resampled on the problem's grid."""
+    return problem.initial_guess_from(gait.time, gait.q, gait.u, generalized=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="bench/results", help="output folder [bench/results]")
+    ap.add_argument("--intervals", default="25,100,400", help="comma-separated N [25,100,400]")
+    ap.add_argument("--repeats", type=int, default=5, help="repeats per solve (median) [5]")
+    ap.add_argument("--tol", type=float, default=1e-10, help="IPOPT tol and constr_viol_tol")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    ns = [int(s) for s in args.intervals.split(",")]
+
+    cycle = controlled_symmetries_limit_cycle()
+    gait = cycle.to_gait(2000, "controlled-symmetries")
+    rows: list[Row] = []
+    for n in ns:
+        problem = DMOCProblem(cycle.post_impact, cycle.pre_impact, cycle.step_time, n)
+        z0 = initial_guess(problem, gait)
+        runners: dict[str, tuple[Callable[[], Row], int]] = {
+            "sqp": (lambda p=problem, z=z0: run_sqp(p, z), args.repeats),
+            "ipopt-callbacks": (
+                lambda p=problem, z=z0: run_ipopt_callbacks(p, z, args.tol),
+                args.repeats,
+            ),
+            "ipopt-casadi": (lambda p=problem, z=z0: run_casadi(p, z, args.tol), args.repeats),
+            # SLSQP is dense (O(n^3) per iteration): one repeat beyond N = 100.
+            "slsqp": (lambda p=problem, z=z0: run_slsqp(p, z), args.repeats if n <= 100 else 1),
+        }
+        ref: float | None = None
+        for name, (fn, reps) in runners.items():
+            row = _timed(fn, reps)
+            if name == "ipopt-casadi":  # time the solve, not CasADi's symbolic build
+                row["wall_time_s"] = row.pop("solve_time_s")
+            row.pop("x", None)
+            row.update(solver=name, intervals=n, n_variables=problem.n_variables)
+            if name == "sqp":
+                ref = row["objective"]
+            assert ref is not None
+            row["objective_rel_diff_to_sqp"] = abs(row["objective"] - ref) / abs(ref)
+            rows.append(row)
+            print(
+                f"N = {n:4d}  {name:16s} {row['wall_time_s'] * 1e3:9.2f} ms"
+                f"  it = {row['iterations']:4d}"
+                f"  J = {row['objective']:.12f}  viol = {row['violation']:.1e}  [{row['status']}]",
+                file=sys.stderr,
+            )
+    ratios = {}
+    for n in ns:
+        by = {r["solver"]: r for r in rows if r["intervals"] == n}
+        ratios[str(n)] = {k: by[k]["wall_time_s"] / by["sqp"]["wall_time_s"] for k in by}
+    summary = {
+        "benchmark": "dmoc_solvers",
+        "problem": (
+            "DMOC between the controlled-symmetries boundary states, min int ||u||^2 dt, B = I"
+        ),
+        "machine": {
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+        },
+        "units": {"wall_time_s": "s (median of repeats)", "objective": "N^2 m^2 s"},
+        "rows": rows,
+        "time_ratio_to_sqp": ratios,
+    }
+    atomic_write_json(out / "dmoc_solvers.json", summary)
+    _plot(rows, out / "dmoc_solvers.png")
+    print(f"wrote {out / 'dmoc_solvers.json'} and {out / 'dmoc_solvers.png'}", file=sys.stderr)
+    return 0
+
+
+def _plot(rows: list[Row], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for name in dict.fromkeys(r["solver"] for r in rows):
+        pts = [(r["intervals"], r["wall_time_s"]) for r in rows if r["solver"] == name]
+        ax.loglog(*zip(*pts, strict=True), "o-", label=name)
+    ax.set_xlabel("intervals N")
+    ax.set_ylabel("wall time [s] (median)")
+    ax.set_title("DMOC, min int ||u||^2 dt: time vs N")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""``compass-dmoc reproduce``: run the paper's experiments and write the report.
+
+Writes into ``--out`` (default ``results/``): ``report.md``, ``report.html`` (self-contained,
+figures embedded), ``results.json`` (every number of the report, with units), ``figures/``
+(PNG and SVG), ``gaits/`` (NPZ gait files) and ``animations/`` (GIF). Results of stages
+whose settings and code did not change are taken from ``<out>/.cache/``; ``--no-cache``
+recomputes everything. ``--quick`` runs every stage at a coarse setting (under a minute).
+Exit code 0 if every stage ran (warnings, e.g. a solver that did not converge, are
+printed and written into the report), 1 if a stage failed or was skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from ..reproduce import STAGES, run_reproduce
+from . import UserError
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``reproduce`` sub-command."""
+    p = subparsers.add_parser(
+        "reproduce",
+        help="run the paper's experiments and write report.md / report.html / results.json",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", default="results", metavar="DIR", help="output directory [results]")
+    p.add_argument("--quick", action="store_true", help="coarse settings, under a minute")
+    p.add_argument("--no-cache", action="store_true", help="recompute every stage")
+    p.add_argument(
+        "--only",
+        action="append",
+        metavar="STAGE",
+        choices=[s.name for s in STAGES],
+        help="run only this stage (and those it needs); repeatable",
+    )
+    p.add_argument("--quiet-solver", action="store_true", help="hide the SQP iteration logs")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    try:
+        results = run_reproduce(
+            args.out,
+            quick=args.quick,
+            use_cache=not args.no_cache,
+            only=args.only,
+            verbose=not args.quiet_solver,
+        )
+    except OSError as exc:
+        raise UserError(str(exc)) from exc
+    for s in results["stages"]:
+        for w in s.get("warnings", []):
+            print(f"warning [{s['name']}]: {w}")
+    bad = [s["name"] for s in results["stages"] if s["status"] != "ok"]
+    if bad:
+        print(f"compass-dmoc reproduce: stages not completed: {', '.join(bad)}")
+        return 1
+    print(f"report: {args.out}/report.md (and report.html, results.json)")
+    return 0

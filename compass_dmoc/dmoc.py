@@ -1,0 +1,606 @@
+r"""The DMOC nonlinear program between two given boundary states (paper, section III).
+
+Unknowns ``z = (q_1, ..., q_{N-1}, ubar_0, ..., ubar_{N-1})`` with ``h = T/N``:
+interior configurations and the **interval-average inputs** ``ubar_k = (u_k + u_{k+1})/2``
+(``q_0 = q(0)`` and ``q_N = q(T)`` are fixed by the boundary states). Equality
+constraints, two rows per node:
+
+* node 0:  ``M(q(0)) dq(0) + D1 L_d(q_0, q_1) + u_0^- = 0``   (start Legendre condition)
+* node k = 1..N-1:  ``D2 L_d(q_{k-1}, q_k) + D1 L_d(q_k, q_{k+1}) + u_{k-1}^+ + u_k^- = 0``
+* node N:  ``-M(q(T)) dq(T) + D2 L_d(q_{N-1}, q_N) + u_{N-1}^+ = 0``   (end condition)
+
+with ``u_k^- = u_k^+ = (h/4) B (u_k + u_{k+1}) = (h/2) B ubar_k``
+(:mod:`compass_dmoc.discrete_mechanics`).
+
+Why averages as unknowns (the null direction): constraints and cost see the nodal
+inputs only through ``ubar_k``, so ``u_k + c (-1)^k`` changes nothing and the nodal
+inputs are not unique. Taking ``ubar`` as the unknowns removes that direction exactly
+and changes no optimum. (A gauge row ``sum_k (-1)^k u_k = 0`` on nodal unknowns is
+equivalent in exact arithmetic, but leaves the near-null, slowly modulated alternating
+directions with curvature ~ ``h / N^2``; measured, ProxQP then needs ~10x longer per QP
+and cannot reach 1e-11 at N = 100.) Nodal inputs, needed by the gait file and by the
+residual functions, are recovered by :func:`nodal_inputs`: the minimum-norm sequence
+with the given averages, which is the one with ``sum_k (-1)^k u_k = 0``.
+
+Objectives (the paper's ``C_d``, midpoint rule over the interval averages):
+
+* ``"effort-squared"``: ``J = sum_k h ||ubar_k||^2``  [N^2 m^2 s] (~ ``int ||u||^2 dt``);
+* ``"effort"``: ``J = sum_k h sqrt(||ubar_k||^2 + eps^2)`` [N m s] (~ ``int ||u||_2 dt``),
+  smoothed at ``eps`` (default :data:`EFFORT_EPSILON` = 1e-6 N m): it over-estimates the
+  un-smoothed integral by at most ``T eps`` (< 1e-6 N m s here) and makes the cost
+  twice differentiable; its curvature ``1/eps`` at ``ubar = 0`` is what makes the
+  near bang-bang optimum hard, so :func:`solve_dmoc` reaches it by continuation in
+  ``eps`` (1e-1, 1e-2, ... , ``eps``), each stage warm-started from the previous one.
+
+Optional torque bounds ``|ubar_k,i| <= limit`` act on the interval averages (the inputs
+actually applied between nodes, see :mod:`compass_dmoc.gait_file`): simple bounds.
+
+Derivatives are exact (analytic model, third derivatives of ``M`` in the Hessian) and
+assembled vectorized into sparse matrices of a sparsity pattern computed once.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+
+from . import discrete_mechanics as dm
+from .conventions import STATE_FIELDS, Actuation, input_map
+from .gait_file import Gait
+from .model import AnalyticCompassModel
+from .parameters import CompassParameters
+from .sqp import SQPOptions, SQPResult, solve_sqp
+
+Array = NDArray[np.float64]
+
+OBJECTIVES: tuple[str, str] = ("effort-squared", "effort")
+#: Smoothing of ``||ubar||`` in the ``"effort"`` objective [N m].
+EFFORT_EPSILON = 1e-6
+
+#: The paper's controlled-symmetries step (MODEL.md), ``(theta_s, theta_ns, dtheta_s,
+#: dtheta_ns)``: post-impact state at t = 0, pre-impact state at t = T, and T [s].
+PAPER_CS_START = np.array([0.2884, -0.2884, -1.1235, -0.2830])
+PAPER_CS_END = np.array([-0.2884, 0.2884, -1.6009, -1.9762])
+PAPER_CS_STEP_TIME = 0.7433
+
+
+class _Pattern:
+    """A fixed COO -> CSC map: ``values(coo_data)`` gives the CSC data in one bincount."""
+
+    def __init__(self, rows: NDArray[np.int64], cols: NDArray[np.int64], shape: tuple[int, int]):
+        key = cols.astype(np.int64) * shape[0] + rows.astype(np.int64)
+        uniq, self.inverse = np.unique(key, return_inverse=True)
+        self.shape = shape
+        self.indices = (uniq % shape[0]).astype(np.int32)
+        counts = np.bincount((uniq // shape[0]).astype(np.int64), minlength=shape[1])
+        self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+        self.nnz = int(uniq.size)
+
+    def matrix(self, coo_values: Array) -> sp.csc_matrix:
+        data = np.bincount(self.inverse, weights=coo_values, minlength=self.nnz)
+        return sp.csc_matrix((data, self.indices.copy(), self.indptr.copy()), shape=self.shape)
+
+
+def _state(x: ArrayLike, label: str) -> Array:
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (4,):
+        raise ValueError(f"{label} must have shape (4,) {STATE_FIELDS}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{label} must be finite, got {arr.tolist()}")
+    return arr
+
+
+def effort_integrals(u: ArrayLike, h: float) -> tuple[float, float]:
+    r"""``(int ||u||_2 dt, int ||u||^2 dt)`` by the midpoint rule over interval averages.
+
+    ``sum_k h ||(u_k + u_{k+1})/2||`` [N m s] and ``sum_k h ||(u_k + u_{k+1})/2||^2``
+    [N^2 m^2 s], for nodal inputs ``u`` (N+1, n_u) [N m] on a uniform grid of step ``h``.
+    """
+    ua = np.asarray(u, dtype=float)
+    ubar = 0.5 * (ua[:-1] + ua[1:])
+    sq = np.sum(ubar * ubar, axis=1)
+    return float(h * np.sum(np.sqrt(sq))), float(h * np.sum(sq))
+
+
+def nodal_inputs(ubar: ArrayLike) -> Array:
+    r"""Nodal inputs with the given interval averages, of minimum norm.
+
+    Every ``u`` (N+1, n_u) with ``(u_k + u_{k+1})/2 = ubar_k`` is ``s + c (-1)^k``
+    (``s_0 = 0``, ``s_{k+1} = 2 ubar_k - s_k``); the norm is smallest, and
+    ``sum_k (-1)^k u_k = 0``, for ``c = -sum_k (-1)^k s_k / (N+1)``.
+
+    Parameters
+    ----------
+    ubar : (N, n_u) N m
+    """
+    w = np.asarray(ubar, dtype=float)
+    if w.ndim != 2 or w.shape[0] < 1:
+        raise ValueError(f"ubar must have shape (N, n_u) with N >= 1, got {w.shape}")
+    n = w.shape[0]
+    sign = (-1.0) ** np.arange(n + 1)
+    # s_k = 2 sum_{j<k} (-1)^(k-1-j) ubar_j = 2 (-1)^(k-1) sum_{j<k} (-1)^j ubar_j
+    alt = np.concatenate([np.zeros((1, w.shape[1])), np.cumsum(sign[:n, None] * w, axis=0)])
+    s = -2.0 * sign[:, None] * alt
+    return s - np.outer(sign, sign @ s) / (n + 1)
+
+
+class DMOCProblem:
+    r"""The DMOC NLP in the form :func:`compass_dmoc.sqp.solve_sqp` takes.
+
+    Parameters
+    ----------
+    start_state, end_state : (4,) ``(theta_s, theta_ns, dtheta_s, dtheta_ns)`` [rad, rad/s]
+        post-impact state at ``t = 0`` and pre-impact state at ``t = T``.
+    step_time : T [s] > 0
+    intervals : N >= 2
+    actuation : "generalized" (B = I, the paper's), "full" (ankle, hip) or "under" (hip)
+    objective : "effort-squared" or "effort" (see the module docstring)
+    torque_limit : bound on ``|ubar_k,i|`` [N m] > 0, or None
+    model : AnalyticCompassModel (exact derivatives); built from ``params`` if omitted
+    effort_epsilon : smoothing ``eps`` of the "effort" objective [N m] > 0
+
+    Attributes
+    ----------
+    n_variables : ``2 (N-1) + n_u N``; n_equalities : ``2 (N+1)``
+    h : step [s]; B : (2, n_u) input map
+    """
+
+    def __init__(
+        self,
+        start_state: ArrayLike,
+        end_state: ArrayLike,
+        step_time: float,
+        intervals: int,
+        actuation: Actuation | str = Actuation.GENERALIZED,
+        objective: str = "effort-squared",
+        torque_limit: float | None = None,
+        model: AnalyticCompassModel | None = None,
+        params: CompassParameters | None = None,
+        effort_epsilon: float = EFFORT_EPSILON,
+    ) -> None:
+        if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)):
+            raise ValueError(f"intervals must be an integer N >= 2, got {intervals!r}")
+        if intervals < 2:
+            raise ValueError(f"intervals must be an integer N >= 2, got {intervals}")
+        if not (math.isfinite(step_time) and step_time > 0.0):
+            raise ValueError(f"step_time must be a finite T > 0 s, got {step_time}")
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        if torque_limit is not None and not (torque_limit > 0.0):
+            raise ValueError(f"torque_limit must be > 0 N m (or None), got {torque_limit}")
+        if not effort_epsilon > 0.0:
+            raise ValueError(f"effort_epsilon must be > 0 N m, got {effort_epsilon}")
+        try:
+            self.actuation = Actuation(actuation)
+        except ValueError:
+            names = [a.value for a in Actuation]
+            raise ValueError(f"actuation must be one of {names}, got {actuation!r}") from None
+        self.start_state = _state(start_state, "start_state")
+        self.end_state = _state(end_state, "end_state")
+        self.model = model if model is not None else AnalyticCompassModel(params)
+        self.params = self.model.params
+        self.step_time = float(step_time)
+        self.intervals = n = int(intervals)
+        self.objective_name = objective
+        self.torque_limit = None if torque_limit is None else float(torque_limit)
+        self.effort_epsilon = float(effort_epsilon)
+        self.h = self.step_time / n
+        self.B = input_map(self.actuation)
+        self.n_u = nu = self.B.shape[1]
+        self.n_q = 2 * (n - 1)
+        self.n_variables = self.n_q + nu * n
+        self.n_equalities = 2 * (n + 1)
+        self._p_start = self.model.mass_matrix(self.start_state[:2]) @ self.start_state[2:]
+        self._p_end = self.model.mass_matrix(self.end_state[:2]) @ self.end_state[2:]
+        self._build_patterns()
+
+    # -- indexing ------------------------------------------------------------------------------
+    def _q_col(self, node: NDArray[Any], comp: NDArray[Any]) -> NDArray[np.int64]:
+        """Column of ``q_node[comp]``, -1 for the fixed end nodes."""
+        col = 2 * (node - 1) + comp
+        return np.where((node >= 1) & (node <= self.intervals - 1), col, -1)
+
+    def _u_col(self, interval: NDArray[Any], comp: NDArray[Any]) -> NDArray[np.int64]:
+        return self.n_q + self.n_u * interval + comp
+
+    def _build_patterns(self) -> None:
+        n, nu, h = self.intervals, self.n_u, self.h
+        j = np.arange(n)
+        # -- Jacobian: slot-derivative blocks (rows of node j (D1) and j+1 (D2), cols x_j)
+        slot_node = np.stack([j, j, j + 1, j + 1], axis=1)  # (n, 4): x = (q_j, q_j+1)
+        slot_comp = np.tile([0, 1, 0, 1], (n, 1))
+        xcol = self._q_col(slot_node, slot_comp)  # (n, 4)
+        rows1 = 2 * j[:, None] + np.arange(2)[None, :]  # (n, 2)
+        rows2 = rows1 + 2
+        r_var = np.concatenate(
+            [np.repeat(rows1[:, :, None], 4, 2).ravel(), np.repeat(rows2[:, :, None], 4, 2).ravel()]
+        )
+        c_var = np.concatenate([np.repeat(xcol[:, None, :], 2, 1).ravel()] * 2)
+        self._jac_keep = c_var >= 0
+        # -- Jacobian: forces (h/2) B ubar_j into nodes j and j+1 (constant)
+        r_f, c_f = [], []
+        for target in (0, 1):
+            rr = (2 * (j + target))[:, None, None] + np.arange(2)[None, :, None]
+            cc = self._u_col(j[:, None, None], np.arange(nu)[None, None, :])
+            rr, cc = np.broadcast_arrays(rr, cc)
+            r_f.append(rr.ravel())
+            c_f.append(cc.ravel())
+        self._jac_const = np.tile(np.broadcast_to(0.5 * h * self.B, (n, 2, nu)).ravel(), 2)
+        self._jac_pattern = _Pattern(
+            np.concatenate([r_var[self._jac_keep]] + r_f),
+            np.concatenate([c_var[self._jac_keep]] + c_f),
+            (self.n_equalities, self.n_variables),
+        )
+        # -- Hessian: (q_j, q_j+1) blocks, ubar_j blocks, and the whole diagonal
+        hr = np.repeat(xcol[:, :, None], 4, 2).ravel()
+        hc = np.repeat(xcol[:, None, :], 4, 1).ravel()
+        self._hq_keep = (hr >= 0) & (hc >= 0)
+        ucol = self._u_col(j[:, None], np.arange(nu)[None, :])  # (n, nu)
+        ur = np.repeat(ucol[:, :, None], nu, 2).ravel()
+        uc = np.repeat(ucol[:, None, :], nu, 1).ravel()
+        diag = np.arange(self.n_variables)
+        self._hess_pattern = _Pattern(
+            np.concatenate([hr[self._hq_keep], ur, diag]),
+            np.concatenate([hc[self._hq_keep], uc, diag]),
+            (self.n_variables, self.n_variables),
+        )
+
+    # -- variables -------------------------------------------------------------------------------
+    def split(self, z: ArrayLike) -> tuple[Array, Array]:
+        """``z -> (q, ubar)``: q (N+1, 2) rad including the fixed ends, ubar (N, n_u) N m."""
+        za = np.asarray(z, dtype=float)
+        if za.shape != (self.n_variables,):
+            raise ValueError(f"z must have shape ({self.n_variables},), got {za.shape}")
+        q = np.empty((self.intervals + 1, 2))
+        q[0] = self.start_state[:2]
+        q[-1] = self.end_state[:2]
+        q[1:-1] = za[: self.n_q].reshape(-1, 2)
+        return q, za[self.n_q :].reshape(-1, self.n_u)
+
+    def join(self, q: ArrayLike, ubar: ArrayLike) -> Array:
+        """``(q (N+1, 2), ubar (N, n_u)) -> z``; the end rows of ``q`` are ignored."""
+        qa = np.asarray(q, dtype=float)
+        ua = np.asarray(ubar, dtype=float)
+        n = self.intervals
+        if qa.shape != (n + 1, 2) or ua.shape != (n, self.n_u):
+            raise ValueError(
+                f"q must have shape ({n + 1}, 2) and ubar ({n}, {self.n_u}), got {qa.shape}, "
+                f"{ua.shape}"
+            )
+        return np.concatenate([qa[1:-1].ravel(), ua.ravel()])
+
+    def nodal(self, z: ArrayLike) -> tuple[Array, Array]:
+        """``z -> (q (N+1, 2), u (N+1, n_u))`` with the nodal inputs of :func:`nodal_inputs`."""
+        q, ubar = self.split(z)
+        return q, nodal_inputs(ubar)
+
+    def initial_guess_linear(self) -> Array:
+        """Straight line: ``q`` linear in time between ``q(0)`` and ``q(T)``, ``u = 0``."""
+        s = np.linspace(0.0, 1.0, self.intervals + 1)[:, None]
+        q = (1 - s) * self.start_state[:2] + s * self.end_state[:2]
+        return self.join(q, np.zeros((self.intervals, self.n_u)))
+
+    def initial_guess_from(
+        self, time: ArrayLike, q: ArrayLike, u: ArrayLike, generalized: bool = False
+    ) -> Array:
+        """Resample a trajectory onto this problem's grid (linear interpolation; a
+        trajectory of a slightly different duration is stretched onto ``[0, T]``).
+
+        Parameters
+        ----------
+        time : (M,) s, increasing from 0
+        q : (M, 2) rad
+        u : (M, n_u) N m nodal inputs of this actuation, or (M, 2) generalized forces if
+            ``generalized`` (mapped by the least-squares ``B^+``); the guess takes
+            their interval averages on the new grid.
+        """
+        t = np.asarray(time, dtype=float)
+        qa = np.asarray(q, dtype=float)
+        ua = np.asarray(u, dtype=float)
+        cols = 2 if generalized else self.n_u
+        if t.ndim != 1 or t.size < 2 or qa.shape != (t.size, 2) or ua.shape != (t.size, cols):
+            raise ValueError(
+                f"expected time (M,), q (M, 2), u (M, {cols}) with M >= 2; got {t.shape}, "
+                f"{qa.shape}, {ua.shape}"
+            )
+        if generalized:
+            ua = ua @ np.linalg.pinv(self.B).T
+        grid = np.linspace(t[0], t[-1], self.intervals + 1)
+        qg = np.stack([np.interp(grid, t, qa[:, i]) for i in range(2)], axis=1)
+        ug = np.stack([np.interp(grid, t, ua[:, i]) for i in range(self.n_u)], axis=1)
+        return self.join(qg, 0.5 * (ug[:-1] + ug[1:]))
+
+    # -- objective -----------------------------------------------------------------------------
+    def objective(self, z: ArrayLike) -> float:
+        """``J(z)`` [N^2 m^2 s] or [N m s], see the module docstring."""
+        _, ubar = self.split(z)
+        sq = np.sum(ubar * ubar, axis=1)
+        if self.objective_name == "effort-squared":
+            return float(self.h * np.sum(sq))
+        return float(self.h * np.sum(np.sqrt(sq + self.effort_epsilon**2)))
+
+    def gradient(self, z: ArrayLike) -> Array:
+        """``dJ/dz``, (n_variables,): ``2 h ubar_k`` or ``h ubar_k / sqrt(|ubar_k|^2 + eps^2)``."""
+        _, ubar = self.split(z)
+        if self.objective_name == "effort-squared":
+            gbar = 2.0 * self.h * ubar
+        else:
+            s = np.sqrt(np.sum(ubar * ubar, axis=1) + self.effort_epsilon**2)
+            gbar = self.h * ubar / s[:, None]
+        return np.concatenate([np.zeros(self.n_q), gbar.ravel()])
+
+    def _objective_average_hessian(self, ubar: Array) -> Array:
+        """``d^2 J / dubar_k^2``, (N, n_u, n_u)."""
+        n, nu = ubar.shape
+        eye = np.broadcast_to(np.eye(nu), (n, nu, nu))
+        if self.objective_name == "effort-squared":
+            return 2.0 * self.h * eye
+        s = np.sqrt(np.sum(ubar * ubar, axis=1) + self.effort_epsilon**2)[:, None, None]
+        return self.h * (eye / s - ubar[:, :, None] * ubar[:, None, :] / s**3)
+
+    # -- constraints -----------------------------------------------------------------------------
+    def constraints(self, z: ArrayLike) -> Array:
+        """Start condition, DEL at nodes 1..N-1, end condition: 2 rows per node in node
+        order [N m s]; (n_equalities,)."""
+        q, ubar = self.split(z)
+        d1 = dm.D1_discrete_lagrangian(self.model, q[:-1], q[1:], self.h)
+        d2 = dm.D2_discrete_lagrangian(self.model, q[:-1], q[1:], self.h)
+        f = 0.5 * self.h * ubar @ self.B.T
+        r = np.zeros((self.intervals + 1, 2))
+        r[:-1] += d1 + f
+        r[1:] += d2 + f
+        r[0] += self._p_start
+        r[-1] -= self._p_end
+        return r.ravel()
+
+    def jacobian(self, z: ArrayLike) -> sp.csc_matrix:
+        """``dc/dz`` (n_equalities, n_variables), CSC with a fixed sparsity pattern."""
+        q, _ = self.split(z)
+        j1, j2 = dm.slot_derivative_jacobians(self.model, q[:-1], q[1:], self.h)
+        var = np.concatenate([j1.ravel(), j2.ravel()])[self._jac_keep]
+        return self._jac_pattern.matrix(np.concatenate([var, self._jac_const]))
+
+    def lagrangian_hessian(self, z: ArrayLike, lam: ArrayLike) -> sp.csc_matrix:
+        r"""``d^2/dz^2 [J(z) + lam^T c(z)]`` (full symmetric CSC, fixed pattern with the
+        whole diagonal stored). On interval j the slot Hessians enter with the
+        multipliers of the rows they belong to: ``lam_j . D1 L_d + lam_{j+1} . D2 L_d``."""
+        la = np.asarray(lam, dtype=float)
+        if la.shape != (self.n_equalities,):
+            raise ValueError(f"lam must have shape ({self.n_equalities},), got {la.shape}")
+        q, ubar = self.split(z)
+        h1, h2 = dm.slot_derivative_hessians(self.model, q[:-1], q[1:], self.h)
+        ln = la.reshape(-1, 2)
+        hq = np.einsum("jc,jcab->jab", ln[:-1], h1) + np.einsum("jc,jcab->jab", ln[1:], h2)
+        hu = self._objective_average_hessian(ubar)
+        vals = np.concatenate([hq.ravel()[self._hq_keep], hu.ravel(), np.zeros(self.n_variables)])
+        return self._hess_pattern.matrix(vals)
+
+    def bounds(self) -> tuple[Array, Array]:
+        """Variable bounds: ``|ubar_k,i| <= torque_limit`` if set, ``q`` free."""
+        lb = np.full(self.n_variables, -np.inf)
+        ub = np.full(self.n_variables, np.inf)
+        if self.torque_limit is not None:
+            lb[self.n_q :] = -self.torque_limit
+            ub[self.n_q :] = self.torque_limit
+        return lb, ub
+
+    # -- re-checks -------------------------------------------------------------------------------
+    def residuals(self, q: ArrayLike, u: ArrayLike, model: Any = None) -> dict[str, Array]:
+        """Every DMOC residual of a path with nodal inputs ``u`` (N+1, n_u), through
+        ``model`` (e.g. the Pinocchio model), by :mod:`compass_dmoc.discrete_mechanics`.
+
+        Returns ``{"start": (2,), "del": (N-1, 2), "end": (2,)}`` [N m s].
+        """
+        mdl = self.model if model is None else model
+        start, end = dm.boundary_residuals(
+            mdl, q, u, self.h, self.start_state, self.end_state, self.B
+        )
+        return {
+            "start": start,
+            "del": dm.discrete_euler_lagrange_residuals(mdl, q, u, self.h, self.B),
+            "end": end,
+        }
+
+
+@dataclass(frozen=True)
+class DMOCSolution:
+    """A solved (or failed) DMOC problem.
+
+    Attributes
+    ----------
+    status : the SQP status (``"converged"``, ``"infeasible"``, ...)
+    time : (N+1,) s; q : (N+1, 2) rad; dq : (N+1, 2) rad/s nodal velocities from the
+        discrete Legendre transforms; u : (N+1, n_u) N m nodal inputs (:func:`nodal_inputs`);
+    interval_inputs : (N, n_u) N m, ``(u_k + u_{k+1})/2`` (the unique, reported torques)
+    int_norm_u : ``sum_k h ||ubar_k||`` [N m s]; int_norm_u_squared : ``sum_k h ||ubar_k||^2``
+        [N^2 m^2 s]
+    objective : value of the minimized objective; sqp : the full SQP result
+    """
+
+    status: str
+    actuation: str
+    objective_name: str
+    time: Array
+    q: Array
+    dq: Array
+    u: Array
+    interval_inputs: Array
+    int_norm_u: float
+    int_norm_u_squared: float
+    objective: float
+    params: CompassParameters
+    sqp: SQPResult = field(repr=False)
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    def to_gait(self, name: str = "dmoc") -> Gait:
+        """The solution as a :class:`~compass_dmoc.gait_file.Gait` (costs in ``meta``)."""
+        meta = {
+            "producer": "compass_dmoc.dmoc",
+            "objective": self.objective_name,
+            "status": self.status,
+            "iterations": self.sqp.iterations,
+            "int_norm_u_Nms": self.int_norm_u,
+            "int_norm_u_squared_N2m2s": self.int_norm_u_squared,
+            "kkt_stationarity": self.sqp.stationarity,
+            "constraint_violation": self.sqp.violation,
+        }
+        return Gait(name, self.time, self.q, self.dq, self.u, self.actuation, self.params, meta)
+
+
+def _solution(problem: DMOCProblem, result: SQPResult) -> DMOCSolution:
+    q, ubar = problem.split(result.x)
+    u = nodal_inputs(ubar)
+    dq = dm.nodal_velocities(problem.model, q, u, problem.h, problem.B)
+    i1, i2 = effort_integrals(u, problem.h)
+    return DMOCSolution(
+        status=result.status,
+        actuation=problem.actuation.value,
+        objective_name=problem.objective_name,
+        time=np.linspace(0.0, problem.step_time, problem.intervals + 1),
+        q=q,
+        dq=dq,
+        u=u,
+        interval_inputs=ubar,
+        int_norm_u=i1,
+        int_norm_u_squared=i2,
+        objective=result.objective,
+        params=problem.params,
+        sqp=result,
+    )
+
+
+def solve_dmoc(
+    problem: DMOCProblem,
+    z0: ArrayLike | None = None,
+    options: SQPOptions | None = None,
+    verbose: bool = False,
+) -> DMOCSolution:
+    """Solve ``problem`` with :func:`compass_dmoc.sqp.solve_sqp` from ``z0`` (straight
+    line if omitted). The ``"effort"`` objective is reached by continuation in its
+    smoothing: first the squared effort from ``z0``, then ``eps`` = 1, 1e-1, ... down to
+    ``problem.effort_epsilon`` N m, each stage warm-started from the previous one; the
+    reported iterations and times are the sums over the stages."""
+    opts = options or SQPOptions(verbose=verbose)
+    z = problem.initial_guess_linear() if z0 is None else np.asarray(z0, dtype=float)
+    if problem.objective_name != "effort":
+        return _solution(problem, solve_sqp(problem, z, options=opts))
+    target = problem.effort_epsilon
+    # stage 0: the squared effort (a well-conditioned problem) from z0
+    problem.objective_name = "effort-squared"
+    first = solve_sqp(problem, z, options=opts)
+    problem.objective_name = "effort"
+    stages = [first]
+    if first.status in ("converged", "max_iterations"):
+        z = first.x
+    schedule = [e for e in (1.0, 1e-1, 1e-2, 1e-3, 1e-4, 1e-5) if e > target] + [target]
+    lam = None
+    for eps in schedule:
+        problem.effort_epsilon = eps
+        result = solve_sqp(problem, z, lam0=lam, options=opts)
+        stages.append(result)
+        if opts.verbose:
+            print(
+                f"effort continuation eps = {eps:.0e} N m: {result.status}, "
+                f"{result.iterations} it, J = {result.objective:.8f}",
+                file=sys.stderr,
+            )
+        if result.status in ("infeasible", "qp_failed"):
+            break
+        z, lam = result.x, result.multipliers_eq
+    problem.effort_epsilon = target
+    result = result.with_totals(
+        sum(r.iterations for r in stages),
+        sum(r.time_total for r in stages),
+        sum(r.time_qp for r in stages),
+        [rec for r in stages for rec in r.history],
+    )
+    return _solution(problem, result)
+
+
+# -- mesh study ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MeshStudy:
+    """Optimum vs number of intervals.
+
+    Attributes
+    ----------
+    intervals : the N values; objective : minimized objective at each N;
+    int_norm_u : [N m s] at each N; status : SQP status at each N;
+    observed_order : ``log2(|J_N - J_2N| / |J_2N - J_4N|)`` for each consecutive triple
+        (NaN where the N are not doubling)
+    """
+
+    intervals: tuple[int, ...]
+    objective: tuple[float, ...]
+    int_norm_u: tuple[float, ...]
+    status: tuple[str, ...]
+    observed_order: tuple[float, ...]
+
+
+def mesh_study(
+    intervals: Sequence[int] = (25, 50, 100, 200, 400),
+    objective: str = "effort-squared",
+    start_state: ArrayLike = PAPER_CS_START,
+    end_state: ArrayLike = PAPER_CS_END,
+    step_time: float = PAPER_CS_STEP_TIME,
+    actuation: str = "generalized",
+    guess: Any = None,
+    printer: Any = None,
+) -> MeshStudy:
+    """Solve the DMOC problem on each grid and print the optimum and observed order.
+
+    ``guess(problem) -> z0`` builds each initial guess (straight line by default);
+    ``printer`` (default: print to stderr) receives one line per grid.
+    """
+    out = printer or (lambda s: print(s, file=sys.stderr))
+    vals, norms, stats = [], [], []
+    for n in intervals:
+        prob = DMOCProblem(start_state, end_state, step_time, int(n), actuation, objective)
+        z0 = guess(prob) if guess is not None else prob.initial_guess_linear()
+        sol = solve_dmoc(prob, z0)
+        vals.append(sol.objective)
+        norms.append(sol.int_norm_u)
+        stats.append(sol.status)
+        out(
+            f"N = {n:4d}  objective = {sol.objective:.10f}  int ||u|| = {sol.int_norm_u:.8f} N m s"
+            f"  [{sol.status}, {sol.sqp.iterations} it]"
+        )
+    orders = []
+    for a in range(len(vals) - 2):
+        doubling = intervals[a + 1] == 2 * intervals[a] and intervals[a + 2] == 2 * intervals[a + 1]
+        d1, d2 = abs(vals[a] - vals[a + 1]), abs(vals[a + 1] - vals[a + 2])
+        orders.append(math.log2(d1 / d2) if doubling and d2 > 0 else float("nan"))
+    for a, p in enumerate(orders):
+        out(
+            f"observed order from N = {intervals[a]}, {intervals[a + 1]}, "
+            f"{intervals[a + 2]}: {p:.3f}"
+        )
+    return MeshStudy(
+        tuple(int(n) for n in intervals), tuple(vals), tuple(norms), tuple(stats), tuple(orders)
+    )
+
+
+__all__ = [
+    "EFFORT_EPSILON",
+    "OBJECTIVES",
+    "PAPER_CS_END",
+    "PAPER_CS_START",
+    "PAPER_CS_STEP_TIME",
+    "DMOCProblem",
+    "DMOCSolution",
+    "MeshStudy",
+    "effort_integrals",
+    "mesh_study",
+    "nodal_inputs",
+    "solve_dmoc",
+]

@@ -1,0 +1,1460 @@
+r"""``compass-dmoc reproduce``: the paper's experiments end to end, with figures and a report.
+
+A run is a list of registered **stages** (:data:`STAGES`, extended by
+:func:`register_stage`). Each stage computes named numbers with units, compares some of
+them with the paper's (the one table :data:`PAPER`), writes figures, gait files and GIFs
+into the output directory, and is summarized by one paragraph. A run writes
+
+* ``results.json`` -- every number of the report, with its unit (format
+  :data:`RESULTS_FORMAT`);
+* ``report.md`` and ``report.html`` -- rendered from ``results.json`` alone by
+  :func:`render_report` and :func:`render_html` (the HTML embeds its figures: SVG inline,
+  PNG/GIF as base64), so the report never carries a typed-in number;
+* ``figures/`` (PNG, and SVG for the paper's figures), ``gaits/`` (NPZ gait files),
+  ``animations/`` (GIF).
+
+Cache: a stage's record and files are kept in ``DIR/.cache/<stage>-<key>/``, the key a
+SHA-256 of the stage's settings, the keys of the stages it depends on, and the source
+code of the package (every ``.py`` file of :mod:`compass_dmoc`), so a second run with
+nothing changed copies results instead of computing them.
+
+Progress (stage names, timings, the SQP's iteration log) goes to stderr.
+
+Adding a stage (e.g. the optimal periodic gaits of the paper's Sec. V, Figs. 4-7)::
+
+    def settings(quick: bool) -> dict:           # JSON, hashed into the cache key
+        return {"intervals": 20 if quick else 60, "actuation": "full"}
+
+    def run(ctx: StageContext) -> None:
+        gait = ...                               # compute, from ctx.settings
+        ctx.value("cost_of_transport", eta, "1", "specific cost of transport")
+        ctx.compare("cost_of_transport", "opt_full.cost_of_transport", "eta, midpoint rule")
+        ctx.save_gait(gait, "optimal_full")
+        ctx.save_figure(plots.comparison_figure([cs, gait]), "fig4_optimal_full", "Fig. 4: ...")
+        ctx.save_animation(gait, "optimal_full", "Fully actuated optimal gait (GIF).")
+
+    def summary(record: Mapping) -> str:         # numbers only from record (fmt, _val, _cmp)
+        return f"... {_val(record, 'cost_of_transport')} ..."
+
+    register_stage(Stage("optimal_full", "Optimal gait, fully actuated", "paper Sec. V, "
+                         "Figs. 4-5", settings, run, summary, requires=("controlled_symmetries",)))
+
+The paper's values such a stage compares with are already in :data:`PAPER`
+(``opt_full.*``, ``opt_under.*``); upstream files are found with ``ctx.upstream_file``.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import html
+import json
+import math
+import platform
+import re
+import sys
+import time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .conventions import STATE_FIELDS
+from .gait_file import Gait
+from .io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from .parameters import PAPER_GAMMA, CompassParameters
+
+RESULTS_FORMAT = "compass_dmoc.reproduce/1"
+
+
+def _package_version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("compass_dmoc")
+    except metadata.PackageNotFoundError:  # running from a source tree that is not installed
+        return "unknown"
+
+
+# -- the paper's numbers: the ONE table (source: shared/MODEL.md, "The paper's numbers") ------
+
+
+@dataclass(frozen=True)
+class PaperValue:
+    """A number printed in the paper: value, unit, printed decimals, where it is."""
+
+    value: float
+    unit: str
+    decimals: int
+    description: str
+    where: str
+
+
+def _paper_states(which: str, values: tuple[float, float, float, float]) -> dict[str, PaperValue]:
+    return {
+        f"cs.{which}.{name}": PaperValue(
+            v, "rad" if i < 2 else "rad/s", 4, f"controlled symmetries, {which} {name}", "Sec. III"
+        )
+        for i, (name, v) in enumerate(zip(STATE_FIELDS, values, strict=True))
+    }
+
+
+PAPER: dict[str, PaperValue] = {
+    **_paper_states("pre_impact", (-0.2884, 0.2884, -1.6009, -1.9762)),
+    **_paper_states("post_impact", (0.2884, -0.2884, -1.1235, -0.2830)),
+    "cs.step_time": PaperValue(0.7433, "s", 4, "controlled symmetries step time", "Sec. III"),
+    "cs.int_norm_u": PaperValue(
+        8.0032, "N m s", 4, "controlled symmetries step cost J_d = int ||u||_2 dt", "Sec. III"
+    ),
+    "dmoc.int_norm_u": PaperValue(
+        6.5192, "N m s", 4, "DMOC optimum on the CS boundary conditions, int ||u||_2 dt", "Sec. III"
+    ),
+    "opt_full.cost_of_transport": PaperValue(
+        0.013, "1", 3, "Simple Hybrid DMOC, fully actuated: specific cost of transport", "Sec. V"
+    ),
+    "opt_full.step_length_ratio": PaperValue(
+        0.35, "1", 2, "fully actuated: step length / leg length", "Fig. 5"
+    ),
+    "opt_full.snapshot_spacing": PaperValue(
+        0.18, "s", 2, "fully actuated: time between snapshots", "Fig. 5"
+    ),
+    "opt_under.cost_of_transport": PaperValue(
+        0.027, "1", 3, "Simple Hybrid DMOC, underactuated: specific cost of transport", "Sec. V"
+    ),
+    "opt_under.step_length_ratio": PaperValue(
+        0.37, "1", 2, "underactuated: step length / leg length", "Fig. 7"
+    ),
+    "opt_under.u_hip_0": PaperValue(
+        38.44, "N m", 2, "underactuated: hip torque at t = 0", "Sec. V"
+    ),
+    "opt_under.snapshot_spacing": PaperValue(
+        0.20, "s", 2, "underactuated: time between snapshots", "Fig. 7"
+    ),
+}
+# Derived from the table above (not printed in the paper): DMOC's relative saving.
+PAPER["dmoc.reduction"] = PaperValue(
+    1.0 - PAPER["dmoc.int_norm_u"].value / PAPER["cs.int_norm_u"].value,
+    "1",
+    4,
+    "relative reduction of int ||u||_2 dt by DMOC, 1 - "
+    f"{PAPER['dmoc.int_norm_u'].value} / {PAPER['cs.int_norm_u'].value} (derived)",
+    "Sec. III",
+)
+
+
+def paper_table() -> dict[str, dict[str, Any]]:
+    """:data:`PAPER` as JSON (what ``results.json`` carries under ``paper``)."""
+    return {
+        k: {
+            "value": v.value,
+            "unit": v.unit,
+            "decimals": v.decimals,
+            "description": v.description,
+            "where": v.where,
+        }
+        for k, v in PAPER.items()
+    }
+
+
+# -- stages ---------------------------------------------------------------------------------------
+Log = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One experiment of the reproduction.
+
+    Attributes
+    ----------
+    name : identifier (``results.json`` key, cache directory, ``--only`` argument)
+    title : heading in the report
+    section : where in the paper (``"Sec. III, Fig. 2"``)
+    settings : ``quick -> dict`` of JSON-serializable settings; hashed into the cache key
+    run : ``run(ctx)`` computes, recording values, comparisons and files through ``ctx``
+    summary : ``summary(record) -> str``, the report's paragraph, built only from the record
+        (the stage's part of ``results.json``)
+    requires : names of stages whose records and files ``run`` reads (``ctx.upstream``)
+    """
+
+    name: str
+    title: str
+    section: str
+    settings: Callable[[bool], dict[str, Any]]
+    run: Callable[[StageContext], None]
+    summary: Callable[[Mapping[str, Any]], str]
+    requires: tuple[str, ...] = ()
+
+
+#: The registered stages, in run order.
+STAGES: list[Stage] = []
+
+
+def register_stage(stage: Stage, replace: bool = False) -> Stage:
+    """Append ``stage`` to :data:`STAGES` (or replace the one of the same name)."""
+    for i, s in enumerate(STAGES):
+        if s.name == stage.name:
+            if not replace:
+                raise ValueError(f"a stage named {stage.name!r} is already registered")
+            STAGES[i] = stage
+            return stage
+    STAGES.append(stage)
+    return stage
+
+
+def stage_by_name(name: str, stages: Sequence[Stage] | None = None) -> Stage | None:
+    for s in STAGES if stages is None else stages:
+        if s.name == name:
+            return s
+    return None
+
+
+class StageContext:
+    """What a stage's ``run`` works with, and where it records its results.
+
+    Attributes
+    ----------
+    settings : the stage's settings (``Stage.settings(quick)``)
+    quick : coarse run
+    out : output directory
+    upstream : records of the stages named in ``Stage.requires``
+    log : progress printer (stderr)
+    verbose : pass solver logs through
+    """
+
+    def __init__(
+        self,
+        stage: Stage,
+        settings: dict[str, Any],
+        quick: bool,
+        out: Path,
+        upstream: dict[str, dict[str, Any]],
+        log: Log,
+        verbose: bool,
+    ) -> None:
+        self.stage = stage
+        self.settings = settings
+        self.quick = quick
+        self.out = out
+        self.upstream = upstream
+        self.log = log
+        self.verbose = verbose
+        self.values: dict[str, dict[str, Any]] = {}
+        self.comparisons: list[dict[str, Any]] = []
+        self.figures: list[dict[str, Any]] = []
+        self.artifacts: list[str] = []
+        self.solver_settings: dict[str, Any] = {}
+        self.warnings: list[str] = []
+
+    # -- numbers -------------------------------------------------------------------------------
+    def value(self, name: str, value: Any, unit: str, description: str) -> Any:
+        """Record a named result (a number, bool or short string) with its unit."""
+        if isinstance(value, (np.floating, np.integer)):
+            value = value.item()
+        if isinstance(value, float) and not math.isfinite(value):
+            value = None  # JSON has no nan/inf; the report prints "n/a"
+        self.values[name] = {"value": value, "unit": unit, "description": description}
+        return value
+
+    def compare(self, name: str, paper_key: str, metric: str) -> None:
+        """Put value ``name`` next to the paper's ``paper_key`` in the report's table."""
+        if paper_key not in PAPER:
+            raise KeyError(f"{paper_key!r} is not in the paper table")
+        if name not in self.values:
+            raise KeyError(f"value {name!r} must be recorded before it is compared")
+        self.comparisons.append({"value": name, "paper": paper_key, "metric": metric})
+
+    def warn(self, message: str) -> None:
+        """Something the reader must know (a solver that did not converge, ...): listed in the
+        report under the stage and printed at the end of the run; the stage still counts."""
+        self.warnings.append(message)
+        self.log(f"{self.stage.name}: WARNING: {message}")
+
+    def setting(self, name: str, value: Any) -> None:
+        """A setting found while running (solver, tolerances, ...), shown with the settings."""
+        self.solver_settings[name] = value
+
+    # -- files ---------------------------------------------------------------------------------
+    def _rel(self, path: Path) -> str:
+        rel = path.resolve().relative_to(self.out.resolve()).as_posix()
+        if rel not in self.artifacts:
+            self.artifacts.append(rel)
+        return rel
+
+    def save_figure(self, fig: Any, key: str, caption: str, svg: bool = True) -> list[str]:
+        """Save a figure as ``figures/<key>.png`` (and ``.svg``), with its caption."""
+        from .plots import save_figure
+
+        paths = save_figure(fig, self.out / "figures" / key, ("png", "svg") if svg else ("png",))
+        files = [self._rel(p) for p in paths]
+        self.figures.append({"key": key, "caption": caption, "files": files})
+        return files
+
+    def save_gait(self, gait: Gait, key: str) -> Path:
+        """Write ``gaits/<key>.npz``."""
+        path = gait.save(self.out / "gaits" / f"{key}.npz")
+        self._rel(path)
+        return path
+
+    def save_animation(self, gait: Gait, key: str, caption: str, steps: int = 4) -> str:
+        """Write ``animations/<key>.gif`` (several steps of ``gait``)."""
+        from .plots import animate_gait
+
+        path = animate_gait(gait, self.out / "animations" / f"{key}.gif", steps=steps)
+        rel = self._rel(path)
+        self.figures.append({"key": key, "caption": caption, "files": [rel]})
+        return rel
+
+    def upstream_file(self, stage: str, suffix: str) -> Path:
+        """The file of an upstream stage whose relative path ends with ``suffix``."""
+        for rel in self.upstream[stage].get("artifacts", []):
+            if rel.endswith(suffix):
+                return self.out / rel
+        raise KeyError(f"stage {stage!r} wrote no file ending with {suffix!r}")
+
+    def upstream_value(self, stage: str, name: str) -> Any:
+        return self.upstream[stage]["values"][name]["value"]
+
+
+# -- cache ----------------------------------------------------------------------------------------
+def code_hash() -> str:
+    """SHA-256 over the source of every ``.py`` file of the package (path and content)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+#: Distributions whose version changes numbers or figures; part of every cache key.
+DEPENDENCIES = ("numpy", "scipy", "matplotlib", "proxsuite", "pin")
+
+
+def dependency_versions() -> dict[str, str]:
+    """Installed versions of :data:`DEPENDENCIES` (``"missing"`` if not installed)."""
+    from importlib import metadata
+
+    out = {}
+    for name in DEPENDENCIES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "missing"
+    return out
+
+
+def cache_key(
+    stage: Stage, settings: Mapping[str, Any], upstream_keys: Sequence[str], code: str
+) -> str:
+    """The cache key of a stage run (hex SHA-256 of settings, upstream keys, code, library
+    versions)."""
+    blob = json.dumps(
+        {
+            "stage": stage.name,
+            "settings": settings,
+            "upstream": list(upstream_keys),
+            "code": code,
+            "dependencies": dependency_versions(),
+        },
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _cache_dir(out: Path, stage: Stage, key: str) -> Path:
+    return out / ".cache" / f"{stage.name}-{key[:20]}"
+
+
+def _cache_load(out: Path, stage: Stage, key: str) -> dict[str, Any] | None:
+    entry = _cache_dir(out, stage, key)
+    try:
+        record = json.loads((entry / "record.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if record.get("cache_key") != key:
+        return None
+    for rel in record.get("artifacts", []):
+        src = entry / "files" / rel
+        if not src.is_file():
+            return None
+        data = src.read_bytes()
+        dst = out / rel
+        if not dst.is_file() or dst.read_bytes() != data:
+            atomic_write_bytes(dst, data)
+    return dict(record)
+
+
+def _cache_store(out: Path, stage: Stage, key: str, record: Mapping[str, Any]) -> None:
+    entry = _cache_dir(out, stage, key)
+    for rel in record.get("artifacts", []):
+        atomic_write_bytes(entry / "files" / rel, (out / rel).read_bytes())
+    atomic_write_json(entry / "record.json", dict(record))
+
+
+# -- running --------------------------------------------------------------------------------------
+def _stderr_log(start: float) -> Log:
+    def log(msg: str) -> None:
+        print(
+            f"[reproduce {time.perf_counter() - start:7.1f} s] {msg}", file=sys.stderr, flush=True
+        )
+
+    return log
+
+
+def _finish_comparisons(
+    values: Mapping[str, Any], comparisons: Sequence[Mapping[str, Any]]
+) -> list[dict[str, Any]]:
+    """Comparison rows with the paper's value and the differences, all as numbers."""
+    rows = []
+    for c in comparisons:
+        paper = PAPER[c["paper"]]
+        v = values[c["value"]]
+        ours = v["value"]
+        row: dict[str, Any] = {
+            "value": c["value"],
+            "paper_key": c["paper"],
+            "quantity": paper.description,
+            "metric": c["metric"],
+            "unit": paper.unit,
+            "paper": paper.value,
+            "paper_decimals": paper.decimals,
+            "ours": ours,
+        }
+        if isinstance(ours, (int, float)) and not isinstance(ours, bool):
+            diff = float(ours) - paper.value
+            row["abs_diff"] = diff
+            row["rel_diff"] = abs(diff) / abs(paper.value) if paper.value != 0 else None
+            # Agreement to the paper's printed digits: |ours - paper| <= half a unit of the
+            # last printed decimal.
+            row["within_printed_digits"] = bool(
+                abs(diff) <= 0.5 * 10.0 ** (-paper.decimals) + 1e-15
+            )
+        else:
+            row["abs_diff"] = row["rel_diff"] = row["within_printed_digits"] = None
+        rows.append(row)
+    return rows
+
+
+def run_stage(
+    stage: Stage,
+    quick: bool,
+    out: Path,
+    upstream: dict[str, dict[str, Any]],
+    upstream_keys: Sequence[str],
+    code: str,
+    use_cache: bool,
+    log: Log,
+    verbose: bool,
+) -> dict[str, Any]:
+    """Run (or fetch from the cache) one stage; returns its record (never raises)."""
+    settings = stage.settings(quick)
+    key = cache_key(stage, settings, upstream_keys, code)
+    t0 = time.perf_counter()
+    if use_cache:
+        cached = _cache_load(out, stage, key)
+        if cached is not None:
+            cached["cached"] = True
+            cached["run_time_s"] = time.perf_counter() - t0
+            log(f"{stage.name}: cached result ({cached['wall_time_s']:.2f} s when computed)")
+            return cached
+    ctx = StageContext(stage, settings, quick, out, upstream, log, verbose)
+    record: dict[str, Any] = {
+        "name": stage.name,
+        "title": stage.title,
+        "section": stage.section,
+        "settings": settings,
+        "cache_key": key,
+    }
+    try:
+        stage.run(ctx)
+        status, error = "ok", None
+    except Exception as exc:  # a failing stage is reported, the others still run
+        status, error = "failed", f"{type(exc).__name__}: {exc}"
+        log(f"{stage.name}: FAILED: {error}")
+        traceback.print_exc(file=sys.stderr)
+    wall = time.perf_counter() - t0
+    record.update(
+        {
+            "status": status,
+            "error": error,
+            "solver_settings": ctx.solver_settings,
+            "warnings": ctx.warnings,
+            "values": ctx.values,
+            "comparisons": _finish_comparisons(ctx.values, ctx.comparisons)
+            if status == "ok"
+            else [],
+            "figures": ctx.figures,
+            "artifacts": ctx.artifacts,
+            "wall_time_s": wall,
+            "run_time_s": wall,
+            "cached": False,
+        }
+    )
+    if status == "ok":
+        _cache_store(out, stage, key, record)
+    return record
+
+
+def run_reproduce(
+    out: str | Path = "results",
+    quick: bool = False,
+    use_cache: bool = True,
+    stages: Sequence[Stage] | None = None,
+    only: Sequence[str] | None = None,
+    verbose: bool = True,
+    log: Log | None = None,
+) -> dict[str, Any]:
+    """Run the stages into ``out`` and write ``results.json``, ``report.md``, ``report.html``.
+
+    Parameters
+    ----------
+    out : output directory (created)
+    quick : coarse settings (every stage, in under a minute)
+    use_cache : reuse results from ``out/.cache`` when settings and code are unchanged
+    stages : the stages to run (default: :data:`STAGES`)
+    only : run just these stage names (and the ones they require)
+    verbose : pass the solvers' iteration logs to stderr
+
+    Returns the results dictionary (what ``results.json`` holds).
+    """
+    t_start = time.perf_counter()
+    log = log or _stderr_log(t_start)
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    todo = list(STAGES if stages is None else stages)
+    if only:
+        unknown = [n for n in only if stage_by_name(n, todo) is None]
+        if unknown:
+            raise ValueError(f"unknown stages {unknown}; known: {[s.name for s in todo]}")
+        wanted = set(only)
+        for s in reversed(todo):  # pull in requirements
+            if s.name in wanted:
+                wanted.update(s.requires)
+        todo = [s for s in todo if s.name in wanted]
+    code = code_hash()
+    records: dict[str, dict[str, Any]] = {}
+    for i, stage in enumerate(todo, 1):
+        log(f"stage {i}/{len(todo)}: {stage.name} -- {stage.title}")
+        missing = [r for r in stage.requires if records.get(r, {}).get("status") != "ok"]
+        if missing:
+            records[stage.name] = {
+                "name": stage.name,
+                "title": stage.title,
+                "section": stage.section,
+                "settings": stage.settings(quick),
+                "status": "skipped",
+                "error": f"requires stage(s) {missing}, which did not succeed",
+                "solver_settings": {},
+                "warnings": [],
+                "values": {},
+                "comparisons": [],
+                "figures": [],
+                "artifacts": [],
+                "wall_time_s": 0.0,
+                "run_time_s": 0.0,
+                "cached": False,
+                "cache_key": None,
+            }
+            log(f"{stage.name}: skipped ({records[stage.name]['error']})")
+            continue
+        upstream = {r: records[r] for r in stage.requires}
+        keys = [str(records[r]["cache_key"]) for r in stage.requires]
+        rec = run_stage(stage, quick, out_dir, upstream, keys, code, use_cache, log, verbose)
+        records[stage.name] = rec
+        log(f"{stage.name}: {rec['status']} in {rec['run_time_s']:.2f} s")
+    results: dict[str, Any] = {
+        "format": RESULTS_FORMAT,
+        "run": {
+            "quick": bool(quick),
+            "package_version": _package_version(),
+            "code_hash": code,
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "dependencies": dependency_versions(),
+            "total_time_s": time.perf_counter() - t_start,
+        },
+        "paper": paper_table(),
+        "stages": [records[s.name] for s in todo],
+    }
+    write_outputs(out_dir, results)
+    log(f"wrote {out_dir / 'report.md'}, report.html, results.json")
+    return results
+
+
+def write_outputs(out: Path, results: Mapping[str, Any]) -> None:
+    """``results.json``, ``report.md`` and ``report.html`` (atomic writes)."""
+    atomic_write_json(out / "results.json", dict(results))
+    atomic_write_text(out / "report.md", render_report(results))
+    atomic_write_text(out / "report.html", render_html(results, out))
+
+
+# -- number formatting (the only place numbers become text) ---------------------------------------
+def fmt(x: Any) -> str:
+    """A result as text: 6 significant digits, scientific outside [1e-3, 1e6)."""
+    if x is None:
+        return "n/a"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, int):
+        return str(x)
+    if isinstance(x, float):
+        if x == 0.0:
+            return "0"
+        if not math.isfinite(x):
+            return str(x)
+        if 1e-3 <= abs(x) < 1e6:
+            return f"{x:.6g}"
+        return f"{x:.3e}"
+    if isinstance(x, (list, tuple)):
+        return ", ".join(fmt(v) for v in x)
+    return str(x)
+
+
+def fmt_rel(x: Any) -> str:
+    """A relative difference, e.g. ``1.23e-04``."""
+    return "n/a" if x is None else f"{float(x):.2e}"
+
+
+def fmt_paper(value: float, decimals: int) -> str:
+    """A paper number as printed."""
+    return f"{value:.{decimals}f}"
+
+
+def fmt_time(x: Any) -> str:
+    return "n/a" if x is None else f"{float(x):.2f}"
+
+
+# -- the report as blocks, rendered to Markdown and HTML ------------------------------------------
+Block = tuple[Any, ...]
+
+
+def _settings_rows(d: Mapping[str, Any], prefix: str = "") -> list[list[str]]:
+    rows: list[list[str]] = []
+    for k, v in d.items():
+        if isinstance(v, Mapping):
+            rows.extend(_settings_rows(v, f"{prefix}{k}."))
+        else:
+            rows.append([f"{prefix}{k}", fmt(v)])
+    return rows
+
+
+def report_blocks(results: Mapping[str, Any]) -> list[Block]:
+    """The report's content as blocks ``(kind, ...)``: h1, h2, h3, p, table, figure."""
+    run = results["run"]
+    blocks: list[Block] = [
+        ("h1", "compass_dmoc: reproduction of Pekarek, Ames & Marsden (2007)"),
+        (
+            "p",
+            "Discrete Mechanics and Optimal Control applied to the compass gait biped. Every "
+            "number below is read from results.json, which this run wrote; the paper's values "
+            "are the ones it prints. Relative difference = |ours - paper| / |paper|; 'digits' "
+            "says whether ours rounds to the paper's printed value.",
+        ),
+    ]
+    summary_rows = [
+        ["mode", "quick (coarse settings)" if run["quick"] else "full"],
+        ["package version", str(run["package_version"])],
+        ["code hash (SHA-256 of the package source)", str(run["code_hash"])[:16]],
+        ["Python", str(run["python"])],
+        [
+            "libraries",
+            ", ".join(
+                f"{k} {v}" for k, v in run.get("dependencies", {"numpy": run["numpy"]}).items()
+            ),
+        ],
+        ["total wall time [s]", fmt_time(run["total_time_s"])],
+        ["random seed", "none: every stage is deterministic"],
+    ]
+    blocks.append(("table", ["run", "value"], summary_rows))
+    stage_rows = [
+        [
+            s["name"],
+            s["status"] + (" (cached)" if s.get("cached") else ""),
+            fmt_time(s.get("wall_time_s")),
+            fmt_time(s.get("run_time_s")),
+        ]
+        for s in results["stages"]
+    ]
+    blocks.append(
+        ("table", ["stage", "status", "compute time [s]", "time this run [s]"], stage_rows)
+    )
+    for s in results["stages"]:
+        blocks.extend(_stage_blocks(s))
+    return blocks
+
+
+def _stage_blocks(s: Mapping[str, Any]) -> list[Block]:
+    blocks: list[Block] = [("h2", f"{s['title']} ({s['section']})")]
+    if s["status"] != "ok":
+        blocks.append(("p", f"Status: {s['status']}. {s.get('error') or ''}".strip()))
+    else:
+        stage = stage_by_name(s["name"])
+        if stage is not None:
+            try:
+                blocks.append(("p", stage.summary(s)))
+            except (KeyError, TypeError, ValueError) as exc:
+                # results.json written by another version of the stage: say so, do not crash
+                blocks.append(("p", f"(No summary: this record lacks {exc!s}; rerun the stage.)"))
+    for w in s.get("warnings", []):
+        blocks.append(("p", f"Warning: {w}"))
+    if s.get("comparisons"):
+        rows = [
+            [
+                c["quantity"],
+                c["metric"],
+                c["unit"],
+                fmt_paper(c["paper"], c["paper_decimals"]),
+                fmt(c["ours"]),
+                fmt_rel(c["rel_diff"]),
+                fmt(c["within_printed_digits"]),
+            ]
+            for c in s["comparisons"]
+        ]
+        blocks.append(("h3", "Paper vs ours"))
+        blocks.append(
+            (
+                "table",
+                ["quantity", "metric", "unit", "paper", "ours", "relative difference", "digits"],
+                rows,
+            )
+        )
+    if s.get("values"):
+        rows = [
+            [name, fmt(v["value"]), v["unit"], v["description"]] for name, v in s["values"].items()
+        ]
+        blocks.append(("h3", "All computed values"))
+        blocks.append(("table", ["name", "value", "unit", "description"], rows))
+    settings = _settings_rows(s.get("settings", {})) + _settings_rows(s.get("solver_settings", {}))
+    settings.append(["compute time [s]", fmt_time(s.get("wall_time_s"))])
+    if s.get("cached"):
+        settings.append(["taken from the cache", "yes"])
+    blocks.append(("h3", "Settings"))
+    blocks.append(("table", ["setting", "value"], settings))
+    for f in s.get("figures", []):
+        blocks.append(("figure", f["files"], f["caption"]))
+    return blocks
+
+
+def _md_cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def render_report(results: Mapping[str, Any]) -> str:
+    """The Markdown report, a pure function of ``results`` (the content of ``results.json``)."""
+    lines: list[str] = []
+    for b in report_blocks(results):
+        kind = b[0]
+        if kind == "h1":
+            lines += [f"# {b[1]}", ""]
+        elif kind == "h2":
+            lines += [f"## {b[1]}", ""]
+        elif kind == "h3":
+            lines += [f"### {b[1]}", ""]
+        elif kind == "p":
+            lines += [b[1], ""]
+        elif kind == "table":
+            header, rows = b[1], b[2]
+            lines.append("| " + " | ".join(_md_cell(h) for h in header) + " |")
+            lines.append("|" + "|".join("---" for _ in header) + "|")
+            lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in rows]
+            lines.append("")
+        elif kind == "figure":
+            files, caption = b[1], b[2]
+            shown = next((f for f in files if f.endswith((".png", ".gif"))), files[0])
+            others = [f for f in files if f != shown]
+            extra = (
+                f" ({', '.join(f'[{Path(f).suffix[1:]}]({f})' for f in others)})" if others else ""
+            )
+            lines += [f"![{_md_cell(caption)}]({shown})", "", f"*{caption}*{extra}", ""]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+_CSS = """
+body { font-family: sans-serif; max-width: 70em; margin: 2em auto; padding: 0 1em; color: #222; }
+table { border-collapse: collapse; margin: 0.5em 0 1em; font-size: 0.9em; }
+th, td { border: 1px solid #bbb; padding: 0.2em 0.6em; text-align: left; }
+th { background: #eee; }
+figure { margin: 1em 0; } figure svg, figure img { max-width: 100%; height: auto; }
+figcaption { font-style: italic; font-size: 0.9em; }
+"""
+
+
+def _embed(base: Path, rel: str) -> str:
+    path = base / rel
+    if not path.is_file():
+        return f"<p>(missing file {html.escape(rel)})</p>"
+    if rel.endswith(".svg"):
+        text = path.read_text()
+        return re.sub(r"^<\?xml[^>]*>\s*(<!DOCTYPE[^>]*>\s*)?", "", text)
+    mime = {"png": "image/png", "gif": "image/gif"}.get(path.suffix[1:], "application/octet-stream")
+    data = base64.b64encode(path.read_bytes()).decode()
+    return f'<img alt="{html.escape(rel)}" src="data:{mime};base64,{data}">'
+
+
+def render_html(results: Mapping[str, Any], base: str | Path) -> str:
+    """The report as one self-contained HTML page: the same blocks as :func:`render_report`,
+    figures read from ``base`` and embedded (SVG inline, PNG and GIF as base64)."""
+    base_dir = Path(base)
+    e = html.escape
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        "<title>compass_dmoc reproduction report</title>",
+        f"<style>{_CSS}</style></head><body>",
+    ]
+    for b in report_blocks(results):
+        kind = b[0]
+        if kind in ("h1", "h2", "h3"):
+            parts.append(f"<{kind}>{e(b[1])}</{kind}>")
+        elif kind == "p":
+            parts.append(f"<p>{e(b[1])}</p>")
+        elif kind == "table":
+            head = "".join(f"<th>{e(h)}</th>" for h in b[1])
+            body = "".join(
+                "<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in b[2]
+            )
+            parts.append(f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
+        elif kind == "figure":
+            files, caption = b[1], b[2]
+            shown = next((f for f in files if f.endswith(".svg")), files[0])
+            parts.append(
+                f"<figure>{_embed(base_dir, shown)}<figcaption>{e(caption)}</figcaption></figure>"
+            )
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
+
+
+# =================================================================================================
+# The paper's experiments
+# =================================================================================================
+def _params_settings() -> dict[str, Any]:
+    p = CompassParameters()
+    return {"params": p.to_dict(), "gamma": PAPER_GAMMA}
+
+
+def _val(record: Mapping[str, Any], name: str) -> str:
+    v = record["values"][name]
+    unit = "" if v["unit"] == "1" else v["unit"]
+    return f"{fmt(v['value'])} {unit}".strip()
+
+
+def _cmp(record: Mapping[str, Any], value: str) -> Mapping[str, Any]:
+    for c in record["comparisons"]:
+        if c["value"] == value:
+            return c
+    raise KeyError(value)
+
+
+# -- 1. controlled-symmetries limit cycle (Sec. III, Fig. 2) --------------------------------------
+def _cs_settings(quick: bool) -> dict[str, Any]:
+    return {
+        **_params_settings(),
+        "controller": "controlled-symmetries",
+        "actuation": "generalized",
+        "gait_intervals": 100 if quick else 400,
+        "limit_cycle": "Newton on the Poincare map (compass_dmoc.periodic)",
+    }
+
+
+def _cs_run(ctx: StageContext) -> None:
+    from . import plots
+    from .dmoc import effort_integrals
+    from .periodic import controlled_symmetries_limit_cycle
+
+    st = ctx.settings
+    params = CompassParameters(**st["params"])
+    ctx.log("finding the controlled-symmetries limit cycle (Newton on the Poincare map)")
+    lc = controlled_symmetries_limit_cycle(params, st["gamma"], actuation=st["actuation"])
+    d = lc.to_dict()
+    for which in ("pre_impact", "post_impact"):
+        for i, name in enumerate(STATE_FIELDS):
+            unit = "rad" if i < 2 else "rad/s"
+            ctx.value(f"{which}.{name}", d[which][name], unit, f"{which.replace('_', '-')} {name}")
+            ctx.compare(f"{which}.{name}", f"cs.{which}.{name}", "state entry")
+    matching = sum(
+        abs(d[w][name] - PAPER[f"cs.{w}.{name}"].value)
+        <= 0.5 * 10.0 ** (-PAPER[f"cs.{w}.{name}"].decimals) + 1e-15
+        for w in ("pre_impact", "post_impact")
+        for name in STATE_FIELDS
+    )
+    ctx.value("states_compared", 2 * len(STATE_FIELDS), "", "printed state entries compared")
+    ctx.value(
+        "states_matching_digits", int(matching), "", "state entries that round to the paper's"
+    )
+    ctx.value("step_time", d["step_time"], "s", "step time T (guard event of the simulation)")
+    ctx.compare("step_time", "cs.step_time", "duration of the hybrid interval")
+    ctx.value("step_length", d["step_length"], "m", "step length at heel strike")
+    ctx.value(
+        "int_norm_u",
+        d["cost"]["int_norm_u"],
+        "N m s",
+        "int ||u||_2 dt, integrated with the dynamics (continuous time)",
+    )
+    ctx.compare("int_norm_u", "cs.int_norm_u", "int ||u||_2 dt, continuous")
+    n = int(st["gait_intervals"])
+    gait = lc.to_gait(n, name="controlled symmetries")
+    jd, jd2 = effort_integrals(gait.u, gait.step_time / n)
+    ctx.value(
+        "J_d", jd, "N m s", f"discrete cost sum_k h ||(u_k + u_k+1)/2|| on {n} uniform intervals"
+    )
+    ctx.compare("J_d", "cs.int_norm_u", f"J_d, midpoint rule, N = {n}")
+    ctx.value("int_norm_u_squared", d["cost"]["int_norm_u_squared"], "N^2 m^2 s", "int ||u||^2 dt")
+    ctx.value("work", d["cost"]["work"], "J", "work of the inputs over the step")
+    ctx.value("impact_energy_loss", d["impact_energy_loss"], "J", "kinetic energy lost at impact")
+    moduli = sorted((math.hypot(re_, im) for re_, im in d["floquet_multipliers"]), reverse=True)
+    for i, m in enumerate(moduli):
+        ctx.value(f"floquet_modulus_{i + 1}", m, "1", f"|Floquet multiplier {i + 1}|")
+    ctx.value("stable", bool(d["stable"]), "", "all |Floquet multipliers| < 1")
+    ctx.value("newton_iterations", d["newton_iterations"], "", "Newton iterations (fixed point)")
+    ctx.value(
+        "fixed_point_residual", d["fixed_point_residual"], "", "||P(z) - z|| at the fixed point"
+    )
+    import inspect
+
+    from .simulation import integrate_interval
+
+    defaults = inspect.signature(integrate_interval).parameters
+    ctx.setting(
+        "simulation",
+        {
+            "integrator": f"scipy {defaults['method'].default}, guard-event location "
+            "(compass_dmoc.simulation)",
+            "rtol": defaults["rtol"].default,
+            "atol": defaults["atol"].default,
+        },
+    )
+
+    ctx.save_gait(gait, "controlled_symmetries")
+    fig = plots.new_figure(6.0, 4.5)
+    t = np.linspace(0.0, lc.step_time, 120)
+    plots.plot_hybrid_flow(fig.add_subplot(), lc.interval.state(t), params.leg_length)
+    fig.suptitle("Hybrid flow over one interval, controlled symmetries (paper Fig. 2)", fontsize=10)
+    ctx.save_figure(
+        fig,
+        "fig2_hybrid_flow",
+        "Fig. 2: the controlled-symmetries step in the (H, dH/dt) plane: domain H >= 0 "
+        "(shaded), its boundary H = 0, the guard H = 0, dH/dt < 0 (bold), the simulated curve "
+        "(dotted, one marker per sample, clockwise). Near mid-stance the curve dips through the "
+        "guard set and just below H = 0: the rigid swing foot scuffs the ground beside the "
+        "stance foot, which is not a heel strike (that needs the swing foot ahead), so the "
+        "step goes on to the impact at the cross.",
+    )
+    fig = plots.new_figure(11.0, 3.2)
+    plots.snapshot_strip(fig.add_subplot(), gait, n_snapshots=9, steps=2)
+    fig.set_size_inches(11.0, 2.6)
+    ctx.save_figure(
+        fig,
+        "cs_snapshots",
+        "Controlled-symmetries gait to scale: snapshots at evenly spaced times over two steps.",
+    )
+    ctx.save_animation(
+        gait, "controlled_symmetries", "Controlled-symmetries gait, four steps (GIF)."
+    )
+
+
+def _cs_summary(r: Mapping[str, Any]) -> str:
+    names = [f"{w}.{n}" for w in ("pre_impact", "post_impact") for n in STATE_FIELDS]
+    worst = max((_cmp(r, n) for n in names), key=lambda c: abs(c["abs_diff"]))["value"]
+    ok, total = _val(r, "states_matching_digits"), _val(r, "states_compared")
+    wc = _cmp(r, worst)
+    st, cu, jd = _cmp(r, "step_time"), _cmp(r, "int_norm_u"), _cmp(r, "J_d")
+    return (
+        f"The limit cycle found by Newton's method on the Poincare map reproduces {ok} of the "
+        f"paper's {total} printed state entries to their {wc['paper_decimals']} printed decimals; "
+        f"the largest difference is "
+        f"in {worst} ({fmt(wc['ours'])} vs {fmt_paper(wc['paper'], 4)}, relative "
+        f"{fmt_rel(wc['rel_diff'])}). The step time is {_val(r, 'step_time')} against the paper's "
+        f"{fmt_paper(st['paper'], 4)} s (relative difference {fmt_rel(st['rel_diff'])}). The "
+        f"effort int ||u||_2 dt is {_val(r, 'int_norm_u')} in continuous time and "
+        f"{_val(r, 'J_d')} as the discrete J_d on the DMOC grid, against the paper's "
+        f"{fmt_paper(cu['paper'], 4)} N m s (relative differences {fmt_rel(cu['rel_diff'])} and "
+        f"{fmt_rel(jd['rel_diff'])}); the paper does not say on which grid it evaluated J_d. "
+        f"The largest Floquet multiplier modulus is {_val(r, 'floquet_modulus_1')}, so the gait "
+        f"is {'stable' if r['values']['stable']['value'] else 'NOT stable'}, as the paper states."
+    )
+
+
+register_stage(
+    Stage(
+        "controlled_symmetries",
+        "Controlled-symmetries limit cycle",
+        "paper Sec. III, Fig. 2",
+        _cs_settings,
+        _cs_run,
+        _cs_summary,
+    )
+)
+
+
+# -- 2. DMOC on the controlled-symmetries boundary conditions (Sec. III, Fig. 3) ------------------
+def _dmoc_settings(quick: bool) -> dict[str, Any]:
+    return {
+        "intervals": 25 if quick else 100,
+        "objective": "effort-squared",
+        "actuation": "generalized",
+        "initial_guess": "controlled-symmetries step resampled on the grid",
+        "sqp": {"tol_stationarity": 1e-8, "tol_violation": 1e-10, "max_iterations": 100},
+    }
+
+
+def _dmoc_run(ctx: StageContext) -> None:
+    from . import plots
+    from .dmoc import DMOCProblem, effort_integrals, solve_dmoc
+    from .periodic import controlled_symmetries_limit_cycle
+    from .sqp import SQPOptions
+
+    st = ctx.settings
+    up = ctx.upstream["controlled_symmetries"]["settings"]
+    n = int(st["intervals"])
+    # The controlled-symmetries step on this grid, straight from the limit cycle (0.6 s):
+    # exact nodal values rather than an interpolation of the upstream gait file.
+    lc = controlled_symmetries_limit_cycle(
+        CompassParameters(**up["params"]), up["gamma"], actuation=up["actuation"]
+    )
+    cs = lc.to_gait(n, name="controlled symmetries")
+    prob = DMOCProblem(
+        cs.start_state,
+        cs.end_state,
+        cs.step_time,
+        n,
+        st["actuation"],
+        st["objective"],
+        params=cs.params,
+    )
+    z0 = prob.initial_guess_from(cs.time, cs.q, cs.u)
+    opts = SQPOptions(verbose=ctx.verbose, **st["sqp"])
+    ctx.log(f"DMOC: N = {n}, objective {st['objective']}, SQP from the controlled-symmetries guess")
+    sol = solve_dmoc(prob, z0, options=opts)
+    ctx.log(
+        f"SQP {sol.status} after {sol.sqp.iterations} iterations, stationarity "
+        f"{sol.sqp.stationarity:.2e}, violation {sol.sqp.violation:.2e}, {sol.sqp.time_total:.2f} s"
+    )
+    ctx.setting("solver", "hand-written SQP (compass_dmoc.sqp), QP subproblems by ProxSuite ProxQP")
+    if not sol.converged:
+        ctx.warn(
+            f"the SQP did not converge on N = {n} (status {sol.status}: {sol.sqp.message}); the "
+            "DMOC numbers are those of its best iterate"
+        )
+    ctx.value("status", sol.status, "", "SQP status")
+    ctx.value("iterations", int(sol.sqp.iterations), "", "SQP iterations")
+    ctx.value(
+        "kkt_stationarity", sol.sqp.stationarity, "", "scaled KKT stationarity at the optimum"
+    )
+    ctx.value("constraint_violation", sol.sqp.violation, "N m s", "max |DEL and boundary residual|")
+    res = prob.residuals(sol.q, sol.u)
+    ctx.value(
+        "residual_recheck",
+        max(float(np.max(np.abs(v))) for v in res.values()),
+        "N m s",
+        "max residual re-evaluated from the returned solution",
+    )
+    ctx.value("solve_time_s", sol.sqp.time_total, "s", "SQP wall time")
+    ctx.value("dmoc.int_norm_u", sol.int_norm_u, "N m s", "DMOC optimum, int ||u||_2 dt (midpoint)")
+    ctx.compare("dmoc.int_norm_u", "dmoc.int_norm_u", f"J_d = int ||u||_2 dt, midpoint, N = {n}")
+    ctx.value(
+        "dmoc.int_norm_u_squared",
+        sol.int_norm_u_squared,
+        "N^2 m^2 s",
+        "DMOC optimum, int ||u||^2 dt (the minimized objective)",
+    )
+    j1, j2 = effort_integrals(cs.u, cs.step_time / n)
+    ctx.value(
+        "cs.int_norm_u", j1, "N m s", "controlled symmetries on the same grid, int ||u||_2 dt"
+    )
+    ctx.compare("cs.int_norm_u", "cs.int_norm_u", f"J_d = int ||u||_2 dt, midpoint, N = {n}")
+    ctx.value(
+        "cs.int_norm_u_squared",
+        j2,
+        "N^2 m^2 s",
+        "controlled symmetries on the same grid, int ||u||^2 dt",
+    )
+    ctx.value(
+        "reduction",
+        1.0 - sol.int_norm_u / j1,
+        "1",
+        "relative reduction of int ||u||_2 dt by DMOC on the same grid",
+    )
+    ctx.compare("reduction", "dmoc.reduction", "1 - J_d(DMOC) / J_d(CS), same grid")
+    gait = sol.to_gait("DMOC" if sol.converged else f"DMOC best iterate ({sol.status})")
+    ctx.save_gait(gait, "dmoc_comparison")
+    fig = plots.comparison_figure(
+        [cs, gait], "Controlled symmetries vs DMOC on its boundary conditions (paper Fig. 3)"
+    )
+    ctx.save_figure(
+        fig,
+        "fig3_cs_vs_dmoc",
+        "Fig. 3: trajectories, inputs (generalized forces, constant per interval) and phase "
+        "portraits of the controlled-symmetries step (solid) and the DMOC "
+        + ("optimum" if sol.converged else f"best iterate, NOT converged ({sol.status})")
+        + " (dashed).",
+    )
+    ctx.save_animation(
+        gait, "dmoc_comparison", "DMOC step on the controlled-symmetries boundary conditions (GIF)."
+    )
+
+
+def _dmoc_summary(r: Mapping[str, Any]) -> str:
+    d, c, red = _cmp(r, "dmoc.int_norm_u"), _cmp(r, "cs.int_norm_u"), _cmp(r, "reduction")
+    v = r["values"]
+    status = v["status"]["value"]
+    below = v["dmoc.int_norm_u"]["value"] < v["cs.int_norm_u"]["value"]
+    text = (
+        f"Minimizing int ||u||^2 dt between the controlled-symmetries boundary states on "
+        f"N = {r['settings']['intervals']} intervals, the SQP ended '{status}' after "
+        f"{fmt(v['iterations']['value'])} iterations (residual re-checked from the returned path: "
+        f"{_val(r, 'residual_recheck')}). "
+    )
+    if status != "converged":
+        return text + (
+            f"The SQP did NOT converge, so the numbers belong to its best iterate, not to an "
+            f"optimum, and are not compared in words: its int ||u||_2 dt is "
+            f"{_val(r, 'dmoc.int_norm_u')} (paper {fmt_paper(d['paper'], d['paper_decimals'])} "
+            f"N m s); the controlled-symmetries step on the same grid costs "
+            f"{_val(r, 'cs.int_norm_u')} (paper "
+            f"{fmt_paper(c['paper'], c['paper_decimals'])} N m s)."
+        )
+    return text + (
+        f"Evaluated as int ||u||_2 dt, the DMOC result costs {_val(r, 'dmoc.int_norm_u')} "
+        f"against the paper's {fmt_paper(d['paper'], d['paper_decimals'])} N m s (relative "
+        f"difference {fmt_rel(d['rel_diff'])}), and the controlled-symmetries step on the same "
+        f"grid {_val(r, 'cs.int_norm_u')} against {fmt_paper(c['paper'], c['paper_decimals'])} "
+        f"N m s ({fmt_rel(c['rel_diff'])}). DMOC {'lowers' if below else 'does NOT lower'} the "
+        f"effort, by the fraction {fmt(v['reduction']['value'])} (the paper's two numbers give "
+        f"{fmt_paper(red['paper'], red['paper_decimals'])}). The paper reads the closeness of "
+        f"the two phase portraits (Fig. 3) as controlled symmetries being near a local optimum."
+    )
+
+
+register_stage(
+    Stage(
+        "dmoc_comparison",
+        "DMOC on the controlled-symmetries boundary conditions",
+        "paper Sec. III, Fig. 3",
+        _dmoc_settings,
+        _dmoc_run,
+        _dmoc_summary,
+        requires=("controlled_symmetries",),
+    )
+)
+
+
+# -- 3. mesh study (beyond the paper) -------------------------------------------------------------
+def _mesh_settings(quick: bool) -> dict[str, Any]:
+    return {
+        "intervals": [10, 20, 40] if quick else [25, 50, 100, 200, 400],
+        "objective": "effort-squared",
+        "actuation": "generalized",
+        "initial_guess": "controlled-symmetries step resampled on each grid",
+    }
+
+
+def _mesh_run(ctx: StageContext) -> None:
+    from . import plots
+    from .dmoc import mesh_study
+
+    st = ctx.settings
+    cs = Gait.load(ctx.upstream_file("controlled_symmetries", "gaits/controlled_symmetries.npz"))
+    study = mesh_study(
+        st["intervals"],
+        st["objective"],
+        cs.start_state,
+        cs.end_state,
+        cs.step_time,
+        st["actuation"],
+        guess=lambda prob: prob.initial_guess_from(cs.time, cs.q, cs.u),
+        printer=ctx.log,
+    )
+    ctx.setting("solver", "hand-written SQP (compass_dmoc.sqp), default SQPOptions")
+    for n, obj, j, status in zip(
+        study.intervals, study.objective, study.int_norm_u, study.status, strict=True
+    ):
+        ctx.value(f"N{n}.objective", obj, "N^2 m^2 s", f"N = {n}: minimized int ||u||^2 dt")
+        ctx.value(f"N{n}.int_norm_u", j, "N m s", f"N = {n}: int ||u||_2 dt at the optimum")
+        ctx.value(f"N{n}.status", status, "", f"N = {n}: SQP status")
+    # Orders and limits from the converged grids only: a failed solve is no optimum.
+    ok = [i for i, status in enumerate(study.status) if status == "converged"]
+    ns = [study.intervals[i] for i in ok]
+    objs = [study.objective[i] for i in ok]
+    norms = [study.int_norm_u[i] for i in ok]
+    for i, status in enumerate(study.status):
+        if status != "converged":
+            ctx.warn(f"the SQP did not converge on N = {study.intervals[i]} (status {status})")
+    ctx.value("converged_grids", len(ok), "", "grids on which the SQP converged")
+    ctx.value("grids", len(study.intervals), "", "grids tried")
+    if not ok:
+        raise RuntimeError(f"the SQP converged on none of the grids N = {list(study.intervals)}")
+    p_obj = plots.observed_order(ns, objs)
+    p_norm = plots.observed_order(ns, norms)
+    ctx.value(
+        "observed_order.objective",
+        p_obj,
+        "1",
+        "observed order of int ||u||^2 dt (3 finest converged N)",
+    )
+    ctx.value(
+        "observed_order.int_norm_u",
+        p_norm,
+        "1",
+        "observed order of int ||u||_2 dt (3 finest converged N)",
+    )
+    n_fin = ns[-1]
+    ctx.value("finest_converged_N", n_fin, "", "finest grid on which the SQP converged")
+    ctx.compare(f"N{n_fin}.int_norm_u", "dmoc.int_norm_u", f"int ||u||_2 dt, finest N = {n_fin}")
+    j_inf = plots.richardson_limit(ns, norms, p_norm)
+    ctx.value(
+        "extrapolated.int_norm_u",
+        j_inf,
+        "N m s",
+        "Richardson extrapolation N -> infinity (finest value if no order)",
+    )
+    ctx.compare("extrapolated.int_norm_u", "dmoc.int_norm_u", "int ||u||_2 dt, N -> infinity")
+    ctx.value(
+        "discretization_error",
+        abs(norms[-1] - j_inf),
+        "N m s",
+        f"|J_N - J_inf| of int ||u||_2 dt at the finest N = {n_fin}",
+    )
+    paper = PAPER["dmoc.int_norm_u"].value
+    gap = paper - j_inf
+    ctx.value("paper_gap", abs(gap), "N m s", "|paper's DMOC value - J_inf| (int ||u||_2 dt)")
+    # J_N ~ J_inf + C N^-p: the grid on which our optimum would cost what the paper prints.
+    c = (norms[-1] - j_inf) * n_fin**p_norm if math.isfinite(p_norm) else float("nan")
+    n_eq = (c / gap) ** (1.0 / p_norm) if math.isfinite(c) and c * gap > 0 else float("nan")
+    ctx.value(
+        "paper_equivalent_intervals",
+        n_eq,
+        "",
+        "N for which J_inf + C N^-p equals the paper's value (n/a if on the other side)",
+    )
+    fig = plots.new_figure(11.0, 4.0)
+    ax1, ax2 = fig.subplots(1, 2)
+    plots.plot_mesh_cost(ax1, ns, norms, r"DMOC optimum, $\int\|u\|_2\,dt$", "N m s", paper=paper)
+    plots.plot_mesh_convergence(
+        ax2, ns, {r"$\int\|u\|^2 dt$ (minimized)": objs, r"$\int\|u\|_2 dt$": norms}
+    )
+    fig.suptitle("DMOC on the controlled-symmetries boundary conditions: mesh convergence")
+    ctx.save_figure(
+        fig,
+        "mesh_convergence",
+        "Mesh study (converged grids). Left: int ||u||_2 dt of the DMOC optimum vs number of "
+        "intervals N, its Richardson limit and the paper's value. Right: relative distance of "
+        "both integrals to their Richardson limits (log-log) with the observed orders.",
+    )
+
+
+def _mesh_summary(r: Mapping[str, Any]) -> str:
+    v = r["values"]
+    ns = r["settings"]["intervals"]
+    failed = [n for n in ns if v[f"N{n}.status"]["value"] != "converged"]
+    n_fin = v["finest_converged_N"]["value"]
+    fin, ex = _cmp(r, f"N{n_fin}.int_norm_u"), _cmp(r, "extrapolated.int_norm_u")
+    text = (
+        f"DMOC was solved on N = {fmt(ns)} intervals; the SQP converged on "
+        f"{_val(r, 'converged_grids')} of {_val(r, 'grids')} grids"
+        + (
+            f" (NOT on N = {fmt(failed)}: "
+            f"{', '.join(str(v[f'N{n}.status']['value']) for n in failed)}; those are left out "
+            f"of the orders and limits below). "
+            if failed
+            else ". "
+        )
+        + f"The minimized int ||u||^2 dt converges with observed order "
+        f"{_val(r, 'observed_order.objective')} and int ||u||_2 dt with order "
+        f"{_val(r, 'observed_order.int_norm_u')} (the midpoint rule is of second order). At the "
+        f"finest converged N the effort is {_val(r, f'N{n_fin}.int_norm_u')} (paper "
+        f"{fmt_paper(fin['paper'], fin['paper_decimals'])} N m s, relative difference "
+        f"{fmt_rel(fin['rel_diff'])}) and its extrapolation to N -> infinity "
+        f"{_val(r, 'extrapolated.int_norm_u')} (relative difference {fmt_rel(ex['rel_diff'])}). "
+    )
+    if v["observed_order.int_norm_u"]["value"] is None:
+        return text + (
+            "With fewer than three converged grids in a constant ratio no order of convergence "
+            "or limit N -> infinity can be estimated, so the 'limit' above is just the finest "
+            "converged value."
+        )
+    if v["paper_gap"]["value"] > v["discretization_error"]["value"]:
+        text += (
+            f"The paper's value lies {_val(r, 'paper_gap')} from the limit, more than our finest "
+            f"grid's discretization error ({_val(r, 'discretization_error')}), so the difference "
+            f"is not a mesh effect of our solution"
+        )
+        n_eq = v["paper_equivalent_intervals"]["value"]
+        if n_eq is not None:
+            text += (
+                f"; on our convergence curve it corresponds to a coarse grid of about "
+                f"{fmt(n_eq)} intervals (the paper does not state its N)"
+            )
+        return text + "."
+    return text + (
+        f"The paper's value lies within our finest grid's discretization error "
+        f"({_val(r, 'discretization_error')}) of the limit."
+    )
+
+
+register_stage(
+    Stage(
+        "mesh_study",
+        "Mesh convergence of the DMOC optimum",
+        "beyond the paper",
+        _mesh_settings,
+        _mesh_run,
+        _mesh_summary,
+        requires=("controlled_symmetries",),
+    )
+)
+
+
+# -- 4. variational integrator vs RK4: energy (beyond the paper) ----------------------------------
+def _energy_settings(quick: bool) -> dict[str, Any]:
+    return {
+        "params": CompassParameters().to_dict(),
+        "start_state": {
+            "theta_s": math.pi - 0.4,
+            "theta_ns": 0.3,
+            "dtheta_s": 0.0,
+            "dtheta_ns": 0.0,
+        },
+        "motion": "unforced swing about the hanging equilibrium (theta_s, theta_ns) = (pi, 0), "
+        "no impacts",
+        "h": 0.03,
+        "steps": 2000 if quick else 10000,
+        "order_check": {"t_end": 1.0, "steps": [50, 100, 200]},
+        "newton_tol": 1e-12,
+    }
+
+
+def _rk4(model: Any, x0: Any, h: float, steps: int) -> Any:
+    """Classical explicit Runge-Kutta 4 on ``x' = (dq, M^-1(-C dq - N))``, unforced."""
+    from .model import forward_dynamics
+
+    def f(x: Any) -> Any:
+        return np.concatenate([x[2:], forward_dynamics(model, x[:2], x[2:], np.zeros(2))])
+
+    out = np.empty((steps + 1, 4))
+    out[0] = x = np.asarray(x0, dtype=float)
+    for k in range(steps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        out[k + 1] = x
+    return out
+
+
+def _energy_run(ctx: StageContext) -> None:
+    from scipy.integrate import solve_ivp
+
+    from . import discrete_mechanics as dm
+    from . import plots
+    from .conventions import state_from_dict
+    from .model import AnalyticCompassModel, forward_dynamics, total_energy
+
+    st = ctx.settings
+    model = AnalyticCompassModel(CompassParameters(**st["params"]))
+    x0 = state_from_dict(st["start_state"])
+    h, steps = float(st["h"]), int(st["steps"])
+    # Periods of the linearized swing: omega^2 = eig(M^-1 d2V/dq2) at the hanging equilibrium.
+    q_eq = np.array([math.pi, 0.0])
+    omega2 = np.linalg.eigvals(
+        np.linalg.solve(model.mass_matrix(q_eq), model.gravity_jacobian(q_eq))
+    )
+    period = float(2.0 * math.pi / math.sqrt(float(np.min(np.real(omega2)))))
+    ctx.log(f"variational integrator: {steps} steps of h = {h} s")
+    vi = dm.variational_integrator(model, x0, h, steps, tol=st["newton_tol"])
+    ctx.log(f"explicit RK4: {steps} steps of h = {h} s")
+    rk = _rk4(model, x0, h, steps)
+    e0 = float(total_energy(model, x0[:2], x0[2:]))
+    e_vi = np.asarray(total_energy(model, vi.q, vi.dq))
+    e_rk = np.asarray(total_energy(model, rk[:, :2], rk[:, 2:]))
+    err_vi, err_rk = np.abs(e_vi - e0), np.abs(e_rk - e0)
+    first, last = slice(0, max(2, steps // 10)), slice(steps // 2, None)
+    ctx.value("E0", e0, "J", "initial energy E(0)")
+    ctx.value("slow_period", period, "s", "period of the slower linearized swing mode")
+    ctx.value("duration", h * steps, "s", "integrated time")
+    ctx.value("periods", h * steps / period, "1", "integrated time in slow periods")
+    ctx.value("vi.converged", bool(vi.converged), "", "every Newton solve converged")
+    ctx.value(
+        "vi.max_error_first_tenth", float(err_vi[first].max()), "J", "VI: max |E - E0|, first 10 %"
+    )
+    ctx.value(
+        "vi.max_error_last_half", float(err_vi[last].max()), "J", "VI: max |E - E0|, last half"
+    )
+    ctx.value(
+        "rk4.max_error_first_tenth",
+        float(err_rk[first].max()),
+        "J",
+        "RK4: max |E - E0|, first 10 %",
+    )
+    ctx.value(
+        "rk4.max_error_last_half", float(err_rk[last].max()), "J", "RK4: max |E - E0|, last half"
+    )
+    ctx.value("rk4.final_error", float(err_rk[-1]), "J", "RK4: |E - E0| at the end")
+    ctx.value("vi.final_error", float(err_vi[-1]), "J", "VI: |E - E0| at the end")
+    # Orders of convergence of the trajectory (not the energy) against a tight DOP853 run.
+    oc = st["order_check"]
+    ref = solve_ivp(
+        lambda _t, x: np.concatenate([x[2:], forward_dynamics(model, x[:2], x[2:], np.zeros(2))]),
+        (0.0, oc["t_end"]),
+        x0,
+        method="DOP853",
+        rtol=1e-13,
+        atol=1e-13,
+    ).y[:2, -1]
+    ev, er = [], []
+    for n in oc["steps"]:
+        hh = oc["t_end"] / n
+        ev.append(float(np.max(np.abs(dm.variational_integrator(model, x0, hh, n).q[-1] - ref))))
+        er.append(float(np.max(np.abs(_rk4(model, x0, hh, n)[-1, :2] - ref))))
+    ctx.value("vi.order", float(math.log2(ev[-2] / ev[-1])), "1", "VI: observed order of q(t_end)")
+    ctx.value(
+        "rk4.order", float(math.log2(er[-2] / er[-1])), "1", "RK4: observed order of q(t_end)"
+    )
+    fig = plots.new_figure(7.0, 4.0)
+    plots.plot_energy_error(
+        fig.add_subplot(),
+        vi.time,
+        {"variational (midpoint DEL)": e_vi, "explicit RK4": e_rk},
+        period=period,
+    )
+    fig.suptitle(f"Unforced swing, same step h = {h:g} s for both integrators", fontsize=10)
+    ctx.save_figure(
+        fig,
+        "energy_vi_vs_rk4",
+        "Energy error of the variational integrator (bounded, oscillating) and of explicit RK4 "
+        "(drifting) over many periods of the unforced swing, same step size.",
+    )
+
+
+def _energy_summary(r: Mapping[str, Any]) -> str:
+    v = r["values"]
+    vi_ok = v["vi.max_error_last_half"]["value"] <= 1.2 * v["vi.max_error_first_tenth"]["value"]
+    rk_grows = v["rk4.max_error_last_half"]["value"] > v["rk4.max_error_first_tenth"]["value"]
+    return (
+        f"Over {_val(r, 'duration')} ({fmt(v['periods']['value'])} periods of the slow mode) with "
+        f"h = {fmt(r['settings']['h'])} s, the variational integrator's energy error "
+        f"{'stays bounded' if vi_ok else 'GROWS'}: at most {_val(r, 'vi.max_error_first_tenth')} "
+        f"in the first tenth and {_val(r, 'vi.max_error_last_half')} in the last half. Explicit "
+        f"RK4 with the same step {'drifts' if rk_grows else 'does not drift'}: "
+        f"{_val(r, 'rk4.max_error_first_tenth')} then {_val(r, 'rk4.max_error_last_half')}, "
+        f"ending at {_val(r, 'rk4.final_error')}. Both trajectories converge with observed "
+        f"orders {_val(r, 'vi.order')} (variational) and {_val(r, 'rk4.order')} (RK4)."
+    )
+
+
+register_stage(
+    Stage(
+        "energy",
+        "Variational integrator vs explicit RK4: energy over many periods",
+        "beyond the paper",
+        _energy_settings,
+        _energy_run,
+        _energy_summary,
+    )
+)

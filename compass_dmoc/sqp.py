@@ -1,0 +1,672 @@
+r"""A hand-written SQP method whose QP subproblems are solved by ProxSuite's ProxQP.
+
+Problem form (the method sees only these callbacks)::
+
+    min_x f(x)   s.t.   c(x) = 0,   l <= C x <= u (linear),   lb <= x <= ub
+
+``problem`` provides ``n_variables``, ``n_equalities``, ``objective(x)``, ``gradient(x)``,
+``constraints(x)``, ``jacobian(x)`` (scipy.sparse, fixed pattern),
+``lagrangian_hessian(x, lam)`` (``d^2/dx^2 (f + lam^T c)``, scipy.sparse, fixed pattern
+that stores the whole diagonal), ``bounds()`` and optionally ``linear_inequalities()``
+returning ``(C, l, u)`` or None. The Lagrangian is ``L = f + lam^T c + z^T (C x)``
+(ProxQP's sign convention: ``z > 0`` on an active upper bound, ``z < 0`` on a lower one).
+
+Each iteration solves the QP
+
+.. math::
+
+    \min_d\ \nabla f^T d + \tfrac12 d^T (W + \delta I) d \quad
+    \text{s.t.}\ J d = -c,\quad l - Cx \le C d \le u - Cx,
+
+with ``W`` the exact Lagrangian Hessian. ProxQP (sparse backend for large problems,
+dense below :attr:`SQPOptions.dense_below` variables) is built once; later iterations
+only ``update()`` the values (same pattern) and warm-start from the current
+multipliers.
+
+* **Inertia correction** (inertia-free test of Chiang & Zavala, 2016): the step is
+  accepted when its curvature ``d^T (W + delta I) d >= kappa d^T d``; otherwise ``delta`` grows
+  (x10 from ``delta_min``) and the QP is re-solved. A ``delta`` that was needed is
+  reused, divided by 4, at the next iteration. This costs one matrix-vector product
+  per iteration instead of an ``LDL^T`` factorization, and ensures a descent direction
+  for the merit function below.
+* **Globalization**: l1 merit ``phi = f + nu (||c||_1 + sum max(0, viol of l<=Cx<=u))``,
+  penalty ``nu >= 1.1 max(|y|_inf, |z|_inf)`` from the QP multipliers, Armijo
+  backtracking on the directional derivative ``grad f^T d - nu (||c||_1 + viol)``,
+  and a second-order correction (least-norm ``p`` with ``J p = -c(x + d)``) before the
+  first backtrack, against the Maratos effect.
+* **Infeasibility**: when the QP is infeasible or the line search stalls, a
+  Gauss-Newton restoration minimizes ``1/2 ||c||^2`` under the linear inequalities; if
+  it reaches a stationary point (``||J^T c + C^T z||`` small relative to ``||J|| ||c||``)
+  with ``||c||_inf`` above the tolerance, the status is ``"infeasible"``; if it
+  reaches a feasible point the SQP continues from there.
+* **Termination**: scaled stationarity ``||grad L||_inf / s_d <= tol_stationarity``
+  (``s_d = max(100, (||lam||_1 + ||z||_1)/(m + m_in))/100``, as in IPOPT) and
+  ``max(||c||_inf, bound violation) <= tol_violation``.
+
+Numerical failures never raise: the result carries a status and the best iterate.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import proxsuite
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+STATUSES = ("converged", "max_iterations", "infeasible", "qp_failed", "line_search_failed")
+
+
+@dataclass(frozen=True)
+class SQPOptions:
+    """Settings of :func:`solve_sqp` (defaults in brackets).
+
+    tol_stationarity [1e-8], tol_violation [1e-10], max_iterations [100],
+    dense_below: use dense ProxQP below this many variables [60],
+    qp_eps_abs, qp_eps_rel: ProxQP tolerances [1e-10, 1e-14] (the relative part absorbs
+    the round-off floor of ``J^T y``, which grows like 1/h), qp_max_iter [1000],
+    qp_mu_eq, qp_rho: ProxQP's initial equality penalty and proximal weight [1e-8, 1e-6]
+    (a small ``mu_eq`` makes each QP little more than one regularized KKT solve),
+    armijo [1e-4], backtrack [0.5], max_backtracks [30], second_order_correction [True],
+    kappa: curvature threshold of the inertia test [1e-10], delta_min [1e-8],
+    delta_max [1e10], penalty_margin [1.1], restoration_iterations [60],
+    tol_infeasible: relative stationarity of ||c||^2 that, with stalled progress,
+    declares infeasibility (see ``_restoration``) [1e-5],
+    verbose: print the iteration log to stderr [False].
+    """
+
+    tol_stationarity: float = 1e-8
+    tol_violation: float = 1e-10
+    max_iterations: int = 100
+    dense_below: int = 60
+    qp_eps_abs: float = 1e-10
+    qp_eps_rel: float = 1e-14
+    qp_max_iter: int = 1000
+    qp_mu_eq: float = 1e-8
+    qp_rho: float = 1e-6
+    armijo: float = 1e-4
+    backtrack: float = 0.5
+    max_backtracks: int = 30
+    second_order_correction: bool = True
+    kappa: float = 1e-10
+    delta_min: float = 1e-8
+    delta_max: float = 1e10
+    penalty_margin: float = 1.1
+    restoration_iterations: int = 60
+    tol_infeasible: float = 1e-5
+    verbose: bool = False
+
+
+@dataclass(frozen=True)
+class SQPResult:
+    """Outcome of :func:`solve_sqp`.
+
+    Attributes
+    ----------
+    status : one of :data:`STATUSES`
+    x : (n,) the solution, or the best iterate when not converged
+    multipliers_eq : (m,) of ``c(x) = 0``
+    multipliers_ineq : (m_in,) of ``l <= C x <= u`` (empty without such rows)
+    multipliers_bounds : (n,) of ``lb <= x <= ub`` (zero where unbounded)
+    objective, violation, stationarity : at ``x``
+    iterations : SQP iterations (QP solves that produced a step)
+    time_total, time_qp : wall time [s] of the solve and of the QP solves in it
+    history : one dict per iteration (iteration, objective, violation, stationarity,
+        step, alpha, delta, penalty, qp_time)
+    message : human-readable detail of the status
+    """
+
+    status: str
+    x: Array
+    multipliers_eq: Array
+    multipliers_ineq: Array
+    multipliers_bounds: Array
+    objective: float
+    violation: float
+    stationarity: float
+    iterations: int
+    time_total: float
+    time_qp: float
+    history: list[dict[str, float]] = field(default_factory=list, repr=False)
+    message: str = ""
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    def with_totals(
+        self, iterations: int, time_total: float, time_qp: float, history: list[dict[str, float]]
+    ) -> SQPResult:
+        """A copy with summed statistics (for solves chained by continuation)."""
+        return replace(
+            self, iterations=iterations, time_total=time_total, time_qp=time_qp, history=history
+        )
+
+
+class _QP:
+    """One ProxQP instance kept across iterations: ``init`` once, ``update`` afterwards."""
+
+    def __init__(self, n: int, m: int, m_in: int, dense: bool, opts: SQPOptions) -> None:
+        self.dense = dense
+        mod = proxsuite.proxqp.dense if dense else proxsuite.proxqp.sparse
+        self.qp = mod.QP(n, m, m_in)
+        s = self.qp.settings
+        s.eps_abs = opts.qp_eps_abs
+        s.eps_rel = opts.qp_eps_rel
+        s.max_iter = opts.qp_max_iter
+        s.verbose = False
+        # ProxQP's infeasibility certificates are tested against absolute thresholds
+        # (1e-4) that misfire at the small curvature/large Jacobian scales of these
+        # problems; the SQP decides infeasibility itself (restoration), so keep them strict
+        s.eps_dual_inf = 1e-14
+        s.eps_primal_inf = 1e-14
+        s.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+        self.ready = False
+        self.m_in = m_in
+        self.eps = opts.qp_eps_abs
+        self.mu_eq = opts.qp_mu_eq
+        self.rho = opts.qp_rho
+
+    def solve(
+        self,
+        h: sp.csc_matrix,
+        g: Array,
+        a: sp.csc_matrix | None,
+        b: Array | None,
+        c: sp.csc_matrix | None,
+        lo: Array | None,
+        up: Array | None,
+        warm: tuple[Array, Array, Array],
+    ) -> tuple[bool, str, Array, Array, Array]:
+        args: list[Any] = [h, g, a, b, c, lo, up]
+        if self.dense:
+            args = [x.toarray() if sp.issparse(x) else x for x in args]
+        try:
+            if self.ready:
+                self.qp.update(*args, rho=self.rho, mu_eq=self.mu_eq)
+            else:
+                self.qp.init(*args, rho=self.rho, mu_eq=self.mu_eq)
+                self.ready = True
+            self.qp.solve(*warm)
+        except (RuntimeError, ValueError) as exc:  # ProxSuite reports bad data this way
+            n = g.size
+            return False, f"ProxQP error: {exc}", np.zeros(n), warm[1], warm[2]
+        res = self.qp.results
+        st = res.info.status
+        x = np.asarray(res.x, dtype=float).copy()
+        y = np.asarray(res.y, dtype=float).copy()
+        z = np.asarray(res.z, dtype=float).copy()
+        ok = st == proxsuite.proxqp.PROXQP_SOLVED
+        if not ok and st == proxsuite.proxqp.PROXQP_MAX_ITER_REACHED:
+            # ProxQP's own test is on preconditioned residuals; accept what is accurate
+            # enough for the SQP in the original scaling
+            ok = self._residuals(h, g, a, b, c, lo, up, x, y, z) <= 10.0 * self.eps + 1e-13 * (
+                1.0 + float(np.max(np.abs(a.T @ y), initial=0.0)) if a is not None else 1.0
+            )
+        ok = ok and bool(np.all(np.isfinite(x)))
+        return ok, str(st), x, y, z
+
+    @staticmethod
+    def _residuals(
+        h: Any, g: Array, a: Any, b: Any, c: Any, lo: Any, up: Any, x: Array, y: Array, z: Array
+    ) -> float:
+        dual = h @ x + g
+        primal = 0.0
+        if a is not None:
+            dual = dual + a.T @ y
+            primal = float(np.max(np.abs(a @ x - b), initial=0.0))
+        if c is not None:
+            dual = dual + c.T @ z
+            cx = c @ x
+            primal = max(primal, float(np.max(np.maximum(lo - cx, cx - up), initial=0.0)))
+        return max(primal, float(np.max(np.abs(dual), initial=0.0)))
+
+
+class _Evaluator:
+    """Caches f, grad f, c, J at the current iterate."""
+
+    def __init__(self, problem: Any, c_in: sp.csc_matrix | None, lo: Array, up: Array):
+        self.p = problem
+        self.c_in, self.lo, self.up = c_in, lo, up
+
+    def point(self, x: Array) -> dict[str, Any]:
+        p = self.p
+        f = float(p.objective(x))
+        c = np.asarray(p.constraints(x), dtype=float)
+        return {"x": x, "f": f, "c": c, "ineq": self._ineq_violation(x)}
+
+    def derivatives(self, pt: dict[str, Any]) -> None:
+        pt["g"] = np.asarray(self.p.gradient(pt["x"]), dtype=float)
+        pt["J"] = sp.csc_matrix(self.p.jacobian(pt["x"]))
+
+    def _ineq_violation(self, x: Array) -> Array:
+        if self.c_in is None:
+            return np.zeros(0)
+        cx = self.c_in @ x
+        return np.maximum(0.0, self.lo - cx) + np.maximum(0.0, cx - self.up)
+
+
+def _finite(*arrays: Any) -> bool:
+    return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
+
+
+def solve_sqp(
+    problem: Any,
+    x0: ArrayLike,
+    lam0: ArrayLike | None = None,
+    options: SQPOptions | None = None,
+    callback: Callable[[dict[str, float]], None] | None = None,
+) -> SQPResult:
+    """Solve ``problem`` from ``x0`` (module docstring). Never raises on numerical failure."""
+    opts = options or SQPOptions()
+    t_start = time.perf_counter()
+    n = int(problem.n_variables)
+    m = int(problem.n_equalities)
+    x = np.asarray(x0, dtype=float).copy()
+    if x.shape != (n,):
+        raise ValueError(f"x0 must have shape ({n},), got {x.shape}")
+    lam = np.zeros(m) if lam0 is None else np.asarray(lam0, dtype=float).copy()
+
+    # -- linear inequality rows: the problem's own, then finite variable bounds ---------
+    lb, ub = (np.asarray(v, dtype=float) for v in problem.bounds())
+    bidx = np.flatnonzero(np.isfinite(lb) | np.isfinite(ub))
+    blocks, lows, ups = [], [], []
+    lin = problem.linear_inequalities() if hasattr(problem, "linear_inequalities") else None
+    n_lin = 0
+    if lin is not None:
+        blocks.append(sp.csc_matrix(lin[0]))
+        lows.append(np.asarray(lin[1], dtype=float))
+        ups.append(np.asarray(lin[2], dtype=float))
+        n_lin = blocks[0].shape[0]
+    if bidx.size:
+        blocks.append(
+            sp.csc_matrix((np.ones(bidx.size), (np.arange(bidx.size), bidx)), shape=(bidx.size, n))
+        )
+        lows.append(lb[bidx])
+        ups.append(ub[bidx])
+    c_in = sp.vstack(blocks, format="csc") if blocks else None
+    lo_in = np.concatenate(lows) if lows else np.zeros(0)
+    up_in = np.concatenate(ups) if ups else np.zeros(0)
+    m_in = lo_in.size
+    zin = np.zeros(m_in)
+
+    ev = _Evaluator(problem, c_in, lo_in, up_in)
+    dense = n < opts.dense_below
+    qp = _QP(n, m, m_in, dense, opts)
+    eye = sp.identity(n, format="csc")
+    history: list[dict[str, float]] = []
+    qp_time = 0.0
+    nu = 1.0
+    delta_last = 0.0
+    best: tuple[tuple[int, float], Array, Array, Array, float, float, float] | None = None
+    status, message = "max_iterations", ""
+
+    def log(rec: dict[str, float]) -> None:
+        history.append(rec)
+        if callback is not None:
+            callback(rec)
+        if opts.verbose:
+            print(
+                f"{int(rec['iteration']):4d} f={rec['objective']: .10e} viol={rec['violation']:.2e}"
+                f" stat={rec['stationarity']:.2e} step={rec['step']:.2e} alpha={rec['alpha']:.2e}"
+                f" delta={rec['delta']:.1e} qp={1e3 * rec['qp_time']:.2f}ms",
+                file=sys.stderr,
+            )
+
+    def measures(pt: dict[str, Any], lam: Array, zin: Array) -> tuple[float, float]:
+        viol = max(
+            float(np.max(np.abs(pt["c"]), initial=0.0)), float(np.max(pt["ineq"], initial=0.0))
+        )
+        grad_l = pt["g"] + pt["J"].T @ lam
+        if c_in is not None:
+            grad_l = grad_l + c_in.T @ zin
+        s_d = max(100.0, (np.sum(np.abs(lam)) + np.sum(np.abs(zin))) / max(1, m + m_in)) / 100.0
+        return viol, float(np.max(np.abs(grad_l), initial=0.0)) / s_d
+
+    def measures_feas(pt: dict[str, Any]) -> tuple[float, float]:
+        viol = max(
+            float(np.max(np.abs(pt["c"]), initial=0.0)), float(np.max(pt["ineq"], initial=0.0))
+        )
+        return viol, math.inf
+
+    def merit(pt: dict[str, Any], nu: float) -> float:
+        return pt["f"] + nu * (float(np.sum(np.abs(pt["c"]))) + float(np.sum(pt["ineq"])))
+
+    try:
+        pt = ev.point(x)
+        ev.derivatives(pt)
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+        return _result(
+            "qp_failed",
+            x,
+            lam,
+            zin,
+            n_lin,
+            bidx,
+            n,
+            math.nan,
+            math.inf,
+            math.inf,
+            0,
+            t_start,
+            qp_time,
+            history,
+            f"evaluation failed at x0: {exc}",
+        )
+    if not _finite(pt["f"], pt["c"], pt["g"]):
+        return _result(
+            "qp_failed",
+            x,
+            lam,
+            zin,
+            n_lin,
+            bidx,
+            n,
+            pt["f"],
+            math.inf,
+            math.inf,
+            0,
+            t_start,
+            qp_time,
+            history,
+            "non-finite objective or constraints at x0",
+        )
+
+    it = 0
+    viol, stat = measures(pt, lam, zin)
+    while True:
+        key = (0, pt["f"]) if viol <= 1e-8 else (1, viol)
+        if best is None or key < best[0]:
+            best = (key, pt["x"].copy(), lam.copy(), zin.copy(), pt["f"], viol, stat)
+        if viol <= opts.tol_violation and stat <= opts.tol_stationarity:
+            status, message = "converged", "KKT conditions satisfied"
+            break
+        if it >= opts.max_iterations:
+            status, message = "max_iterations", f"no convergence in {it} iterations"
+            break
+        # -- QP subproblem with inertia correction ------------------------------------------
+        w = problem.lagrangian_hessian(pt["x"], lam)
+        w = sp.csc_matrix(w)
+        cx = c_in @ pt["x"] if c_in is not None else None
+        lo_d = lo_in - cx if cx is not None else None
+        up_d = up_in - cx if cx is not None else None
+        delta = 0.0 if delta_last == 0.0 else max(opts.delta_min, delta_last / 4.0)
+        step = None
+        t_qp = 0.0
+        retries = 0
+        while True:
+            h_qp = w if delta == 0.0 else w + delta * eye
+            t0 = time.perf_counter()
+            ok, qst, d, y, zq = qp.solve(
+                h_qp, pt["g"], pt["J"], -pt["c"], c_in, lo_d, up_d, (np.zeros(n), lam, zin)
+            )
+            t_qp += time.perf_counter() - t0
+            curv_ok = ok and float(d @ (h_qp @ d)) >= opts.kappa * float(d @ d)
+            if curv_ok:
+                step = (d, y, zq)
+                break
+            # wrong inertia, or a nonconvex QP ProxQP cannot finish: regularize more
+            retries += 0 if ok else 1
+            if ok or "DUAL_INFEASIBLE" in qst or ("MAX_ITER" in qst and retries <= 3):
+                delta = opts.delta_min if delta == 0.0 else 10.0 * delta
+                if delta <= opts.delta_max:
+                    continue
+            break
+        qp_time += t_qp
+        if step is None:
+            if "INFEASIBLE" in qst or "MAX_ITER" in qst:
+                rest = _restoration(problem, ev, pt, c_in, lo_in, up_in, opts, dense)
+                qp_time += rest[3]
+                if rest[0] == "feasible":
+                    pt = rest[1]
+                    lam = np.zeros(m)
+                    viol, stat = measures(pt, lam, zin)
+                    it += 1
+                    continue
+                status = "infeasible" if rest[0] == "infeasible" else "qp_failed"
+                message = rest[2]
+                if status == "infeasible":
+                    pt = rest[1]
+                    viol, stat = measures_feas(pt)
+            else:
+                status, message = "qp_failed", f"QP subproblem failed ({qst})"
+            break
+        delta_last = delta
+        d, y, zq = step
+        # -- line search on the l1 merit function --------------------------------------------
+        nu = max(
+            nu,
+            opts.penalty_margin
+            * max(float(np.max(np.abs(y), initial=0.0)), float(np.max(np.abs(zq), initial=0.0))),
+        )
+        phi0 = merit(pt, nu)
+        infeas1 = float(np.sum(np.abs(pt["c"]))) + float(np.sum(pt["ineq"]))
+        dphi = float(pt["g"] @ d) - nu * infeas1
+        alpha = 1.0
+        accepted = None
+        noise = 1e-14 * (1.0 + abs(phi0))
+        for nb in range(opts.max_backtracks):
+            trial = ev.point(pt["x"] + alpha * d)
+            phi_t = merit(trial, nu) if _finite(trial["f"], trial["c"]) else math.inf
+            if phi_t <= phi0 + opts.armijo * alpha * min(dphi, 0.0) + noise:
+                accepted = trial
+                break
+            if nb == 0 and opts.second_order_correction and math.isfinite(phi_t):
+                corr = _least_norm_correction(pt["J"], trial["c"])
+                if corr is not None:
+                    soc = ev.point(pt["x"] + d + corr)
+                    if _finite(soc["f"], soc["c"]) and (
+                        merit(soc, nu) <= phi0 + opts.armijo * min(dphi, 0.0) + noise
+                    ):
+                        accepted = soc
+                        break
+            alpha *= opts.backtrack
+        if accepted is None:
+            rest = _restoration(problem, ev, pt, c_in, lo_in, up_in, opts, dense)
+            qp_time += rest[3]
+            if rest[0] == "infeasible":
+                status, message = "infeasible", rest[2]
+                pt = rest[1]
+                viol, stat = measures_feas(pt)
+            else:
+                status, message = "line_search_failed", "no sufficient decrease of the l1 merit"
+            break
+        ev.derivatives(accepted)
+        step_norm = float(np.max(np.abs(accepted["x"] - pt["x"]), initial=0.0))
+        pt = accepted
+        lam = lam + alpha * (y - lam)
+        zin = zin + alpha * (zq - zin) if m_in else zin
+        it += 1
+        viol, stat = measures(pt, lam, zin)
+        log(
+            {
+                "iteration": float(it),
+                "objective": pt["f"],
+                "violation": viol,
+                "stationarity": stat,
+                "step": step_norm,
+                "alpha": alpha,
+                "delta": delta,
+                "penalty": nu,
+                "qp_time": t_qp,
+            }
+        )
+
+    assert best is not None
+    if status in ("converged", "infeasible"):  # infeasible: the minimizer of the violation
+        xs, ls, zs, fs, vs, ss = pt["x"], lam, zin, pt["f"], viol, stat
+    else:
+        _, xs, ls, zs, fs, vs, ss = best
+    return _result(
+        status, xs, ls, zs, n_lin, bidx, n, fs, vs, ss, it, t_start, qp_time, history, message
+    )
+
+
+def _result(
+    status: str,
+    x: Array,
+    lam: Array,
+    zin: Array,
+    n_lin: int,
+    bidx: NDArray[np.int64],
+    n: int,
+    f: float,
+    viol: float,
+    stat: float,
+    it: int,
+    t_start: float,
+    qp_time: float,
+    history: list[dict[str, float]],
+    message: str,
+) -> SQPResult:
+    zb = np.zeros(n)
+    zb[bidx] = zin[n_lin:]
+    return SQPResult(
+        status,
+        np.asarray(x, dtype=float).copy(),
+        lam.copy(),
+        zin[:n_lin].copy(),
+        zb,
+        float(f),
+        float(viol),
+        float(stat),
+        it,
+        time.perf_counter() - t_start,
+        qp_time,
+        history,
+        message,
+    )
+
+
+def _least_norm_correction(jac: sp.csc_matrix, c: Array) -> Array | None:
+    """``p = -J^T (J J^T + eps I)^{-1} c``: the least-norm ``p`` with ``J p = -c``."""
+    jjt = (jac @ jac.T).tocsc()
+    reg = 1e-14 * max(1.0, float(abs(jjt).max()))
+    try:
+        sol = spla.splu(jjt + reg * sp.identity(jjt.shape[0], format="csc")).solve(c)
+    except RuntimeError:  # singular J J^T
+        return None
+    p = -(jac.T @ sol)
+    return p if np.all(np.isfinite(p)) else None
+
+
+def _restoration(
+    problem: Any,
+    ev: _Evaluator,
+    pt: dict[str, Any],
+    c_in: sp.csc_matrix | None,
+    lo: Array,
+    up: Array,
+    opts: SQPOptions,
+    dense: bool,
+) -> tuple[str, dict[str, Any], str, float]:
+    r"""Newton's method on ``theta(x) = 1/2 ||c(x)||^2`` under ``lo <= C x <= up``.
+
+    Exact Hessian ``J^T J + sum_i c_i grad^2 c_i``, the second term obtained from the
+    problem's own callback as ``W(x, c) - W(x, 0)``; inertia by the same curvature test
+    as the SQP; Armijo backtracking on ``theta``. Infeasible (a local certificate):
+    ``||c||_inf`` above the tolerance at a stationary point of ``theta``, i.e.
+    ``r = ||J^T c + C^T z||_inf / (||J||_inf ||c||_2) <= 1e-12``, or ``r <=
+    tol_infeasible`` while five Newton steps reduced ``theta`` by less than 1%.
+    (Where ``c`` tends to zero, Newton's method converges fast, so a feasible problem
+    does not stall.)
+
+    Returns ``("feasible" | "infeasible" | "stalled", point, message, qp_time)``.
+    """
+    n = pt["x"].size
+    m = pt["c"].size
+    m_in = lo.size
+    cur = dict(pt)
+    if "J" not in cur:
+        ev.derivatives(cur)
+    z = np.zeros(m_in)
+    t_qp = 0.0
+    eye = sp.identity(n, format="csc")
+    thetas: list[float] = []
+    for _ in range(opts.restoration_iterations):
+        c, jac = cur["c"], cur["J"]
+        theta = 0.5 * float(c @ c)
+        if float(np.max(np.abs(c), initial=0.0)) <= opts.tol_violation and not np.any(
+            cur["ineq"] > opts.tol_violation
+        ):
+            return "feasible", cur, "restoration reached a feasible point", t_qp
+        grad = jac.T @ c
+        jscale = max(1.0, float(spla.norm(jac, np.inf)))
+        cnorm = float(np.linalg.norm(c))
+        kkt = grad + (c_in.T @ z if c_in is not None else 0.0)
+        ratio = float(np.max(np.abs(kkt), initial=0.0)) / (jscale * cnorm)
+        thetas.append(theta)
+        stalled = len(thetas) > 5 and thetas[-6] - theta <= 1e-2 * theta
+        if ratio <= 1e-12 or (stalled and ratio <= opts.tol_infeasible):
+            return (
+                "infeasible",
+                cur,
+                "stationary point of the constraint violation with ||c||_inf = "
+                f"{float(np.max(np.abs(c))):.3e}",
+                t_qp,
+            )
+        w0 = sp.csc_matrix(problem.lagrangian_hessian(cur["x"], np.zeros(m)))
+        wc = sp.csc_matrix(problem.lagrangian_hessian(cur["x"], c)) - w0
+        h_exact = ((jac.T @ jac) + wc).tocsc()
+        cx = c_in @ cur["x"] if c_in is not None else None
+        delta = 0.0
+        d = None
+        while delta <= opts.delta_max:
+            qp = _QP(n, 0, m_in, dense, opts)  # the pattern changes with delta: fresh QP
+            t0 = time.perf_counter()
+            ok, qst, dd, _, zq = qp.solve(
+                (h_exact + delta * eye).tocsc(),
+                grad,
+                None,
+                None,
+                c_in,
+                lo - cx if cx is not None else None,
+                up - cx if cx is not None else None,
+                (np.zeros(n), np.zeros(0), z),
+            )
+            t_qp += time.perf_counter() - t0
+            if ok and float(dd @ (h_exact @ dd)) + delta * float(dd @ dd) >= opts.kappa * float(
+                dd @ dd
+            ):
+                d = dd
+                z = zq
+                break
+            delta = max(1e-8 * jscale**2, 10.0 * delta)
+        if d is None:
+            return "stalled", cur, "restoration QP failed", t_qp
+        alpha = 1.0
+        slope = float(grad @ d)
+        new = None
+        for _ in range(opts.max_backtracks):
+            trial = ev.point(cur["x"] + alpha * d)
+            if _finite(trial["c"]) and (
+                0.5 * float(trial["c"] @ trial["c"]) <= theta + 1e-4 * alpha * min(slope, 0.0)
+            ):
+                new = trial
+                break
+            alpha *= 0.5
+        if new is None:
+            return (
+                "infeasible" if cnorm > 1e3 * opts.tol_violation else "stalled",
+                cur,
+                f"restoration cannot reduce ||c|| = {cnorm:.3e} further",
+                t_qp,
+            )
+        if opts.verbose:
+            print(
+                f"     restoration ||c||={cnorm:.3e} |J^T c|={np.max(np.abs(kkt)):.3e} "
+                f"alpha={alpha:.1e} delta={delta:.1e}",
+                file=sys.stderr,
+            )
+        ev.derivatives(new)
+        cur = new
+    return "stalled", cur, "restoration did not converge", t_qp

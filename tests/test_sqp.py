@@ -1,0 +1,228 @@
+"""The hand-written SQP on small problems with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.optimize import minimize
+
+from compass_dmoc.sqp import SQPOptions, solve_sqp
+
+
+class SmallProblem:
+    """``min f(x) s.t. c(x) = 0, lb <= x <= ub`` from plain callables (dense derivatives)."""
+
+    def __init__(self, n, f, g, hf, c, jc, hc, lb=None, ub=None, lin=None):
+        self.n_variables = n
+        self.n_equalities = len(c(np.zeros(n)))
+        self.f, self.g, self.hf, self.c, self.jc, self.hc = f, g, hf, c, jc, hc
+        self.lb = np.full(n, -np.inf) if lb is None else np.asarray(lb, dtype=float)
+        self.ub = np.full(n, np.inf) if ub is None else np.asarray(ub, dtype=float)
+        self.lin = lin
+
+    def objective(self, x):
+        return float(self.f(x))
+
+    def gradient(self, x):
+        return np.asarray(self.g(x), dtype=float)
+
+    def constraints(self, x):
+        return np.asarray(self.c(x), dtype=float)
+
+    def jacobian(self, x):
+        return sp.csc_matrix(np.asarray(self.jc(x), dtype=float))
+
+    def lagrangian_hessian(self, x, lam):
+        h = np.asarray(self.hf(x), dtype=float) + self.hc(x, lam)
+        return sp.csc_matrix(h + 0.0 * np.eye(self.n_variables))
+
+    def bounds(self):
+        return self.lb, self.ub
+
+    def linear_inequalities(self):
+        return self.lin
+
+
+def _kkt_residual(prob: SmallProblem, res) -> float:
+    """Stationarity of the Lagrangian from the returned multipliers, independently."""
+    grad = prob.gradient(res.x) + prob.jacobian(res.x).T @ res.multipliers_eq
+    grad = grad + res.multipliers_bounds
+    if prob.lin is not None:
+        grad = grad + prob.lin[0].T @ res.multipliers_ineq
+    return float(np.max(np.abs(grad)))
+
+
+def test_convex_qp_with_bounds_matches_its_kkt_solution() -> None:
+    rng = np.random.default_rng(0)
+    n = 6
+    a = rng.normal(size=(n, n))
+    q = a @ a.T + np.eye(n)
+    c0 = rng.normal(size=n)
+    e = rng.normal(size=(2, n))
+    b = e @ rng.uniform(-0.2, 0.5, size=n)  # feasible within the bounds by construction
+    lb = np.full(n, -0.3)
+    prob = SmallProblem(
+        n,
+        lambda x: 0.5 * x @ q @ x + c0 @ x,
+        lambda x: q @ x + c0,
+        lambda x: q,
+        lambda x: e @ x - b,
+        lambda x: e,
+        lambda x, lam: np.zeros((n, n)),
+        lb=lb,
+    )
+    res = solve_sqp(prob, np.zeros(n))
+    assert res.status == "converged"
+    assert res.iterations <= 3  # a QP: one step, plus at most a polishing step
+    ref = minimize(
+        prob.objective,
+        np.zeros(n),
+        jac=prob.gradient,
+        bounds=[(-0.3, None)] * n,
+        constraints=[{"type": "eq", "fun": prob.constraints, "jac": lambda x: e}],
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
+    np.testing.assert_allclose(res.x, ref.x, atol=1e-6)
+    assert np.any(res.x < -0.3 + 1e-9), "the test should have an active bound"
+    assert _kkt_residual(prob, res) < 1e-8
+    # bound multipliers: nonpositive at active lower bounds, zero where inactive
+    inactive = res.x > -0.3 + 1e-6
+    assert np.all(res.multipliers_bounds[inactive] == pytest.approx(0.0, abs=1e-8))
+    assert np.all(res.multipliers_bounds[~inactive] <= 1e-10)
+
+
+def _rosenbrock_on_circle() -> SmallProblem:
+    def f(x):
+        return (1 - x[0]) ** 2 + 100 * (x[1] - x[0] ** 2) ** 2
+
+    def g(x):
+        return np.array(
+            [-2 * (1 - x[0]) - 400 * x[0] * (x[1] - x[0] ** 2), 200 * (x[1] - x[0] ** 2)]
+        )
+
+    def hf(x):
+        return np.array([[2 - 400 * x[1] + 1200 * x[0] ** 2, -400 * x[0]], [-400 * x[0], 200.0]])
+
+    return SmallProblem(
+        2,
+        f,
+        g,
+        hf,
+        lambda x: np.array([x[0] ** 2 + x[1] ** 2 - 1.5]),
+        lambda x: np.array([[2 * x[0], 2 * x[1]]]),
+        lambda x, lam: 2 * lam[0] * np.eye(2),
+    )
+
+
+# three local minima on the circle x^2 + y^2 = 1.5 (found by a 1-D search in the angle)
+LOCAL_MINIMA = {(0.9, 0.7): 0.907234, (-1.2, 1.0): -0.904873, (2.0, -2.0): 0.006852}
+
+
+def _local_min_on_circle(x0: tuple[float, float]) -> np.ndarray:
+    prob = _rosenbrock_on_circle()
+    r = np.sqrt(1.5)
+    res = minimize(
+        lambda a: prob.objective(r * np.array([np.cos(a[0]), np.sin(a[0])])),
+        [np.arctan2(x0[1], x0[0])],
+        method="BFGS",
+        options={"gtol": 1e-12},
+    )
+    return r * np.array([np.cos(res.x[0]), np.sin(res.x[0])])
+
+
+@pytest.mark.parametrize("x0", sorted(LOCAL_MINIMA))
+def test_rosenbrock_with_an_equality_converges_to_the_local_minimum(x0) -> None:
+    prob = _rosenbrock_on_circle()
+    records: list[dict[str, float]] = []
+    res = solve_sqp(prob, np.array(x0, dtype=float), callback=records.append)
+    assert res.status == "converged", res.message
+    ref = _local_min_on_circle(x0)
+    assert ref[0] == pytest.approx(LOCAL_MINIMA[x0], abs=1e-6)
+    np.testing.assert_allclose(res.x, ref, atol=1e-7)
+    assert abs(prob.constraints(res.x)[0]) <= 1e-10
+    assert _kkt_residual(prob, res) <= 1e-8
+    # the log reaches the callback, one record per iteration with the documented fields
+    assert len(records) == res.iterations == len(res.history)
+    assert {"iteration", "objective", "violation", "stationarity", "step", "qp_time"} <= set(
+        records[-1]
+    )
+
+
+def test_degenerate_start_with_negative_curvature_is_escaped() -> None:
+    """At (0, 0.5) the Lagrangian Hessian is indefinite: the inertia correction acts."""
+    res = solve_sqp(_rosenbrock_on_circle(), np.array([0.0, 0.5]))
+    assert res.status == "converged", res.message
+    assert max(rec["delta"] for rec in res.history) > 0.0
+    assert _kkt_residual(_rosenbrock_on_circle(), res) <= 1e-8
+
+
+def test_infeasible_equality_is_reported_infeasible() -> None:
+    """``x1^2 + x2^2 + 1 = 0`` has no real solution; ``||c||`` is stationary at 0."""
+    prob = SmallProblem(
+        2,
+        lambda x: x @ x,
+        lambda x: 2 * x,
+        lambda x: 2 * np.eye(2),
+        lambda x: np.array([x @ x + 1.0]),
+        lambda x: (2 * x)[None, :],
+        lambda x, lam: 2 * lam[0] * np.eye(2),
+    )
+    res = solve_sqp(prob, np.array([0.5, -0.3]))
+    assert res.status == "infeasible", res.message
+    # the returned point is the minimizer of the violation, x = 0 with c = 1
+    assert res.violation == pytest.approx(1.0, abs=1e-6)
+    np.testing.assert_allclose(res.x, 0.0, atol=1e-3)
+
+
+def test_linear_equality_incompatible_with_bounds_is_infeasible() -> None:
+    prob = SmallProblem(
+        2,
+        lambda x: x @ x,
+        lambda x: 2 * x,
+        lambda x: 2 * np.eye(2),
+        lambda x: np.array([x[0] + x[1] - 3.0]),
+        lambda x: np.array([[1.0, 1.0]]),
+        lambda x, lam: np.zeros((2, 2)),
+        lb=[0.0, 0.0],
+        ub=[1.0, 1.0],
+    )
+    res = solve_sqp(prob, np.array([0.5, 0.5]))
+    assert res.status == "infeasible", res.message
+    assert res.violation == pytest.approx(1.0, abs=1e-6)
+
+
+def test_general_linear_inequalities_are_respected() -> None:
+    """min (x-2)^2 + (y-2)^2 s.t. x - y = 0, x + y <= 2  ->  (1, 1)."""
+    lin = (sp.csc_matrix([[1.0, 1.0]]), np.array([-np.inf]), np.array([2.0]))
+    prob = SmallProblem(
+        2,
+        lambda x: np.sum((x - 2) ** 2),
+        lambda x: 2 * (x - 2),
+        lambda x: 2 * np.eye(2),
+        lambda x: np.array([x[0] - x[1]]),
+        lambda x: np.array([[1.0, -1.0]]),
+        lambda x, lam: np.zeros((2, 2)),
+        lin=lin,
+    )
+    res = solve_sqp(prob, np.array([0.0, 3.0]))
+    assert res.status == "converged"
+    np.testing.assert_allclose(res.x, [1.0, 1.0], atol=1e-9)
+    assert res.multipliers_ineq[0] == pytest.approx(2.0, abs=1e-8)  # upper bound active: z > 0
+
+
+def test_numerical_failure_returns_a_status_instead_of_raising() -> None:
+    prob = _rosenbrock_on_circle()
+    prob.f = lambda x: np.nan  # type: ignore[method-assign]
+    res = solve_sqp(prob, np.array([0.5, 0.5]))
+    assert res.status != "converged"
+    assert res.x.shape == (2,)
+
+
+def test_max_iterations_status_and_best_iterate() -> None:
+    prob = _rosenbrock_on_circle()
+    res = solve_sqp(prob, np.array([-1.2, 1.0]), options=SQPOptions(max_iterations=2))
+    assert res.status == "max_iterations"
+    assert res.iterations == 2
+    assert np.all(np.isfinite(res.x))
