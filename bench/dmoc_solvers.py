@@ -13,6 +13,13 @@ trajectory and torques resampled on the grid. Reported per solver and N: wall ti
 (median of the repeats), iterations, final objective, constraint violation, relative
 difference of the objective to our SQP's. Writes JSON and a log-log plot.
 
+SLSQP is dense (O(n^3) per iteration): it runs the full repeats at N = 25 only, once at
+N = 100 (more than 3 minutes per solve here), and not beyond ``--slsqp-max-intervals``
+(default 100; at N = 400 it had not finished after 5 minutes). ``--solvers`` picks a
+subset (e.g. ``--solvers sqp,ipopt-casadi`` while iterating). The SQP's first solve
+at each N builds the QP's symbolic lifting (cached per pattern, see
+:mod:`compass_dmoc.sqp`); ``wall_times_s`` lists every repeat, the first included.
+
 Run: ``make bench`` (or ``python bench/dmoc_solvers.py --out bench/results``).
 """
 
@@ -37,14 +44,20 @@ from compass_dmoc.periodic import controlled_symmetries_limit_cycle  # noqa: E40
 from compass_dmoc.sqp import SQPOptions, solve_sqp  # noqa: E402
 
 Row = dict[str, Any]
+SOLVERS = ("sqp", "ipopt-callbacks", "ipopt-casadi", "slsqp")
 
 
 def _timed(fn: Callable[[], Row], repeats: int) -> Row:
-    times, row = [], {}
+    times, solve_times, row = [], [], {}
     for _ in range(repeats):
         t0 = time.perf_counter()
         row = fn()
         times.append(time.perf_counter() - t0)
+        if "solve_time_s" in row:
+            solve_times.append(row.pop("solve_time_s"))
+    if solve_times:  # time the solve alone (CasADi: not its symbolic build), every repeat
+        row["total_times_s"] = times
+        times = solve_times
     row["wall_time_s"] = statistics.median(times)
     row["wall_times_s"] = times
     row["repeats"] = repeats
@@ -197,13 +210,30 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--intervals", default="25,100,400", help="comma-separated N [25,100,400]")
     ap.add_argument("--repeats", type=int, default=5, help="repeats per solve (median) [5]")
     ap.add_argument("--tol", type=float, default=1e-10, help="IPOPT tol and constr_viol_tol")
+    ap.add_argument(
+        "--solvers",
+        default=",".join(SOLVERS),
+        help=f"comma-separated subset of {','.join(SOLVERS)} [all]",
+    )
+    ap.add_argument(
+        "--slsqp-max-intervals",
+        type=int,
+        default=100,
+        help="run SLSQP only up to this N [100]: it is dense, O(n^3) per iteration, and at "
+        "N = 400 had not finished after 5 minutes",
+    )
     args = ap.parse_args(argv)
+    chosen = [s.strip() for s in args.solvers.split(",") if s.strip()]
+    unknown = sorted(set(chosen) - set(SOLVERS))
+    if unknown or not chosen:
+        ap.error(f"--solvers must be a comma-separated subset of {SOLVERS}, got {args.solvers!r}")
     out = Path(args.out)
     ns = [int(s) for s in args.intervals.split(",")]
 
     cycle = controlled_symmetries_limit_cycle()
     gait = cycle.to_gait(2000, "controlled-symmetries")
     rows: list[Row] = []
+    skipped: list[int] = []
     for n in ns:
         problem = DMOCProblem(cycle.post_impact, cycle.pre_impact, cycle.step_time, n)
         z0 = initial_guess(problem, gait)
@@ -214,19 +244,23 @@ def main(argv: list[str] | None = None) -> int:
                 args.repeats,
             ),
             "ipopt-casadi": (lambda p=problem, z=z0: run_casadi(p, z, args.tol), args.repeats),
-            # SLSQP is dense (O(n^3) per iteration): one repeat beyond N = 100.
-            "slsqp": (lambda p=problem, z=z0: run_slsqp(p, z), args.repeats if n <= 100 else 1),
+            # SLSQP is dense (O(n^3) per iteration; > 3 min per solve at N = 100): one
+            # repeat beyond N = 25, none beyond --slsqp-max-intervals.
+            "slsqp": (lambda p=problem, z=z0: run_slsqp(p, z), args.repeats if n <= 25 else 1),
         }
         ref: float | None = None
         for name, (fn, reps) in runners.items():
+            if name not in chosen:
+                continue
+            if name == "slsqp" and n > args.slsqp_max_intervals:
+                skipped.append(n)
+                print(f"N = {n:4d}  slsqp skipped (--slsqp-max-intervals)", file=sys.stderr)
+                continue
             row = _timed(fn, reps)
-            if name == "ipopt-casadi":  # time the solve, not CasADi's symbolic build
-                row["wall_time_s"] = row.pop("solve_time_s")
             row.pop("x", None)
             row.update(solver=name, intervals=n, n_variables=problem.n_variables)
-            if name == "sqp":
+            if ref is None:  # our SQP's objective (the first solver run)
                 ref = row["objective"]
-            assert ref is not None
             row["objective_rel_diff_to_sqp"] = abs(row["objective"] - ref) / abs(ref)
             rows.append(row)
             print(
@@ -238,7 +272,8 @@ def main(argv: list[str] | None = None) -> int:
     ratios = {}
     for n in ns:
         by = {r["solver"]: r for r in rows if r["intervals"] == n}
-        ratios[str(n)] = {k: by[k]["wall_time_s"] / by["sqp"]["wall_time_s"] for k in by}
+        if "sqp" in by:
+            ratios[str(n)] = {k: by[k]["wall_time_s"] / by["sqp"]["wall_time_s"] for k in by}
     summary = {
         "benchmark": "dmoc_solvers",
         "problem": (
@@ -252,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
         "units": {"wall_time_s": "s (median of repeats)", "objective": "N^2 m^2 s"},
         "rows": rows,
         "time_ratio_to_sqp": ratios,
+        "slsqp_skipped_intervals": skipped,
+        "slsqp_max_intervals": args.slsqp_max_intervals,
     }
     atomic_write_json(out / "dmoc_solvers.json", summary)
     _plot(rows, out / "dmoc_solvers.png")

@@ -23,6 +23,46 @@ dense below :attr:`SQPOptions.dense_below` variables) is built once; later itera
 only ``update()`` the values (same pattern) and warm-start from the current
 multipliers.
 
+**QP subproblems: what is given to ProxQP, and why** (measured on the DMOC NLP of
+:mod:`compass_dmoc.dmoc`, 4 SQP iterations, N = 25 / 100 / 400 intervals, n = 98 / 398 /
+1598 variables):
+
+* *Lifted QP* (``qp_lift_hessian``). ProxQP 0.8's sparse LDL^T of its KKT matrix
+  ``[[H + rho I, A^T], [A, -mu I]]`` fills in as if every primal variable were
+  eliminated before any multiplier (a single dense column of ``A``, or a tridiagonal
+  ``H``, makes each factorization O(n^3)): with the banded DMOC Hessian one QP took
+  250-600 ms at N = 400, with a diagonal ``H`` and the same ``A`` 0.9 ms. So the QP is
+  handed over lifted (:class:`_Lifting`): the variables are cut into blocks of
+  ``qp_lift_block`` consecutive variables along a reverse Cuthill-McKee order of the
+  graph of ``W``; couplings inside a block stay, each coupling ``v = W_ij`` between blocks
+  becomes an auxiliary variable ``w = d_i - sign(v) d_j`` with curvature ``-|v|`` (and
+  ``|v|`` added to ``W_ii``, ``W_jj``), an exact rewriting of ``d^T W d``. The Hessian is
+  then block-diagonal, the constraint rows (``J``, then the ``w`` definitions) are
+  ordered by reverse Cuthill-McKee on the pattern of the Schur complement, and the
+  factor stays banded. The multipliers of ``J d = -c`` are those of the original QP.
+  N = 400: 1600 ms -> 62 ms for the whole solve with everything else as before. The
+  symbolic part is built once per pattern and reused (repeat solves, continuation).
+  Restoration QPs (``J^T J`` Hessian, rare) use the plain QP.
+* *Fixed ``mu_eq`` = 1e-10* (``qp_mu_eq``, ``qp_mu_decrease = False``): each ProxQP
+  decrease of ``mu_eq`` is, on the sparse backend, a rank-one update of the factor per
+  constraint row (100-150 ms each at N = 400); a small fixed ``mu_eq`` makes each QP
+  about one regularized KKT solve (1-4 ProxQP iterations).
+* *Inexact SQP* (``qp_inexact``): the QP tolerance is ``clip(0.01 min(violation,
+  stationarity), qp_eps_abs, 1e-6)``, so early QPs stop after 1-2 ProxQP iterations and
+  only the last ones are solved to ``qp_eps_abs``; termination is still tested on the
+  NLP's own residuals (below), so the answer is unchanged (N = 400: 62 -> 37 ms).
+* *Kept as they were, measured*: Ruiz preconditioning on (off: more ProxQP
+  iterations), ``nb_iterative_refinement`` 10 (1..3: no difference within the noise),
+  ``rho`` = 1e-6 (1e-5, 1e-7, 1e-8: no gain or more iterations); dense ProxQP below
+  60 variables (at N = 25, n = 98: dense 7 ms per solve in QPs, lifted sparse 1.7 ms).
+* Result (``bench/dmoc_solvers.py``, one run, median of 5): 4.3 / 6.7 / 22.5 ms at
+  N = 25 / 100 / 400 (before: ~10 / 35 / 1600 ms), IPOPT with our callbacks 9.4 / 15.1 /
+  27.4 ms, IPOPT through CasADi 3.3 / 6.4 / 16.9 ms. What is left at N = 400 is about
+  half the problem's own callbacks (Jacobian, Hessian) and half ProxQP's fixed cost per
+  QP (``update`` ~1 ms, a 1-2 iteration solve ~2-3 ms). The lifted QP is also the more
+  robust one: on a hanging chain (``tests/test_sqp.py``) the plain sparse QP ends in
+  ``line_search_failed`` where the lifted one and dense ProxQP converge.
+
 * **Inertia correction** (inertia-free test of Chiang & Zavala, 2016): the step is
   accepted when its curvature ``d^T (W + delta I) d >= kappa d^T d``; otherwise ``delta`` grows
   (x10 from ``delta_min``) and the QP is re-solved. A ``delta`` that was needed is
@@ -73,15 +113,23 @@ class SQPOptions:
     tol_stationarity [1e-8], tol_violation [1e-10], max_iterations [100],
     dense_below: use dense ProxQP below this many variables [60],
     qp_eps_abs, qp_eps_rel: ProxQP tolerances [1e-10, 1e-14] (the relative part absorbs
-    the round-off floor of ``J^T y``, which grows like 1/h), qp_max_iter [1000],
-    qp_mu_eq, qp_rho: ProxQP's initial equality penalty and proximal weight [1e-8, 1e-6]
+    the round-off floor of ``J^T y``, which grows like 1/h); with ``qp_inexact``,
+    ``qp_eps_abs`` is the tolerance of the QPs near the solution, qp_max_iter [1000],
+    qp_mu_eq, qp_rho: ProxQP's equality penalty and proximal weight [1e-10, 1e-6]
     (a small ``mu_eq`` makes each QP little more than one regularized KKT solve),
     armijo [1e-4], backtrack [0.5], max_backtracks [30], second_order_correction [True],
     kappa: curvature threshold of the inertia test [1e-10], delta_min [1e-8],
     delta_max [1e10], penalty_margin [1.1], restoration_iterations [60],
     tol_infeasible: relative stationarity of ||c||^2 that, with stalled progress,
     declares infeasibility (see ``_restoration``) [1e-5],
-    verbose: print the iteration log to stderr [False].
+    verbose: print the iteration log to stderr [False],
+    qp_lift_hessian: give sparse ProxQP the lifted QP with a block-diagonal Hessian
+    (module docstring, "QP subproblems") [True],
+    qp_lift_block: largest block of variables whose Hessian couplings are kept [8],
+    qp_inexact: inexact SQP, QP tolerance ``clip(qp_inexact_factor * min(violation,
+    stationarity), qp_eps_abs, qp_eps_max)`` [True, 1e-2, 1e-6],
+    qp_mu_decrease: let ProxQP decrease ``mu_eq`` below ``qp_mu_eq`` [False],
+    qp_settings: further ProxQP settings as ``(name, value)`` pairs, applied last [()].
     """
 
     tol_stationarity: float = 1e-8
@@ -91,7 +139,7 @@ class SQPOptions:
     qp_eps_abs: float = 1e-10
     qp_eps_rel: float = 1e-14
     qp_max_iter: int = 1000
-    qp_mu_eq: float = 1e-8
+    qp_mu_eq: float = 1e-10
     qp_rho: float = 1e-6
     armijo: float = 1e-4
     backtrack: float = 0.5
@@ -104,6 +152,13 @@ class SQPOptions:
     restoration_iterations: int = 60
     tol_infeasible: float = 1e-5
     verbose: bool = False
+    qp_lift_hessian: bool = True
+    qp_lift_block: int = 8
+    qp_inexact: bool = True
+    qp_inexact_factor: float = 1e-2
+    qp_eps_max: float = 1e-6
+    qp_mu_decrease: bool = False
+    qp_settings: tuple[tuple[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -152,14 +207,197 @@ class SQPResult:
         )
 
 
+class _Lifting:
+    r"""The QP with a diagonal Hessian that ProxQP's sparse backend factorizes fast.
+
+    ProxQP (0.8) factorizes its KKT matrix ``[[H + rho I, A^T], [A, -mu I]]`` with the
+    primal block first; measured, its fill is then that of eliminating all primal
+    variables before any multiplier, so a banded (non-diagonal) ``H`` makes the Schur
+    complement ``A (H + rho I)^{-1} A^T`` dense and every factorization O(n^3): 250 ms
+    at N = 400 here (a diagonal ``H`` with the same ``A``: 0.9 ms). So each off-diagonal
+    entry ``v = H_ij`` (``i < j``) is split with an auxiliary ``w_e = d_i - s d_j``
+    (``s = sign v``) and the identity ``2 v d_i d_j = -|v| ((d_i - s d_j)^2 - d_i^2 -
+    d_j^2)``:
+
+    .. math::
+
+        d^T H d = \sum_i (H_{ii} + \sum_{j \ne i} |H_{ij}|) d_i^2 - \sum_e |v_e| w_e^2,
+        \qquad w_e - d_i + s_e d_j = 0,
+
+    the same QP in ``(d, w)`` with a diagonal Hessian (``-|v|`` on ``w`` rather than
+    ``+|v|``: measured, fewer ProxQP ``mu`` updates). Its multipliers of ``J d = -c``
+    are those of the original QP. The constraint rows are ordered by reverse
+    Cuthill-McKee on the pattern of ``A A^T`` (computed once), so that the Schur
+    complement, factorized in that order, stays banded.
+    """
+
+    def __init__(
+        self, h: sp.csc_matrix, a: sp.csc_matrix | None, n: int, max_block: int = 4
+    ) -> None:
+        from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+        h = sp.csc_matrix(h)
+        h.sort_indices()
+        self.n = n
+        self.h_indptr, self.h_indices = h.indptr.copy(), h.indices.copy()
+        h_cols = np.repeat(np.arange(n), np.diff(h.indptr))
+        off_idx = np.flatnonzero(h.indices < h_cols)  # strict upper triangle in h.data
+        ei, ej = h.indices[off_idx].astype(np.int64), h_cols[off_idx].astype(np.int64)
+        # blocks: consecutive runs of max_block variables along a reverse Cuthill-McKee
+        # order of the graph of H (so that coupled variables tend to share a block); an
+        # entry inside a block is kept, one between blocks is lifted. A block-diagonal
+        # Hessian keeps the Schur complement as sparse as a diagonal one does.
+        graph = sp.csr_matrix((np.ones(ei.size), (ei, ej)), shape=(n, n))
+        rcm = reverse_cuthill_mckee((graph + graph.T).tocsr(), symmetric_mode=True)
+        block = np.empty(n, dtype=np.int64)
+        block[np.asarray(rcm, dtype=np.int64)] = np.arange(n) // max(1, max_block)
+        keep = block[ei] == block[ej]
+        self.kept_idx, self.lift_idx = off_idx[keep], off_idx[~keep]
+        self.rows, self.cols = ei[~keep], ej[~keep]
+        kept_rows, kept_cols = ei[keep], ej[keep]
+        diag_idx = np.flatnonzero(h.indices == h_cols)
+        self.diag_idx = diag_idx if diag_idx.size == n else None
+        self.n_aux = e = self.lift_idx.size
+        self.m = m = 0 if a is None else a.shape[0]
+        ar = np.arange(e)
+        # the lifted Hessian (upper triangle, CSC): diagonal, kept entries, -|v| on w
+        h_rows = np.concatenate([np.arange(n), kept_rows, n + ar])
+        h_cols_l = np.concatenate([np.arange(n), kept_cols, n + ar])
+        self.h_perm = np.lexsort((h_rows, h_cols_l))
+        self.h_l_indices = h_rows[self.h_perm].astype(np.int32)
+        self.h_l_indptr = np.concatenate(
+            [[0], np.cumsum(np.bincount(h_cols_l, minlength=n + e))]
+        ).astype(np.int32)
+        # the lifted A: [A 0; lift], rows reordered by reverse Cuthill-McKee on the
+        # pattern of the Schur complement (rows coupled through a shared block)
+        if a is not None:
+            a = sp.csc_matrix(a)
+            self.a_indptr, self.a_indices = a.indptr.copy(), a.indices.copy()
+            a_rows = a.indices.astype(np.int64)
+            a_cols = np.repeat(np.arange(n), np.diff(a.indptr))
+        else:
+            self.a_indptr = self.a_indices = np.zeros(0, dtype=np.int32)
+            a_rows = a_cols = np.zeros(0, dtype=np.int64)
+        rows = np.concatenate([a_rows, m + ar, m + ar, m + ar])
+        cols = np.concatenate([a_cols, self.rows, self.cols, n + ar])
+        shape = (m + e, n + e)
+        col_block = np.concatenate([block, n + ar])  # w_e is a block of its own
+        touch = sp.csr_matrix((np.ones(rows.size), (rows, col_block[cols])), shape=(m + e, n + e))
+        self.order = np.asarray(
+            reverse_cuthill_mckee((touch @ touch.T).tocsr(), symmetric_mode=True),
+            dtype=np.int64,
+        )
+        self.inverse = np.empty_like(self.order)
+        self.inverse[self.order] = np.arange(self.order.size)
+        new_rows = self.inverse[rows]
+        self.a_perm = np.lexsort((new_rows, cols))  # COO -> CSC order of the lifted A
+        self.a_l_indices = new_rows[self.a_perm].astype(np.int32)
+        counts = np.bincount(cols, minlength=n + e)
+        self.a_l_indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+        self.a_shape = shape
+        self._ones_e, self._zeros_e = np.ones(e), np.zeros(e)
+        self._zeros_m = np.zeros(m)
+        self._h_l = sp.csc_matrix(
+            (np.zeros(self.h_l_indices.size), self.h_l_indices, self.h_l_indptr),
+            shape=(n + e, n + e),
+        )
+        self._a_l = sp.csc_matrix(
+            (np.zeros(self.a_l_indices.size), self.a_l_indices, self.a_l_indptr), shape=shape
+        )
+
+    def matches(self, h: sp.csc_matrix, a: sp.csc_matrix | None) -> bool:
+        """Whether ``h`` and ``a`` have the patterns this lifting was built for."""
+        same_h = (
+            sp.isspmatrix_csc(h)
+            and h.has_sorted_indices
+            and np.array_equal(h.indptr, self.h_indptr)
+            and np.array_equal(h.indices, self.h_indices)
+        )
+        if a is None:
+            return bool(same_h and self.m == 0)
+        return bool(
+            same_h
+            and sp.isspmatrix_csc(a)
+            and np.array_equal(a.indptr, self.a_indptr)
+            and np.array_equal(a.indices, self.a_indices)
+        )
+
+    def transform(
+        self, h: sp.csc_matrix, g: Array, a: sp.csc_matrix | None, b: Array | None
+    ) -> tuple[sp.csc_matrix, Array, sp.csc_matrix, Array]:
+        n = self.n
+        v = h.data[self.lift_idx]
+        av = np.abs(v)
+        diag = h.data[self.diag_idx] if self.diag_idx is not None else h.diagonal()
+        hd = diag + np.bincount(self.rows, av, n) + np.bincount(self.cols, av, n)
+        # built from fixed index arrays: ProxQP's update() needs the same pattern, and a
+        # scipy constructor would drop entries that happen to be zero
+        # (values written into matrices of a fixed pattern built once: ProxQP copies them)
+        h_vals = np.concatenate([hd, h.data[self.kept_idx], -av])
+        h_l = self._h_l
+        h_l.data = h_vals[self.h_perm]
+        a_data = a.data if a is not None else self._zeros_m[:0]
+        coo = np.concatenate([a_data, -self._ones_e, np.where(v >= 0.0, 1.0, -1.0), self._ones_e])
+        a_l = self._a_l
+        a_l.data = coo[self.a_perm]
+        b_l = np.concatenate([b if b is not None else self._zeros_m[:0], self._zeros_e])
+        return h_l, np.concatenate([g, self._zeros_e]), a_l, b_l[self.order]
+
+    def widen(self, c: sp.csc_matrix | None) -> sp.csc_matrix | None:
+        if c is None:
+            return None
+        return sp.hstack([c, sp.csc_matrix((c.shape[0], self.n_aux))], format="csc")
+
+    def warm(self, y: Array) -> tuple[Array, Array]:
+        return np.zeros(self.n + self.n_aux), np.concatenate([y, self._zeros_e])[self.order]
+
+    def multipliers(self, y_lifted: Array) -> Array:
+        return np.asarray(y_lifted, dtype=float)[self.inverse][: self.m]
+
+
+_LIFTING_CACHE: dict[tuple[Any, ...], _Lifting] = {}
+
+
+def _lifting_for(h: sp.csc_matrix, a: sp.csc_matrix | None, n: int, max_block: int) -> _Lifting:
+    """The lifting of these patterns, built once per pattern (a symbolic analysis: a
+    problem solved again, e.g. in a continuation, a mesh study or a benchmark repeat,
+    reuses it). At most 8 patterns are kept."""
+    h = sp.csc_matrix(h)
+    h.sort_indices()
+    key: tuple[Any, ...] = (n, max_block, h.indptr.tobytes(), h.indices.tobytes())
+    if a is not None:
+        a = sp.csc_matrix(a)
+        key += (a.shape, a.indptr.tobytes(), a.indices.tobytes())
+    lifting = _LIFTING_CACHE.get(key)
+    if lifting is None:
+        lifting = _Lifting(h, a, n, max_block)
+        if len(_LIFTING_CACHE) >= 8:
+            _LIFTING_CACHE.pop(next(iter(_LIFTING_CACHE)))
+        _LIFTING_CACHE[key] = lifting
+    return lifting
+
+
 class _QP:
     """One ProxQP instance kept across iterations: ``init`` once, ``update`` afterwards."""
 
     def __init__(self, n: int, m: int, m_in: int, dense: bool, opts: SQPOptions) -> None:
         self.dense = dense
-        mod = proxsuite.proxqp.dense if dense else proxsuite.proxqp.sparse
-        self.qp = mod.QP(n, m, m_in)
-        s = self.qp.settings
+        self.n, self.m, self.m_in = n, m, m_in
+        self.opts = opts
+        self.lift_wanted = (not dense) and opts.qp_lift_hessian
+        self.lifting: _Lifting | None = None
+        self.qp: Any = None
+        self.ready = False
+        self.eps = opts.qp_eps_abs
+        self.mu_eq = opts.qp_mu_eq
+        self.rho = opts.qp_rho
+        self.last_info: dict[str, float] = {}
+
+    def _new_solver(self, n: int, m: int) -> Any:
+        opts = self.opts
+        mod = proxsuite.proxqp.dense if self.dense else proxsuite.proxqp.sparse
+        qp = mod.QP(n, m, self.m_in)
+        s = qp.settings
         s.eps_abs = opts.qp_eps_abs
         s.eps_rel = opts.qp_eps_rel
         s.max_iter = opts.qp_max_iter
@@ -170,11 +408,19 @@ class _QP:
         s.eps_dual_inf = 1e-14
         s.eps_primal_inf = 1e-14
         s.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
-        self.ready = False
-        self.m_in = m_in
-        self.eps = opts.qp_eps_abs
-        self.mu_eq = opts.qp_mu_eq
-        self.rho = opts.qp_rho
+        # no decrease of mu_eq below its start: on the sparse backend each decrease is a
+        # rank-one update of the factorization per constraint row, measured 100-150 ms
+        # each at N = 400, while a small fixed mu_eq converges in a few iterations
+        s.mu_min_eq = min(s.mu_min_eq, opts.qp_mu_eq) if opts.qp_mu_decrease else opts.qp_mu_eq
+        for name, value in opts.qp_settings:
+            setattr(s, name, value)
+        return qp
+
+    def set_tolerance(self, eps_abs: float) -> None:
+        """Absolute ProxQP tolerance of the next solves (inexact SQP)."""
+        self.eps = eps_abs
+        if self.qp is not None:
+            self.qp.settings.eps_abs = eps_abs
 
     def solve(
         self,
@@ -187,23 +433,44 @@ class _QP:
         up: Array | None,
         warm: tuple[Array, Array, Array],
     ) -> tuple[bool, str, Array, Array, Array]:
-        args: list[Any] = [h, g, a, b, c, lo, up]
-        if self.dense:
-            args = [x.toarray() if sp.issparse(x) else x for x in args]
+        n = g.size
         try:
+            if self.lift_wanted and (self.lifting is None or not self.lifting.matches(h, a)):
+                self.lifting = _lifting_for(h, a, n, self.opts.qp_lift_block)
+                self.qp, self.ready = None, False
+            lf = self.lifting if self.lift_wanted else None
+            if lf is not None:
+                hq, gq, aq, bq = lf.transform(h, g, a, b)
+                cq = lf.widen(c)
+                x0, y0 = lf.warm(warm[1])
+                args: list[Any] = [hq, gq, aq, bq, cq, lo, up]
+                start = (x0, y0, warm[2])
+            else:
+                args = [h, g, a, b, c, lo, up]
+                start = warm
+            if self.dense:
+                args = [x.toarray() if sp.issparse(x) else x for x in args]
+            if self.qp is None:
+                self.qp = self._new_solver(args[1].size, 0 if args[3] is None else args[3].size)
+                self.qp.settings.eps_abs = self.eps
             if self.ready:
                 self.qp.update(*args, rho=self.rho, mu_eq=self.mu_eq)
             else:
                 self.qp.init(*args, rho=self.rho, mu_eq=self.mu_eq)
                 self.ready = True
-            self.qp.solve(*warm)
+            self.qp.solve(*start)
         except (RuntimeError, ValueError) as exc:  # ProxSuite reports bad data this way
-            n = g.size
             return False, f"ProxQP error: {exc}", np.zeros(n), warm[1], warm[2]
         res = self.qp.results
         st = res.info.status
-        x = np.asarray(res.x, dtype=float).copy()
+        self.last_info = {
+            "qp_iterations": float(res.info.iter),
+            "qp_mu_updates": float(res.info.mu_updates),
+        }
+        x = np.asarray(res.x, dtype=float)[:n].copy()
         y = np.asarray(res.y, dtype=float).copy()
+        if self.lift_wanted and self.lifting is not None:
+            y = self.lifting.multipliers(y)
         z = np.asarray(res.z, dtype=float).copy()
         ok = st == proxsuite.proxqp.PROXQP_SOLVED
         if not ok and st == proxsuite.proxqp.PROXQP_MAX_ITER_REACHED:
@@ -246,13 +513,26 @@ class _Evaluator:
 
     def derivatives(self, pt: dict[str, Any]) -> None:
         pt["g"] = np.asarray(self.p.gradient(pt["x"]), dtype=float)
-        pt["J"] = sp.csc_matrix(self.p.jacobian(pt["x"]))
+        pt["J"] = _csc(self.p.jacobian(pt["x"]))
 
     def _ineq_violation(self, x: Array) -> Array:
         if self.c_in is None:
             return np.zeros(0)
         cx = self.c_in @ x
         return np.maximum(0.0, self.lo - cx) + np.maximum(0.0, cx - self.up)
+
+
+def _csc(mat: Any) -> sp.csc_matrix:
+    """``mat`` as CSC, without a copy (or a format check) when it already is one."""
+    return mat if sp.isspmatrix_csc(mat) else sp.csc_matrix(mat)
+
+
+def _shifted(w: sp.csc_matrix, delta: float) -> sp.csc_matrix:
+    """``W + delta I`` with the pattern of ``W`` (whose diagonal is stored): a sparse sum
+    would drop explicit zeros, change the pattern, and force a new QP set-up."""
+    out = w.copy()
+    out.setdiag(out.diagonal() + delta)
+    return out
 
 
 def _finite(*arrays: Any) -> bool:
@@ -302,7 +582,6 @@ def solve_sqp(
     ev = _Evaluator(problem, c_in, lo_in, up_in)
     dense = n < opts.dense_below
     qp = _QP(n, m, m_in, dense, opts)
-    eye = sp.identity(n, format="csc")
     history: list[dict[str, float]] = []
     qp_time = 0.0
     nu = 1.0
@@ -394,17 +673,22 @@ def solve_sqp(
             status, message = "max_iterations", f"no convergence in {it} iterations"
             break
         # -- QP subproblem with inertia correction ------------------------------------------
-        w = problem.lagrangian_hessian(pt["x"], lam)
-        w = sp.csc_matrix(w)
+        w = _csc(problem.lagrangian_hessian(pt["x"], lam))
         cx = c_in @ pt["x"] if c_in is not None else None
         lo_d = lo_in - cx if cx is not None else None
         up_d = up_in - cx if cx is not None else None
         delta = 0.0 if delta_last == 0.0 else max(opts.delta_min, delta_last / 4.0)
+        if opts.qp_inexact:
+            # inexact SQP: far from the solution a QP accurate to a fraction of the current
+            # KKT error gives the same progress; near it, the tolerance falls to qp_eps_abs
+            qp.set_tolerance(
+                min(opts.qp_eps_max, max(opts.qp_eps_abs, opts.qp_inexact_factor * min(viol, stat)))
+            )
         step = None
         t_qp = 0.0
         retries = 0
         while True:
-            h_qp = w if delta == 0.0 else w + delta * eye
+            h_qp = w if delta == 0.0 else _shifted(w, delta)
             t0 = time.perf_counter()
             ok, qst, d, y, zq = qp.solve(
                 h_qp, pt["g"], pt["J"], -pt["c"], c_in, lo_d, up_d, (np.zeros(n), lam, zin)
@@ -498,6 +782,8 @@ def solve_sqp(
                 "delta": delta,
                 "penalty": nu,
                 "qp_time": t_qp,
+                "qp_tolerance": qp.eps,
+                "qp_iterations": qp.last_info.get("qp_iterations", math.nan),
             }
         )
 
@@ -592,6 +878,10 @@ def _restoration(
     t_qp = 0.0
     eye = sp.identity(n, format="csc")
     thetas: list[float] = []
+    # the restoration QPs (no equality rows, a fresh pattern whenever delta changes) use
+    # the plain formulation with ProxQP's own mu_eq schedule: the lifted one converges
+    # poorly on J^T J (whose entries ~ 1/h^2 nearly cancel in the lifted diagonal)
+    rest_opts = replace(opts, qp_lift_hessian=False, qp_mu_eq=1e-8, qp_mu_decrease=True)
     for _ in range(opts.restoration_iterations):
         c, jac = cur["c"], cur["J"]
         theta = 0.5 * float(c @ c)
@@ -621,7 +911,7 @@ def _restoration(
         delta = 0.0
         d = None
         while delta <= opts.delta_max:
-            qp = _QP(n, 0, m_in, dense, opts)  # the pattern changes with delta: fresh QP
+            qp = _QP(n, 0, m_in, dense, rest_opts)  # the pattern changes with delta: fresh QP
             t0 = time.perf_counter()
             ok, qst, dd, _, zq = qp.solve(
                 (h_exact + delta * eye).tocsc(),

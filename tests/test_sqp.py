@@ -226,3 +226,115 @@ def test_max_iterations_status_and_best_iterate() -> None:
     assert res.status == "max_iterations"
     assert res.iterations == 2
     assert np.all(np.isfinite(res.x))
+
+
+class HangingChain:
+    """A chain of ``k`` links of length ``ell`` between (0, 0) and (span, 0): minimize the
+    potential energy ``sum_i y_i`` plus springs ``(kappa/2) |p_i|^2`` tying each node to
+    the origin (so the first QP, at zero multipliers, is convex) under
+    ``|p_{i+1} - p_i|^2 = ell^2``. The Lagrangian Hessian is banded (each link couples two
+    consecutive nodes), the case the lifted QP formulation exists for."""
+
+    def __init__(self, k: int = 30, ell: float = 0.05, span: float = 1.0) -> None:
+        self.k, self.ell, self.span, self.kappa = k, ell, span, 0.1
+        self.lin = None  # no general linear inequalities
+        self.n_variables = 2 * (k - 1)
+        self.n_equalities = k
+
+    def _nodes(self, x):
+        p = np.zeros((self.k + 1, 2))
+        p[1:-1] = np.asarray(x).reshape(-1, 2)
+        p[-1] = (self.span, 0.0)
+        return p
+
+    def objective(self, x):
+        xa = np.asarray(x)
+        return float(np.sum(xa[1::2]) + 0.5 * self.kappa * xa @ xa)
+
+    def gradient(self, x):
+        g = self.kappa * np.asarray(x, dtype=float)
+        g[1::2] += 1.0
+        return g
+
+    def constraints(self, x):
+        d = np.diff(self._nodes(x), axis=0)
+        return np.sum(d * d, axis=1) - self.ell**2
+
+    def jacobian(self, x):
+        d = np.diff(self._nodes(x), axis=0)  # link j joins node j and j+1
+        rows, cols, vals = [], [], []
+        for j in range(self.k):
+            for node, sign in ((j, -1.0), (j + 1, 1.0)):
+                if 1 <= node <= self.k - 1:
+                    for c in range(2):
+                        rows.append(j)
+                        cols.append(2 * (node - 1) + c)
+                        vals.append(2.0 * sign * d[j, c])
+        return sp.csc_matrix((vals, (rows, cols)), shape=(self.k, self.n_variables))
+
+    def lagrangian_hessian(self, x, lam):
+        h = sp.lil_matrix((self.n_variables, self.n_variables))
+        for j in range(self.k):
+            idx = [(node, c) for node in (j, j + 1) if 1 <= node <= self.k - 1 for c in range(2)]
+            for a_node, a_c in idx:
+                for b_node, b_c in idx:
+                    if a_c == b_c:
+                        s = 1.0 if a_node == b_node else -1.0
+                        h[2 * (a_node - 1) + a_c, 2 * (b_node - 1) + b_c] += 2.0 * lam[j] * s
+        h.setdiag(h.diagonal() + self.kappa)  # the whole diagonal stored
+        return h.tocsc()
+
+    def bounds(self):
+        return np.full(self.n_variables, -np.inf), np.full(self.n_variables, np.inf)
+
+    def guess(self):
+        s = np.linspace(0.0, 1.0, self.k + 1)[1:-1]
+        return np.column_stack([self.span * s, -0.4 * np.sin(np.pi * s)]).ravel()
+
+
+@pytest.mark.parametrize(
+    "options",
+    [SQPOptions(dense_below=0, qp_lift_hessian=True), SQPOptions(dense_below=10_000)],
+    ids=["sparse-lifted", "dense"],
+)
+def test_banded_problem_on_the_lifted_sparse_qp_and_on_dense_proxqp(options) -> None:
+    """The lifted QP (diagonal Hessian, auxiliary variables, sparse ProxQP) and dense
+    ProxQP on the original QP reach the same KKT point, SLSQP's; the multipliers returned
+    through the lifting are those of the original constraints (KKT re-check)."""
+    prob = HangingChain()
+    res = solve_sqp(prob, prob.guess(), options=options)
+    assert res.status == "converged", res.message
+    assert np.max(np.abs(prob.constraints(res.x))) <= 1e-10
+    assert _kkt_residual(prob, res) <= 1e-8
+    ref = minimize(
+        prob.objective,
+        prob.guess(),
+        jac=prob.gradient,
+        constraints=[
+            {"type": "eq", "fun": prob.constraints, "jac": lambda x: prob.jacobian(x).toarray()}
+        ],
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
+    np.testing.assert_allclose(res.x, ref.x, atol=1e-6)
+    # the chain hangs below the supports
+    assert np.all(res.x[1::2] < 0.0)
+
+
+def test_inexact_qp_tolerance_tightens_and_reaches_the_same_point() -> None:
+    """The inexact SQP solves early QPs loosely (tolerance tied to the KKT error) and the
+    last ones at qp_eps_abs; it ends at the exact SQP's point, tested on the NLP's own
+    residuals."""
+    prob = HangingChain()
+    opts = SQPOptions(dense_below=0)
+    inexact = solve_sqp(prob, prob.guess(), options=opts)
+    exact = solve_sqp(prob, prob.guess(), options=SQPOptions(dense_below=0, qp_inexact=False))
+    assert inexact.status == exact.status == "converged"
+    np.testing.assert_allclose(inexact.x, exact.x, atol=1e-9)
+    assert inexact.objective == pytest.approx(exact.objective, rel=1e-12)
+    eps = [rec["qp_tolerance"] for rec in inexact.history]
+    assert eps[0] == pytest.approx(opts.qp_eps_max)
+    assert eps[-1] == pytest.approx(opts.qp_eps_abs)
+    assert all(b <= a for a, b in zip(eps, eps[1:], strict=False))
+    assert all(rec["qp_tolerance"] == opts.qp_eps_abs for rec in exact.history)
+    assert _kkt_residual(prob, inexact) <= 1e-8
