@@ -22,7 +22,14 @@ class UserError(Exception):
 
 
 #: Sub-command modules, in the order ``--help`` lists them.
-COMMANDS: tuple[str, ...] = ("limit_cycle", "dmoc", "reproduce", "export_bag")
+COMMANDS: tuple[str, ...] = (
+    "limit_cycle",
+    "dmoc",
+    "gait",
+    "stability",
+    "reproduce",
+    "export_bag",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,229 @@
+"""``compass-dmoc gait``: an optimal periodic gait by specific cost of transport.
+
+Simple Hybrid DMOC (the paper's section IV-V) in its one-shot formulation
+(:mod:`compass_dmoc.hybrid_dmoc`): minimizes eta = (1/(W d)) int |dtheta^T B u| dt over one
+step whose end is a heel strike and whose start is its reset, from the controlled-symmetries
+gait as initial guess, then validates the result (guard, replay in the hybrid simulation,
+eta at N and 2N intervals). ``--starts K`` runs a seeded multi-start search over a process
+pool and reports the distinct local optima; ``--sweep-step-length A:B:K`` tabulates the lowest
+validated eta against the step-length floor with the impact-loss bound (``--plot``). Summary
+on stdout, progress on stderr; ``--json`` writes the summary, ``--npz`` the step as a gait
+file. Exit code 0 if the gait is validated, 1 if not, 2 for a bad request.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from dataclasses import replace
+from typing import Any
+
+from ..conventions import STATE_FIELDS
+from ..hybrid_dmoc import (
+    FORMULATIONS,
+    GaitBounds,
+    GaitRequestError,
+    GaitSettings,
+    OptimalGait,
+    multi_start,
+    optimize_gait,
+    plot_eta_sweep,
+    sweep_step_length,
+)
+from ..io import atomic_write_json
+from . import UserError
+
+#: Default step-length floor per actuation [m]: the paper's optima (35% and 37% of l = 1 m).
+DEFAULT_MIN_STEP = {"full": 0.35, "under": 0.37}
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``gait`` sub-command."""
+    p = subparsers.add_parser(
+        "gait",
+        help="optimal periodic gait by specific cost of transport (Simple Hybrid DMOC)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    b = GaitBounds()
+    p.add_argument("--actuation", choices=("full", "under"), default="full")
+    p.add_argument("--intervals", type=int, default=30, metavar="N", help="time intervals [30]")
+    p.add_argument(
+        "--min-step-length",
+        type=float,
+        default=None,
+        metavar="M",
+        help="step-length floor (default 0.35 m full, 0.37 m under)",
+    )
+    p.add_argument("--max-step-length", type=float, default=b.max_step_length, metavar="M")
+    p.add_argument("--min-step-time", type=float, default=b.min_step_time, metavar="S")
+    p.add_argument(
+        "--max-step-time",
+        type=float,
+        default=b.max_step_time,
+        metavar="S",
+        help="step-time ceiling [1.0 s]; longer open-loop steps fail the replay",
+    )
+    p.add_argument(
+        "--torque-limit",
+        type=float,
+        default=b.torque_limit,
+        metavar="NM",
+        help="bound on |interval-average torque| [100 N m]",
+    )
+    p.add_argument(
+        "--starts",
+        type=int,
+        default=1,
+        metavar="K",
+        help="initial guesses of the multi-start search [1: controlled symmetries]",
+    )
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the guesses [0]")
+    p.add_argument("--formulation", choices=FORMULATIONS, default="one-shot")
+    p.add_argument(
+        "--sweep-step-length",
+        default=None,
+        metavar="A:B:K",
+        help="instead: lowest validated eta for K step-length floors from A to B m",
+    )
+    p.add_argument(
+        "--plot",
+        default=None,
+        metavar="PATH",
+        help="with --sweep-step-length: write the figure (PNG/SVG)",
+    )
+    p.add_argument("--json", default=None, metavar="PATH", help="write the summary as JSON")
+    p.add_argument("--npz", default=None, metavar="PATH", help="write the step as a gait file")
+    p.set_defaults(func=run)
+
+
+def _summary(r: OptimalGait) -> str:
+    v = r.validation
+    lines = [
+        f"optimal gait ({r.settings.actuation} actuation, {r.settings.intervals} intervals, "
+        f"{r.formulation}): {'VALID' if r.valid else 'NOT VALID'}",
+        f"  eta              {r.eta:.6f}   (impact-loss bound {r.impact_loss_bound:.6f})",
+        f"  step length      {r.step_length:.6f} m",
+        f"  step time        {r.step_time:.6f} s",
+        f"  speed            {r.speed:.6f} m/s",
+        f"  peak torque      ankle {r.peak_torque['ankle']:.3f} N m, "
+        f"hip {r.peak_torque['hip']:.3f} N m",
+        f"  hip torque t=0   {r.hip_torque_start:.3f} N m",
+        "  state        " + "  ".join(f"{n:>10s}" for n in STATE_FIELDS),
+        "  start        " + "  ".join(f"{x:10.6f}" for x in r.start_state),
+        "  end          " + "  ".join(f"{x:10.6f}" for x in r.end_state),
+        f"  solver       {r.solver.method} {r.solver.status}, {r.solver.iterations} iterations,"
+        f" {r.solver.wall_time:.2f} s",
+    ]
+    if v is not None:
+        lines += [
+            f"  replay       {v.replay_status}: step {v.replay_step_length:.4f} m in "
+            f"{v.replay_step_time:.4f} s, end-state error {v.replay_state_error:.3g}",
+            f"  mesh         eta(N) = {v.eta_N:.6f}, eta(2N) = {v.eta_2N:.6f}",
+            f"  touch nodes  {list(v.touch_nodes)}",
+        ]
+        lines += [f"  invalid: {reason}" for reason in v.reasons]
+    return "\n".join(lines)
+
+
+def _progress(msg: str) -> None:
+    print(f"compass-dmoc gait: {msg}", file=sys.stderr, flush=True)
+
+
+def _parse_sweep(text: str) -> list[float]:
+    try:
+        a, b, k = text.split(":")
+        lo, hi, n = float(a), float(b), int(k)
+    except ValueError:
+        raise UserError(f"--sweep-step-length must be A:B:K (m, m, count), got {text!r}") from None
+    if not (0.0 < lo <= hi and n >= 1):
+        raise UserError(f"--sweep-step-length needs 0 < A <= B and K >= 1, got {text!r}")
+    return [lo] if n == 1 else [lo + (hi - lo) * i / (n - 1) for i in range(n)]
+
+
+def _sweep(args: argparse.Namespace, settings: GaitSettings) -> int:
+    lengths = _parse_sweep(args.sweep_step_length)
+    for d in lengths:
+        try:
+            settings.with_(bounds=replace(settings.bounds, min_step_length=d,
+                                          max_step_length=max(d, settings.bounds.max_step_length))
+                           ).check()  # fmt: skip
+        except GaitRequestError as exc:
+            raise UserError(str(exc)) from exc
+    _progress(f"sweep over {len(lengths)} step-length floors, {args.starts} start(s) each")
+    pts = sweep_step_length(settings, lengths, max(1, args.starts), args.seed, progress=_progress)
+    print(f"lowest validated eta vs step-length floor ({args.actuation} actuation)")
+    print("  d_min [m]      eta      T [s]   speed [m/s]  impact bound")
+    for p in pts:
+        row = p.to_dict()
+        print(f"  {p.min_step_length:8.3f}  {row['eta']:9.6f}  {row['step_time_s']:7.3f}  "
+              f"{row['speed_mps']:10.4f}  {row['impact_loss_lower_bound']:10.6f}")  # fmt: skip
+    if args.json:
+        out = {"actuation": args.actuation, "points": [p.to_dict() for p in pts],
+               "settings": settings.to_dict()}  # fmt: skip
+        print(f"wrote {atomic_write_json(args.json, out)}")
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 4))
+        plot_eta_sweep(ax, {args.actuation: pts})
+        fig.tight_layout()
+        fig.savefig(args.plot)
+        plt.close(fig)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Validate the request, optimize, print, write files; exit code 0 (1 if not valid)."""
+    lo = DEFAULT_MIN_STEP[args.actuation] if args.min_step_length is None else args.min_step_length
+    limit = args.torque_limit
+    if limit is not None and not (math.isfinite(limit) and limit > 0.0):
+        raise UserError(f"--torque-limit must be > 0 N m, got {limit}")
+    try:
+        bounds = GaitBounds(
+            min_step_length=lo,
+            max_step_length=args.max_step_length,
+            min_step_time=args.min_step_time,
+            max_step_time=args.max_step_time,
+            torque_limit=limit,
+        )
+        settings = GaitSettings(actuation=args.actuation, intervals=args.intervals, bounds=bounds)
+        settings.check()
+    except GaitRequestError as exc:
+        raise UserError(str(exc)) from exc
+    if args.starts < 1:
+        raise UserError(f"--starts must be >= 1, got {args.starts}")
+    if args.sweep_step_length is not None:
+        return _sweep(args, settings)
+    print(
+        f"compass-dmoc gait: optimizing ({args.actuation}, N = {args.intervals}), then "
+        "validating (replay, 2N mesh check) ...",
+        file=sys.stderr,
+    )
+    start = time.perf_counter()
+    if args.starts == 1:
+        result = optimize_gait(settings, formulation=args.formulation)
+        found = [result]
+    else:
+        ms = multi_start(settings, args.starts, args.seed, formulation=args.formulation,
+                         progress=_progress)  # fmt: skip
+        found = list(ms.optima)
+        if not found:
+            found = list(ms.runs[:1])
+        result = ms.best_valid or found[0]
+    print(f"compass-dmoc gait: done in {time.perf_counter() - start:.1f} s", file=sys.stderr)
+    if len(found) > 1:
+        print(f"{len(found)} distinct local optima (eta, valid): "
+              + ", ".join(f"{o.eta:.6f} {'yes' if o.valid else 'no'}" for o in found))  # fmt: skip
+    print(_summary(result))
+    if args.json:
+        print(f"wrote {atomic_write_json(args.json, result.to_dict())}")
+    if args.npz:
+        print(f"wrote {result.gait.save(args.npz)}")
+    return 0 if result.valid else 1

@@ -1,0 +1,347 @@
+"""``compass-dmoc stability``: stability, robustness and cost of tracking of a gait.
+
+GAIT is a gait file (``.npz``) or a registered gait name. The gait is replayed or tracked
+by ``--controller`` (:mod:`compass_dmoc.tracking`) and analysed
+(:mod:`compass_dmoc.stability`): Floquet multipliers of the closed-loop Poincare map,
+basin slices, push recovery, robustness to +-10% model errors, and the cost of tracking
+over ``--steps`` steps against the gait's own eta. A gait stored with generalized forces
+(the controlled-symmetries gait) is converted to ``--actuation`` (full by default).
+Progress goes to stderr; ``--json`` writes every number, ``--figures DIR`` the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..gait_file import GaitFileError
+from ..gaits import UnknownGaitError, load_gait
+from ..io import atomic_write_json
+from ..stability import (
+    StabilityReport,
+    analyze,
+    basin_grid,
+    format_table,
+    push_recovery_runs,
+    table_row,
+)
+from ..tracking import (
+    CONTROLLER_NAMES,
+    GaitReferenceError,
+    PDGains,
+    PhaseGains,
+    make_controller,
+    reference_system,
+    tune_gains,
+    with_actuation,
+)
+from . import UserError
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``stability`` sub-command."""
+    p = subparsers.add_parser(
+        "stability",
+        help="Floquet multipliers, basin, push recovery, model errors and tracking cost",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("gait", metavar="GAIT", help="gait file (.npz) or registered gait name")
+    p.add_argument(
+        "--controller",
+        choices=(*CONTROLLER_NAMES, "all"),
+        default="phase",
+        help="controller (default phase); 'all' runs every one the gait admits and prints "
+        "the gait x controller table",
+    )
+    p.add_argument(
+        "--actuation",
+        choices=("full", "under"),
+        default=None,
+        help="actuation to track with (default: the gait's own; full for generalized gaits)",
+    )
+    p.add_argument("--kp", default=None, metavar="K[,K]", help="proportional gain(s) [N m/rad]")
+    p.add_argument("--kd", default=None, metavar="K[,K]", help="derivative gain(s) [N m s/rad]")
+    p.add_argument(
+        "--kv", type=float, default=None, metavar="K", help="phase-rate gain [N m s/rad]"
+    )
+    p.add_argument(
+        "--tune", action="store_true", help="pick the gains by minimizing the spectral radius"
+    )
+    p.add_argument(
+        "--torque-limit",
+        type=float,
+        default=None,
+        metavar="NM",
+        help="saturate the feedback controllers' torques at +-NM (default: none)",
+    )
+    p.add_argument("--steps", type=int, default=20, help="steps for the cost of tracking")
+    p.add_argument("--quick", action="store_true", help="Floquet multipliers and eta only")
+    p.add_argument(
+        "--rho-max",
+        default=None,
+        metavar="R[,R...]",
+        help="stability-aware optimization instead of the analysis: minimize eta of the "
+        "open-loop (feed-forward) gait subject to rho <= R, from GAIT, for each bound",
+    )
+    p.add_argument("--knots", type=int, default=8, help="torque knots of --rho-max (default 8)")
+    p.add_argument(
+        "--iterations", type=int, default=40, help="trust-region iterations of --rho-max"
+    )
+    p.add_argument(
+        "--npz-dir", default=None, metavar="DIR", help="--rho-max: write each optimized gait here"
+    )
+    p.add_argument("--json", default=None, metavar="PATH", help="write the report as JSON")
+    p.add_argument("--figures", default=None, metavar="DIR", help="write the figures here")
+    p.set_defaults(func=run)
+
+
+def _floats(text: str | None, label: str) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UserError(f"--{label} must be comma-separated numbers, got {text!r}") from None
+    if not all(math.isfinite(v) for v in vals):
+        raise UserError(f"--{label} must be finite, got {text!r}")
+    return vals
+
+
+def _gains(args: argparse.Namespace, n_u: int) -> PDGains | PhaseGains | None:
+    kp, kd = _floats(args.kp, "kp"), _floats(args.kd, "kd")
+    if args.controller == "pd-time":
+        if kp is None and kd is None:
+            return None
+        if kp is None or kd is None or len(kp) != n_u or len(kd) != n_u:
+            raise UserError(
+                f"pd-time needs --kp and --kd with {n_u} value(s) each (one per actuated joint)"
+            )
+        return PDGains(kp=kp, kd=kd)
+    if args.controller == "phase":
+        if kp is None and kd is None and args.kv is None:
+            return None
+        if kp is None or kd is None or len(kp) != 1 or len(kd) != 1:
+            raise UserError("phase needs one --kp and one --kd (and optionally --kv)")
+        return PhaseGains(kp=kp[0], kd=kd[0], kv=args.kv or 0.0)
+    if kp is not None or kd is not None or args.kv is not None:
+        raise UserError(f"controller {args.controller!r} has no gains")
+    return None
+
+
+def _fmt(v: float | None, spec: str = ".4g") -> str:
+    if v is None or not math.isfinite(v):
+        return "-"
+    return format(v, spec)
+
+
+def summary_table(report: StabilityReport) -> str:
+    """The readable summary printed by the command."""
+    fl = report.floquet
+    lines = [
+        f"gait {report.gait_name!r} ({report.actuation}), controller {report.controller_name}",
+        f"  gains: {report.gains or 'none (open loop)'}",
+        f"  fixed point: {fl.message}",
+        "  |Floquet multipliers|: "
+        + ", ".join(f"{abs(z):.4f}" for z in fl.multipliers)
+        + f"  -> {'stable' if fl.stable else 'UNSTABLE'} (rho = {_fmt(fl.spectral_radius)})",
+        f"  reference eta (gait file): {report.reference_eta:.5f}",
+    ]
+    if report.nominal is not None:
+        lines.append(
+            f"  eta over {report.nominal.steps} simulated steps from x*: {report.nominal.eta:.5f}"
+        )
+    if report.basin:
+        lines.append("  basin slices:")
+        for b in report.basin:
+            lim = " (search limit)" if b.at_limit else ""
+            lines.append(
+                f"    {'+' if b.sign > 0 else '-'}{b.coordinate:10s} {b.radius:8.4g} {b.unit}{lim}"
+            )
+    if report.push is not None:
+        pr = report.push
+        lines.append(
+            f"  max hip push at mid-step: forward {pr.forward:.3g} N s, backward "
+            f"{pr.backward:.3g} N s"
+        )
+    if report.model_errors:
+        lines.append("  model error      walks  eta(20 steps)  rho(settled)  |x* shift|")
+        for c in report.model_errors:
+            lines.append(
+                f"    {c.parameter:10s} {c.change:+4.0%}  {'yes' if c.walks else 'NO ':5s}"
+                f"  {_fmt(c.cost.eta, '.5f'):>12s}  {_fmt(c.settled.spectral_radius):>12s}"
+                f"  {_fmt(c.shift, '.3g'):>10s}"
+            )
+    lines.append(f"  ({report.elapsed:.1f} s)")
+    return "\n".join(lines)
+
+
+def _figures(report: StabilityReport, system: Any, controller: Any, out: Path) -> list[Path]:
+    from ..plots import new_figure, save_figure
+    from ..stability_plots import (
+        plot_basin_grid,
+        plot_basin_radii,
+        plot_multipliers,
+        plot_push_recovery,
+    )
+
+    label = f"{report.gait_name} / {report.controller_name}"
+    paths: list[Path] = []
+    fig = new_figure(5.5, 5.5)
+    plot_multipliers(fig.add_subplot(), {label: report.floquet.multipliers})
+    paths += save_figure(fig, out / "multipliers", ("png",))
+    cycle = report.floquet.cycle
+    if cycle is None:
+        return paths
+    if report.basin:
+        fig = new_figure()
+        plot_basin_radii(fig.add_subplot(), {label: report.basin})
+        paths += save_figure(fig, out / "basin_radii", ("png",))
+    say = lambda m: print(m, file=sys.stderr)  # noqa: E731
+    say("basin grid (11 x 11 simulations of up to 25 steps)...")
+    grid = basin_grid(system, controller, cycle.post_impact, n=11, progress=say)
+    fig = new_figure(5.5, 4.5)
+    plot_basin_grid(fig.add_subplot(), grid)
+    paths += save_figure(fig, out / "basin_slice", ("png",))
+    if report.push is not None:
+        top = max(1e-3, min(report.push.forward, 40.0))
+        impulses = [-0.5 * top, 0.25 * top, 0.5 * top, 0.9 * top, 1.2 * top]
+        runs = push_recovery_runs(system, controller, cycle, impulses)
+        fig = new_figure()
+        plot_push_recovery(fig.add_subplot(), runs)
+        paths += save_figure(fig, out / "push_recovery", ("png",))
+    return paths
+
+
+def _jsonable(obj: Any) -> Any:
+    """Plain JSON: numpy scalars to Python, non-finite floats to null."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        gait = load_gait(args.gait)
+    except (GaitFileError, UnknownGaitError) as exc:
+        raise UserError(str(exc)) from None
+    if args.steps < 1:
+        raise UserError(f"--steps must be >= 1, got {args.steps}")
+    actuation = args.actuation or ("full" if gait.actuation == "generalized" else gait.actuation)
+    try:
+        gait = with_actuation(gait, actuation)
+    except GaitReferenceError as exc:
+        raise UserError(str(exc)) from None
+    if args.rho_max is not None:
+        return _stability_aware(args, gait)
+    names = CONTROLLER_NAMES if args.controller == "all" else (args.controller,)
+    if args.controller == "all" and (args.kp or args.kd or args.kv is not None or args.tune):
+        raise UserError("--controller all uses the default gains: drop --kp/--kd/--kv/--tune")
+    if args.controller == "all" and args.figures:
+        raise UserError("--figures needs a single --controller")
+    reports = []
+    for name in names:
+        args.controller = name
+        try:
+            built = _controller(args, gait)
+        except UserError as exc:
+            if len(names) == 1:
+                raise
+            print(f"skipping {name}: {exc}", file=sys.stderr)
+            continue
+        system, controller = built
+        print(f"== {gait.name} / {name}", file=sys.stderr)
+        report = analyze(
+            system,
+            controller,
+            gait,
+            basin=not args.quick,
+            push=not args.quick,
+            model_errors=not args.quick,
+            n_steps=args.steps,
+            progress=lambda m: print(m, file=sys.stderr),
+        )
+        print(summary_table(report))
+        reports.append(report)
+    if len(names) > 1:
+        print()
+        print(format_table([table_row(r) for r in reports]))
+    if args.json:
+        payload: Any = reports[0].to_dict() if len(names) == 1 else {
+            "reports": [r.to_dict() for r in reports],
+            "table": [table_row(r) for r in reports],
+        }  # fmt: skip
+        atomic_write_json(args.json, _jsonable(payload))
+    if args.figures and reports:
+        for path in _figures(reports[0], system, controller, Path(args.figures)):
+            print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def _stability_aware(args: argparse.Namespace, gait: Any) -> int:
+    """``--rho-max``: the eta-vs-stability curve by :func:`stability_aware_gait`."""
+    from ..stability import stability_aware_gait
+
+    bounds = _floats(args.rho_max, "rho-max") or ()
+    if not bounds or any(r <= 0.0 for r in bounds):
+        raise UserError(f"--rho-max needs positive bounds, got {args.rho_max!r}")
+    if args.knots < 3 or args.iterations < 1:
+        raise UserError("--knots must be >= 3 and --iterations >= 1")
+    results = []
+    for rho in bounds:
+        print(f"== eta minimization with rho <= {rho:g}", file=sys.stderr)
+        res = stability_aware_gait(
+            gait,
+            rho,
+            knots=args.knots,
+            max_iterations=args.iterations,
+            progress=lambda m: print(m, file=sys.stderr),
+        )
+        results.append(res)
+        if args.npz_dir and res.gait is not None:
+            path = res.gait.save(Path(args.npz_dir) / f"stability_aware_rho_{rho:g}.npz")
+            print(f"wrote {path}", file=sys.stderr)
+    print(f"stability-aware optimization from gait {gait.name!r} ({gait.actuation})")
+    print("  rho_max   status          eta      rho      step [m]  T [s]")
+    for r in results:
+        print(
+            f"  {r.rho_max:7.3g}   {r.status:14s}  {_fmt(r.eta, '.5f'):>7s}  "
+            f"{_fmt(r.spectral_radius, '.4f'):>7s}  {_fmt(r.step_length, '.4f'):>8s}  "
+            f"{_fmt(r.step_time, '.4f'):>6s}"
+        )
+    if args.json:
+        atomic_write_json(args.json, _jsonable({"stability_aware": [r.to_dict() for r in results]}))
+    return 0
+
+
+def _controller(args: argparse.Namespace, gait: Any) -> tuple[Any, Any]:
+    """``(system, controller)`` for ``args.controller`` on ``gait`` (gains, tuning)."""
+    try:
+        gains = _gains(args, gait.u.shape[1])
+        system = reference_system(gait)
+        if args.tune:
+            if args.controller not in ("pd-time", "phase"):
+                raise UserError(f"--tune needs controller pd-time or phase, not {args.controller}")
+            print("tuning gains (Nelder-Mead on log-gains, minimizing rho)...", file=sys.stderr)
+            search = tune_gains(
+                gait, args.controller, gains, system=system,
+                progress=lambda m: print(m, file=sys.stderr),
+            )  # fmt: skip
+            gains = search.gains
+            print(
+                f"tuned: rho {search.initial_spectral_radius:.4f} -> {search.spectral_radius:.4f}",
+                file=sys.stderr,
+            )
+        controller = make_controller(args.controller, gait, gains, args.torque_limit)
+    except (GaitReferenceError, ValueError) as exc:
+        raise UserError(str(exc)) from None
+    return system, controller

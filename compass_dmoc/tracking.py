@@ -1,0 +1,751 @@
+r"""Controllers that replay or track a reference :class:`~compass_dmoc.gait_file.Gait`.
+
+Every controller here implements the :class:`~compass_dmoc.controllers.Controller`
+protocol (``u = controller(t, x)`` with ``t`` the step clock, the time since the last
+impact) and has an **exact** ``jacobian(t, x) = du/dx``, so the Poincare Jacobian of
+:func:`compass_dmoc.periodic.poincare_map` stays exact (no finite-difference fallback is
+used by any controller of this module).
+
+Smooth representation of the reference (:class:`GaitReference`)
+---------------------------------------------------------------
+A gait stores nodes ``t_k``, ``q_k``, ``dq_k`` and nodal inputs ``u_k``; DMOC applies the
+interval averages ``ubar_k = (u_k + u_{k+1})/2`` as constants (:meth:`Gait.sample`). A
+piecewise-constant input has a jump at every node, and the error-controlled integrator of
+:mod:`compass_dmoc.simulation` (DOP853, ``rtol = 1e-11``) then needs ~13 extra steps per
+jump: 9 s for one 200-node step instead of 0.05 s. The controllers therefore replay a
+smooth input with **the same impulse on every interval**: the *area-preserving spline*
+
+.. math::
+
+    U(t) = \text{quintic spline through } \Big(t_k,\; \sum_{j<k} h_j \bar u_j\Big), \qquad
+    u_\mathrm{ff}(t) = U'(t), \qquad \int_{t_k}^{t_{k+1}} u_\mathrm{ff}\,dt = h_k \bar u_k
+
+exactly (a C3 piecewise quartic; a cubic ``U`` for gaits of fewer than 5 intervals).
+Its work differs from the DMOC interval work
+``(q_{k+1} - q_k)^T B ubar_k`` at second order in ``h``. The positions and velocities of
+the reference are C4 quintic splines through the nodal ``q_k`` and ``dq_k``. Outside
+``[0, T]`` every reference signal continues by its second-order Taylor expansion at
+the end for 10% of the step, then is held. Smoothness matters twice:
+the closed-loop vector field and the Jacobian ``du/dx`` in the variational equations
+must be free of kinks, or the error control stalls at every node.
+
+The phase variable is the stance-leg angle ``theta_s``, which decreases monotonically over
+a step; the phase-to-time map ``tau(theta_s)`` is the quintic interpolant of the nodes
+``(theta_s,k, t_k)`` (checked to be monotone, else the monotone C1 PCHIP interpolant),
+continued past the ends like the time signals. A phase-indexed signal is the time
+signal at ``tau(theta_s)``.
+
+Controllers
+-----------
+* :class:`FeedForward` (``index="time"`` or ``"phase"``): ``u = u_ff(t)`` or
+  ``u = u_ff(tau(theta_s))``: open-loop replay.
+* :class:`TimePD` (``"pd-time"``): feed-forward plus PD on the joint errors,
+
+  .. math::
+
+      u = u_\mathrm{ff}(t) + K_p\, S A (q_\mathrm{ref}(t) - q)
+          + K_d\, S A (\dot q_\mathrm{ref}(t) - \dot q),
+
+  ``A`` the joint map (ankle = theta_s, hip = theta_ns - theta_s), ``S`` selecting the
+  actuated joints (both, or the hip alone).
+* :class:`PhaseTracking` (``"phase"``): feed-forward at the phase plus feedback on the
+  virtual-constraint output ``y = theta_ns - h(theta_s)``, ``h = q_ns,ref o tau``,
+
+  .. math::
+
+      u_\mathrm{hip} &= u_\mathrm{ff,hip}(\tau) - k_p\, y - k_d\, \dot y, \qquad
+      \dot y = \dot\theta_{ns} - h'(\theta_s)\,\dot\theta_s, \\
+      u_\mathrm{ankle} &= u_\mathrm{ff,ankle}(\tau) - k_v\,(\dot\theta_s - v(\theta_s))
+      \quad\text{(full actuation only)},
+
+  ``v = dq_s,ref o tau``: the hip holds the swing leg on the reference path, the ankle
+  (when there is one) regulates the phase rate. Under-actuated, only ``y`` is controlled.
+
+Gains are parameters (:class:`PDGains`, :class:`PhaseGains`; defaults
+:data:`DEFAULT_PD_GAINS`, :data:`DEFAULT_PHASE_GAINS` from a documented grid scan);
+:func:`tune_gains` picks them by a Nelder-Mead search that minimizes the spectral radius
+of the closed-loop Poincare map. An optional ``torque_limit`` saturates the feedback
+controllers (``|u_i| <= limit``; the Jacobian rows of saturated inputs are zero).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import PchipInterpolator, PPoly, make_interp_spline
+from scipy.optimize import minimize
+
+from .controllers import Controller
+from .conventions import JOINT_FROM_ABSOLUTE, Actuation, input_map
+from .gait_file import Gait
+from .hybrid import SimpleHybridSystem, compass_gait_system
+from .parameters import CompassParameters
+from .periodic import LimitCycle, LimitCycleError, newton_limit_cycle
+
+Array = NDArray[Any]
+
+#: Controller names accepted by :func:`make_controller` (and the ``stability`` command).
+CONTROLLER_NAMES: tuple[str, ...] = ("feedforward", "feedforward-phase", "pd-time", "phase")
+
+
+class GaitReferenceError(ValueError):
+    """A gait that cannot serve as the reference of a controller (the message says why)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Fast scalar evaluation of piecewise polynomials
+# --------------------------------------------------------------------------------------------
+class _ScalarPPoly:
+    """A SciPy ``PPoly`` (vector-valued) evaluated at one abscissa with its first derivatives.
+
+    The controllers are called at every stage of the ODE solver; SciPy's general
+    ``__call__`` costs ~20 us per call, a dot product with precomputed derivative
+    coefficients on the located interval a few.
+    """
+
+    def __init__(self, pp: PPoly) -> None:
+        max_order = 2
+        self.x = np.asarray(pp.x, dtype=float)
+        self._breaks = self.x.tolist()
+        self.lo, self.hi = float(self.x[0]), float(self.x[-1])
+        self.margin = 0.1 * (self.hi - self.lo)
+        self.k = int(pp.c.shape[0])
+        coefs = []
+        for r in range(max_order + 1):
+            c = np.asarray(pp.derivative(r).c if r else pp.c, dtype=float)
+            coefs.append(c.reshape(c.shape[0], c.shape[1], -1))
+        self._coefs = coefs
+        self.dim = coefs[0].shape[2]
+
+    def _inside(self, s: float, order: int) -> list[Array]:
+        i = min(max(bisect.bisect_right(self._breaks, s) - 1, 0), len(self._breaks) - 2)
+        d = s - self._breaks[i]
+        powers = d ** np.arange(self.k - 1, -1, -1, dtype=float)
+        return [powers[r:] @ self._coefs[r][:, i, :] for r in range(order + 1)]
+
+    def eval(self, s: float, order: int = 0) -> tuple[Array, ...]:
+        """Values and derivatives ``0..order`` (<= 2) at ``s``.
+
+        Beyond the breakpoint range the function continues by its second-order Taylor
+        expansion at the end, for up to ``margin`` (10% of the range): the signals stay C2
+        across the ends of the reference, so a Poincare map whose fixed point starts or
+        ends there stays differentiable. Farther out the value is held (derivatives zero).
+        """
+        if self.lo <= s <= self.hi:
+            return tuple(self._inside(s, order))
+        end = self.lo if s < self.lo else self.hi
+        delta = s - end
+        held = abs(delta) > self.margin
+        if held:
+            delta = math.copysign(self.margin, delta)
+        v, d1, d2 = self._inside(end, 2)
+        out = [v + d1 * delta + 0.5 * d2 * delta * delta]
+        if order >= 1:
+            out.append(np.zeros(self.dim) if held else d1 + d2 * delta)
+        if order >= 2:
+            out.append(np.zeros(self.dim) if held else d2)
+        return tuple(out)
+
+
+def _quintic(x: Array, y: Array) -> PPoly:
+    """C4 quintic interpolating spline of ``y`` (n, ...) at increasing ``x`` (n,), as PPoly.
+
+    With fewer than 6 nodes (a coarse gait of 3-4 intervals) a C2 cubic instead.
+    """
+    degree = 5 if len(x) >= 6 else 3
+    y2 = np.asarray(y, dtype=float).reshape(len(x), -1)
+    parts = [
+        PPoly.from_spline(make_interp_spline(x, y2[:, j], k=degree)) for j in range(y2.shape[1])
+    ]
+    c = np.stack([p.c for p in parts], axis=-1)  # the columns share the knots
+    return PPoly(c.reshape(c.shape[:2] + np.shape(y)[1:]), parts[0].x)
+
+
+# --------------------------------------------------------------------------------------------
+# The reference
+# --------------------------------------------------------------------------------------------
+def with_actuation(gait: Gait, actuation: Actuation | str, tol: float = 1e-9) -> Gait:
+    """The same gait with its inputs expressed for another actuation.
+
+    ``B_new u_new = B_old u_old`` node by node: generalized -> full uses the invertible
+    ``B_full = A^T``; to ``under`` (hip only) the generalized force must have no ankle
+    part (``tau_s + tau_ns = 0``, i.e. a zero ankle torque) within ``tol`` N m, else
+    :class:`GaitReferenceError` (the hip alone cannot realize it).
+    """
+    act = Actuation(actuation)
+    if act.value == gait.actuation:
+        return gait
+    tau = gait.generalized_forces()  # (N+1, 2)
+    b_new = input_map(act)
+    u_new, *_ = np.linalg.lstsq(b_new, tau.T, rcond=None)
+    err = float(np.max(np.abs(b_new @ u_new - tau.T)))
+    if err > tol * max(1.0, float(np.max(np.abs(tau)))):
+        raise GaitReferenceError(
+            f"the inputs of gait {gait.name!r} ({gait.actuation}) need generalized forces that "
+            f"actuation {act.value!r} cannot produce (residual {err:.3g} N m; the hip alone "
+            "cannot apply an ankle torque)"
+        )
+    return Gait(
+        name=gait.name,
+        time=gait.time,
+        q=gait.q,
+        dq=gait.dq,
+        u=u_new.T,
+        actuation=act.value,
+        params=gait.params,
+        meta={**gait.meta, "converted_from_actuation": gait.actuation},
+    )
+
+
+class GaitReference:
+    r"""Smooth time- and phase-indexed signals of a reference gait (module docstring).
+
+    Parameters
+    ----------
+    gait : Gait
+        The reference step; its stance angle must decrease strictly for phase indexing
+        (checked lazily: :attr:`phase_indexable`).
+
+    Attributes
+    ----------
+    gait : Gait
+    step_time : s
+    n_u : number of inputs
+    """
+
+    def __init__(self, gait: Gait) -> None:
+        self.gait = gait
+        self.step_time = gait.step_time
+        self.n_u = int(gait.u.shape[1])
+        t = gait.time
+        h = np.diff(t)
+        ubar = gait.interval_inputs()
+        impulse = np.vstack([np.zeros((1, self.n_u)), np.cumsum(h[:, None] * ubar, axis=0)])
+        if gait.intervals < 3:
+            raise GaitReferenceError(
+                f"gait {gait.name!r} has {gait.intervals} intervals; a reference needs >= 3"
+            )
+        self._u = _ScalarPPoly(_quintic(t, impulse).derivative())
+        self._q = _ScalarPPoly(_quintic(t, gait.q))
+        self._dq = _ScalarPPoly(_quintic(t, gait.dq))
+        ths = gait.q[:, 0]
+        self.phase_indexable = bool(np.all(np.diff(ths) < 0.0))
+        self._tau: _ScalarPPoly | None = None
+        if self.phase_indexable:
+            # abscissa -theta_s increases over the step
+            tau = _quintic(-ths, t)
+            fine = np.linspace(-ths[0], -ths[-1], 20 * gait.intervals + 1)
+            if np.any(tau.derivative()(fine) <= 0.0):
+                # a quintic overshoots on this gait's nodes: the monotone C1 PCHIP instead
+                # (slower to integrate: its second derivative jumps at every node)
+                pchip = PchipInterpolator(-ths, t)
+                tau = PPoly(pchip.c, pchip.x)
+            self._tau = _ScalarPPoly(tau)
+
+    # -- time-indexed ----------------------------------------------------------------------
+    def input(self, t: float) -> Array:
+        """``u_ff(t)`` (n_u,) N m, the area-preserving spline (continued outside ``[0, T]``)."""
+        return self._u.eval(t)[0]
+
+    def input_rate(self, t: float) -> Array:
+        """``du_ff/dt`` (n_u,) N m/s."""
+        return self._u.eval(t, 1)[1]
+
+    def state(self, t: float) -> tuple[Array, Array]:
+        """``(q_ref(t), dq_ref(t))`` (2,), (2,) rad, rad/s."""
+        return self._q.eval(t)[0], self._dq.eval(t)[0]
+
+    # -- phase-indexed ---------------------------------------------------------------------
+    def _require_phase(self) -> _ScalarPPoly:
+        if self._tau is None:
+            raise GaitReferenceError(
+                f"gait {self.gait.name!r}: the stance angle theta_s does not decrease strictly "
+                "over the step, so it cannot serve as a phase variable"
+            )
+        return self._tau
+
+    def phase_time(self, theta_s: float) -> tuple[float, float, float]:
+        """``(tau, dtau/dtheta_s, d2tau/dtheta_s^2)`` [s, s/rad, s/rad^2] at ``theta_s``.
+
+        Past the ends of the reference ``tau`` continues as described in the module
+        docstring (so ``tau`` may leave ``[0, T]`` slightly).
+        """
+        tau_pp = self._require_phase()
+        v, d1, d2 = tau_pp.eval(-float(theta_s), 2)
+        # tau(theta_s) = P(-theta_s): odd derivatives change sign
+        return float(v[0]), -float(d1[0]), float(d2[0])
+
+    def phase_signals(self, theta_s: float) -> dict[str, Any]:
+        r"""Reference signals at the phase ``theta_s`` and their ``theta_s``-derivatives.
+
+        Returns a dict with ``tau`` [s], ``u`` and ``du`` (n_u,) [N m, N m/rad],
+        ``h``, ``dh``, ``ddh`` (the reference ``theta_ns`` and its first two derivatives
+        in ``theta_s``), ``v``, ``dv`` (the reference ``dtheta_s`` [rad/s] and its
+        derivative [1/s]).
+        """
+        tau, ts, tss = self.phase_time(theta_s)
+        u, du = self._u.eval(tau, 1)
+        q0, q1, q2 = self._q.eval(tau, 2)
+        dq0, dq1 = self._dq.eval(tau, 1)
+        return {
+            "tau": tau,
+            "u": u,
+            "du": du * ts,
+            "h": float(q0[1]),
+            "dh": float(q1[1] * ts),
+            "ddh": float(q2[1] * ts * ts + q1[1] * tss),
+            "v": float(dq0[0]),
+            "dv": float(dq1[0] * ts),
+        }
+
+
+# --------------------------------------------------------------------------------------------
+# Gains
+# --------------------------------------------------------------------------------------------
+def _actuated_rows(actuation: str) -> Array:
+    """``S A`` (n_u, 2): the joint errors of the actuated joints from absolute-angle errors."""
+    act = Actuation(actuation)
+    if act is Actuation.FULL:
+        return JOINT_FROM_ABSOLUTE.copy()
+    if act is Actuation.UNDER:
+        return JOINT_FROM_ABSOLUTE[1:].copy()
+    return np.eye(2)
+
+
+@dataclass(frozen=True)
+class PDGains:
+    """Joint PD gains of :class:`TimePD`, one per actuated joint (ankle, hip) or (hip,).
+
+    Attributes
+    ----------
+    kp : (n_u,) N m/rad
+    kd : (n_u,) N m s/rad
+    """
+
+    kp: tuple[float, ...]
+    kd: tuple[float, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kp_N_m_per_rad": list(self.kp), "kd_N_m_s_per_rad": list(self.kd)}
+
+
+@dataclass(frozen=True)
+class PhaseGains:
+    """Gains of :class:`PhaseTracking`.
+
+    Attributes
+    ----------
+    kp, kd : N m/rad, N m s/rad, hip PD on the output ``y = theta_ns - h(theta_s)``
+    kv : N m s/rad, ankle feedback on the phase rate (full actuation only; ignored under)
+    """
+
+    kp: float
+    kd: float
+    kv: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kp_N_m_per_rad": self.kp,
+            "kd_N_m_s_per_rad": self.kd,
+            "kv_N_m_s_per_rad": self.kv,
+        }
+
+
+#: Default gains, from a grid scan of the closed-loop spectral radius rho (max |Floquet
+#: multiplier|) on the controlled-symmetries gait (fully actuated) and the passive gait
+#: (hip only), then rounded. The ankle gain must beat the inverted-pendulum stiffness of
+#: the stance leg, (3m + 2M) g l / 2 = 171.5 N m/rad: pd-time full with kp_ankle = 100,
+#: 200, 400, 800 N m/rad (kp_hip = 120) gives rho = 1.12, 0.80, 0.22, 0.053.
+DEFAULT_PD_GAINS: dict[str, PDGains] = {
+    "full": PDGains(kp=(800.0, 120.0), kd=(120.0, 18.0)),
+    "under": PDGains(kp=(240.0,), kd=(36.0,)),
+    "generalized": PDGains(kp=(800.0, 120.0), kd=(120.0, 18.0)),
+}
+#: Default phase-controller gains per actuation (same scan; rho = 0.041 full, 0.31 under).
+DEFAULT_PHASE_GAINS: dict[str, PhaseGains] = {
+    "full": PhaseGains(kp=60.0, kd=18.0, kv=10.0),
+    "under": PhaseGains(kp=120.0, kd=6.0),
+}
+
+
+# --------------------------------------------------------------------------------------------
+# Controllers
+# --------------------------------------------------------------------------------------------
+class FeedForward:
+    r"""Open-loop replay ``u = u_ff(t)`` (``index="time"``) or ``u_ff(tau(theta_s))`` (``"phase"``).
+
+    ``du/dx = 0`` (time) or ``du/dx = (du_ff/dtau dtau/dtheta_s, 0, 0, 0)`` (phase), exact.
+    """
+
+    def __init__(self, reference: GaitReference | Gait, index: str = "time") -> None:
+        self.reference = (
+            reference if isinstance(reference, GaitReference) else GaitReference(reference)
+        )
+        if index not in ("time", "phase"):
+            raise ValueError(f"index must be 'time' or 'phase', got {index!r}")
+        if index == "phase":
+            self.reference._require_phase()
+        self.index = index
+        self.actuation = self.reference.gait.actuation
+        self.name = "feedforward" if index == "time" else "feedforward-phase"
+        self.gains: dict[str, Any] = {}
+
+    def __call__(self, t: float, x: ArrayLike) -> Array:
+        if self.index == "time":
+            return self.reference.input(t)
+        return self.reference.phase_signals(float(np.asarray(x)[0]))["u"]
+
+    def jacobian(self, t: float, x: ArrayLike) -> Array:
+        out = np.zeros((self.reference.n_u, 4))
+        if self.index == "phase":
+            out[:, 0] = self.reference.phase_signals(float(np.asarray(x)[0]))["du"]
+        return out
+
+    def __repr__(self) -> str:
+        return f"FeedForward({self.reference.gait.name!r}, index={self.index!r})"
+
+
+class TimePD:
+    r"""Feed-forward plus joint PD, time-indexed (module docstring).
+
+    ``du/dq = -K_p S A``, ``du/d dq = -K_d S A`` (exact).
+    """
+
+    name = "pd-time"
+
+    def __init__(
+        self,
+        reference: GaitReference | Gait,
+        gains: PDGains | None = None,
+        torque_limit: float | None = None,
+    ) -> None:
+        self.reference = (
+            reference if isinstance(reference, GaitReference) else GaitReference(reference)
+        )
+        self.actuation = self.reference.gait.actuation
+        gains = gains or DEFAULT_PD_GAINS[self.actuation]
+        n_u = self.reference.n_u
+        if len(gains.kp) != n_u or len(gains.kd) != n_u:
+            raise ValueError(
+                f"PD gains need {n_u} entries (one per actuated joint of {self.actuation!r}), "
+                f"got kp={gains.kp}, kd={gains.kd}"
+            )
+        self.pd_gains = gains
+        self.torque_limit = _check_limit(torque_limit)
+        sa = _actuated_rows(self.actuation)
+        self._kp_sa = np.diag(gains.kp) @ sa
+        self._kd_sa = np.diag(gains.kd) @ sa
+        self._jac = np.hstack([-self._kp_sa, -self._kd_sa])
+
+    @property
+    def gains(self) -> dict[str, Any]:
+        return {**self.pd_gains.to_dict(), "torque_limit_N_m": self.torque_limit}
+
+    def _unsaturated(self, t: float, x: Array) -> Array:
+        q_ref, dq_ref = self.reference.state(t)
+        return np.asarray(
+            self.reference.input(t) + self._kp_sa @ (q_ref - x[:2]) + self._kd_sa @ (dq_ref - x[2:])
+        )
+
+    def __call__(self, t: float, x: ArrayLike) -> Array:
+        return _saturate(self._unsaturated(t, np.asarray(x, dtype=float)), self.torque_limit)
+
+    def jacobian(self, t: float, x: ArrayLike) -> Array:
+        jac = self._jac.copy()
+        if self.torque_limit is not None:
+            u = self._unsaturated(t, np.asarray(x, dtype=float))
+            jac[np.abs(u) > self.torque_limit] = 0.0
+        return jac
+
+    def __repr__(self) -> str:
+        return f"TimePD({self.reference.gait.name!r}, {self.pd_gains})"
+
+
+class PhaseTracking:
+    r"""Phase-indexed feed-forward plus virtual-constraint feedback (module docstring).
+
+    Exact Jacobian, with ``y = th_ns - h``, ``dy = dth_ns - h' dth_s``,
+    ``w = dth_s - v``:
+
+    ``d u_hip = (du_ff,hip - k_p(-h') - k_d(-h'' dth_s), -k_p, -k_d(-h'), -k_d)``,
+    ``d u_ankle = (du_ff,ankle + k_v v', 0, -k_v, 0)`` over ``(th_s, th_ns, dth_s, dth_ns)``.
+    """
+
+    name = "phase"
+
+    def __init__(
+        self,
+        reference: GaitReference | Gait,
+        gains: PhaseGains | None = None,
+        torque_limit: float | None = None,
+    ) -> None:
+        self.reference = (
+            reference if isinstance(reference, GaitReference) else GaitReference(reference)
+        )
+        self.reference._require_phase()
+        self.actuation = self.reference.gait.actuation
+        if self.actuation == Actuation.GENERALIZED.value:
+            raise GaitReferenceError(
+                "the phase controller drives actuator torques: give the gait with actuation "
+                "'full' or 'under' (see with_actuation)"
+            )
+        self.phase_gains = gains or DEFAULT_PHASE_GAINS[self.actuation]
+        self.torque_limit = _check_limit(torque_limit)
+        self._hip = self.reference.n_u - 1
+        self._full = self.actuation == Actuation.FULL.value
+
+    @property
+    def gains(self) -> dict[str, Any]:
+        d = self.phase_gains.to_dict()
+        if not self._full:
+            d.pop("kv_N_m_s_per_rad")
+        d["torque_limit_N_m"] = self.torque_limit
+        return d
+
+    def output(self, x: ArrayLike) -> tuple[float, float]:
+        """``(y, dy/dt)`` [rad, rad/s]: deviation of the swing leg from the reference path."""
+        x = np.asarray(x, dtype=float)
+        s = self.reference.phase_signals(float(x[0]))
+        return float(x[1] - s["h"]), float(x[3] - s["dh"] * x[2])
+
+    def __call__(self, t: float, x: ArrayLike) -> Array:
+        return _saturate(self._unsaturated(np.asarray(x, dtype=float)), self.torque_limit)
+
+    def _unsaturated(self, x: Array) -> Array:
+        g = self.phase_gains
+        s = self.reference.phase_signals(float(x[0]))
+        u = np.array(s["u"], dtype=float)
+        y = x[1] - s["h"]
+        dy = x[3] - s["dh"] * x[2]
+        u[self._hip] -= g.kp * y + g.kd * dy
+        if self._full:
+            u[0] -= g.kv * (x[2] - s["v"])
+        return u
+
+    def jacobian(self, t: float, x: ArrayLike) -> Array:
+        x = np.asarray(x, dtype=float)
+        g = self.phase_gains
+        s = self.reference.phase_signals(float(x[0]))
+        out = np.zeros((self.reference.n_u, 4))
+        out[:, 0] = s["du"]
+        out[self._hip, 0] += g.kp * s["dh"] + g.kd * s["ddh"] * x[2]
+        out[self._hip, 1] -= g.kp
+        out[self._hip, 2] += g.kd * s["dh"]
+        out[self._hip, 3] -= g.kd
+        if self._full:
+            out[0, 0] += g.kv * s["dv"]
+            out[0, 2] -= g.kv
+        if self.torque_limit is not None:
+            out[np.abs(self._unsaturated(x)) > self.torque_limit] = 0.0
+        return out
+
+    def __repr__(self) -> str:
+        return f"PhaseTracking({self.reference.gait.name!r}, {self.phase_gains})"
+
+
+def _check_limit(limit: float | None) -> float | None:
+    if limit is None:
+        return None
+    if not (math.isfinite(limit) and limit > 0.0):
+        raise ValueError(f"torque_limit must be a positive number of N m or None, got {limit}")
+    return float(limit)
+
+
+def _saturate(u: Array, limit: float | None) -> Array:
+    """``clip(u, -limit, limit)``: actuator saturation (the feedback rows of ``du/dx``
+    vanish where it is active)."""
+    return u if limit is None else np.clip(u, -limit, limit)
+
+
+def make_controller(
+    name: str,
+    reference: GaitReference | Gait,
+    gains: PDGains | PhaseGains | None = None,
+    torque_limit: float | None = None,
+) -> Controller:
+    """A controller of :data:`CONTROLLER_NAMES` over ``reference``.
+
+    ``feedforward`` (time-indexed replay), ``feedforward-phase`` (phase-indexed replay),
+    ``pd-time`` (:class:`TimePD`, gains :class:`PDGains`), ``phase``
+    (:class:`PhaseTracking`, gains :class:`PhaseGains`). ``torque_limit`` [N m]
+    saturates the feedback controllers' actuator torques (``|u_i| <= limit``; the
+    feed-forward replays apply the gait's torques as they are).
+    """
+    if name == "feedforward":
+        return FeedForward(reference, "time")
+    if name == "feedforward-phase":
+        return FeedForward(reference, "phase")
+    if name == "pd-time":
+        if gains is not None and not isinstance(gains, PDGains):
+            raise TypeError("pd-time needs PDGains")
+        return TimePD(reference, gains, torque_limit)
+    if name == "phase":
+        if gains is not None and not isinstance(gains, PhaseGains):
+            raise TypeError("phase needs PhaseGains")
+        return PhaseTracking(reference, gains, torque_limit)
+    raise ValueError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLER_NAMES)}")
+
+
+def reference_system(gait: Gait, params: CompassParameters | None = None) -> SimpleHybridSystem:
+    """The compass biped a gait was made for (its params and actuation), or ``params``."""
+    return compass_gait_system(params or gait.params, actuation=gait.actuation)
+
+
+# --------------------------------------------------------------------------------------------
+# Gain selection
+# --------------------------------------------------------------------------------------------
+@dataclass
+class GainSearch:
+    """Result of :func:`tune_gains`.
+
+    Attributes
+    ----------
+    gains : the best gains found (PDGains or PhaseGains)
+    spectral_radius : max |Floquet multiplier| of the closed loop with them
+    initial_spectral_radius : with the starting gains (inf if no fixed point)
+    evaluations : number of closed-loop fixed-point solves
+    history : list of (log-gain vector, spectral radius) evaluated
+    """
+
+    gains: Any
+    spectral_radius: float
+    initial_spectral_radius: float
+    evaluations: int
+    history: list[tuple[list[float], float]] = field(default_factory=list, repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "gains": self.gains.to_dict(),
+            "spectral_radius": self.spectral_radius,
+            "initial_spectral_radius": self.initial_spectral_radius,
+            "evaluations": self.evaluations,
+            "method": "Nelder-Mead on log-gains minimizing max |Floquet multiplier|",
+        }
+
+
+def _gain_vector(gains: PDGains | PhaseGains, actuation: str) -> Array:
+    if isinstance(gains, PDGains):
+        return np.array([*gains.kp, *gains.kd], dtype=float)
+    vals = [gains.kp, gains.kd] + ([gains.kv] if actuation == "full" else [])
+    return np.array(vals, dtype=float)
+
+
+def _gains_from_vector(template: PDGains | PhaseGains, v: Array) -> PDGains | PhaseGains:
+    if isinstance(template, PDGains):
+        n = len(template.kp)
+        return PDGains(kp=tuple(float(a) for a in v[:n]), kd=tuple(float(a) for a in v[n:]))
+    kv = float(v[2]) if v.size > 2 else template.kv
+    return PhaseGains(kp=float(v[0]), kd=float(v[1]), kv=kv)
+
+
+def closed_loop_cycle(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    guess: ArrayLike,
+    *,
+    tol: float = 1e-10,
+    max_iterations: int = 20,
+) -> LimitCycle | None:
+    """The closed-loop fixed point by Newton from ``guess``, or ``None`` if there is none."""
+    try:
+        return newton_limit_cycle(
+            system, controller, guess, tol=tol, max_iterations=max_iterations, t_max=5.0
+        )
+    except LimitCycleError:
+        return None
+
+
+def tune_gains(
+    gait: Gait,
+    controller_name: str,
+    initial: PDGains | PhaseGains | None = None,
+    *,
+    system: SimpleHybridSystem | None = None,
+    max_evaluations: int = 40,
+    gain_range: tuple[float, float] = (1.0, 1000.0),
+    progress: Callable[[str], None] | None = None,
+) -> GainSearch:
+    r"""Pick tracking gains by minimizing the closed-loop spectral radius (documented search).
+
+    The search variable is ``log k`` of every gain (``pd-time``: ``kp``, ``kd`` per actuated
+    joint; ``phase``: ``kp``, ``kd`` and, fully actuated, ``kv``), clipped to
+    ``gain_range``. The objective is ``rho(k) = max |lambda_i|`` of the closed-loop
+    Poincare map at its fixed point (Newton from the gait's start state, exact Jacobian);
+    a gain set without a fixed point scores ``10``. Nelder-Mead (SciPy) from ``initial``
+    (the defaults) for at most ``max_evaluations`` fixed-point solves. The spectral radius
+    is not smooth where two multipliers cross; Nelder-Mead does not need it to be.
+    """
+    if controller_name not in ("pd-time", "phase"):
+        raise ValueError(f"only 'pd-time' and 'phase' have gains, got {controller_name!r}")
+    reference = GaitReference(gait)
+    system = system or reference_system(gait)
+    if initial is None:
+        initial = (
+            DEFAULT_PD_GAINS[gait.actuation]
+            if controller_name == "pd-time"
+            else DEFAULT_PHASE_GAINS[gait.actuation]
+        )
+    lo, hi = math.log(gain_range[0]), math.log(gain_range[1])
+    history: list[tuple[list[float], float]] = []
+
+    def rho_of(logk: Array) -> float:
+        k = np.exp(np.clip(logk, lo, hi))
+        ctrl = make_controller(controller_name, reference, _gains_from_vector(initial, k))
+        cycle = closed_loop_cycle(system, ctrl, gait.start_state)
+        r = 10.0 if cycle is None else float(np.max(np.abs(cycle.floquet_multipliers)))
+        history.append(([float(a) for a in k], r))
+        if progress is not None:
+            progress(f"  gains {np.round(k, 2).tolist()}: rho = {r:.4f}")
+        return r
+
+    x0 = np.log(np.maximum(_gain_vector(initial, gait.actuation), gain_range[0]))
+    rho0 = rho_of(x0)
+    res = minimize(
+        rho_of,
+        x0,
+        method="Nelder-Mead",
+        options={"maxfev": max(1, max_evaluations - 1), "xatol": 1e-2, "fatol": 1e-4},
+    )
+    best = min(history, key=lambda item: item[1])
+    gains = _gains_from_vector(initial, np.array(best[0]))
+    del res
+    return GainSearch(
+        gains=gains,
+        spectral_radius=best[1],
+        initial_spectral_radius=rho0,
+        evaluations=len(history),
+        history=history,
+    )
+
+
+def gains_dict(controller: Controller) -> dict[str, Any]:
+    """The gains of a controller of this module as named fields (empty for feed-forward)."""
+    g = getattr(controller, "gains", None)
+    return dict(g) if isinstance(g, dict) else {}
+
+
+__all__ = [
+    "CONTROLLER_NAMES",
+    "DEFAULT_PD_GAINS",
+    "DEFAULT_PHASE_GAINS",
+    "FeedForward",
+    "GainSearch",
+    "GaitReference",
+    "PDGains",
+    "PhaseGains",
+    "PhaseTracking",
+    "GaitReferenceError",
+    "TimePD",
+    "closed_loop_cycle",
+    "gains_dict",
+    "make_controller",
+    "reference_system",
+    "tune_gains",
+    "with_actuation",
+]

@@ -1,0 +1,55 @@
+"""Specific cost of transport and its impact-loss lower bound."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compass_dmoc.conventions import input_map
+from compass_dmoc.cost_of_transport import cost_of_transport, impact_loss_lower_bound, interval_work
+from compass_dmoc.hybrid import closed_form_impact_map
+from compass_dmoc.model import AnalyticCompassModel
+from compass_dmoc.parameters import CompassParameters
+
+PARAMS = CompassParameters()
+
+
+def test_interval_work_is_the_midpoint_rule_on_interval_averages() -> None:
+    q = np.array([[0.3, -0.3], [0.1, -0.1], [-0.2, 0.25]])
+    u = np.array([[2.0, 1.0], [4.0, -3.0], [0.0, 5.0]])
+    b = input_map("full")
+    expected = [(q[k + 1] - q[k]) @ b @ (0.5 * (u[k] + u[k + 1])) for k in range(2)]
+    np.testing.assert_allclose(interval_work(q, u, "full"), expected, rtol=0, atol=1e-15)
+
+
+def test_eta_counts_negative_work_and_divides_by_weight_times_step() -> None:
+    q = np.array([[0.3, -0.3], [0.1, -0.1], [-0.3, 0.3]])
+    u = np.array([[0.0, 10.0], [0.0, -30.0], [0.0, 10.0]])
+    e = interval_work(q, u, "full")
+    assert np.all(e < 0)  # the hip brakes the swing leg: negative work, which costs too
+    cot = cost_of_transport(q, u, "full", PARAMS)
+    d = 2.0 * np.sin(0.3)
+    assert cot.step_length == pytest.approx(d, abs=1e-15)
+    assert cot.eta == pytest.approx(np.sum(np.abs(e)) / (PARAMS.weight * d), rel=1e-14)
+    assert cot.positive_work - cot.negative_work == pytest.approx(np.sum(e), abs=1e-14)
+    assert np.isnan(cot.lower_bound)
+
+
+def test_impact_loss_bound_is_kinetic_energy_lost_over_weight_times_step() -> None:
+    x = np.array([-0.2884, 0.2884, -1.6009, -1.9762])  # the paper's CS pre-impact state
+    model = AnalyticCompassModel(PARAMS)
+    xp = closed_form_impact_map(PARAMS, x)
+    loss = model.kinetic_energy(x[:2], x[2:]) - model.kinetic_energy(xp[:2], xp[2:])
+    assert loss > 0
+    bound = impact_loss_lower_bound(x, PARAMS)
+    assert bound == pytest.approx(loss / (PARAMS.weight * 2 * np.sin(0.2884)), rel=1e-12)
+    # the controlled-symmetries step does positive work only: eta equals its bound (MODEL.md)
+    assert 0.06 < bound < 0.066
+
+
+def test_bad_inputs_are_refused() -> None:
+    q = np.array([[0.3, -0.3], [0.3, 0.3]])  # ends with the legs parallel: no heel strike
+    with pytest.raises(ValueError, match="step length"):
+        cost_of_transport(q, np.zeros((2, 2)), "full", PARAMS)
+    with pytest.raises(ValueError, match="shape"):
+        interval_work(q, np.zeros((2, 2)), "under")
