@@ -6,7 +6,11 @@ besides gait files. Built in:
 * ``controlled-symmetries``: the limit cycle of the paper's controlled-symmetries walker
   (level ground, gamma = pi/50), :func:`compass_dmoc.periodic.controlled_symmetries_limit_cycle`;
 * ``passive``: the passive limit cycle down a slope of :data:`PASSIVE_SLOPE`,
-  :func:`compass_dmoc.periodic.passive_limit_cycle`.
+  :func:`compass_dmoc.periodic.passive_limit_cycle`;
+* ``optimal-full``: the validated fully actuated Simple Hybrid DMOC optimum (step length
+  >= 0.35 m, N = 24), shipped as ``compass_dmoc/data/optimal_full.npz`` because computing it
+  takes ~20 s; it was written by ``compass-dmoc gait --actuation full --intervals 24 --npz``.
+  A DMOC gait lives on its own grid, so ``n_intervals`` does not resample it.
 
 Later modules add theirs with :func:`register_gait`. Gaits are computed when asked for
 (nothing is computed at import).
@@ -105,6 +109,14 @@ def _passive(n_intervals: int) -> Gait:
     return cycle.to_gait(n_intervals, "passive")
 
 
+#: Gait files shipped with the package.
+DATA_DIR: Path = Path(__file__).resolve().parent / "data"
+
+
+def _optimal_full(n_intervals: int) -> Gait:
+    return Gait.load(DATA_DIR / "optimal_full.npz")
+
+
 register_gait(
     "controlled-symmetries",
     _controlled_symmetries,
@@ -115,8 +127,14 @@ register_gait(
     _passive,
     "passive limit cycle down a slope of pi/50 rad (no torques)",
 )
+register_gait(
+    "optimal-full",
+    _optimal_full,
+    "validated fully actuated minimum cost-of-transport gait, step >= 0.35 m (DMOC, N = 24)",
+)
 
 __all__ = [
+    "DATA_DIR",
     "DEFAULT_INTERVALS",
     "PASSIVE_SLOPE",
     "GaitFactory",

@@ -218,3 +218,17 @@ def test_passive_gait_walks_downhill():
     dx, dz = walk.step_advance
     assert dx > 0
     assert dz == pytest.approx(-dx * np.tan(gait.params.slope), abs=1e-9)
+
+
+def test_shipped_optimal_gait_is_a_periodic_orbit() -> None:
+    """The registered optimal gait ends on the guard and its reset is its start (1e-8)."""
+    from compass_dmoc.gaits import named_gait
+    from compass_dmoc.hybrid import closed_form_impact_map, swing_foot_height
+
+    gait = named_gait("optimal-full")
+    assert gait.actuation == "full" and gait.intervals >= 10
+    assert abs(float(swing_foot_height(gait.params, gait.q[-1]))) < 1e-8
+    np.testing.assert_allclose(
+        closed_form_impact_map(gait.params, gait.end_state), gait.start_state, atol=1e-8
+    )
+    assert gait.meta["eta"] < 0.013  # below the paper's best, as validated when it was made
