@@ -56,6 +56,7 @@ from .conventions import STATE_FIELDS, Actuation, input_map
 from .gait_file import Gait
 from .model import AnalyticCompassModel
 from .parameters import CompassParameters
+from .sparsity import SparsityPattern
 from .sqp import SQPOptions, SQPResult, solve_sqp
 
 Array = NDArray[np.float64]
@@ -69,23 +70,6 @@ EFFORT_EPSILON = 1e-6
 PAPER_CS_START = np.array([0.2884, -0.2884, -1.1235, -0.2830])
 PAPER_CS_END = np.array([-0.2884, 0.2884, -1.6009, -1.9762])
 PAPER_CS_STEP_TIME = 0.7433
-
-
-class _Pattern:
-    """A fixed COO -> CSC map: ``values(coo_data)`` gives the CSC data in one bincount."""
-
-    def __init__(self, rows: NDArray[np.int64], cols: NDArray[np.int64], shape: tuple[int, int]):
-        key = cols.astype(np.int64) * shape[0] + rows.astype(np.int64)
-        uniq, self.inverse = np.unique(key, return_inverse=True)
-        self.shape = shape
-        self.indices = (uniq % shape[0]).astype(np.int32)
-        counts = np.bincount((uniq // shape[0]).astype(np.int64), minlength=shape[1])
-        self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
-        self.nnz = int(uniq.size)
-
-    def matrix(self, coo_values: Array) -> sp.csc_matrix:
-        data = np.bincount(self.inverse, weights=coo_values, minlength=self.nnz)
-        return sp.csc_matrix((data, self.indices.copy(), self.indptr.copy()), shape=self.shape)
 
 
 def _state(x: ArrayLike, label: str) -> Array:
@@ -233,7 +217,7 @@ class DMOCProblem:
             r_f.append(rr.ravel())
             c_f.append(cc.ravel())
         self._jac_const = np.tile(np.broadcast_to(0.5 * h * self.B, (n, 2, nu)).ravel(), 2)
-        self._jac_pattern = _Pattern(
+        self._jac_pattern = SparsityPattern(
             np.concatenate([r_var[self._jac_keep]] + r_f),
             np.concatenate([c_var[self._jac_keep]] + c_f),
             (self.n_equalities, self.n_variables),
@@ -246,7 +230,7 @@ class DMOCProblem:
         ur = np.repeat(ucol[:, :, None], nu, 2).ravel()
         uc = np.repeat(ucol[:, None, :], nu, 1).ravel()
         diag = np.arange(self.n_variables)
-        self._hess_pattern = _Pattern(
+        self._hess_pattern = SparsityPattern(
             np.concatenate([hr[self._hq_keep], ur, diag]),
             np.concatenate([hc[self._hq_keep], uc, diag]),
             (self.n_variables, self.n_variables),

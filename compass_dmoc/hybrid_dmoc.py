@@ -105,6 +105,7 @@ from .hybrid import (
 from .model import AnalyticCompassModel
 from .parameters import CompassParameters
 from .simulation import simulate_hybrid
+from .sparsity import SparsityPattern
 from .sqp import SQPOptions, solve_sqp
 
 Array = NDArray[Any]
@@ -321,21 +322,6 @@ def impact_velocity_matrix_derivatives(
 # ============================================================================================
 # Sparse pattern helper
 # ============================================================================================
-class _Pattern:
-    """A fixed COO -> CSC map: ``matrix(values)`` sums duplicates in one bincount."""
-
-    def __init__(self, rows: Array, cols: Array, shape: tuple[int, int]) -> None:
-        key = cols.astype(np.int64) * shape[0] + rows.astype(np.int64)
-        uniq, self.inverse = np.unique(key, return_inverse=True)
-        self.shape = shape
-        self.indices = (uniq % shape[0]).astype(np.int32)
-        counts = np.bincount((uniq // shape[0]).astype(np.int64), minlength=shape[1])
-        self.indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
-        self.nnz = int(uniq.size)
-
-    def matrix(self, values: Array) -> sp.csc_matrix:
-        data = np.bincount(self.inverse, weights=values, minlength=self.nnz)
-        return sp.csc_matrix((data, self.indices.copy(), self.indptr.copy()), shape=self.shape)
 
 
 class _Triplets:
@@ -435,10 +421,10 @@ class PeriodicGaitProblem:
         z = self.default_point()
         jr, jc, _ = self._jacobian_triplets(z)
         self._jac_rows, self._jac_cols = jr, jc
-        self._jac_pattern = _Pattern(jr, jc, (self.n_equalities, self.n_variables))
+        self._jac_pattern = SparsityPattern(jr, jc, (self.n_equalities, self.n_variables))
         hr, hc, _ = self._hessian_triplets(z, np.zeros(self.n_equalities), 1.0)
         self._hess_rows, self._hess_cols = hr, hc
-        self._hess_pattern = _Pattern(hr, hc, (self.n_variables, self.n_variables))
+        self._hess_pattern = SparsityPattern(hr, hc, (self.n_variables, self.n_variables))
         self._ineq = self._linear_rows()
 
     @property
