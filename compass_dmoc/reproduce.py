@@ -1458,3 +1458,246 @@ register_stage(
         _energy_summary,
     )
 )
+
+
+# -- 5. optimal periodic gaits by cost of transport (Sec. V, Figs. 4-7) --------------------------
+#: The two optimizations of the paper's Sec. V: (key, actuation, step-length floor [m],
+#: snapshot spacing of its Fig. 5 / Fig. 7 [s], paper-table prefix, figure numbers).
+_OPTIMAL_GAITS: tuple[tuple[str, str, str, tuple[int, int]], ...] = (
+    ("full", "full", "opt_full", (4, 5)),
+    ("under", "under", "opt_under", (6, 7)),
+)
+
+
+def _opt_settings(quick: bool) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    from .hybrid_dmoc import GaitBounds, ValidationTolerances
+
+    bounds = asdict(GaitBounds())
+    gaits = {}
+    for key, actuation, paper, _ in _OPTIMAL_GAITS:
+        gaits[key] = {
+            "actuation": actuation,
+            "min_step_length": PAPER[f"{paper}.step_length_ratio"].value
+            * CompassParameters().leg_length,
+            "snapshot_spacing": PAPER[f"{paper}.snapshot_spacing"].value,
+        }
+    return {
+        "params": CompassParameters().to_dict(),
+        "intervals": 12 if quick else 24,
+        "formulation": "one-shot",
+        "initial_guess": "controlled-symmetries limit cycle (full actuation, 200 intervals)",
+        "bounds": {k: v for k, v in bounds.items() if k != "min_step_length"},
+        "gaits": gaits,
+        "validation": asdict(ValidationTolerances()),
+    }
+
+
+def _opt_run(ctx: StageContext) -> None:
+    from dataclasses import replace
+
+    from . import plots
+    from .cost_of_transport import cost_of_transport
+    from .hybrid_dmoc import GaitBounds, GaitSettings, ValidationTolerances, optimize_gait
+
+    st = ctx.settings
+    params = CompassParameters(**st["params"])
+    n = int(st["intervals"])
+    cs = Gait.load(ctx.upstream_file("controlled_symmetries", "gaits/controlled_symmetries.npz"))
+    cs_cot = cost_of_transport(cs.q, cs.u, cs.actuation, cs.params, cs.dq[-1])
+    ctx.value(
+        "cs.eta", cs_cot.eta, "1", "controlled-symmetries gait: specific cost of transport eta"
+    )
+    ctx.value("cs.step_length", cs_cot.step_length, "m", "controlled-symmetries step length")
+    ctx.setting(
+        "solver",
+        "one-shot periodic NLP (compass_dmoc.hybrid_dmoc), SciPy trust-constr with exact sparse "
+        "derivatives; validation: guard check, replay in the hybrid simulation, eta at N and 2N",
+    )
+    for key, _, paper, (fig_traj, fig_snap) in _OPTIMAL_GAITS:
+        g = st["gaits"][key]
+        label = "fully actuated" if key == "full" else "underactuated (hip only)"
+        settings = GaitSettings(
+            actuation=g["actuation"],
+            intervals=n,
+            bounds=GaitBounds(min_step_length=g["min_step_length"], **st["bounds"]),
+            params=params,
+        )
+        ctx.log(f"optimal gait, {label}: N = {n}, step length >= {g['min_step_length']} m")
+        r = optimize_gait(
+            settings,
+            formulation=st["formulation"],
+            tolerances=ValidationTolerances(**st["validation"]),
+        )
+        v = r.validation
+        reasons = list(v.reasons) if v is not None else []
+        if r.solver.status != "converged":
+            reasons.insert(0, f"solver status {r.solver.status}: {r.solver.message}")
+        ctx.log(
+            f"{label}: solver {r.solver.status} ({r.solver.iterations} iterations, "
+            f"{r.solver.wall_time:.1f} s), eta = {r.eta:.5f}, "
+            f"{'VALID' if r.valid else 'NOT validated'}"
+        )
+        p = f"{key}."
+        ctx.value(p + "solver_status", r.solver.status, "", f"{label}: NLP solver status")
+        ctx.value(p + "iterations", int(r.solver.iterations), "", f"{label}: solver iterations")
+        ctx.value(p + "solve_time_s", r.solver.wall_time, "s", f"{label}: solver wall time")
+        ctx.value(p + "eta", r.eta, "1", f"{label}: specific cost of transport eta at N")
+        ctx.compare(p + "eta", f"{paper}.cost_of_transport", f"eta, midpoint work, N = {n}")
+        ctx.value(p + "step_length", r.step_length, "m", f"{label}: step length at heel strike")
+        ctx.value(
+            p + "step_length_ratio",
+            r.step_length / params.leg_length,
+            "1",
+            f"{label}: step length / leg length",
+        )
+        ctx.compare(p + "step_length_ratio", f"{paper}.step_length_ratio", "d / l at heel strike")
+        ctx.value(p + "step_time", r.step_time, "s", f"{label}: step time T")
+        ctx.value(p + "speed", r.speed, "m/s", f"{label}: mean speed d / T")
+        ctx.value(
+            p + "peak_ankle_torque",
+            r.peak_torque["ankle"],
+            "N m",
+            f"{label}: max |interval-average ankle torque|",
+        )
+        ctx.value(
+            p + "peak_hip_torque",
+            r.peak_torque["hip"],
+            "N m",
+            f"{label}: max |interval-average hip torque|",
+        )
+        ctx.value(
+            p + "u_hip_0", r.hip_torque_start, "N m", f"{label}: hip torque on the first interval"
+        )
+        if key == "under":
+            ctx.compare(p + "u_hip_0", f"{paper}.u_hip_0", "hip torque, first interval average")
+        ctx.value(
+            p + "impact_loss_lower_bound",
+            r.impact_loss_bound,
+            "1",
+            f"{label}: impact energy loss / (W d), a lower bound of eta for this step",
+        )
+        ctx.value(p + "positive_work", r.positive_work, "J", f"{label}: positive input work")
+        ctx.value(p + "negative_work", r.negative_work, "J", f"{label}: negative input work")
+        ctx.value(p + "valid", bool(r.valid), "", f"{label}: passed validate_gait")
+        ctx.value(
+            p + "validation_reasons",
+            "; ".join(reasons) if reasons else "none",
+            "",
+            f"{label}: why the gait is not validated",
+        )
+        if v is not None:
+            ctx.value(p + "eta_2N", v.eta_2N, "1", f"{label}: eta re-optimized on 2N intervals")
+            ctx.value(
+                p + "mesh_change", v.mesh_change, "1", f"{label}: |eta(2N) - eta(N)| / eta(N)"
+            )
+            ctx.value(
+                p + "replay_state_error",
+                v.replay_state_error,
+                "rad, rad/s",
+                f"{label}: max |x_sim(T^-) - x_N| of the open-loop replay",
+            )
+            ctx.value(p + "replay_status", v.replay_status, "", f"{label}: replay status")
+        if not r.valid:
+            ctx.warn(f"the {label} gait is NOT validated: {'; '.join(reasons)}")
+        status = "validated" if r.valid else "NOT validated"
+        gait = replace(r.gait, name=f"optimal {key} ({status})")
+        ctx.save_gait(gait, f"optimal_{key}")
+        fig = plots.comparison_figure(
+            [cs, gait],
+            f"Controlled symmetries vs the {label} optimal gait (paper Fig. {fig_traj})",
+        )
+        ctx.save_figure(
+            fig,
+            f"fig{fig_traj}_optimal_{key}",
+            f"Fig. {fig_traj}: trajectories, ankle and hip torques (constant per interval) and "
+            f"phase portraits of the controlled-symmetries gait (solid) and the {label} optimal "
+            f"gait by cost of transport (dashed, {status}, step length >= "
+            f"{g['min_step_length']} m, N = {n}).",
+        )
+        fig = plots.new_figure(11.0, 3.2)
+        plots.snapshot_strip(fig.add_subplot(), gait, steps=2, dt=g["snapshot_spacing"])
+        fig.set_size_inches(11.0, 2.6)
+        ctx.save_figure(
+            fig,
+            f"fig{fig_snap}_optimal_{key}_snapshots",
+            f"Fig. {fig_snap}: the {label} optimal gait ({status}) to scale over two steps, a "
+            f"snapshot every {g['snapshot_spacing']} s as in the paper.",
+        )
+        ctx.save_animation(gait, f"optimal_{key}", f"The {label} optimal gait ({status}), GIF.")
+
+
+def _opt_summary(r: Mapping[str, Any]) -> str:
+    v = r["values"]
+    parts = [
+        f"Minimizing the specific cost of transport over one periodic step on "
+        f"N = {r['settings']['intervals']} intervals from the controlled-symmetries gait "
+        f"(whose own eta is {_val(r, 'cs.eta')}):"
+    ]
+    for key, _, _, _ in _OPTIMAL_GAITS:
+        label = "fully actuated" if key == "full" else "underactuated (hip only)"
+        e = _cmp(r, f"{key}.eta")
+        above = v[f"{key}.eta"]["value"] >= v[f"{key}.impact_loss_lower_bound"]["value"]
+        text = (
+            f"the {label} optimum (solver {v[f'{key}.solver_status']['value']}) has eta = "
+            f"{_val(r, f'{key}.eta')} against the paper's "
+            f"{fmt_paper(e['paper'], e['paper_decimals'])} (relative difference "
+            f"{fmt_rel(e['rel_diff'])}), with step length {_val(r, f'{key}.step_length')} in "
+            f"{_val(r, f'{key}.step_time')} ({_val(r, f'{key}.speed')}), peak torques "
+            f"{_val(r, f'{key}.peak_ankle_torque')} (ankle) and "
+            f"{_val(r, f'{key}.peak_hip_torque')} (hip), hip torque "
+            f"{_val(r, f'{key}.u_hip_0')} on the first interval"
+        )
+        if key == "under":
+            h = _cmp(r, "under.u_hip_0")
+            text += f" (paper {fmt_paper(h['paper'], h['paper_decimals'])} N m)"
+        # The bound is a continuous-time identity (controls supply the impact loss); the
+        # discrete energy of the variational integrator is off by O(h^2), so at coarse N the
+        # discrete eta may sit slightly below it; the 2N value says whether it is that.
+        eta_2n = v.get(f"{key}.eta_2N", {}).get("value")
+        lower = v[f"{key}.impact_loss_lower_bound"]["value"]
+        bound = (
+            "above it"
+            if above
+            else "slightly below it, a discretization effect "
+            + "(the bound holds in continuous time; the variational integrator's energy is "
+            + "exact only to O(h^2))"
+            + (
+                f", and eta at 2N ({_val(r, f'{key}.eta_2N')}) is back above it"
+                if isinstance(eta_2n, (int, float)) and eta_2n >= lower
+                else ", and eta at 2N is not above it either: to be investigated"
+            )
+        )
+        text += (
+            f"; its impact-loss lower bound is {_val(r, f'{key}.impact_loss_lower_bound')}, "
+            f"and eta is {bound}. It is "
+            + (
+                "validated (no early heel strike, the open-loop replay reaches its end state, "
+                "eta is mesh-converged)"
+                if v[f"{key}.valid"]["value"]
+                else f"NOT validated: {v[f'{key}.validation_reasons']['value']}"
+            )
+            + "."
+        )
+        parts.append(text)
+    return (
+        " ".join(parts[:1])
+        + " "
+        + " ".join(p[0].upper() + p[1:] for p in parts[1:])
+        + " A gait that is not validated is reported with its numbers, not counted as a failure "
+        "of the run."
+    )
+
+
+register_stage(
+    Stage(
+        "optimal_gaits",
+        "Optimal periodic gaits by specific cost of transport",
+        "paper Sec. V, Figs. 4-7",
+        _opt_settings,
+        _opt_run,
+        _opt_summary,
+        requires=("controlled_symmetries",),
+    )
+)
