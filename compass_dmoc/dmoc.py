@@ -56,6 +56,7 @@ from .conventions import STATE_FIELDS, Actuation, input_map
 from .gait_file import Gait
 from .model import AnalyticCompassModel
 from .parameters import CompassParameters
+from .periodic import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
 from .sparsity import SparsityPattern
 from .sqp import SQPOptions, SQPResult, solve_sqp
 
@@ -67,9 +68,8 @@ EFFORT_EPSILON = 1e-6
 
 #: The paper's controlled-symmetries step (MODEL.md), ``(theta_s, theta_ns, dtheta_s,
 #: dtheta_ns)``: post-impact state at t = 0, pre-impact state at t = T, and T [s].
-PAPER_CS_START = np.array([0.2884, -0.2884, -1.1235, -0.2830])
-PAPER_CS_END = np.array([-0.2884, 0.2884, -1.6009, -1.9762])
-PAPER_CS_STEP_TIME = 0.7433
+PAPER_CS_START = PAPER_CS_POST_IMPACT
+PAPER_CS_END = PAPER_CS_PRE_IMPACT
 
 
 def _state(x: ArrayLike, label: str) -> Array:

@@ -66,6 +66,12 @@ from .conventions import STATE_FIELDS
 from .gait_file import Gait
 from .io import atomic_write_bytes, atomic_write_json, atomic_write_text
 from .parameters import PAPER_GAMMA, CompassParameters
+from .periodic import (
+    PAPER_CS_COST,
+    PAPER_CS_POST_IMPACT,
+    PAPER_CS_PRE_IMPACT,
+    PAPER_CS_STEP_TIME,
+)
 
 RESULTS_FORMAT = "compass_dmoc.reproduce/1"
 
@@ -93,7 +99,7 @@ class PaperValue:
     where: str
 
 
-def _paper_states(which: str, values: tuple[float, float, float, float]) -> dict[str, PaperValue]:
+def _paper_states(which: str, values: tuple[float, ...]) -> dict[str, PaperValue]:
     return {
         f"cs.{which}.{name}": PaperValue(
             v, "rad" if i < 2 else "rad/s", 4, f"controlled symmetries, {which} {name}", "Sec. III"
@@ -103,11 +109,17 @@ def _paper_states(which: str, values: tuple[float, float, float, float]) -> dict
 
 
 PAPER: dict[str, PaperValue] = {
-    **_paper_states("pre_impact", (-0.2884, 0.2884, -1.6009, -1.9762)),
-    **_paper_states("post_impact", (0.2884, -0.2884, -1.1235, -0.2830)),
-    "cs.step_time": PaperValue(0.7433, "s", 4, "controlled symmetries step time", "Sec. III"),
+    **_paper_states("pre_impact", tuple(map(float, PAPER_CS_PRE_IMPACT))),
+    **_paper_states("post_impact", tuple(map(float, PAPER_CS_POST_IMPACT))),
+    "cs.step_time": PaperValue(
+        PAPER_CS_STEP_TIME, "s", 4, "controlled symmetries step time", "Sec. III"
+    ),
     "cs.int_norm_u": PaperValue(
-        8.0032, "N m s", 4, "controlled symmetries step cost J_d = int ||u||_2 dt", "Sec. III"
+        PAPER_CS_COST,
+        "N m s",
+        4,
+        "controlled symmetries step cost J_d = int ||u||_2 dt",
+        "Sec. III",
     ),
     "dmoc.int_norm_u": PaperValue(
         6.5192, "N m s", 4, "DMOC optimum on the CS boundary conditions, int ||u||_2 dt", "Sec. III"

@@ -26,14 +26,15 @@ from ..conventions import Actuation, input_map
 from ..dmoc import OBJECTIVES, DMOCProblem, effort_integrals, mesh_study, solve_dmoc
 from ..io import atomic_write_json
 from ..periodic import controlled_symmetries_limit_cycle
+from ..reproduce import PAPER
 from ..sqp import SQPOptions
 from . import UserError
 
 #: Default grid of the comparison: the mesh study (observed order 2.00) puts int ||u||
 #: at N = 100 within 7e-5 relative of N = 400 (N = 25: 1.1e-3).
 DEFAULT_INTERVALS = 100
-PAPER_CS_INT_NORM_U = 8.0032
-PAPER_DMOC_INT_NORM_U = 6.5192
+PAPER_CS_INT_NORM_U = PAPER["cs.int_norm_u"].value
+PAPER_DMOC_INT_NORM_U = PAPER["dmoc.int_norm_u"].value
 
 
 def register(subparsers: Any) -> None:
