@@ -14,11 +14,54 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from ..parameters import ParameterError
+from ..parameters import CompassParameters, ParameterError
 
 
 class UserError(Exception):
     """An error the user can fix: the message says what was wrong and what was expected."""
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Keeps the module docstring's layout and appends each option's default to its help.
+
+    Defaults are shown from the code (``GaitBounds``, ``CompassParameters``), so the help
+    text never repeats a number that could drift from it. Options without a default
+    (None) or flags keep their help as written.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or isinstance(action.default, bool):
+            return action.help
+        return super()._get_help_string(action)
+
+
+def add_parameter_arguments(parser: argparse.ArgumentParser, slope_help: str) -> None:
+    """Add ``--mass-leg --mass-hip --leg-length --gravity --slope`` (defaults: the paper's).
+
+    ``--slope`` defaults to None so that each command can choose its own (passive walkers
+    need a downhill slope); read the values back with :func:`parameters_from_args`.
+    """
+    d = CompassParameters()
+    group = parser.add_argument_group("physical parameters (the paper's by default)")
+    group.add_argument("--mass-leg", type=float, default=d.mass_leg, metavar="KG", help="m")
+    group.add_argument("--mass-hip", type=float, default=d.mass_hip, metavar="KG", help="M")
+    group.add_argument("--leg-length", type=float, default=d.leg_length, metavar="M", help="l")
+    group.add_argument("--gravity", type=float, default=d.gravity, metavar="MPS2", help="g")
+    group.add_argument("--slope", type=float, default=None, metavar="RAD", help=slope_help)
+
+
+def parameters_from_args(args: argparse.Namespace, slope: float) -> CompassParameters:
+    """The :class:`CompassParameters` of :func:`add_parameter_arguments`'s options.
+
+    Raises :class:`~compass_dmoc.parameters.ParameterError` (exit code 2) for bad values.
+    """
+    return CompassParameters(
+        mass_leg=args.mass_leg,
+        mass_hip=args.mass_hip,
+        leg_length=args.leg_length,
+        gravity=args.gravity,
+        slope=slope,
+    )
 
 
 #: Sub-command modules, in the order ``--help`` lists them.

@@ -28,7 +28,7 @@ from ..io import atomic_write_json
 from ..periodic import controlled_symmetries_limit_cycle
 from ..reproduce import PAPER
 from ..sqp import SQPOptions
-from . import UserError
+from . import HelpFormatter, UserError
 
 #: Default grid of the comparison: the mesh study (observed order 2.00) puts int ||u||
 #: at N = 100 within 7e-5 relative of N = 400 (N = 25: 1.1e-3).
@@ -43,7 +43,7 @@ def register(subparsers: Any) -> None:
         "dmoc",
         help="DMOC on the controlled-symmetries boundary conditions (paper, section III)",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--intervals", type=int, default=DEFAULT_INTERVALS, metavar="N")
     p.add_argument("--objective", choices=OBJECTIVES, default="effort-squared")

@@ -19,7 +19,7 @@ from typing import Any
 from ..gait_file import GaitFileError
 from ..gaits import DEFAULT_INTERVALS, UnknownGaitError, gait_names, load_gait
 from ..walking import LEGS
-from . import UserError
+from . import HelpFormatter, UserError
 
 
 def _seconds(text: str) -> Decimal:
@@ -38,16 +38,16 @@ def register(subparsers: Any) -> None:
         "export-bag",
         help="write a walk of a gait as a ROS 2 bag (MCAP / sqlite3)",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     p.add_argument(
         "gait", metavar="GAIT", help=f"gait file (.npz) or gait name ({', '.join(gait_names())})"
     )
     p.add_argument("--out", required=True, metavar="FILE.mcap", help="bag to write")
-    p.add_argument("--steps", type=int, default=1, metavar="K", help="steps to walk (default 1)")
-    p.add_argument("--rate", type=float, default=200.0, metavar="HZ", help="sample rate (200)")
+    p.add_argument("--steps", type=int, default=1, metavar="K", help="steps to walk")
+    p.add_argument("--rate", type=float, default=200.0, metavar="HZ", help="sample rate")
     p.add_argument("--first-stance", choices=LEGS, default="left", help="stance leg of step 0")
-    p.add_argument("--frame-id", default="world", help="header.frame_id (default world)")
+    p.add_argument("--frame-id", default="world", help="header.frame_id")
     p.add_argument(
         "--start-time",
         type=_seconds,
@@ -60,7 +60,7 @@ def register(subparsers: Any) -> None:
         type=int,
         default=DEFAULT_INTERVALS,
         metavar="N",
-        help=f"intervals of a named gait (default {DEFAULT_INTERVALS})",
+        help="intervals of a named gait",
     )
     p.add_argument(
         "--storage",

@@ -33,7 +33,7 @@ from ..hybrid_dmoc import (
     sweep_step_length,
 )
 from ..io import atomic_write_json
-from . import UserError
+from . import HelpFormatter, UserError, add_parameter_arguments, parameters_from_args
 
 #: Default step-length floor per actuation [m]: the paper's optima (35% and 37% of l = 1 m).
 DEFAULT_MIN_STEP = {"full": 0.35, "under": 0.37}
@@ -45,42 +45,52 @@ def register(subparsers: Any) -> None:
         "gait",
         help="optimal periodic gait by specific cost of transport (Simple Hybrid DMOC)",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     b = GaitBounds()
     p.add_argument("--actuation", choices=("full", "under"), default="full")
-    p.add_argument("--intervals", type=int, default=30, metavar="N", help="time intervals [30]")
+    p.add_argument(
+        "--intervals",
+        type=int,
+        default=GaitSettings().intervals,
+        metavar="N",
+        help="time intervals",
+    )
     p.add_argument(
         "--min-step-length",
         type=float,
         default=None,
         metavar="M",
-        help="step-length floor (default 0.35 m full, 0.37 m under)",
+        help="step-length floor (default "
+        + ", ".join(f"{v:g} m {k}" for k, v in DEFAULT_MIN_STEP.items())
+        + ")",
     )
-    p.add_argument("--max-step-length", type=float, default=b.max_step_length, metavar="M")
-    p.add_argument("--min-step-time", type=float, default=b.min_step_time, metavar="S")
+    p.add_argument(
+        "--max-step-length", type=float, default=b.max_step_length, metavar="M", help="[m]"
+    )
+    p.add_argument("--min-step-time", type=float, default=b.min_step_time, metavar="S", help="[s]")
     p.add_argument(
         "--max-step-time",
         type=float,
         default=b.max_step_time,
         metavar="S",
-        help="step-time ceiling [1.0 s]; longer open-loop steps fail the replay",
+        help="step-time ceiling [s]; longer open-loop steps fail the replay",
     )
     p.add_argument(
         "--torque-limit",
         type=float,
         default=b.torque_limit,
         metavar="NM",
-        help="bound on |interval-average torque| [100 N m]",
+        help="bound on |interval-average torque| [N m]",
     )
     p.add_argument(
         "--starts",
         type=int,
         default=1,
         metavar="K",
-        help="initial guesses of the multi-start search [1: controlled symmetries]",
+        help="initial guesses of the multi-start search (1: the controlled-symmetries seed)",
     )
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the guesses [0]")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the guesses")
     p.add_argument("--formulation", choices=FORMULATIONS, default="one-shot")
     p.add_argument(
         "--sweep-step-length",
@@ -94,6 +104,7 @@ def register(subparsers: Any) -> None:
         metavar="PATH",
         help="with --sweep-step-length: write the figure (PNG/SVG)",
     )
+    add_parameter_arguments(p, slope_help="ground slope, positive downhill (default 0: flat)")
     p.add_argument("--json", default=None, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--npz", default=None, metavar="PATH", help="write the step as a gait file")
     p.set_defaults(func=run)
@@ -193,7 +204,10 @@ def run(args: argparse.Namespace) -> int:
             max_step_time=args.max_step_time,
             torque_limit=limit,
         )
-        settings = GaitSettings(actuation=args.actuation, intervals=args.intervals, bounds=bounds)
+        params = parameters_from_args(args, 0.0 if args.slope is None else args.slope)
+        settings = GaitSettings(
+            actuation=args.actuation, intervals=args.intervals, bounds=bounds, params=params
+        )
         settings.check()
     except GaitRequestError as exc:
         raise UserError(str(exc)) from exc

@@ -16,14 +16,14 @@ from typing import Any
 
 from ..conventions import STATE_FIELDS
 from ..io import atomic_write_json
-from ..parameters import PAPER_GAMMA, CompassParameters
+from ..parameters import PAPER_GAMMA
 from ..periodic import (
     LimitCycle,
     LimitCycleError,
     controlled_symmetries_limit_cycle,
     passive_limit_cycle,
 )
-from . import UserError
+from . import HelpFormatter, UserError, add_parameter_arguments, parameters_from_args
 
 CONTROLLERS = ("controlled-symmetries", "passive")
 #: Range of gamma [rad] accepted for controlled symmetries: it must mimic a downhill slope,
@@ -37,28 +37,20 @@ def register(subparsers: Any) -> None:
         "limit-cycle",
         help="find the controlled-symmetries or passive limit cycle",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
-    d = CompassParameters()
     p.add_argument("--controller", choices=CONTROLLERS, default="controlled-symmetries")
-    p.add_argument(
-        "--slope",
-        type=float,
-        default=None,
-        metavar="RAD",
-        help="ground slope, positive downhill (default 0 for controlled symmetries, "
+    add_parameter_arguments(
+        p,
+        slope_help="ground slope, positive downhill (default 0 for controlled symmetries, "
         "pi/50 for the passive walker)",
     )
-    p.add_argument("--mass-leg", type=float, default=d.mass_leg, metavar="KG")
-    p.add_argument("--mass-hip", type=float, default=d.mass_hip, metavar="KG")
-    p.add_argument("--leg-length", type=float, default=d.leg_length, metavar="M")
-    p.add_argument("--gravity", type=float, default=d.gravity, metavar="MPS2")
     p.add_argument(
         "--gamma",
         type=float,
         default=PAPER_GAMMA,
         metavar="RAD",
-        help="controlled-symmetries angle (default pi/50)",
+        help="controlled-symmetries angle (the paper's pi/50)",
     )
     p.add_argument("--json", default=None, metavar="PATH", help="write the summary as JSON")
     p.add_argument(
@@ -97,13 +89,7 @@ def run(args: argparse.Namespace) -> int:
     slope = args.slope
     if slope is None:
         slope = PAPER_GAMMA if args.controller == "passive" else 0.0
-    params = CompassParameters(
-        mass_leg=args.mass_leg,
-        mass_hip=args.mass_hip,
-        leg_length=args.leg_length,
-        gravity=args.gravity,
-        slope=slope,
-    )
+    params = parameters_from_args(args, slope)
     if args.controller == "controlled-symmetries":
         lo, hi = GAMMA_RANGE
         if not (math.isfinite(args.gamma) and lo < args.gamma < hi):

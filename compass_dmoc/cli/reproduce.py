@@ -15,7 +15,7 @@ import argparse
 from typing import Any
 
 from ..reproduce import STAGES, run_reproduce
-from . import UserError
+from . import HelpFormatter, UserError
 
 
 def register(subparsers: Any) -> None:
@@ -24,9 +24,9 @@ def register(subparsers: Any) -> None:
         "reproduce",
         help="run the paper's experiments and write report.md / report.html / results.json",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=HelpFormatter,
     )
-    p.add_argument("--out", default="results", metavar="DIR", help="output directory [results]")
+    p.add_argument("--out", default="results", metavar="DIR", help="output directory")
     p.add_argument("--quick", action="store_true", help="coarse settings, under a minute")
     p.add_argument("--no-cache", action="store_true", help="recompute every stage")
     p.add_argument(
