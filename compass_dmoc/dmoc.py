@@ -36,7 +36,10 @@ Optional torque bounds ``|ubar_k,i| <= limit`` act on the interval averages (the
 actually applied between nodes, see :mod:`compass_dmoc.gait_file`): simple bounds.
 
 Derivatives are exact (analytic model, third derivatives of ``M`` in the Hessian) and
-assembled vectorized into sparse matrices of a sparsity pattern computed once.
+assembled vectorized into sparse matrices of a sparsity pattern computed once. The slot
+terms of one path (:class:`~compass_dmoc.discrete_mechanics.SlotTerms`, closed form for
+the compass Lagrangian) are computed once per distinct ``q`` and shared by the
+constraints, the Jacobian and the Hessian at that iterate.
 """
 
 from __future__ import annotations
@@ -183,6 +186,11 @@ class DMOCProblem:
         self.n_equalities = 2 * (n + 1)
         self._p_start = self.model.mass_matrix(self.start_state[:2]) @ self.start_state[2:]
         self._p_end = self.model.mass_matrix(self.end_state[:2]) @ self.end_state[2:]
+        # the closed-form slot terms of the compass Lagrangian when the model has its form
+        self._structure = dm.compass_structure(self.model)
+        self._force_map = 0.5 * self.h * self.B.T  # ubar_k -> u_k^- = u_k^+, (n_u, 2)
+        self._terms_key: bytes | None = None
+        self._terms: dm.SlotTerms | None = None
         self._build_patterns()
 
     # -- indexing ------------------------------------------------------------------------------
@@ -201,13 +209,13 @@ class DMOCProblem:
         slot_node = np.stack([j, j, j + 1, j + 1], axis=1)  # (n, 4): x = (q_j, q_j+1)
         slot_comp = np.tile([0, 1, 0, 1], (n, 1))
         xcol = self._q_col(slot_node, slot_comp)  # (n, 4)
-        rows1 = 2 * j[:, None] + np.arange(2)[None, :]  # (n, 2)
-        rows2 = rows1 + 2
-        r_var = np.concatenate(
-            [np.repeat(rows1[:, :, None], 4, 2).ravel(), np.repeat(rows2[:, :, None], 4, 2).ravel()]
+        # in the order of SlotTerms.jacobian_array: (interval j, D1/D2, component, x)
+        r_var, c_var = np.broadcast_arrays(
+            2 * (j[:, None, None, None] + np.arange(2)[None, :, None, None])
+            + np.arange(2)[None, None, :, None],
+            xcol[:, None, None, :],
         )
-        c_var = np.concatenate([np.repeat(xcol[:, None, :], 2, 1).ravel()] * 2)
-        self._jac_keep = c_var >= 0
+        r_var, c_var = r_var.ravel(), c_var.ravel()
         # -- Jacobian: forces (h/2) B ubar_j into nodes j and j+1 (constant)
         r_f, c_f = [], []
         for target in (0, 1):
@@ -216,25 +224,38 @@ class DMOCProblem:
             rr, cc = np.broadcast_arrays(rr, cc)
             r_f.append(rr.ravel())
             c_f.append(cc.ravel())
-        self._jac_const = np.tile(np.broadcast_to(0.5 * h * self.B, (n, 2, nu)).ravel(), 2)
+        jac_const = np.tile(np.broadcast_to(0.5 * h * self.B, (n, 2, nu)).ravel(), 2)
+        # entries of the fixed q_0, q_N (column -1) are dropped by the pattern
         self._jac_pattern = SparsityPattern(
-            np.concatenate([r_var[self._jac_keep]] + r_f),
-            np.concatenate([c_var[self._jac_keep]] + c_f),
+            np.concatenate([r_var] + r_f),
+            np.concatenate([c_var] + c_f),
             (self.n_equalities, self.n_variables),
         )
+        self._jac_base = self._jac_pattern.data(jac_const, first=r_var.size)
         # -- Hessian: (q_j, q_j+1) blocks, ubar_j blocks, and the whole diagonal
         hr = np.repeat(xcol[:, :, None], 4, 2).ravel()
         hc = np.repeat(xcol[:, None, :], 4, 1).ravel()
-        self._hq_keep = (hr >= 0) & (hc >= 0)
         ucol = self._u_col(j[:, None], np.arange(nu)[None, :])  # (n, nu)
         ur = np.repeat(ucol[:, :, None], nu, 2).ravel()
         uc = np.repeat(ucol[:, None, :], nu, 1).ravel()
         diag = np.arange(self.n_variables)
         self._hess_pattern = SparsityPattern(
-            np.concatenate([hr[self._hq_keep], ur, diag]),
-            np.concatenate([hc[self._hq_keep], uc, diag]),
+            np.concatenate([hr, ur, diag]),
+            np.concatenate([hc, uc, diag]),
             (self.n_variables, self.n_variables),
         )
+        self._hess_u_first = hr.size
+        self._hess_u_base: dict[tuple[str, float], Array] = {}
+
+    def _slot_terms(self, z: ArrayLike) -> tuple[dm.SlotTerms, Array]:
+        """The slot terms of the path in ``z`` (and ``ubar``), computed once per distinct
+        ``q``: constraints, Jacobian and Hessian at one iterate share them."""
+        q, ubar = self.split(z)
+        key = q.tobytes()
+        if self._terms is None or key != self._terms_key:
+            self._terms = dm.SlotTerms(self.model, q[:-1], q[1:], self.h, self._structure)
+            self._terms_key = key
+        return self._terms, ubar
 
     # -- variables -------------------------------------------------------------------------------
     def split(self, z: ArrayLike) -> tuple[Array, Array]:
@@ -304,7 +325,7 @@ class DMOCProblem:
     # -- objective -----------------------------------------------------------------------------
     def objective(self, z: ArrayLike) -> float:
         """``J(z)`` [N^2 m^2 s] or [N m s], see the module docstring."""
-        _, ubar = self.split(z)
+        ubar = self._averages(z)
         sq = np.sum(ubar * ubar, axis=1)
         if self.objective_name == "effort-squared":
             return float(self.h * np.sum(sq))
@@ -312,13 +333,22 @@ class DMOCProblem:
 
     def gradient(self, z: ArrayLike) -> Array:
         """``dJ/dz``, (n_variables,): ``2 h ubar_k`` or ``h ubar_k / sqrt(|ubar_k|^2 + eps^2)``."""
-        _, ubar = self.split(z)
+        ubar = self._averages(z)
+        out = np.zeros(self.n_variables)
+        gbar = out[self.n_q :].reshape(ubar.shape)
         if self.objective_name == "effort-squared":
-            gbar = 2.0 * self.h * ubar
+            np.multiply(2.0 * self.h, ubar, out=gbar)
         else:
             s = np.sqrt(np.sum(ubar * ubar, axis=1) + self.effort_epsilon**2)
-            gbar = self.h * ubar / s[:, None]
-        return np.concatenate([np.zeros(self.n_q), gbar.ravel()])
+            np.multiply(self.h / s[:, None], ubar, out=gbar)
+        return out
+
+    def _averages(self, z: ArrayLike) -> Array:
+        """The ``ubar`` part of ``z`` as an (N, n_u) view (the objective needs no ``q``)."""
+        za = np.asarray(z, dtype=float)
+        if za.shape != (self.n_variables,):
+            raise ValueError(f"z must have shape ({self.n_variables},), got {za.shape}")
+        return za[self.n_q :].reshape(-1, self.n_u)
 
     def _objective_average_hessian(self, ubar: Array) -> Array:
         """``d^2 J / dubar_k^2``, (N, n_u, n_u)."""
@@ -333,23 +363,21 @@ class DMOCProblem:
     def constraints(self, z: ArrayLike) -> Array:
         """Start condition, DEL at nodes 1..N-1, end condition: 2 rows per node in node
         order [N m s]; (n_equalities,)."""
-        q, ubar = self.split(z)
-        d1 = dm.D1_discrete_lagrangian(self.model, q[:-1], q[1:], self.h)
-        d2 = dm.D2_discrete_lagrangian(self.model, q[:-1], q[1:], self.h)
-        f = 0.5 * self.h * ubar @ self.B.T
-        r = np.zeros((self.intervals + 1, 2))
-        r[:-1] += d1 + f
+        terms, ubar = self._slot_terms(z)
+        d1, d2 = terms.values()
+        f = ubar @ self._force_map
+        r = np.empty((self.intervals + 1, 2))
+        r[:-1] = d1 + f
+        r[-1] = -self._p_end
         r[1:] += d2 + f
         r[0] += self._p_start
-        r[-1] -= self._p_end
         return r.ravel()
 
     def jacobian(self, z: ArrayLike) -> sp.csc_matrix:
         """``dc/dz`` (n_equalities, n_variables), CSC with a fixed sparsity pattern."""
-        q, _ = self.split(z)
-        j1, j2 = dm.slot_derivative_jacobians(self.model, q[:-1], q[1:], self.h)
-        var = np.concatenate([j1.ravel(), j2.ravel()])[self._jac_keep]
-        return self._jac_pattern.matrix(np.concatenate([var, self._jac_const]))
+        terms, _ = self._slot_terms(z)
+        pat = self._jac_pattern
+        return pat.csc(pat.data(terms.jacobian_array(), base=self._jac_base))
 
     def lagrangian_hessian(self, z: ArrayLike, lam: ArrayLike) -> sp.csc_matrix:
         r"""``d^2/dz^2 [J(z) + lam^T c(z)]`` (full symmetric CSC, fixed pattern with the
@@ -358,13 +386,19 @@ class DMOCProblem:
         la = np.asarray(lam, dtype=float)
         if la.shape != (self.n_equalities,):
             raise ValueError(f"lam must have shape ({self.n_equalities},), got {la.shape}")
-        q, ubar = self.split(z)
-        h1, h2 = dm.slot_derivative_hessians(self.model, q[:-1], q[1:], self.h)
+        terms, ubar = self._slot_terms(z)
         ln = la.reshape(-1, 2)
-        hq = np.einsum("jc,jcab->jab", ln[:-1], h1) + np.einsum("jc,jcab->jab", ln[1:], h2)
-        hu = self._objective_average_hessian(ubar)
-        vals = np.concatenate([hq.ravel()[self._hq_keep], hu.ravel(), np.zeros(self.n_variables)])
-        return self._hess_pattern.matrix(vals)
+        hq = terms.weighted_hessian(ln[:-1], ln[1:])
+        pat = self._hess_pattern
+        if self.objective_name == "effort-squared":  # constant: its data computed once
+            key = (self.objective_name, self.h)
+            base = self._hess_u_base.get(key)
+            if base is None:
+                hu = self._objective_average_hessian(ubar)
+                base = self._hess_u_base[key] = pat.data(hu, first=self._hess_u_first)
+        else:
+            base = pat.data(self._objective_average_hessian(ubar), first=self._hess_u_first)
+        return pat.csc(pat.data(hq, base=base))
 
     def bounds(self) -> tuple[Array, Array]:
         """Variable bounds: ``|ubar_k,i| <= torque_limit`` if set, ``q`` free."""

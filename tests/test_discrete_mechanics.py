@@ -113,6 +113,48 @@ def test_second_derivatives_need_the_analytic_model(pinocchio_model) -> None:
         dm.slot_derivative_hessians(pinocchio_model, np.zeros(2), np.ones(2), H)
 
 
+def test_fused_slot_terms_equal_the_general_formulas_and_finite_differences() -> None:
+    """The closed-form SlotTerms of the compass structure give the same values,
+    Jacobians and multiplier-weighted Hessians as the general tensor formulas (to
+    round-off), and the weighted Hessian is the FD derivative of the weighted Jacobian."""
+    q0, q1 = _intervals(9, seed=4)
+    terms = dm.SlotTerms(MODEL, q0, q1, H)
+    assert terms.structure is not None
+    d1, d2 = terms.values()
+    np.testing.assert_allclose(d1, dm.D1_discrete_lagrangian(MODEL, q0, q1, H), atol=1e-12)
+    np.testing.assert_allclose(d2, dm.D2_discrete_lagrangian(MODEL, q0, q1, H), atol=1e-12)
+    j1, j2 = terms.jacobians()
+    g1, g2 = dm.slot_derivative_jacobians(MODEL, q0, q1, H)
+    assert _rel_err(j1, g1) < 1e-13 and _rel_err(j2, g2) < 1e-13
+    rng = np.random.default_rng(6)
+    l1, l2 = rng.normal(size=(9, 2)), rng.normal(size=(9, 2))
+    h1, h2 = dm.slot_derivative_hessians(MODEL, q0, q1, H)
+    general = np.einsum("nc,ncab->nab", l1, h1) + np.einsum("nc,ncab->nab", l2, h2)
+    fused = terms.weighted_hessian(l1, l2)
+    assert _rel_err(fused, general) < 1e-13
+    x = np.concatenate([q0, q1], axis=-1)
+
+    def weighted_jacobian(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        jac = dm.SlotTerms(MODEL, a, b, H, terms.structure).jacobian_array()
+        return np.einsum("nc,nca->na", l1, jac[:, 0]) + np.einsum("nc,nca->na", l2, jac[:, 1])
+
+    for i in range(4):
+        assert _rel_err(_central(weighted_jacobian, x, i), fused[..., i]) < REL_TOL
+
+
+def test_compass_structure_is_recognized_only_where_it_holds(pinocchio_model) -> None:
+    st = dm.compass_structure(MODEL)
+    assert st is not None and st.b == pytest.approx(0.5 * MODEL.params.mass_leg)
+    assert dm.compass_structure(pinocchio_model) is not None  # the same Lagrangian
+
+    class Stiffer(AnalyticCompassModel):  # an extra potential term: no longer that form
+        def gravity(self, q):  # type: ignore[no-untyped-def]
+            return super().gravity(q) + 0.1 * np.asarray(q)
+
+    assert dm.compass_structure(Stiffer()) is None
+    assert dm.SlotTerms(Stiffer(), np.zeros((1, 2)), np.ones((1, 2)), H).structure is None
+
+
 def test_integrated_path_satisfies_every_residual_and_the_legendre_transforms() -> None:
     """A forced VI path makes every DEL and both boundary residuals vanish, and its
     nodal velocities are the Legendre transforms of the path."""

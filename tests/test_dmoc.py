@@ -107,6 +107,26 @@ def test_sparsity_pattern_is_fixed_and_banded(problem) -> None:
     assert h1.nnz < 20 * problem.n_variables
 
 
+def test_sparsity_pattern_sums_duplicates_and_drops_negative_coordinates() -> None:
+    from compass_dmoc.sparsity import SparsityPattern
+
+    rng = np.random.default_rng(2)
+    rows, cols = rng.integers(-1, 12, 300), rng.integers(-1, 9, 300)
+    vals = rng.normal(size=300)
+    pattern = SparsityPattern(rows, cols, (12, 9))
+    expected = np.zeros((12, 9))
+    keep = (rows >= 0) & (cols >= 0)
+    np.add.at(expected, (rows[keep], cols[keep]), vals[keep])
+    mat = pattern.matrix(vals)
+    np.testing.assert_allclose(mat.toarray(), expected, atol=1e-14)
+    assert mat.has_sorted_indices and mat.nnz == pattern.nnz
+    other = pattern.matrix(2.0 * vals)  # a new matrix: the first one is unchanged
+    np.testing.assert_allclose(mat.toarray(), expected, atol=1e-14)
+    np.testing.assert_allclose(other.toarray(), 2.0 * expected, atol=1e-14)
+    base = pattern.data(vals[:100])
+    np.testing.assert_allclose(pattern.data(vals[100:], first=100, base=base), mat.data)
+
+
 def test_nodal_inputs_have_the_averages_and_no_null_component() -> None:
     rng = np.random.default_rng(2)
     ubar = rng.normal(size=(9, 2))
