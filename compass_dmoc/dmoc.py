@@ -137,6 +137,13 @@ class DMOCProblem:
     ----------
     n_variables : ``2 (N-1) + n_u N``; n_equalities : ``2 (N+1)``
     h : step [s]; B : (2, n_u) input map
+
+    Notes
+    -----
+    Constraints, Jacobian and Hessian at one iterate share one cached
+    :class:`~compass_dmoc.discrete_mechanics.SlotTerms` (keyed on the path's bytes), so an
+    instance is not safe to call from several threads at once: give each thread its own
+    problem (process pools, as the multi-start uses, are unaffected).
     """
 
     def __init__(
