@@ -10,7 +10,13 @@ besides gait files. Built in:
 * ``optimal-full``: the validated fully actuated Simple Hybrid DMOC optimum (step length
   >= 0.35 m, N = 24), shipped as ``compass_dmoc/data/optimal_full.npz`` because computing it
   takes ~20 s; it was written by ``compass-dmoc gait --actuation full --intervals 24 --npz``.
-  A DMOC gait lives on its own grid, so ``n_intervals`` does not resample it.
+  A DMOC gait lives on its own grid, so ``n_intervals`` does not resample it;
+* ``optimal-under``: the validated hip-only (underactuated) Simple Hybrid DMOC optimum on flat
+  ground (step length >= 0.37 m, T <= 1.5 s, |u_hip| <= 50 N m, heel strike at >= 0.1 m/s,
+  N = 40), shipped as
+  ``compass_dmoc/data/optimal_under.npz``; it was written by
+  ``compass_dmoc.hybrid_dmoc.underactuated_optimum().gait.save(...)`` (~5 s; a test
+  recomputes it). Its ankle torque is identically zero (actuation ``under``).
 
 Later modules add theirs with :func:`register_gait`. Gaits are computed when asked for
 (nothing is computed at import).
@@ -117,6 +123,10 @@ def _optimal_full(n_intervals: int) -> Gait:
     return Gait.load(DATA_DIR / "optimal_full.npz")
 
 
+def _optimal_under(n_intervals: int) -> Gait:
+    return Gait.load(DATA_DIR / "optimal_under.npz")
+
+
 register_gait(
     "controlled-symmetries",
     _controlled_symmetries,
@@ -131,6 +141,11 @@ register_gait(
     "optimal-full",
     _optimal_full,
     "validated fully actuated minimum cost-of-transport gait, step >= 0.35 m (DMOC, N = 24)",
+)
+register_gait(
+    "optimal-under",
+    _optimal_under,
+    "validated hip-only minimum cost-of-transport gait, step >= 0.37 m (DMOC, N = 40)",
 )
 
 __all__ = [

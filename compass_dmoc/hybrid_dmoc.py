@@ -66,9 +66,11 @@ open-loop replay diverges), ``|ubar_k,i| <= torque_limit`` (100 N m, on
 the interval averages that are actually applied), ``|theta| <= 1.2 rad`` and
 ``|dq| <= 15 rad/s`` at the boundaries keep the search in a physical region.
 
-Solver: SciPy's ``trust-constr`` with the exact sparse Jacobian and Hessian
-(:func:`solve_nlp`); :func:`compass_dmoc.sqp.solve_sqp` stalls on this NLP (see
-:class:`ConvexifiedProblem`).
+Solver: our :func:`compass_dmoc.sqp.solve_sqp` with the options :data:`GAIT_SQP_OPTIONS`
+on scaled variables (:func:`solve_nlp`, :func:`variable_scales`); SciPy's ``trust-constr``
+on the same exact derivatives stays available as ``solve_nlp(..., method="trust-constr")``
+for comparison (fully actuated, N = 24, same run: 91 vs 482 iterations, 5.0 vs 22 s on a
+loaded machine, eta equal to 3e-8 relative).
 
 Every returned gait is validated (:func:`validate_gait`): no guard crossing before the
 last node, replay of its torques in the continuous hybrid simulation, and ``eta`` at
@@ -138,6 +140,12 @@ class GaitBounds:
     max_rate : rad/s [15] bound on the boundary velocities ``|dq(0)|``, ``|dq(T)|``
     ankle_torque_limit : N m [None] a separate, tighter bound on the ankle's interval averages
         (full actuation; the homotopy to hip-only actuation, :func:`underactuated_by_continuation`)
+    scuff_depth : m [0] with ``foot_clearance``, how far the swing foot may dip below the
+        ground at an interior node: ``H(q_k) >= -scuff_depth``. 0 keeps ``H(q_k) >= 0``
+        exactly (as linear half-planes). A rigid compass keeps ``H >= 0`` only by passing both
+        legs through the vertical at the same instant; hip-only actuation cannot time that
+        cheaply (eta 0.054 at N = 24, 0.10 at N = 48, never mesh-converged), while a few mm of
+        scuff, the mid-stance scuff every compass-gait study ignores, gives a converged gait
     """
 
     min_step_length: float = 0.35
@@ -150,6 +158,7 @@ class GaitBounds:
     max_angle: float = 1.2
     max_rate: float = 15.0
     ankle_torque_limit: float | None = None
+    scuff_depth: float = 0.0
 
     def check(self, params: CompassParameters) -> None:
         """Raise :class:`GaitRequestError` saying which bound is unusable."""
@@ -177,6 +186,8 @@ class GaitBounds:
             raise GaitRequestError(
                 f"ankle_torque_limit must be >= 0 N m (or None), got {self.ankle_torque_limit}"
             )
+        if not 0.0 <= self.scuff_depth < 0.5 * params.leg_length:
+            raise GaitRequestError(f"scuff_depth must be in [0, l/2) m, got {self.scuff_depth}")
         if not 0.0 < self.max_angle < 0.5 * math.pi:
             raise GaitRequestError(f"max_angle must be in (0, pi/2) rad, got {self.max_angle}")
         if not self.max_rate > 0.0 or not self.min_impact_rate >= 0.0:
@@ -379,6 +390,11 @@ class PeriodicGaitProblem:
         self.N = n = int(settings.intervals)
         self.n_u = nu = self.B.shape[1]
         self.clearance = bool(settings.bounds.foot_clearance)
+        # a scuff allowance turns the clearance half-planes into H(q_k) - s_k = 0 with
+        # s_k >= -depth: away from H = 0 the degenerate point (legs parallel and vertical,
+        # grad H = 0) is strictly feasible, so the nonlinear rows are regular where active
+        self.scuff = self.clearance and settings.bounds.scuff_depth > 0.0
+        m_sc = n - 1 if self.scuff else 0
         if crossing_node is None:
             crossing_node = n // 2
         if not 0 <= int(crossing_node) <= n - 1:
@@ -394,6 +410,7 @@ class PeriodicGaitProblem:
             ("em", n),
             ("sd", 1),
             ("sr", 1),
+            ("sc", m_sc),
         ]
         self.slices: dict[str, slice] = {}
         o = 0
@@ -410,6 +427,7 @@ class PeriodicGaitProblem:
             ("reset_dq", 2),
             ("length", 1),
             ("rate", 1),
+            ("clearance", m_sc),
         ]
         self.row_slices: dict[str, slice] = {}
         o = 0
@@ -496,12 +514,14 @@ class PeriodicGaitProblem:
         )
         rate = float(self._dh(qa[-1]) @ z[self.slices["vT"]])
         z[self.slices["sr"]] = min(rate, -b.min_impact_rate)
+        if self.scuff:
+            z[self.slices["sc"]] = self._height(qa[1:-1])
         lb, ub = self.bounds()
         return np.clip(z, lb, ub)
 
     def unpack(self, z: ArrayLike) -> dict[str, Any]:
         """Named pieces of ``z``: ``q`` (N+1, 2), ``u`` (N+1, n_u), ``v0``, ``vT`` (2,),
-        ``T``, ``ep``, ``em`` (N,), ``sd``, ``sr``."""
+        ``T``, ``ep``, ``em`` (N,), ``sd``, ``sr``, ``sc`` (N-1 with a scuff allowance, else 0)."""
         za = np.asarray(z, dtype=float)
         if za.shape != (self.n_variables,):
             raise ValueError(f"z must have shape ({self.n_variables},), got {za.shape}")
@@ -516,6 +536,7 @@ class PeriodicGaitProblem:
             "em": za[s["em"]],
             "sd": float(za[s["sd"]][0]),
             "sr": float(za[s["sr"]][0]),
+            "sc": za[s["sc"]],
         }
 
     def initial_guess(self, gait: Gait) -> Array:
@@ -547,6 +568,11 @@ class PeriodicGaitProblem:
         return self.pack(q, u, gait.dq[0], gait.dq[-1], gait.step_time)
 
     # -- geometry ------------------------------------------------------------------------------
+    def _height(self, q: Array) -> Array:
+        """Swing-foot height above the ground ``H = l (cos(th_s + g) - cos(th_ns + g))`` [m]."""
+        g, l = self.params.slope, self.params.leg_length
+        return l * (np.cos(q[..., 0] + g) - np.cos(q[..., 1] + g))
+
     def _dh(self, q: Array) -> Array:
         g, l = self.params.slope, self.params.leg_length
         return l * np.stack([-np.sin(q[..., 0] + g), np.sin(q[..., 1] + g)], axis=-1)
@@ -612,6 +638,7 @@ class PeriodicGaitProblem:
                 v["v0"] - pm @ vt,
                 [float(ground_distance(p, qn)) - v["sd"]],
                 [float(self._dh(qn) @ vt) - v["sr"]],
+                self._height(q[1:-1]) - v["sc"] if self.scuff else np.zeros(0),
             ]
         )
 
@@ -690,6 +717,11 @@ class PeriodicGaitProblem:
         tr.add(self.row("rate"), qn_cols, self._d2h(qn) * vt)
         tr.add(self.row("rate"), self.col("vT", c2), self._dh(qn))
         tr.add(self.row("rate"), self.col("sr"), -1.0)
+        if self.scuff:
+            ki = np.arange(1, n)
+            rc = self.row("clearance", ki - 1)
+            tr.add(rc[:, None], self.qcol(ki[:, None], c2[None, :]), self._dh(q[1:-1]))
+            tr.add(rc, self.col("sc", ki - 1), -1.0)
         return tr.arrays()
 
     def jacobian(self, z: ArrayLike) -> sp.csc_matrix:
@@ -760,6 +792,11 @@ class PeriodicGaitProblem:
         phi2 = float(mv @ d2p @ vt)
         tr.add(qnc[:, None], qnc[None, :], -(phi2 * np.outer(dc, dc) + phi1 * d2c))
         tr.add(qnc[:, None], self.col("vT", c2)[None, :], -np.outer(dc, mv @ dp), sym=True)
+        if self.scuff:
+            ki = np.arange(1, n)
+            mc = lam[self.row_slices["clearance"]]
+            tr.add(self.qcol(ki[:, None], c2[None, :]), self.qcol(ki[:, None], c2[None, :]),
+                   mc[:, None] * self._d2h(q[1:-1]))  # fmt: skip
         # -- objective: obj_factor * S / (W d(q_N))
         d = float(ground_distance(self.params, qn))
         s = float(np.sum(v["ep"]) + np.sum(v["em"]))
@@ -820,6 +857,7 @@ class PeriodicGaitProblem:
         lb[s["em"]] = 0.0
         lb[s["sd"]], ub[s["sd"]] = b.min_step_length, b.max_step_length
         ub[s["sr"]] = -b.min_impact_rate
+        lb[s["sc"]] = -b.scuff_depth
         return lb, ub
 
     def _torque_limits(self) -> Array:
@@ -850,7 +888,7 @@ class PeriodicGaitProblem:
             lo.append(np.tile(-lims, n))
             up.append(np.tile(lims, n))
             r0 = n * nu
-        if self.clearance:
+        if self.clearance and not self.scuff:
             # node k: a_k = th_s - th_ns (sign of the legs' order), b_k = th_s + th_ns + 2 gamma
             # (sign of the hip's side); H = -2 l sin(b/2) sin(a/2) >= 0 <=> a b <= 0, taken as
             # a >= 0, b <= 0 up to the crossing node and a <= 0, b >= 0 after it.
@@ -917,8 +955,8 @@ class ConvexifiedProblem:
     r"""What :func:`solve_sqp` is given: ``problem`` with a scaled objective and a positive
     definite QP Hessian.
 
-    ``solve_sqp`` accepts a QP step only if ``d^T W d >= kappa d^T d`` for the matrix ``W``
-    returned by ``lagrangian_hessian`` (its own ``delta I`` does not enter that test). The
+    (Written when ``solve_sqp``'s curvature test ignored its own ``delta I``; it now tests
+    ``d^T (W + delta I) d >= kappa d^T d``.) The
     periodic-gait Lagrangian has exactly flat directions (``e^+`` and ``e^-`` raised together
     leave every constraint unchanged; the objective is linear in them) and, away from a
     minimum, negative curvature, so the exact ``W`` fails the test. The matrix returned here is
@@ -940,7 +978,8 @@ class ConvexifiedProblem:
     (N = 12, controlled-symmetries start): ``W + rho J^T J`` stays indefinite for every
     ``rho`` whose multiplier shift ``rho c`` is tolerable, ``sigma ~ 0.1`` is needed at
     every iteration and the SQP creeps (eta 0.063 -> 0.018 in 1500 iterations without
-    converging); :func:`solve_nlp` is used instead.
+    converging). :func:`solve_nlp` solves the exact problem instead (scaled variables,
+    :data:`GAIT_SQP_OPTIONS`).
     """
 
     def __init__(
@@ -1042,7 +1081,9 @@ class SolverReport:
 
     Attributes
     ----------
-    method : "trust-constr" (SciPy's trust-region SQP / interior point, exact derivatives)
+    method : which solver ran: "sqp" (our :func:`compass_dmoc.sqp.solve_sqp`, the default of
+        :func:`solve_nlp`), "trust-constr" (SciPy's trust-region SQP / interior point, exact
+        derivatives), or the nested formulation's description
     status : "converged", "max_iterations", "failed" or "infeasible"
     message : the solver's message
     iterations : NLP iterations; wall_time : s
@@ -1081,24 +1122,204 @@ def _total_violation(problem: Any, z: Array) -> float:
     return viol
 
 
+#: :class:`~compass_dmoc.sqp.SQPOptions` of the one-shot periodic-gait NLP (see
+#: :func:`solve_nlp`): proximal regularization started at 1 and tied to the KKT error,
+#: a rejected step re-solved with a larger regularization before any backtrack, per-row
+#: (Powell) l1 penalties, QP second-order corrections, a 3-step nonmonotone merit test
+#: near the feasible set, least-squares initial multipliers, a relaxed linearization when
+#: no QP step exists, a small ProxQP budget (a QP that is not convex for the current
+#: ``delta`` is abandoned early and re-solved with a larger one), plain sparse ProxQP at
+#: every size (the lifted QP of :mod:`compass_dmoc.sqp` is slower here: the ``T`` column
+#: couples every node; measured at N = 24: 140 vs 7 ms per solved QP). Each was needed on
+#: the fully actuated problem at N = 8..24 (measured; see the issue-4 report).
+GAIT_SQP_OPTIONS = SQPOptions(
+    max_iterations=500,
+    tol_stationarity=1e-8,
+    tol_violation=1e-10,
+    dense_below=0,
+    qp_lift_hessian=False,
+    qp_eps_abs=1e-10,
+    qp_max_iter=10,
+    qp_settings=(("max_iter_in", 30),),
+    qp_retries=15,
+    qp_relax=(0.5, 0.1, 0.01),
+    multipliers_least_squares=True,
+    qp_step_check=0.5,
+    delta_initial=1.0,
+    delta_decrease=4.0,
+    delta_raise=4.0,
+    delta_kkt=1.0,
+    step_regularizations=8,
+    delta_reject_min=1e-8,
+    delta_keep=2.0,
+    soc_qp=True,
+    penalty="powell",
+    nonmonotone=3,
+)
+
+#: Solvers of :func:`solve_nlp`.
+NLP_METHODS: tuple[str, str] = ("sqp", "trust-constr")
+
+
+def variable_scales(problem: Any) -> Array:
+    """Typical magnitudes of the variables (n,): the torques in units of the torque limit
+    (100 N m by default), everything else 1. Measured at the fully actuated optimum (N =
+    8 and 24): the reduced Hessian's flattest directions are pure torque directions, with
+    curvature ~1e-7 per (N m)^2 unscaled, ~1e-3 per unit scaled; without this scaling the
+    regularization ``delta I`` of the SQP dominates them and the SQP creeps."""
+    core = getattr(problem, "core", problem)
+    scales = np.ones(int(core.n_variables))
+    slices = getattr(core, "slices", None)
+    if slices is not None and "u" in slices:
+        lims = core._torque_limits()
+        lim = float(np.min(lims)) if np.all(np.isfinite(lims)) else 100.0
+        scales[slices["u"]] = max(lim, 1.0)
+    cols = getattr(problem, "fcols", None)
+    return scales[np.asarray(cols, dtype=np.int64)] if cols is not None else scales
+
+
+class _ScaledNLP:
+    """``problem`` in the variables ``y = z / s`` with the objective times ``scale``: the
+    patterns of the Jacobian, Hessian and inequality rows are kept (values rescaled in
+    place), so the SQP's QP is set up once."""
+
+    def __init__(self, problem: Any, scale: float, s: Array) -> None:
+        self.problem, self.scale, self.s = problem, float(scale), np.asarray(s, dtype=float)
+        self.n_variables = problem.n_variables
+        self.n_equalities = problem.n_equalities
+
+    def _cols(self, mat: Any) -> sp.csc_matrix:
+        out = sp.csc_matrix(mat, copy=True)
+        out.data = out.data * self.s[np.repeat(np.arange(out.shape[1]), np.diff(out.indptr))]
+        return out
+
+    def objective(self, y: Array) -> float:
+        return self.scale * float(self.problem.objective(self.s * y))
+
+    def gradient(self, y: Array) -> Array:
+        return self.scale * self.s * np.asarray(self.problem.gradient(self.s * y))
+
+    def constraints(self, y: Array) -> Array:
+        return np.asarray(self.problem.constraints(self.s * y))
+
+    def jacobian(self, y: Array) -> sp.csc_matrix:
+        return self._cols(self.problem.jacobian(self.s * y))
+
+    def lagrangian_hessian(self, y: Array, lam: Array) -> sp.csc_matrix:
+        w = self._cols(self.problem.lagrangian_hessian(self.s * y, np.asarray(lam) / self.scale))
+        w.data = w.data * (self.scale * self.s[w.indices])
+        return w
+
+    def bounds(self) -> tuple[Array, Array]:
+        lb, ub = self.problem.bounds()
+        return np.asarray(lb) / self.s, np.asarray(ub) / self.s
+
+    def linear_inequalities(self) -> tuple[sp.csc_matrix, Array, Array] | None:
+        lin = self.problem.linear_inequalities()
+        return None if lin is None else (self._cols(lin[0]), lin[1], lin[2])
+
+
 def solve_nlp(
     problem: Any,
     z0: ArrayLike,
     max_iterations: int = 3000,
-    tolerance: float = 1e-9,
+    tolerance: float | None = None,
     objective_scale: float = OBJECTIVE_SCALE,
     feasibility_tolerance: float = 1e-8,
+    method: str = "sqp",
+    sqp_options: SQPOptions | None = None,
 ) -> tuple[Array, Array, SolverReport]:
     r"""Solve ``min f s.t. c = 0, l <= C z <= u, lb <= z <= ub`` with exact derivatives.
 
-    SciPy's ``trust-constr`` (Byrd-Omojokun trust-region SQP, barrier for the inequalities)
-    on ``objective_scale * f`` with the problem's exact sparse Jacobian and Lagrangian
-    Hessian. (Our :func:`compass_dmoc.sqp.solve_sqp` stalls on this NLP: its inertia test
-    sees the unregularized Hessian, which the flat work-slack directions and the bilinear
-    work rows make indefinite in the full space; see :class:`ConvexifiedProblem`.)
+    ``method="sqp"`` (default): our :func:`compass_dmoc.sqp.solve_sqp` on
+    ``objective_scale * f`` in the scaled variables of :func:`variable_scales`, with
+    :data:`GAIT_SQP_OPTIONS` (``sqp_options`` replaces them; ``max_iterations`` caps the
+    iterations; ``tolerance``, if given, the scaled stationarity tolerance, else the
+    options' 1e-8; converged means the SQP's KKT test passed and the re-checked violation
+    is <= ``feasibility_tolerance``). This NLP is nearly an LP
+    (the cost is an l1 norm of the interval works, the optimum puts all positive work into
+    one interval) with a nearly singular reduced Hessian in the torques, indefinite
+    Lagrangian Hessians away from it and bilinear work rows: the plain SQP's first QPs
+    (``W ~ 0`` at ``lam = 0``) are unbounded LPs that ProxQP cannot finish, and its scalar
+    l1 merit rejected good steps. ``method="trust-constr"``: SciPy's trust-region SQP /
+    barrier method on the same derivatives (kept for comparison).
 
     Returns ``(z, lam_eq, report)``; never raises on a numerical failure.
     """
+    if method not in NLP_METHODS:
+        raise ValueError(f"method must be one of {NLP_METHODS}, got {method!r}")
+    if method == "sqp":
+        return _solve_nlp_sqp(
+            problem, z0, max_iterations, tolerance, objective_scale, feasibility_tolerance,
+            sqp_options,
+        )  # fmt: skip
+    return _solve_nlp_trust_constr(
+        problem, z0, max_iterations, 1e-9 if tolerance is None else tolerance, objective_scale,
+        feasibility_tolerance,
+    )  # fmt: skip
+
+
+def _nlp_status(sqp_status: str, viol: float, feasibility_tolerance: float) -> str:
+    if sqp_status == "converged" and viol <= feasibility_tolerance:
+        return "converged"
+    if sqp_status == "infeasible" or viol > 1e-4:
+        return "infeasible"
+    return "max_iterations" if sqp_status == "max_iterations" else "failed"
+
+
+def _solve_nlp_sqp(
+    problem: Any,
+    z0: ArrayLike,
+    max_iterations: int,
+    tolerance: float | None,
+    objective_scale: float,
+    feasibility_tolerance: float,
+    sqp_options: SQPOptions | None,
+) -> tuple[Array, Array, SolverReport]:
+    t0 = time.perf_counter()
+    base = sqp_options if sqp_options is not None else GAIT_SQP_OPTIONS
+    opts = replace(
+        base,
+        max_iterations=min(base.max_iterations, int(max_iterations)),
+        tol_stationarity=base.tol_stationarity if tolerance is None else float(tolerance),
+    )
+    s = variable_scales(problem)
+    scaled = _ScaledNLP(problem, objective_scale, s)
+    lb, ub = problem.bounds()
+    y0 = np.clip(np.asarray(z0, dtype=float), lb, ub) / s
+    try:
+        res = solve_sqp(scaled, y0, options=opts)
+        z = res.x * s
+        lam = res.multipliers_eq / float(objective_scale)
+        viol = _total_violation(problem, z)
+        report = SolverReport(
+            "sqp",
+            _nlp_status(res.status, viol, feasibility_tolerance),
+            f"{res.status}: {res.message}",
+            int(res.iterations),
+            time.perf_counter() - t0,
+            viol,
+            float(res.stationarity),
+        )
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError, ArithmeticError) as exc:
+        z, lam = np.asarray(z0, dtype=float).copy(), np.zeros(problem.n_equalities)
+        report = SolverReport(
+            "sqp", "failed", f"solver error: {exc}", 0, time.perf_counter() - t0, math.inf,
+            math.inf,
+        )  # fmt: skip
+    return z, lam, report
+
+
+def _solve_nlp_trust_constr(
+    problem: Any,
+    z0: ArrayLike,
+    max_iterations: int,
+    tolerance: float,
+    objective_scale: float,
+    feasibility_tolerance: float,
+) -> tuple[Array, Array, SolverReport]:
+    """SciPy's ``trust-constr`` (Byrd-Omojokun trust-region SQP, barrier for the
+    inequalities) on ``objective_scale * f`` with the exact sparse Jacobian and Hessian."""
     from scipy.optimize import Bounds, LinearConstraint, NonlinearConstraint, minimize
 
     t0 = time.perf_counter()
@@ -1204,34 +1425,8 @@ def resample_path(gait: Gait, intervals: int) -> Array:
 
 
 # ============================================================================================
-# Replay controller and validation
+# Validation
 # ============================================================================================
-class FeedForwardReplay:
-    """Open-loop replay of a gait's torques: ``u(t) = (u_k + u_{k+1})/2`` on ``[t_k, t_{k+1})``.
-
-    The inputs DMOC applies between nodes (:mod:`compass_dmoc.gait_file`); held at the last
-    interval's value after ``T`` (the simulated step may last longer). No feedback.
-    """
-
-    name = "feed-forward replay"
-
-    def __init__(self, gait: Gait) -> None:
-        self.gait = gait
-        self.actuation = gait.actuation
-        self._ubar = gait.interval_inputs()
-
-    def __call__(self, t: float, x: ArrayLike) -> Array:
-        k = int(
-            np.clip(
-                np.searchsorted(self.gait.time, t, side="right") - 1, 0, self.gait.intervals - 1
-            )
-        )
-        return np.asarray(self._ubar[k], dtype=float)
-
-    def jacobian(self, t: float, x: ArrayLike) -> Array:
-        return np.zeros((self._ubar.shape[1], np.asarray(x).shape[-1]))
-
-
 @dataclass(frozen=True)
 class ValidationTolerances:
     """When a gait counts as validated (defaults in brackets).
@@ -1291,14 +1486,18 @@ class GaitValidation:
 def guard_check(gait: Gait, tolerance: float = 1e-9) -> tuple[int | None, tuple[int, ...], float]:
     """Discrete guard check of a gait: ``(premature node or None, touch nodes, min height
     after the crossing)``. A premature crossing is a node ``0 < k < N`` with the swing foot
-    ahead of the stance foot (``d > SCUFF_TOLERANCE l``) and ``H(q_k) <= tolerance``; the
-    mid-stance scuff (legs parallel, foot level with the stance foot) is not one."""
+    ahead of the stance foot (``d > SCUFF_TOLERANCE l``) and below the ground, ``H(q_k) <
+    -tolerance``; the mid-stance scuff (legs parallel, foot level with the stance foot) is
+    not one. A node with ``|H| <= tolerance`` is a touch (listed): the foot-clearance rows
+    allow the foot "at or above the ground", and an active-set solver (our SQP) returns
+    such a grazing node with ``H = 0`` exactly where an interior-point one stayed ~1e-9
+    above it."""
     p = gait.params
     q = gait.q
     hgt = swing_foot_height(p, q)
     ahead = ground_distance(p, q) > SCUFF_TOLERANCE * p.leg_length
     interior = np.arange(1, q.shape[0] - 1)
-    bad = [int(k) for k in interior if ahead[k] and hgt[k] <= tolerance]
+    bad = [int(k) for k in interior if ahead[k] and hgt[k] < -tolerance]
     touch = tuple(int(k) for k in interior if hgt[k] <= tolerance)
     after = [float(hgt[k]) for k in interior if ahead[k]]
     return (bad[0] if bad else None), touch, (min(after) if after else math.inf)
@@ -1316,6 +1515,11 @@ def validate_gait(
     at rtol 1e-11) from its start state, compared with its end state and step time, (3) the
     mesh check ``|eta(2N) - eta(N)| / eta(N)`` when both values are given.
 
+    The replay is :class:`compass_dmoc.tracking.FeedForward` with
+    ``interpolation="piecewise-constant"``: ``u = (u_k + u_{k+1})/2`` on ``[t_k, t_{k+1})``
+    as DMOC defines it (held at the last interval's value after ``T``), integrated knot to
+    knot.
+
     ``model``: the simulation model (analytic by default; a PinocchioCompassModel works).
     """
     tol = tolerances or ValidationTolerances()
@@ -1323,12 +1527,14 @@ def validate_gait(
     node, touch, hmin = guard_check(gait, tol.guard)
     if node is not None:
         reasons.append(f"premature guard crossing at node {node} of {gait.intervals}")
+    from .tracking import FeedForward
+
     system = compass_gait_system(
         None if model is not None else gait.params, model=model, actuation=gait.actuation
     )
     flow = simulate_hybrid(
         system,
-        FeedForwardReplay(gait),
+        FeedForward(gait, "time", "piecewise-constant"),
         gait.start_state,
         n_steps=1,
         t_max=2.0 * gait.step_time + 1.0,
@@ -1518,24 +1724,92 @@ def solve_one_shot(
     guess: Gait | None = None,
     label: str = "controlled-symmetries",
     max_iterations: int = 3000,
+    method: str = "sqp",
 ) -> tuple[PeriodicGaitProblem, Array, SolverReport]:
     """Build :class:`PeriodicGaitProblem` around ``guess`` (its crossing node, its values) and
-    solve it; returns ``(problem, z, report)``."""
+    solve it with :func:`solve_nlp` (``method``: "sqp", our SQP, or "trust-constr");
+    returns ``(problem, z, report)``."""
     g = guess if guess is not None else controlled_symmetries_guess(settings.params)
     kc = crossing_node(resample_path(g, settings.intervals))
     problem = PeriodicGaitProblem(settings, crossing_node=kc)
-    z, _, report = solve_nlp(problem, problem.initial_guess(g), max_iterations=max_iterations)
+    z, _, report = solve_nlp(
+        problem, problem.initial_guess(g), max_iterations=max_iterations, method=method
+    )
     return problem, z, report
 
 
 def hip_only(gait: Gait) -> Gait:
     """The same step with its ankle torque dropped (a full-actuation gait as an
-    underactuated guess)."""
+    underactuated guess). Hip-only and generalized-force gaits: a generalized gait's hip
+    torque is its least-squares ``B_under^+ tau_theta = (tau_ns - tau_s)/2``."""
     if gait.actuation == "under":
         return gait
-    if gait.actuation != "full":
-        raise ValueError(f"hip_only needs a full-actuation gait, got {gait.actuation!r}")
-    return Gait(f"{gait.name} (hip only)", gait.time, gait.q, gait.dq, gait.u[:, 1:], "under",
+    if gait.actuation == "full":
+        u = gait.u[:, 1:]
+    elif gait.actuation == "generalized":
+        u = (gait.u @ np.linalg.pinv(input_map(Actuation.UNDER)).T).reshape(-1, 1)
+    else:
+        raise ValueError(f"hip_only needs a full or generalized-force gait, got {gait.actuation!r}")
+    return Gait(f"{gait.name} (hip only)", gait.time, gait.q, gait.dq, u, "under",
+                gait.params, dict(gait.meta))  # fmt: skip
+
+
+def on_slope(gait: Gait, slope: float) -> Gait:
+    r"""The same step on ground of slope ``slope`` [rad]: both angles shifted by
+    ``gait.params.slope - slope``, velocities and torques kept.
+
+    The geometry relative to the ground is unchanged (guard ``th_s + th_ns + 2 slope = 0``,
+    step length, foot height), so a periodic gait of one slope is a guess whose guard,
+    reset, clearance and step-length rows hold exactly on the other; only gravity turns by
+    the shift, so the DEL rows are off by ``O(m g l |shift|)``.
+    """
+    shift = gait.params.slope - float(slope)
+    return Gait(gait.name, gait.time, gait.q + shift, gait.dq, gait.u, gait.actuation,
+                gait.params.with_(slope=float(slope)), dict(gait.meta))  # fmt: skip
+
+
+#: Downhill slope [rad] of the passive walker used as the hip-only seed: its step (0.389 m,
+#: 0.706 s) is just above the paper's underactuated 0.37 m.
+PASSIVE_SEED_SLOPE: float = 0.02
+
+
+def passive_seed(
+    params: CompassParameters | None = None,
+    slope: float = PASSIVE_SEED_SLOPE,
+    intervals: int = 200,
+) -> Gait:
+    """The passive walker's limit cycle down ``slope`` (:func:`compass_dmoc.periodic.
+    passive_limit_cycle`), placed on the ground of ``params`` by :func:`on_slope`, as a
+    hip-only gait with zero torque: a natural underactuated guess (an exact periodic orbit
+    of the hip-only biped on that slope; the gravity work ``W d sin(slope)`` per step
+    is what the hip must supply on the target ground)."""
+    from .periodic import passive_limit_cycle
+
+    base = params or CompassParameters()
+    cyc = passive_limit_cycle(base.with_(slope=float(slope)))
+    g = cyc.to_gait(intervals, f"passive (slope {slope:g} rad)")
+    g = Gait(g.name, g.time, g.q, g.dq, np.zeros((g.time.size, 1)), "under", g.params,
+             dict(g.meta))  # fmt: skip
+    return on_slope(g, base.slope)
+
+
+def inside_step_time(gait: Gait, bounds: GaitBounds, margin: float = 1e-4) -> Gait:
+    """``gait`` time-scaled (``t -> f t``, ``dq -> dq / f``) so that its step time lies at
+    least ``margin`` (relative) inside ``[min_step_time, max_step_time]``; unchanged if it does.
+
+    A warm start exactly on a step-time bound stalls :func:`solve_nlp` (``T`` is kept
+    feasible by trust-constr's barrier: measured on the hip-only problem, N = 40,
+    ``T <= 1.6`` s: 2000 iterations without progress from ``T = 1.6``, converged from
+    ``T = 1.6 (1 - 1e-4)``)."""
+    lo = bounds.min_step_time * (1.0 + margin)
+    hi = bounds.max_step_time * (1.0 - margin)
+    t = gait.step_time
+    mid = 0.5 * (bounds.min_step_time + bounds.max_step_time)
+    target = min(max(t, lo), hi) if lo <= hi else mid
+    if target == t:
+        return gait
+    f = target / t
+    return Gait(gait.name, gait.time * f, gait.q, gait.dq / f, gait.u, gait.actuation,
                 gait.params, dict(gait.meta))  # fmt: skip
 
 
@@ -1543,32 +1817,143 @@ def hip_only(gait: Gait) -> Gait:
 ANKLE_SCHEDULE: tuple[float, ...] = (30.0, 10.0, 3.0, 1.0, 0.3, 0.0)
 
 
+def _continuation_report(rep: SolverReport, iters: int, wall: float, what: str) -> SolverReport:
+    return replace(rep, iterations=rep.iterations + iters, wall_time=rep.wall_time + wall,
+                   message=rep.message + f" (after {what})")  # fmt: skip
+
+
 def underactuated_by_continuation(
-    settings: GaitSettings, guess: Gait | None = None, schedule: Sequence[float] = ANKLE_SCHEDULE
+    settings: GaitSettings,
+    guess: Gait | None = None,
+    schedule: Sequence[float] = ANKLE_SCHEDULE,
+    max_iterations: int = 3000,
+    method: str = "sqp",
 ) -> tuple[PeriodicGaitProblem, Array, SolverReport]:
     """Hip-only optimum by homotopy: the full-actuation problem with the ankle torque bounded
-    by each limit of ``schedule`` in turn (each solve warm-started from the last), then the
-    hip-only problem from the last gait. The controlled-symmetries step needs ~7 N m s of
-    ankle impulse (MODEL.md), so a hip-only solve started from it is far from feasible.
-    (Experimental: with trust-constr the intermediate solves often end infeasible.)"""
+    by each limit of ``schedule`` in turn (each solve warm-started from the last converged
+    gait, its step time moved off a bound by :func:`inside_step_time`), then the hip-only
+    problem from the last gait (``method``: :func:`solve_nlp`'s). The controlled-symmetries
+    step needs ~7 N m s of ankle impulse (MODEL.md), so a hip-only solve started from it is
+    far from feasible. (Experimental: with trust-constr the intermediate solves often end
+    infeasible.)"""
     g = guess if guess is not None else controlled_symmetries_guess(settings.params)
     iters, wall = 0, 0.0
     full = settings.with_(actuation="full")
     for lim in schedule:
         bnd = replace(settings.bounds, ankle_torque_limit=float(lim))
-        prob, z, rep = solve_one_shot(full.with_(bounds=bnd), g)
+        prob, z, rep = solve_one_shot(full.with_(bounds=bnd), inside_step_time(g, bnd),
+                                      max_iterations=max_iterations, method=method)  # fmt: skip
         iters += rep.iterations
         wall += rep.wall_time
         if rep.status == "converged":
             g = prob.to_gait(z)
-    prob, z, rep = solve_one_shot(settings.with_(actuation="under"), hip_only(g))
-    rep = replace(
-        rep,
-        iterations=rep.iterations + iters,
-        wall_time=rep.wall_time + wall,
-        message=rep.message + f" (after the ankle homotopy {tuple(schedule)} N m)",
-    )
-    return prob, z, rep
+    under = settings.with_(actuation="under")
+    prob, z, rep = solve_one_shot(under, inside_step_time(hip_only(g), settings.bounds),
+                                  max_iterations=max_iterations, method=method)  # fmt: skip
+    what = f"the ankle homotopy {tuple(schedule)} N m"
+    return prob, z, _continuation_report(rep, iters, wall, what)
+
+
+#: Ground slopes [rad] above the target slope of :func:`underactuated_by_slope_continuation`.
+SLOPE_SCHEDULE: tuple[float, ...] = (0.02, 0.016, 0.012, 0.008, 0.005, 0.003, 0.0015, 0.0)
+
+
+def underactuated_by_slope_continuation(
+    settings: GaitSettings,
+    guess: Gait | None = None,
+    schedule: Sequence[float] = SLOPE_SCHEDULE,
+    max_iterations: int = 3000,
+    method: str = "sqp",
+) -> tuple[PeriodicGaitProblem, Array, SolverReport]:
+    """Hip-only optimum by continuation in the ground slope, from the passive walker.
+
+    On a downhill slope ``s`` gravity supplies ``W d sin s`` per step, and the passive limit
+    cycle (:func:`passive_seed`, slope ``settings.params.slope + schedule[0]``) is an
+    exactly periodic hip-only gait with zero torque. The hip-only problem is solved on
+    slopes ``settings.params.slope + s`` for ``s`` in ``schedule`` (decreasing to 0), each
+    warm-started from the last converged gait moved onto the new ground (:func:`on_slope`,
+    :func:`inside_step_time`); the last solve is the requested problem. Returns
+    ``(problem, z, report)`` of the last solve (its status says whether it converged), with
+    the iterations and wall time of the whole path. ``guess`` replaces the passive seed;
+    ``method`` is :func:`solve_nlp`'s. Measured (N = 20, ``d >= 0.37`` m, trust-constr): with
+    ``T <= 3`` s it reaches flat ground (eta 0.051 at T = 1.9 s, not validated: the open-loop
+    replay falls); with ``T <= 1`` s the solves below 0.01 rad end infeasible.
+    """
+    settings.check()
+    base = settings.params
+    steps = [float(s) for s in schedule]
+    if not steps or steps[-1] != 0.0 or any(b >= a for a, b in zip(steps, steps[1:], strict=False)):
+        raise GaitRequestError(
+            f"slope schedule must decrease strictly to 0 rad, got {tuple(schedule)}"
+        )
+    g = guess if guess is not None else passive_seed(base, base.slope + steps[0])
+    iters, wall = 0, 0.0
+    under = settings.with_(actuation="under")
+    prob, z, rep = None, None, None
+    for s in steps:
+        st = under.with_(params=base.with_(slope=base.slope + s))
+        guess_s = inside_step_time(on_slope(hip_only(g), st.params.slope), st.bounds)
+        prob, z, rep = solve_one_shot(st, guess_s, max_iterations=max_iterations, method=method)
+        if s != steps[-1]:
+            iters += rep.iterations
+            wall += rep.wall_time
+        if rep.status == "converged":
+            g = prob.to_gait(z)
+    assert prob is not None and z is not None and rep is not None
+    what = f"the slope continuation {tuple(steps)} rad"
+    return prob, z, _continuation_report(rep, iters, wall, what)
+
+
+#: Bounds of the shipped hip-only optimum (:func:`underactuated_optimum`): the paper's step
+#: floor 0.37 m, ``T <= 1.5`` s, ``|ubar_hip| <= 50`` N m (the paper's ``u_2(0)`` is
+#: 38.44 N m) and a heel strike at ``dH/dt <= -0.1`` m/s. Why these (measured, N = 40,
+#: trust-constr, passive seed; /work/notes/B-under): with ``|u| <= 100`` N m every hip-only
+#: optimum found is bang-bang at the limit and fails validation (eta changes 20-180 % from N
+#: to 2N, replay 0.2-1.2 away); 30-50 N m makes it mesh-converged (1-2 %). With the default
+#: impact-rate floor (0.01 m/s) the optimum strikes the ground grazing, at exactly
+#: -0.01 m/s, so a millimetre of replay error shifts or misses the heel strike (open-loop
+#: |Phi(T)| = 189 at N = 40, 1288 at N = 80, whose replay falls); 0.1 m/s makes the strike
+#: transversal and lets ``T`` grow to 1.5 s (lower impact loss) with the replay 0.0085 away.
+UNDER_BOUNDS: GaitBounds = GaitBounds(
+    min_step_length=0.37, max_step_time=1.5, torque_limit=50.0, min_impact_rate=0.1
+)
+
+
+def underactuated_optimum(
+    intervals: int = 40,
+    params: CompassParameters | None = None,
+    bounds: GaitBounds = UNDER_BOUNDS,
+    seed_slope: float = PASSIVE_SEED_SLOPE,
+    method: str = "trust-constr",
+    tolerances: ValidationTolerances | None = None,
+) -> OptimalGait:
+    """The hip-only optimal gait as shipped (``compass_dmoc/data/optimal_under.npz``).
+
+    The hip-only one-shot problem (``intervals`` N, ``bounds``) solved from the passive
+    walker of the slope ``seed_slope`` placed on the target ground (:func:`passive_seed`),
+    then validated like :func:`optimize_gait`: the 2N problem from the same seed (else from
+    the N optimum) for the mesh check, and the replay of :func:`validate_gait`. ``method``
+    is :func:`solve_nlp`'s (the shipped gait was made with "trust-constr"). Never raises for
+    a failing solve (``valid = False``).
+    """
+    settings = GaitSettings(actuation="under", intervals=intervals, bounds=bounds,
+                            params=params or CompassParameters())  # fmt: skip
+    settings.check()
+    seed = inside_step_time(passive_seed(settings.params, settings.params.slope + seed_slope),
+                            bounds)  # fmt: skip
+    label = f"passive (slope {seed_slope:g} rad)"
+    problem, z, report = solve_one_shot(settings, seed, label, method=method)
+    validation = None
+    if report.status == "converged":
+        gait = problem.to_gait(z)
+        fine = settings.with_(intervals=2 * intervals)
+        pf, zf, rf = solve_one_shot(fine, seed, "mesh check", method=method)
+        if rf.status != "converged":
+            pf, zf, rf = solve_one_shot(fine, inside_step_time(gait, bounds), "mesh check",
+                                        method=method)  # fmt: skip
+        eta_f = pf.objective(zf) if rf.status == "converged" else None
+        validation = validate_gait(gait, eta_f, problem.objective(z), tolerances)
+    return _optimal_gait(problem, z, report, "one-shot", label, validation)
 
 
 def optimize_gait(
@@ -1779,7 +2164,11 @@ class OuterGaitProblem:
         self.inner.set_parameters(pa)
         x0 = self._anchor if start is None else np.asarray(start, dtype=float)
         x, lam, rep = solve_nlp(
-            self.inner, x0, max_iterations=self.inner_iterations, tolerance=self.inner_tolerance
+            self.inner,
+            x0,
+            max_iterations=self.inner_iterations,
+            tolerance=self.inner_tolerance,
+            method="trust-constr",
         )
         self.inner_solves += 1
         self.inner_time += rep.wall_time

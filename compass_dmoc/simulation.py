@@ -27,6 +27,13 @@ Numerics
   work of the inputs (energy balance: ``E(t_1) - E(t_0) = W`` on an interval).
 * With ``variational=True`` the state-transition matrix ``Phi = dx(t)/dx(t_0)`` is
   integrated alongside (``dPhi/dt = (F_x + F_u du/dx) Phi``), for the Poincare map.
+* A controller whose output jumps at known step-clock times (a piecewise-constant
+  replay of DMOC's interval torques) may list them in an attribute ``breakpoints``
+  (increasing, s). The interval is then integrated knot to knot: the solver restarts at
+  every breakpoint (no step straddles a jump, so the error control does not stall), and
+  on ``[b_i, b_{i+1}]`` the controller is called with the step clock clamped into
+  ``[b_i, b_{i+1})``, i.e. with the value of the segment being integrated, also at its
+  right end. Jumps at fixed times add no saltation term to ``Phi``.
 """
 
 from __future__ import annotations
@@ -192,6 +199,15 @@ def closed_loop_jacobian(
     return np.asarray(fx + fu @ du)
 
 
+def _segment_breaks(controller: Controller, t0: float, t_end: float) -> list[float]:
+    """The controller's ``breakpoints`` (step clock, s) that fall inside ``(t0, t_end)``."""
+    breaks = getattr(controller, "breakpoints", None)
+    if breaks is None:
+        return []
+    clock = sorted(float(b) for b in np.asarray(breaks, dtype=float).ravel())
+    return [b for b in clock if t0 < t0 + b < t_end]
+
+
 def integrate_interval(
     system: SimpleHybridSystem,
     controller: Controller,
@@ -214,9 +230,13 @@ def integrate_interval(
     n, b = system.n_state, np.asarray(system.input_map, dtype=float)
     n_y = n + _N_COST + (n * n if variational else 0)
 
+    # segment of the step clock being integrated (the whole interval without breakpoints)
+    seg = [-np.inf, np.inf]
+    breaks = _segment_breaks(controller, t0, t_end)
+
     def rhs(t: float, y: Array) -> Array:
         x = y[:n]
-        s = t - t0
+        s = min(max(t - t0, seg[0]), seg[1])
         u = np.asarray(controller(s, x), dtype=float)
         tau = b @ u
         dy = np.empty(n_y)
@@ -233,7 +253,17 @@ def integrate_interval(
     y0[:n] = x0
     if variational:
         y0[n + _N_COST :] = np.eye(n).ravel()
-    solver = _solver_class(method)(rhs, t0, y0, t_bound=t_end, rtol=rtol, atol=atol)
+    solver_class = _solver_class(method)
+
+    def start_segment(i: int, t_start: float, y_start: Array) -> Any:
+        # clamp the clock with the breakpoints themselves (t0 + b - t0 may round below b)
+        seg[0] = -np.inf if i == 0 else breaks[i - 1]
+        seg[1] = np.inf if i == len(breaks) else float(np.nextafter(breaks[i], -np.inf))
+        bound = t_end if i == len(breaks) else t0 + breaks[i]
+        return solver_class(rhs, t_start, y_start, t_bound=bound, rtol=rtol, atol=atol)
+
+    segment = 0
+    solver = start_segment(segment, t0, y0)
 
     def guard_fn(dense: Any, t: float) -> float:
         return float(system.unilateral_constraint(np.asarray(dense(t))[:n]))
@@ -241,7 +271,12 @@ def integrate_interval(
     ts, ys, interps = [t0], [y0], []
     status, message = "no_impact", f"no impact within t_max = {t_end:.6g} s"
     t_hit: float | None = None
-    while solver.status == "running":
+    while True:
+        if solver.status == "finished" and segment < len(breaks):
+            segment += 1  # a breakpoint: restart the solver there
+            solver = start_segment(segment, solver.t, solver.y.copy())
+        if solver.status != "running":
+            break
         t_prev = solver.t
         msg = solver.step()
         if solver.status == "failed":

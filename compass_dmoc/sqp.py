@@ -79,6 +79,21 @@ multipliers.
   it reaches a stationary point (``||J^T c + C^T z||`` small relative to ``||J|| ||c||``)
   with ``||c||_inf`` above the tolerance, the status is ``"infeasible"``; if it
   reaches a feasible point the SQP continues from there.
+* **Regularized steps** (options, off by default; :data:`compass_dmoc.hybrid_dmoc.
+  GAIT_SQP_OPTIONS` turns them on). Made for NLPs that are nearly LPs with a nearly
+  singular reduced Hessian (the periodic-gait NLP: an l1 cost of interval works, bilinear
+  work rows): ``delta`` as a proximal term (started at ``delta_initial``, capped by
+  ``delta_kkt`` times the KKT error so the steps become Newton steps near a solution); a
+  rejected full step whose constraint violation did not grow is re-solved with a larger
+  ``delta`` (a trust-region-like shrink of the step, ``step_regularizations``) before any
+  backtrack; the second-order correction re-solves the QP with ``c(x + d) - J d``
+  (``soc_qp``, bounds kept); one l1 weight per row (``penalty="powell"``); a nonmonotone
+  merit test near the feasible set (``nonmonotone``); least-squares initial multipliers
+  (at ``lam = 0`` the Hessian of such an NLP is ~0 and the first QP an unbounded-looking
+  LP); a QP solution must satisfy its own linearization (``qp_step_check``: ProxQP
+  stopped at its iteration limit can return a divergent iterate, which the plain method
+  accepted); and, when no QP step exists, the relaxed linearization ``J d = -theta c``
+  (``qp_relax``) before the restoration phase.
 * **Termination**: scaled stationarity ``||grad L||_inf / s_d <= tol_stationarity``
   (``s_d = max(100, (||lam||_1 + ||z||_1)/(m + m_in))/100``, as in IPOPT) and
   ``max(||c||_inf, bound violation) <= tol_violation``.
@@ -130,6 +145,33 @@ class SQPOptions:
     stationarity), qp_eps_abs, qp_eps_max)`` [True, 1e-2, 1e-6],
     qp_mu_decrease: let ProxQP decrease ``mu_eq`` below ``qp_mu_eq`` [False],
     qp_settings: further ProxQP settings as ``(name, value)`` pairs, applied last [()].
+
+    Globalization for degenerate, nearly LP-like problems (module docstring,
+    "Regularized steps"; the defaults keep the plain method):
+    qp_retries: QP solves at a larger ``delta`` after ProxQP hits its iteration limit [3],
+    qp_step_check: reject a QP solution with ``||J d + c||_inf > qp_step_check *
+    max(||c||_inf, tol_violation)`` (0: off) [0],
+    delta_initial: ``delta`` of the first QP [0], delta_decrease: divisor of ``delta``
+    from one iteration to the next [4], delta_raise: its factor when the curvature test
+    or a step fails [10], delta_kkt: cap ``delta <= delta_kkt * max(stationarity,
+    violation)`` (proximal SQP; 0: off) [0],
+    step_regularizations: how many times a rejected full step (merit up, constraint
+    violation not) is replaced by the QP step at ``delta_raise * delta`` before
+    backtracking [0], delta_reject_min: smallest ``delta`` of such a re-solve [1e-8],
+    delta_keep: after a re-solved or backtracked step the next iteration starts from
+    ``delta_keep * delta / (alpha * delta_decrease)`` [2],
+    soc_qp: second-order correction by re-solving the QP with ``c(x + d) - J d`` (bounds
+    kept) rather than the least-norm equality correction [False],
+    penalty: "scalar" (one ``nu``) or "powell" (one weight per row) [scalar],
+    penalty_floor: smallest per-row weight [1e-6], penalty_relative: and at least this
+    fraction of the largest one [0],
+    multipliers_least_squares: without ``lam0``, start from the least-squares multipliers
+    of ``J^T lam = -grad f`` rather than zero [False],
+    nonmonotone: accept a step against the largest merit of this many previous iterates
+    (0: monotone) [0], nonmonotone_below: only where the violation is below this (near
+    the feasible set, where the l1 merit's Maratos effect is) [1e-4],
+    qp_relax: when no QP step is found, the factors ``theta`` (in order) of the relaxed
+    linearization ``J d = -theta c`` to try before the restoration phase [()].
     """
 
     tol_stationarity: float = 1e-8
@@ -159,6 +201,23 @@ class SQPOptions:
     qp_eps_max: float = 1e-6
     qp_mu_decrease: bool = False
     qp_settings: tuple[tuple[str, Any], ...] = ()
+    qp_retries: int = 3
+    qp_step_check: float = 0.0
+    delta_initial: float = 0.0
+    delta_decrease: float = 4.0
+    delta_raise: float = 10.0
+    delta_kkt: float = 0.0
+    step_regularizations: int = 0
+    delta_reject_min: float = 1e-8
+    delta_keep: float = 2.0
+    soc_qp: bool = False
+    penalty: str = "scalar"
+    penalty_floor: float = 1e-6
+    penalty_relative: float = 0.0
+    multipliers_least_squares: bool = False
+    nonmonotone: int = 0
+    qp_relax: tuple[float, ...] = ()
+    nonmonotone_below: float = 1e-4
 
 
 @dataclass(frozen=True)
@@ -227,8 +286,9 @@ class _Lifting:
     the same QP in ``(d, w)`` with a diagonal Hessian (``-|v|`` on ``w`` rather than
     ``+|v|``: measured, fewer ProxQP ``mu`` updates). Its multipliers of ``J d = -c``
     are those of the original QP. The constraint rows are ordered by reverse
-    Cuthill-McKee on the pattern of ``A A^T`` (computed once), so that the Schur
-    complement, factorized in that order, stays banded.
+    Cuthill-McKee on the pattern of the Schur complement ``A pat(H) A^T`` of the lifted
+    (block-diagonal) ``H`` (computed once), so that it stays banded when factorized in
+    that order.
     """
 
     def __init__(
@@ -281,12 +341,26 @@ class _Lifting:
         rows = np.concatenate([a_rows, m + ar, m + ar, m + ar])
         cols = np.concatenate([a_cols, self.rows, self.cols, n + ar])
         shape = (m + e, n + e)
-        col_block = np.concatenate([block, n + ar])  # w_e is a block of its own
-        touch = sp.csr_matrix((np.ones(rows.size), (rows, col_block[cols])), shape=(m + e, n + e))
-        self.order = np.asarray(
-            reverse_cuthill_mckee((touch @ touch.T).tocsr(), symmetric_mode=True),
-            dtype=np.int64,
+        # the Schur complement's pattern is that of A_l pat(H_l) A_l^T with the kept
+        # (within-block) couplings only: rows sharing a block but no coupled variable
+        # (e.g. inputs with a diagonal Hessian) are not coupled. Measured at N = 400:
+        # ProxQP's factorization time depends on the order of the rows it is given
+        # (randomly permuted: 30x slower), not on that of the columns; RCM on this
+        # pattern rather than on "rows touching a common block" halves it.
+        a_pat = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=shape)
+        n_l = n + e
+        h_pat = sp.csr_matrix(
+            (
+                np.ones(n_l + 2 * kept_rows.size),
+                (
+                    np.concatenate([np.arange(n_l), kept_rows, kept_cols]),
+                    np.concatenate([np.arange(n_l), kept_cols, kept_rows]),
+                ),
+            ),
+            shape=(n_l, n_l),
         )
+        schur = (a_pat @ h_pat @ a_pat.T).tocsr()
+        self.order = np.asarray(reverse_cuthill_mckee(schur, symmetric_mode=True), dtype=np.int64)
         self.inverse = np.empty_like(self.order)
         self.inverse[self.order] = np.arange(self.order.size)
         new_rows = self.inverse[rows]
@@ -412,6 +486,11 @@ class _QP:
         # rank-one update of the factorization per constraint row, measured 100-150 ms
         # each at N = 400, while a small fixed mu_eq converges in a few iterations
         s.mu_min_eq = min(s.mu_min_eq, opts.qp_mu_eq) if opts.qp_mu_decrease else opts.qp_mu_eq
+        if self.lift_wanted:
+            # one refinement step per KKT solve (ProxQP's default is 10): measured on the
+            # lifted DMOC QPs, the same ProxQP iterations and multipliers (to 1e-10) for
+            # 20-25 % less ProxQP time (N = 25 and 400)
+            s.nb_iterative_refinement = 1
         for name, value in opts.qp_settings:
             setattr(s, name, value)
         return qp
@@ -585,7 +664,9 @@ def solve_sqp(
     history: list[dict[str, float]] = []
     qp_time = 0.0
     nu = 1.0
-    delta_last = 0.0
+    delta_last = opts.delta_initial
+    nu_vec: tuple[Array, Array] | None = None
+    recent: list[dict[str, Any]] = []
     best: tuple[tuple[int, float], Array, Array, Array, float, float, float] | None = None
     status, message = "max_iterations", ""
 
@@ -617,7 +698,9 @@ def solve_sqp(
         )
         return viol, math.inf
 
-    def merit(pt: dict[str, Any], nu: float) -> float:
+    def merit(pt: dict[str, Any], nu: Any) -> float:
+        if isinstance(nu, tuple):  # one weight per row (penalty="powell")
+            return pt["f"] + float(nu[0] @ np.abs(pt["c"])) + float(nu[1] @ pt["ineq"])
         return pt["f"] + nu * (float(np.sum(np.abs(pt["c"]))) + float(np.sum(pt["ineq"])))
 
     try:
@@ -661,6 +744,10 @@ def solve_sqp(
         )
 
     it = 0
+    if lam0 is None and opts.multipliers_least_squares:
+        # lam = argmin ||grad f + J^T lam||: with lam = 0 the first QP's Hessian is the
+        # objective's alone (here nearly zero: an unbounded LP for ProxQP)
+        lam = _least_squares_multipliers(pt["J"], pt["g"])
     viol, stat = measures(pt, lam, zin)
     while True:
         key = (0, pt["f"]) if viol <= 1e-8 else (1, viol)
@@ -677,36 +764,74 @@ def solve_sqp(
         cx = c_in @ pt["x"] if c_in is not None else None
         lo_d = lo_in - cx if cx is not None else None
         up_d = up_in - cx if cx is not None else None
-        delta = 0.0 if delta_last == 0.0 else max(opts.delta_min, delta_last / 4.0)
+        delta = 0.0 if delta_last == 0.0 else max(opts.delta_min, delta_last / opts.delta_decrease)
+        if opts.delta_kkt > 0.0 and it > 0:
+            # proximal (stabilized) SQP: the regularization falls with the KKT error, so
+            # the steps become Newton steps near a solution even where the reduced Hessian
+            # is nearly singular
+            delta = max(opts.delta_min, min(delta, opts.delta_kkt * max(stat, viol)))
         if opts.qp_inexact:
             # inexact SQP: far from the solution a QP accurate to a fraction of the current
             # KKT error gives the same progress; near it, the tolerance falls to qp_eps_abs
             qp.set_tolerance(
                 min(opts.qp_eps_max, max(opts.qp_eps_abs, opts.qp_inexact_factor * min(viol, stat)))
             )
-        step = None
         t_qp = 0.0
-        retries = 0
-        while True:
-            h_qp = w if delta == 0.0 else _shifted(w, delta)
-            t0 = time.perf_counter()
-            ok, qst, d, y, zq = qp.solve(
-                h_qp, pt["g"], pt["J"], -pt["c"], c_in, lo_d, up_d, (np.zeros(n), lam, zin)
-            )
-            t_qp += time.perf_counter() - t0
-            curv_ok = ok and float(d @ (h_qp @ d)) >= opts.kappa * float(d @ d)
-            if curv_ok:
-                step = (d, y, zq)
+        c_max = float(np.max(np.abs(pt["c"]), initial=0.0))
+
+        def qp_step(
+            delta: float,
+            w: sp.csc_matrix = w,
+            pt: dict[str, Any] = pt,
+            bounds_d: tuple[Any, Any] = (lo_d, up_d),
+            warm: tuple[Array, Array, Array] = (np.zeros(n), lam, zin),
+            c_max: float = c_max,
+            theta: float = 1.0,
+        ) -> tuple[tuple[Array, Array, Array] | None, str, float, Any]:
+            """The QP step for ``W + delta I``, ``delta`` raised until the curvature test
+            ``d^T (W + delta I) d >= kappa d^T d`` holds; ``(step, status, delta, H)``."""
+            nonlocal t_qp
+            lo_d, up_d = bounds_d
+            retries = 0
+            while True:
+                h_qp = w if delta == 0.0 else _shifted(w, delta)
+                t0 = time.perf_counter()
+                ok, qst, d, y, zq = qp.solve(
+                    h_qp, pt["g"], pt["J"], -theta * pt["c"], c_in, lo_d, up_d, warm
+                )
+                t_qp += time.perf_counter() - t0
+                if ok and opts.qp_step_check > 0.0:
+                    # a QP "solution" must satisfy its own linearization: ProxQP stopped
+                    # at its iteration limit can return a divergent iterate
+                    lin_res = float(np.max(np.abs(pt["J"] @ d + theta * pt["c"]), initial=0.0))
+                    ok = lin_res <= opts.qp_step_check * max(c_max, opts.tol_violation)
+                if ok and float(d @ (h_qp @ d)) >= opts.kappa * float(d @ d):
+                    return (d, y, zq), str(qst), delta, h_qp
+                # wrong inertia, or a nonconvex QP ProxQP cannot finish: regularize more
+                retries += 0 if ok else 1
+                if (
+                    ok
+                    or "DUAL_INFEASIBLE" in qst
+                    or ("MAX_ITER" in qst and retries <= opts.qp_retries)
+                ):
+                    delta = opts.delta_min if delta == 0.0 else opts.delta_raise * delta
+                    if delta <= opts.delta_max:
+                        continue
+                return None, str(qst), delta, h_qp
+
+        delta0 = delta
+        step, qst, delta, h_qp = qp_step(delta)
+        theta = 1.0
+        for relax in opts.qp_relax if step is None else ():
+            # relaxed linearization J d = -theta c: with theta -> 0 the QP is feasible
+            # (d = 0 satisfies the linear rows at an iterate), whereas at theta = 1 the
+            # linearized constraints and the bounds may contradict each other
+            step, qst, delta, h_qp = qp_step(delta0, theta=relax)
+            if step is not None:
+                theta = relax
                 break
-            # wrong inertia, or a nonconvex QP ProxQP cannot finish: regularize more
-            retries += 0 if ok else 1
-            if ok or "DUAL_INFEASIBLE" in qst or ("MAX_ITER" in qst and retries <= 3):
-                delta = opts.delta_min if delta == 0.0 else 10.0 * delta
-                if delta <= opts.delta_max:
-                    continue
-            break
-        qp_time += t_qp
         if step is None:
+            qp_time += t_qp
             if "INFEASIBLE" in qst or "MAX_ITER" in qst:
                 rest = _restoration(problem, ev, pt, c_in, lo_in, up_in, opts, dense)
                 qp_time += rest[3]
@@ -724,36 +849,85 @@ def solve_sqp(
             else:
                 status, message = "qp_failed", f"QP subproblem failed ({qst})"
             break
-        delta_last = delta
-        d, y, zq = step
         # -- line search on the l1 merit function --------------------------------------------
-        nu = max(
-            nu,
-            opts.penalty_margin
-            * max(float(np.max(np.abs(y), initial=0.0)), float(np.max(np.abs(zq), initial=0.0))),
-        )
-        phi0 = merit(pt, nu)
         infeas1 = float(np.sum(np.abs(pt["c"]))) + float(np.sum(pt["ineq"]))
-        dphi = float(pt["g"] @ d) - nu * infeas1
-        alpha = 1.0
+        rejections = 0
         accepted = None
-        noise = 1e-14 * (1.0 + abs(phi0))
-        for nb in range(opts.max_backtracks):
-            trial = ev.point(pt["x"] + alpha * d)
-            phi_t = merit(trial, nu) if _finite(trial["f"], trial["c"]) else math.inf
-            if phi_t <= phi0 + opts.armijo * alpha * min(dphi, 0.0) + noise:
+        alpha = 1.0
+        while True:
+            d, y, zq = step
+            if opts.penalty == "powell":
+                nu_vec = _powell_penalties(nu_vec, y, zq, opts, rejections == 0)
+                weights: Any = nu_vec
+            else:
+                nu = max(
+                    nu,
+                    opts.penalty_margin
+                    * max(
+                        float(np.max(np.abs(y), initial=0.0)),
+                        float(np.max(np.abs(zq), initial=0.0)),
+                    ),
+                )
+                weights = nu
+            phi0 = merit(pt, weights)
+            # nonmonotone (watchdog-like) reference: the largest merit of the last iterates
+            phi_ref = phi0
+            if recent and viol <= opts.nonmonotone_below:
+                phi_ref = max([phi0] + [merit(p_, weights) for p_ in recent])
+            penalty1 = theta * (phi0 - pt["f"] if isinstance(weights, tuple) else nu * infeas1)
+            dphi = float(pt["g"] @ d) - penalty1
+            noise = 1e-14 * (1.0 + abs(phi0))
+            trial = ev.point(pt["x"] + d)
+            phi_t = merit(trial, weights) if _finite(trial["f"], trial["c"]) else math.inf
+            if phi_t <= phi_ref + opts.armijo * min(dphi, 0.0) + noise:
                 accepted = trial
                 break
-            if nb == 0 and opts.second_order_correction and math.isfinite(phi_t):
-                corr = _least_norm_correction(pt["J"], trial["c"])
+            if opts.second_order_correction and math.isfinite(phi_t):
+                corr = None
+                if opts.soc_qp:
+                    # Fletcher's correction: the same QP with the constraints shifted by
+                    # their second-order error, c(x) -> c(x + d) - J d, bounds kept
+                    t0 = time.perf_counter()
+                    ok2, _, d2, _, _ = qp.solve(
+                        h_qp, pt["g"], pt["J"], pt["J"] @ d - trial["c"], c_in, lo_d, up_d,
+                        (d, y, zq),
+                    )  # fmt: skip
+                    t_qp += time.perf_counter() - t0
+                    corr = d2 - d if ok2 and _finite(d2) else None
+                else:
+                    corr = _least_norm_correction(pt["J"], trial["c"])
                 if corr is not None:
                     soc = ev.point(pt["x"] + d + corr)
                     if _finite(soc["f"], soc["c"]) and (
-                        merit(soc, nu) <= phi0 + opts.armijo * min(dphi, 0.0) + noise
+                        merit(soc, weights) <= phi_ref + opts.armijo * min(dphi, 0.0) + noise
                     ):
                         accepted = soc
                         break
-            alpha *= opts.backtrack
+            infeas_t = float(np.sum(np.abs(trial["c"]))) + float(np.sum(trial["ineq"]))
+            if rejections < opts.step_regularizations and infeas_t <= max(
+                infeas1, opts.tol_violation
+            ):
+                # the objective's model, not the constraints', was wrong: a shorter step
+                # in a better direction (W + delta I with a larger delta, as a trust
+                # region would shrink) rather than a backtrack along this one
+                rejections += 1
+                new_step, _, new_delta, new_h = qp_step(
+                    max(opts.delta_raise * delta, opts.delta_reject_min), theta=theta
+                )
+                if new_step is not None:
+                    step, delta, h_qp = new_step, new_delta, new_h
+                    continue
+            break
+        if accepted is None:
+            alpha = opts.backtrack
+            for _nb in range(1, opts.max_backtracks):
+                trial = ev.point(pt["x"] + alpha * d)
+                phi_t = merit(trial, weights) if _finite(trial["f"], trial["c"]) else math.inf
+                if phi_t <= phi_ref + opts.armijo * alpha * min(dphi, 0.0) + noise:
+                    accepted = trial
+                    break
+                alpha *= opts.backtrack
+        qp_time += t_qp
         if accepted is None:
             rest = _restoration(problem, ev, pt, c_in, lo_in, up_in, opts, dense)
             qp_time += rest[3]
@@ -764,6 +938,13 @@ def solve_sqp(
             else:
                 status, message = "line_search_failed", "no sufficient decrease of the l1 merit"
             break
+        delta_last = delta
+        if opts.step_regularizations > 0 and (rejections > 0 or alpha < 1.0):
+            # the step was too long for the model: keep the regularization up
+            delta_last = max(delta, opts.delta_reject_min) * opts.delta_keep / alpha
+        if opts.nonmonotone:
+            recent.append(pt)
+            del recent[: -opts.nonmonotone]
         ev.derivatives(accepted)
         step_norm = float(np.max(np.abs(accepted["x"] - pt["x"]), initial=0.0))
         pt = accepted
@@ -831,6 +1012,42 @@ def _result(
         history,
         message,
     )
+
+
+def _powell_penalties(
+    nu: tuple[Array, Array] | None, y: Array, z: Array, opts: SQPOptions, relax: bool
+) -> tuple[Array, Array]:
+    """Per-row l1 penalty weights (Powell, 1978): ``nu_i >= margin |y_i|``, relaxed towards
+    ``margin |y_i|`` as ``nu_i <- max(margin |y_i|, (nu_i + margin |y_i|)/2)`` (``relax``),
+    never below ``penalty_floor``. One weight per row keeps rows with small multipliers
+    (here: the work-split rows, priced by the objective) from being penalized at the
+    price of the stiffest row, which made the l1 merit reject good steps."""
+    ya = opts.penalty_margin * np.abs(y)
+    za = opts.penalty_margin * np.abs(z)
+    if nu is None:
+        out = (ya, za)
+    elif relax:
+        out = (np.maximum(ya, 0.5 * (nu[0] + ya)), np.maximum(za, 0.5 * (nu[1] + za)))
+    else:
+        out = (np.maximum(nu[0], ya), np.maximum(nu[1], za))
+    floor = max(
+        opts.penalty_floor,
+        opts.penalty_relative
+        * max(float(np.max(out[0], initial=0.0)), float(np.max(out[1], initial=0.0))),
+    )
+    return np.maximum(out[0], floor), np.maximum(out[1], floor)
+
+
+def _least_squares_multipliers(jac: sp.csc_matrix, g: Array) -> Array:
+    """``lam = -(J J^T + eps I)^{-1} J g``, the least-squares solution of ``J^T lam = -g``
+    (zeros when ``J J^T`` is singular)."""
+    jjt = (jac @ jac.T).tocsc()
+    reg = 1e-12 * max(1.0, float(abs(jjt).max()))
+    try:
+        lam = spla.splu(jjt + reg * sp.identity(jjt.shape[0], format="csc")).solve(-(jac @ g))
+    except RuntimeError:
+        return np.zeros(jac.shape[0])
+    return np.asarray(lam) if np.all(np.isfinite(lam)) else np.zeros(jac.shape[0])
 
 
 def _least_norm_correction(jac: sp.csc_matrix, c: Array) -> Array | None:

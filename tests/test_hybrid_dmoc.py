@@ -255,10 +255,12 @@ def test_envelope_gradient_matches_finite_differences_of_inner_optima() -> None:
 
 def test_nested_started_at_the_one_shot_optimum_stays_there(small_full_solution) -> None:  # type: ignore[no-untyped-def]
     from compass_dmoc.hybrid_dmoc import solve_nested
-
-    prob, z, _ = small_full_solution
     from compass_dmoc.sqp import SQPOptions
 
+    # the nested inner solves are trust-constr's (interior point): start from its one-shot
+    # optimum (our active-set SQP's lands exactly on a grazing clearance row, where the
+    # inner value function J*(p) has a kink and the envelope gradient is not unique)
+    prob, z, _ = solve_one_shot(small_full_solution[0].settings, method="trust-constr")
     opts = SQPOptions(max_iterations=3, tol_stationarity=1e-6, qp_eps_abs=1e-10)
     core, zn, rep = solve_nested(prob.settings, prob.to_gait(z), opts, hessian_init="identity")
     assert rep.status == "converged", rep.message

@@ -338,3 +338,35 @@ def test_inexact_qp_tolerance_tightens_and_reaches_the_same_point() -> None:
     assert all(b <= a for a, b in zip(eps, eps[1:], strict=False))
     assert all(rec["qp_tolerance"] == opts.qp_eps_abs for rec in exact.history)
     assert _kkt_residual(prob, inexact) <= 1e-8
+
+
+def test_curvature_test_uses_the_regularized_hessian() -> None:
+    """min -x0^2 + x1^2 s.t. x1 = 0.1 x0, |x| <= 1: the reduced Hessian along the
+    constraint is -0.99 (nonconvex), the minimizers are the bound points +-(1, 0.1). Every
+    step to a bound has ``d^T W d < 0``: a curvature test on the unregularized ``W`` (what
+    the SQP did before) rejects it for every ``delta``; the test on ``W + delta I``
+    accepts it once ``delta`` exceeds 1."""
+    w = np.diag([-2.0, 2.0])
+    prob = SmallProblem(
+        2,
+        lambda x: -(x[0] ** 2) + x[1] ** 2,
+        lambda x: np.array([-2.0 * x[0], 2.0 * x[1]]),
+        lambda x: w,
+        lambda x: np.array([x[1] - 0.1 * x[0]]),
+        lambda x: np.array([[-0.1, 1.0]]),
+        lambda x, lam: np.zeros((2, 2)),
+        lb=[-1.0, -1.0],
+        ub=[1.0, 1.0],
+    )
+    x0 = np.array([0.3, 0.03])
+    records: list[dict[str, float]] = []
+    res = solve_sqp(prob, x0, callback=records.append)
+    assert res.status == "converged", res.message
+    np.testing.assert_allclose(res.x, [1.0, 0.1], atol=1e-10)
+    # x0 satisfies the linear constraint, so every step is along v = (1, 0.1), where the
+    # unregularized curvature is negative: each accepted step would fail the old test
+    v = np.array([1.0, 0.1])
+    assert v @ w @ v < 0.0
+    moving = [r for r in records if r["step"] > 1e-6]
+    assert moving and all(r["delta"] > 1.0 for r in moving)  # W + delta I is convex
+    assert _kkt_residual(prob, res) <= 1e-8

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compass_dmoc.conventions import input_map
+from compass_dmoc.conventions import JOINT_FROM_ABSOLUTE, input_map
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle, passive_limit_cycle
 from compass_dmoc.stability import floquet_analysis, run_steps
@@ -169,3 +169,102 @@ def test_torque_limit_saturates_and_keeps_the_jacobian_exact(name, cs_full):
     np.testing.assert_allclose(ctrl.jacobian(t, x), fd, atol=1e-5)
     with pytest.raises(ValueError, match="torque_limit"):
         make_controller(name, cs_full, torque_limit=-1.0)
+
+
+class _HideBreakpoints:
+    """The same controller without ``breakpoints``: the simulation integrates across jumps."""
+
+    def __init__(self, ctrl):
+        self.ctrl, self.name, self.actuation = ctrl, ctrl.name, ctrl.actuation
+
+    def __call__(self, t, x):
+        return self.ctrl(t, x)
+
+    def jacobian(self, t, x):
+        return self.ctrl.jacobian(t, x)
+
+
+def test_piecewise_constant_replay_is_gait_sample_and_integrates_knot_to_knot():
+    from compass_dmoc.simulation import simulate_hybrid
+    from compass_dmoc.stability import finite_difference_poincare_jacobian
+
+    gait = controlled_symmetries_limit_cycle(CompassParameters(), actuation="full").to_gait(40)
+    ctrl = make_controller("feedforward", gait, interpolation="piecewise-constant")
+    rng = np.random.default_rng(0)
+    x = np.concatenate([gait.q[3], gait.dq[3]])
+    for t in [*gait.time, *rng.uniform(0.0, gait.step_time, 30)]:
+        np.testing.assert_array_equal(ctrl(t, x), gait.sample(t)[2])  # DMOC's ubar_k, exactly
+    np.testing.assert_array_equal(ctrl(gait.step_time + 0.1, x), gait.interval_inputs()[-1])
+    np.testing.assert_array_equal(ctrl.breakpoints, gait.time[1:-1])
+    system = reference_system(gait)
+    fast = simulate_hybrid(system, ctrl, gait.start_state).intervals[0]
+    slow = simulate_hybrid(system, _HideBreakpoints(ctrl), gait.start_state).intervals[0]
+    # the same flow; knot to knot the solver needs a fraction of the steps
+    np.testing.assert_allclose(fast.pre_impact, slow.pre_impact, atol=1e-8)
+    assert fast.duration == pytest.approx(slow.duration, abs=1e-9)
+    assert fast.t.size < 0.25 * slow.t.size, (fast.t.size, slow.t.size)
+    # time-triggered jumps add no saltation: the exact Poincare Jacobian stays exact
+    fl = floquet_analysis(system, ctrl, gait.start_state)
+    fd = finite_difference_poincare_jacobian(system, ctrl, fl.fixed_point, step=1e-5)
+    np.testing.assert_allclose(fl.cycle.poincare_jacobian, fd, atol=1e-6)
+    # the spline replay of the same 40-interval gait has nearly the same multipliers
+    spline = floquet_analysis(system, make_controller("feedforward", gait), gait.start_state)
+    assert fl.spectral_radius == pytest.approx(spline.spectral_radius, abs=0.02)
+
+
+def test_piecewise_constant_is_time_indexed_only(cs_full):
+    with pytest.raises(ValueError, match="index='time'"):
+        make_controller("phase", cs_full, interpolation="piecewise-constant")
+    with pytest.raises(ValueError, match="interpolation must be"):
+        make_controller("feedforward", cs_full, interpolation="linear")
+    pd = make_controller("pd-time", cs_full, interpolation="piecewise-constant")
+    t = float(cs_full.time[7] + 1e-4)
+    x = np.concatenate(cs_full.sample(t)[:2])
+    q_ref, dq_ref = pd.reference.state(t)
+    g = pd.pd_gains
+    err = JOINT_FROM_ABSOLUTE @ np.concatenate([q_ref - x[:2], dq_ref - x[2:]]).reshape(2, 2).T
+    expected = cs_full.sample(t)[2] + np.array(g.kp) * err[:, 0] + np.array(g.kd) * err[:, 1]
+    np.testing.assert_allclose(pd(t, x), expected, atol=1e-12)
+
+
+def test_lqr_gains_stabilize_the_optimal_gait_and_predict_its_multipliers():
+    """Periodic discrete-time LQR on the lifted step-to-step map of the fully actuated
+    optimal gait (whose open-loop replay is unstable): the closed loop is stable, converges
+    from 0.05 rad, walks the replay's own cycle at its cost, and the design's linear
+    step-to-step map predicts the simulated Floquet multipliers."""
+    from compass_dmoc.gaits import named_gait
+    from compass_dmoc.stability import tracking_cost
+    from compass_dmoc.tracking import TimeVaryingLQR, lqr_design
+
+    gait = named_gait("optimal-full")
+    system = reference_system(gait)
+    design = lqr_design(gait)
+    assert design.converged and design.orbit == "cycle"
+    assert design.interpolation == "piecewise-constant"
+    print("LQR gains used:", design.to_dict())
+    ctrl = TimeVaryingLQR(gait, design)
+    fl = floquet_analysis(system, ctrl, gait.start_state)
+    assert fl.status == "ok" and np.all(np.abs(fl.multipliers) < 1.0)
+    assert fl.spectral_radius < 0.2
+    # the open-loop replay of this gait is unstable; the linearization predicts both loops
+    ff = make_controller("feedforward", gait)
+    open_loop = floquet_analysis(system, ff, gait.start_state)
+    assert open_loop.spectral_radius > 1.0
+    assert np.max(np.abs(design.open_loop_multipliers)) == pytest.approx(
+        open_loop.spectral_radius, abs=1e-3
+    )
+    assert np.max(np.abs(design.predicted_multipliers)) == pytest.approx(
+        fl.spectral_radius, abs=0.01
+    )
+    # the feedback vanishes on the replay's cycle: same fixed point, same cost of transport
+    np.testing.assert_allclose(fl.fixed_point, open_loop.fixed_point, atol=1e-7)
+    eta_lqr = tracking_cost(system, ctrl, fl.fixed_point, 2).eta
+    eta_ff = tracking_cost(system, ff, open_loop.fixed_point, 2).eta
+    assert eta_lqr == pytest.approx(eta_ff, rel=1e-6)
+    for sign in (1.0, -1.0):
+        z = system.section.coordinates(fl.fixed_point)
+        z[0] += sign * 0.05  # 0.05 rad on theta_s (theta_ns moves with it on the section)
+        run = run_steps(system, ctrl, system.section.chart(z), fl.fixed_point, n_steps=25)
+        assert run.converged, (sign, run.status, run.deviations)
+    with pytest.raises(TypeError, match="LQRWeights"):
+        make_controller("lqr-time", gait, PDGains(kp=(1.0, 1.0), kd=(1.0, 1.0)))
