@@ -12,11 +12,14 @@ besides gait files. Built in:
   takes ~20 s; it was written by ``compass-dmoc gait --actuation full --intervals 24 --npz``.
   A DMOC gait lives on its own grid, so ``n_intervals`` does not resample it;
 * ``optimal-under``: the validated hip-only (underactuated) Simple Hybrid DMOC optimum on flat
-  ground (step length >= 0.37 m, T <= 1.5 s, |u_hip| <= 50 N m, heel strike at >= 0.1 m/s,
-  N = 40), shipped as
-  ``compass_dmoc/data/optimal_under.npz``; it was written by
-  ``compass_dmoc.hybrid_dmoc.underactuated_optimum().gait.save(...)`` (~5 s; a test
-  recomputes it). Its ankle torque is identically zero (actuation ``under``).
+  ground (step length >= 0.37 m, the swing foot allowed 1 cm below the ground at a node,
+  N = 40), shipped as ``compass_dmoc/data/optimal_under.npz``; it was written by
+  ``compass_dmoc.hybrid_dmoc.underactuated_optimum().gait.save(...)`` (~15 s; a test
+  recomputes it). Its ankle torque is identically zero (actuation ``under``);
+* ``optimal-under-strict``: the same with the swing foot at or above the ground at every
+  node (T <= 1.5 s, |u_hip| <= 50 N m, heel strike at >= 0.1 m/s), from
+  ``underactuated_optimum_strict()``: 7x the cost of transport (hip-only actuation must
+  then pass both legs through the vertical together).
 
 Later modules add theirs with :func:`register_gait`. Gaits are computed when asked for
 (nothing is computed at import).
@@ -127,6 +130,10 @@ def _optimal_under(n_intervals: int) -> Gait:
     return Gait.load(DATA_DIR / "optimal_under.npz")
 
 
+def _optimal_under_strict(n_intervals: int) -> Gait:
+    return Gait.load(DATA_DIR / "optimal_under_strict.npz")
+
+
 register_gait(
     "controlled-symmetries",
     _controlled_symmetries,
@@ -145,7 +152,14 @@ register_gait(
 register_gait(
     "optimal-under",
     _optimal_under,
-    "validated hip-only minimum cost-of-transport gait, step >= 0.37 m (DMOC, N = 40)",
+    "validated hip-only minimum cost-of-transport gait, step >= 0.37 m, 1 cm scuff allowed "
+    "(DMOC, N = 40)",
+)
+register_gait(
+    "optimal-under-strict",
+    _optimal_under_strict,
+    "validated hip-only minimum cost-of-transport gait, step >= 0.37 m, foot never below the "
+    "ground at a node (DMOC, N = 40)",
 )
 
 __all__ = [

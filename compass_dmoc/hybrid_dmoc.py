@@ -1904,7 +1904,8 @@ def underactuated_by_slope_continuation(
     return prob, z, _continuation_report(rep, iters, wall, what)
 
 
-#: Bounds of the shipped hip-only optimum (:func:`underactuated_optimum`): the paper's step
+#: Bounds of the shipped hip-only optimum with the foot kept at or above the ground at every
+#: node (:func:`underactuated_optimum_strict`, gait ``optimal-under-strict``): the paper's step
 #: floor 0.37 m, ``T <= 1.5`` s, ``|ubar_hip| <= 50`` N m (the paper's ``u_2(0)`` is
 #: 38.44 N m) and a heel strike at ``dH/dt <= -0.1`` m/s. Why these (measured, N = 40,
 #: trust-constr, passive seed; /work/notes/B-under): with ``|u| <= 100`` N m every hip-only
@@ -1918,8 +1919,34 @@ UNDER_BOUNDS: GaitBounds = GaitBounds(
     min_step_length=0.37, max_step_time=1.5, torque_limit=50.0, min_impact_rate=0.1
 )
 
+#: Bounds of the shipped hip-only optimum (:func:`underactuated_optimum`, gait
+#: ``optimal-under``): the defaults with the paper's step floor 0.37 m and the swing foot
+#: allowed 1 cm below the ground at a node (``scuff_depth``). Measured (N = 40, our SQP, from
+#: the controlled-symmetries seed): eta 0.0142 on its impact-loss bound (no negative work),
+#: 2N 0.0146, replay 0.018 away; the deepest node is 6.2 mm down, just after lift-off. With
+#: ``scuff_depth = 0`` the same search gives 0.054 (N = 24) and 0.10 (N = 48).
+UNDER_SCUFF_BOUNDS: GaitBounds = GaitBounds(min_step_length=0.37, scuff_depth=0.01)
+
 
 def underactuated_optimum(
+    intervals: int = 40,
+    params: CompassParameters | None = None,
+    bounds: GaitBounds = UNDER_SCUFF_BOUNDS,
+    method: str = "sqp",
+    tolerances: ValidationTolerances | None = None,
+) -> OptimalGait:
+    """The hip-only optimal gait as shipped (``compass_dmoc/data/optimal_under.npz``).
+
+    :func:`optimize_gait` on the hip-only problem (``intervals`` N, ``bounds``: by default
+    :data:`UNDER_SCUFF_BOUNDS`) from the controlled-symmetries gait, validated. Never raises
+    for a failing solve (``valid = False``).
+    """
+    settings = GaitSettings(actuation="under", intervals=intervals, bounds=bounds,
+                            params=params or CompassParameters())  # fmt: skip
+    return optimize_gait(settings, tolerances=tolerances, method=method)
+
+
+def underactuated_optimum_strict(
     intervals: int = 40,
     params: CompassParameters | None = None,
     bounds: GaitBounds = UNDER_BOUNDS,
@@ -1927,7 +1954,8 @@ def underactuated_optimum(
     method: str = "trust-constr",
     tolerances: ValidationTolerances | None = None,
 ) -> OptimalGait:
-    """The hip-only optimal gait as shipped (``compass_dmoc/data/optimal_under.npz``).
+    """The hip-only optimum with ``H >= 0`` at every node, as shipped
+    (``compass_dmoc/data/optimal_under_strict.npz``).
 
     The hip-only one-shot problem (``intervals`` N, ``bounds``) solved from the passive
     walker of the slope ``seed_slope`` placed on the target ground (:func:`passive_seed`),
@@ -1946,14 +1974,29 @@ def underactuated_optimum(
     validation = None
     if report.status == "converged":
         gait = problem.to_gait(z)
-        fine = settings.with_(intervals=2 * intervals)
-        pf, zf, rf = solve_one_shot(fine, seed, "mesh check", method=method)
-        if rf.status != "converged":
-            pf, zf, rf = solve_one_shot(fine, inside_step_time(gait, bounds), "mesh check",
-                                        method=method)  # fmt: skip
-        eta_f = pf.objective(zf) if rf.status == "converged" else None
+        eta_f = mesh_check_eta(settings, gait, seed, method)
         validation = validate_gait(gait, eta_f, problem.objective(z), tolerances)
     return _optimal_gait(problem, z, report, "one-shot", label, validation)
+
+
+def mesh_check_eta(
+    settings: GaitSettings, optimum: Gait, guess: Gait | None = None, method: str = "sqp"
+) -> float | None:
+    """eta of the same gait re-optimized on 2N intervals (validation item 3), or None.
+
+    Warm-started from the N-interval optimum (its local minimum, continued to the finer
+    grid), else from ``guess``: a fresh start may land in another local minimum, whose eta
+    says nothing about the discretization error of this one.
+    """
+    fine = settings.with_(intervals=2 * settings.intervals)
+    starts = [inside_step_time(optimum, settings.bounds)]
+    if guess is not None:
+        starts.append(guess)
+    for start in starts:
+        pf, zf, rf = solve_one_shot(fine, start, "mesh check", method=method)
+        if rf.status == "converged":
+            return float(pf.objective(zf))
+    return None
 
 
 def optimize_gait(
@@ -1963,32 +2006,29 @@ def optimize_gait(
     formulation: str = "one-shot",
     validate: bool = True,
     tolerances: ValidationTolerances | None = None,
+    method: str = "sqp",
 ) -> OptimalGait:
     """Optimize one periodic gait from one initial guess, then validate it.
 
-    ``formulation``: "one-shot" (default) or "nested" (:func:`solve_nested`). A hip-only
-    request takes a full-actuation guess's hip torque (least squares, see
+    ``formulation``: "one-shot" (default) or "nested" (:func:`solve_nested`); ``method``: the
+    one-shot solver (:func:`solve_nlp`: our SQP, or "trust-constr"). A hip-only request takes
+    a full-actuation guess's hip torque (least squares, see
     :meth:`PeriodicGaitProblem.initial_guess`). Validation re-solves the one-shot problem at 2N
-    intervals (mesh check: from the same guess, else from the optimum) and replays the
-    torques. Never raises for a failing solve: the result has ``valid = False``.
+    intervals (:func:`mesh_check_eta`) and replays the torques. Never raises for a failing
+    solve: the result has ``valid = False``.
     """
     settings.check()
     if formulation not in FORMULATIONS:
         raise GaitRequestError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
     if formulation == "one-shot":
-        problem, z, report = solve_one_shot(settings, guess, label)
+        problem, z, report = solve_one_shot(settings, guess, label, method=method)
     else:
         problem, z, report = solve_nested(settings, guess)
     validation = None
     if validate and report.status == "converged":
         gait = problem.to_gait(z)
-        fine_settings = settings.with_(intervals=2 * settings.intervals)
-        # the 2N problem from the same initial guess (trust-constr is more reliable from
-        # there than from the resampled coarse optimum), else from the coarse optimum
-        pf, zf, rf = solve_one_shot(fine_settings, guess, "mesh check")
-        if rf.status != "converged":
-            pf, zf, rf = solve_one_shot(fine_settings, gait, "mesh check")
-        eta_f = pf.objective(zf) if rf.status == "converged" else None
+        g0 = guess if guess is not None else controlled_symmetries_guess(settings.params)
+        eta_f = mesh_check_eta(settings, gait, g0, method)
         validation = validate_gait(gait, eta_f, problem.objective(z), tolerances)
     return _optimal_gait(problem, z, report, formulation, label, validation)
 

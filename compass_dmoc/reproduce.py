@@ -1473,12 +1473,21 @@ register_stage(
 
 
 # -- 5. optimal periodic gaits by cost of transport (Sec. V, Figs. 4-7) --------------------------
-#: The two optimizations of the paper's Sec. V: (key, actuation, step-length floor [m],
-#: snapshot spacing of its Fig. 5 / Fig. 7 [s], paper-table prefix, figure numbers).
+#: The two optimizations of the paper's Sec. V: (key, actuation, paper-table prefix, figure
+#: numbers); the step-length floor and snapshot spacing come from the paper's table.
 _OPTIMAL_GAITS: tuple[tuple[str, str, str, tuple[int, int]], ...] = (
     ("full", "full", "opt_full", (4, 5)),
     ("under", "under", "opt_under", (6, 7)),
 )
+#: Per gait: intervals (full run, --quick) and the swing foot's scuff allowance [m]. Hip-only
+#: actuation cannot keep H >= 0 at every node cheaply (a rigid compass must then pass both
+#: legs through the vertical together): with H >= 0 its optimum is not mesh-converged, with
+#: 1 cm allowed (the mid-stance scuff compass-gait studies ignore) it is, and sits on the
+#: impact-loss bound (``GaitBounds.scuff_depth``).
+_OPTIMAL_GRID: dict[str, tuple[int, int, float]] = {
+    "full": (24, 12, 0.0),
+    "under": (40, 20, 0.01),
+}
 
 
 def _opt_settings(quick: bool) -> dict[str, Any]:
@@ -1494,13 +1503,15 @@ def _opt_settings(quick: bool) -> dict[str, Any]:
             "min_step_length": PAPER[f"{paper}.step_length_ratio"].value
             * CompassParameters().leg_length,
             "snapshot_spacing": PAPER[f"{paper}.snapshot_spacing"].value,
+            "intervals": _OPTIMAL_GRID[key][1 if quick else 0],
+            "scuff_depth": _OPTIMAL_GRID[key][2],
         }
     return {
         "params": CompassParameters().to_dict(),
-        "intervals": 12 if quick else 24,
         "formulation": "one-shot",
+        "solver": "sqp",
         "initial_guess": "controlled-symmetries limit cycle (full actuation, 200 intervals)",
-        "bounds": {k: v for k, v in bounds.items() if k != "min_step_length"},
+        "bounds": {k: v for k, v in bounds.items() if k not in ("min_step_length", "scuff_depth")},
         "gaits": gaits,
         "validation": asdict(ValidationTolerances()),
     }
@@ -1515,7 +1526,6 @@ def _opt_run(ctx: StageContext) -> None:
 
     st = ctx.settings
     params = CompassParameters(**st["params"])
-    n = int(st["intervals"])
     cs = Gait.load(ctx.upstream_file("controlled_symmetries", "gaits/controlled_symmetries.npz"))
     cs_cot = cost_of_transport(cs.q, cs.u, cs.actuation, cs.params, cs.dq[-1])
     ctx.value(
@@ -1524,23 +1534,31 @@ def _opt_run(ctx: StageContext) -> None:
     ctx.value("cs.step_length", cs_cot.step_length, "m", "controlled-symmetries step length")
     ctx.setting(
         "solver",
-        "one-shot periodic NLP (compass_dmoc.hybrid_dmoc), SciPy trust-constr with exact sparse "
-        "derivatives; validation: guard check, replay in the hybrid simulation, eta at N and 2N",
+        "one-shot periodic NLP (compass_dmoc.hybrid_dmoc) solved by our SQP (compass_dmoc.sqp, "
+        "ProxQP subproblems) with exact sparse derivatives; validation: guard check, replay in "
+        "the hybrid simulation, eta at N and 2N",
     )
     for key, _, paper, (fig_traj, fig_snap) in _OPTIMAL_GAITS:
         g = st["gaits"][key]
         label = "fully actuated" if key == "full" else "underactuated (hip only)"
+        n = int(g["intervals"])
         settings = GaitSettings(
             actuation=g["actuation"],
             intervals=n,
-            bounds=GaitBounds(min_step_length=g["min_step_length"], **st["bounds"]),
+            bounds=GaitBounds(
+                min_step_length=g["min_step_length"], scuff_depth=g["scuff_depth"], **st["bounds"]
+            ),
             params=params,
         )
-        ctx.log(f"optimal gait, {label}: N = {n}, step length >= {g['min_step_length']} m")
+        ctx.log(
+            f"optimal gait, {label}: N = {n}, step length >= {g['min_step_length']} m, "
+            f"scuff allowance {g['scuff_depth']} m"
+        )
         r = optimize_gait(
             settings,
             formulation=st["formulation"],
             tolerances=ValidationTolerances(**st["validation"]),
+            method=st["solver"],
         )
         v = r.validation
         reasons = list(v.reasons) if v is not None else []
@@ -1643,16 +1661,22 @@ def _opt_run(ctx: StageContext) -> None:
 def _opt_summary(r: Mapping[str, Any]) -> str:
     v = r["values"]
     parts = [
-        f"Minimizing the specific cost of transport over one periodic step on "
-        f"N = {r['settings']['intervals']} intervals from the controlled-symmetries gait "
-        f"(whose own eta is {_val(r, 'cs.eta')}):"
+        "Minimizing the specific cost of transport over one periodic step from the "
+        f"controlled-symmetries gait (whose own eta is {_val(r, 'cs.eta')}):"
     ]
     for key, _, _, _ in _OPTIMAL_GAITS:
         label = "fully actuated" if key == "full" else "underactuated (hip only)"
         e = _cmp(r, f"{key}.eta")
+        g = r["settings"]["gaits"][key]
+        scuff = (
+            f", the swing foot allowed {1000 * g['scuff_depth']:g} mm below the ground at a node"
+            if g["scuff_depth"] > 0
+            else ", the swing foot at or above the ground at every node"
+        )
         above = v[f"{key}.eta"]["value"] >= v[f"{key}.impact_loss_lower_bound"]["value"]
         text = (
-            f"the {label} optimum (solver {v[f'{key}.solver_status']['value']}) has eta = "
+            f"the {label} optimum (N = {g['intervals']}{scuff}; solver "
+            f"{v[f'{key}.solver_status']['value']}) has eta = "
             f"{_val(r, f'{key}.eta')} against the paper's "
             f"{fmt_paper(e['paper'], e['paper_decimals'])} (relative difference "
             f"{fmt_rel(e['rel_diff'])}), with step length {_val(r, f'{key}.step_length')} in "

@@ -104,12 +104,18 @@ def test_slope_schedule_must_end_at_zero() -> None:
         underactuated_by_slope_continuation(GaitSettings(actuation="under"), schedule=(0.02, 0.01))
 
 
-def test_shipped_underactuated_gait_is_a_hip_only_periodic_orbit() -> None:
-    """``optimal-under``: guard and reset to 1e-8, step >= 0.37 m, ankle torque exactly 0."""
+@pytest.mark.parametrize("name", ["optimal-under", "optimal-under-strict"])
+def test_shipped_underactuated_gait_is_a_hip_only_periodic_orbit(name: str) -> None:
+    """Guard and reset to 1e-8, step >= 0.37 m, ankle torque exactly 0, foot clearance as its
+    bounds say, and eta no lower than the impact-loss bound allows (to the O(h^2) energy
+    error of the discretization)."""
+    from compass_dmoc.cost_of_transport import impact_loss_lower_bound
     from compass_dmoc.gaits import named_gait
+    from compass_dmoc.hybrid_dmoc import UNDER_BOUNDS, UNDER_SCUFF_BOUNDS
     from compass_dmoc.tracking import with_actuation
 
-    gait = named_gait("optimal-under")
+    gait = named_gait(name)
+    bounds = UNDER_SCUFF_BOUNDS if name == "optimal-under" else UNDER_BOUNDS
     assert gait.actuation == "under" and gait.u.shape == (gait.intervals + 1, 1)
     assert gait.intervals >= 20
     assert abs(float(swing_foot_height(gait.params, gait.q[-1]))) < 1e-8
@@ -123,17 +129,25 @@ def test_shipped_underactuated_gait_is_a_hip_only_periodic_orbit() -> None:
     full = with_actuation(gait, "full")
     np.testing.assert_allclose(full.u[:, 0], 0.0, atol=1e-12)
     assert gait.meta["valid"] is True and gait.meta["status"] == "converged"
-    assert np.max(np.abs(gait.interval_inputs())) <= 50.0 + 1e-6  # UNDER_BOUNDS torque limit
+    assert bounds.torque_limit is not None
+    assert np.max(np.abs(gait.interval_inputs())) <= bounds.torque_limit + 1e-6
+    height = np.array([float(swing_foot_height(gait.params, q)) for q in gait.q[1:-1]])
+    assert height.min() >= -bounds.scuff_depth - 1e-8
+    eta = float(gait.meta["eta"])
+    assert eta >= 0.98 * impact_loss_lower_bound(gait.end_state, gait.params)
+    if name == "optimal-under":
+        assert eta <= 0.027  # the paper's underactuated optimum
 
 
 @pytest.mark.slow
-def test_underactuated_optimum_reproduces_the_shipped_gait() -> None:
-    """The production path of ``optimal_under.npz`` (~5 s): same gait, validated."""
+@pytest.mark.parametrize("name", ["optimal-under", "optimal-under-strict"])
+def test_underactuated_optimum_reproduces_the_shipped_gait(name: str) -> None:
+    """The production path of the shipped file (~5-15 s): same gait, validated."""
     from compass_dmoc.gaits import named_gait
-    from compass_dmoc.hybrid_dmoc import underactuated_optimum
+    from compass_dmoc.hybrid_dmoc import underactuated_optimum, underactuated_optimum_strict
 
-    shipped = named_gait("optimal-under")
-    opt = underactuated_optimum()
+    shipped = named_gait(name)
+    opt = underactuated_optimum() if name == "optimal-under" else underactuated_optimum_strict()
     assert opt.valid, opt.validation
     assert opt.eta == pytest.approx(shipped.meta["eta"], rel=1e-6)
     np.testing.assert_allclose(opt.gait.q, shipped.q, atol=1e-6)
@@ -141,13 +155,14 @@ def test_underactuated_optimum_reproduces_the_shipped_gait() -> None:
     assert opt.eta >= opt.impact_loss_bound * (1 - 0.05)  # discrete eta ~ above the bound
 
 
-def test_shipped_underactuated_gait_replays_open_loop() -> None:
+@pytest.mark.parametrize("name", ["optimal-under", "optimal-under-strict"])
+def test_shipped_underactuated_gait_replays_open_loop(name: str) -> None:
     """Its torques, replayed piecewise constant in the continuous hybrid simulation, end the
     step within the validation tolerance (0.05) with no premature heel strike."""
     from compass_dmoc.gaits import named_gait
     from compass_dmoc.hybrid_dmoc import validate_gait
 
-    gait = named_gait("optimal-under")
+    gait = named_gait(name)
     v = validate_gait(gait)
     assert v.premature_guard_node is None
     assert v.replay_status == "completed"

@@ -84,6 +84,14 @@ def register(subparsers: Any) -> None:
         help="bound on |interval-average torque| [N m]",
     )
     p.add_argument(
+        "--scuff-depth",
+        type=float,
+        default=b.scuff_depth,
+        metavar="M",
+        help="how far the swing foot may dip below the ground at a node [m]; hip-only gaits "
+        "need a few mm (see GaitBounds.scuff_depth)",
+    )
+    p.add_argument(
         "--starts",
         type=int,
         default=1,
@@ -203,6 +211,7 @@ def run(args: argparse.Namespace) -> int:
             min_step_time=args.min_step_time,
             max_step_time=args.max_step_time,
             torque_limit=limit,
+            scuff_depth=args.scuff_depth,
         )
         params = parameters_from_args(args, 0.0 if args.slope is None else args.slope)
         settings = GaitSettings(
