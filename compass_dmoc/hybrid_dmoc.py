@@ -1081,9 +1081,10 @@ class SolverReport:
 
     Attributes
     ----------
-    method : which solver ran: "sqp" (our :func:`compass_dmoc.sqp.solve_sqp`, the default of
-        :func:`solve_nlp`), "trust-constr" (SciPy's trust-region SQP / interior point, exact
-        derivatives), or the nested formulation's description
+    method : which solver produced the answer: "sqp" (our :func:`compass_dmoc.sqp.solve_sqp`),
+        "sqp+trust-constr" (the SQP did not converge, trust-constr finished: the "auto"
+        default of :func:`solve_nlp`), "trust-constr" (SciPy's trust-region SQP / interior
+        point, exact derivatives), or the nested formulation's description
     status : "converged", "max_iterations", "failed" or "infeasible"
     message : the solver's message
     iterations : NLP iterations; wall_time : s
@@ -1158,7 +1159,9 @@ GAIT_SQP_OPTIONS = SQPOptions(
 )
 
 #: Solvers of :func:`solve_nlp`.
-NLP_METHODS: tuple[str, str] = ("sqp", "trust-constr")
+#: ``solve_nlp`` methods: "auto" (our SQP, then trust-constr if the SQP did not converge),
+#: "sqp" (ours only), "trust-constr" (SciPy's only).
+NLP_METHODS: tuple[str, ...] = ("auto", "sqp", "trust-constr")
 
 
 def variable_scales(problem: Any) -> Array:
@@ -1226,12 +1229,19 @@ def solve_nlp(
     tolerance: float | None = None,
     objective_scale: float = OBJECTIVE_SCALE,
     feasibility_tolerance: float = 1e-8,
-    method: str = "sqp",
+    method: str = "auto",
     sqp_options: SQPOptions | None = None,
 ) -> tuple[Array, Array, SolverReport]:
     r"""Solve ``min f s.t. c = 0, l <= C z <= u, lb <= z <= ub`` with exact derivatives.
 
-    ``method="sqp"`` (default): our :func:`compass_dmoc.sqp.solve_sqp` on
+    ``method="auto"`` (default): our SQP (below); if it does not converge, trust-constr from
+    its last iterate (moved off the step-time bounds), else from ``z0``; the report's
+    ``method`` says which solver produced the answer ("sqp" or "sqp+trust-constr").
+    Measured (fully actuated, N = 24, default bounds): the SQP alone converges at
+    ``d_min = 0.35`` m, where its options were tuned, but ends ``qp_failed`` at 0.3 and 0.4 m
+    (at 0.4 m on the optimum's eta to 1e-6, short of the KKT tolerance).
+
+    ``method="sqp"``: our :func:`compass_dmoc.sqp.solve_sqp` on
     ``objective_scale * f`` in the scaled variables of :func:`variable_scales`, with
     :data:`GAIT_SQP_OPTIONS` (``sqp_options`` replaces them; ``max_iterations`` caps the
     iterations; ``tolerance``, if given, the scaled stationarity tolerance, else the
@@ -1248,6 +1258,11 @@ def solve_nlp(
     """
     if method not in NLP_METHODS:
         raise ValueError(f"method must be one of {NLP_METHODS}, got {method!r}")
+    if method == "auto":
+        return _solve_nlp_auto(
+            problem, z0, max_iterations, tolerance, objective_scale, feasibility_tolerance,
+            sqp_options,
+        )  # fmt: skip
     if method == "sqp":
         return _solve_nlp_sqp(
             problem, z0, max_iterations, tolerance, objective_scale, feasibility_tolerance,
@@ -1257,6 +1272,51 @@ def solve_nlp(
         problem, z0, max_iterations, 1e-9 if tolerance is None else tolerance, objective_scale,
         feasibility_tolerance,
     )  # fmt: skip
+
+
+def _solve_nlp_auto(
+    problem: Any,
+    z0: ArrayLike,
+    max_iterations: int,
+    tolerance: float | None,
+    objective_scale: float,
+    feasibility_tolerance: float,
+    sqp_options: SQPOptions | None,
+) -> tuple[Array, Array, SolverReport]:
+    z, lam, rep = _solve_nlp_sqp(
+        problem, z0, max_iterations, tolerance, objective_scale, feasibility_tolerance,
+        sqp_options,
+    )  # fmt: skip
+    if rep.status == "converged":
+        return z, lam, rep
+    lb, ub = problem.bounds()
+    starts = []
+    if np.all(np.isfinite(z)):
+        # a warm start exactly on a bound of T stalls trust-constr's barrier
+        zs = z.copy()
+        cols = problem.positive_columns if hasattr(problem, "positive_columns") else []
+        for c in np.asarray(cols, dtype=np.int64):
+            width = ub[c] - lb[c]
+            if np.isfinite(width) and width > 0.0:
+                zs[c] = np.clip(zs[c], lb[c] + 1e-4 * width, ub[c] - 1e-4 * width)
+        starts.append(zs)
+    starts.append(np.asarray(z0, dtype=float))
+    tol = 1e-9 if tolerance is None else tolerance
+    best = (z, lam, rep)
+    for start in starts:
+        zt, lt, rt = _solve_nlp_trust_constr(
+            problem, start, max_iterations, tol, objective_scale, feasibility_tolerance
+        )
+        if rt.status == "converged":
+            msg = f"SQP {rep.status} ({rep.message}), {rep.iterations} iterations; {rt.message}"
+            iters, wall = rep.iterations + rt.iterations, rep.wall_time + rt.wall_time
+            done = replace(
+                rt, method="sqp+trust-constr", message=msg, iterations=iters, wall_time=wall
+            )
+            return zt, lt, done
+        if rt.violation < best[2].violation:
+            best = (zt, lt, rt)
+    return best
 
 
 def _nlp_status(sqp_status: str, viol: float, feasibility_tolerance: float) -> str:
@@ -1724,7 +1784,7 @@ def solve_one_shot(
     guess: Gait | None = None,
     label: str = "controlled-symmetries",
     max_iterations: int = 3000,
-    method: str = "sqp",
+    method: str = "auto",
 ) -> tuple[PeriodicGaitProblem, Array, SolverReport]:
     """Build :class:`PeriodicGaitProblem` around ``guess`` (its crossing node, its values) and
     solve it with :func:`solve_nlp` (``method``: "sqp", our SQP, or "trust-constr");
@@ -1827,7 +1887,7 @@ def underactuated_by_continuation(
     guess: Gait | None = None,
     schedule: Sequence[float] = ANKLE_SCHEDULE,
     max_iterations: int = 3000,
-    method: str = "sqp",
+    method: str = "auto",
 ) -> tuple[PeriodicGaitProblem, Array, SolverReport]:
     """Hip-only optimum by homotopy: the full-actuation problem with the ankle torque bounded
     by each limit of ``schedule`` in turn (each solve warm-started from the last converged
@@ -1863,7 +1923,7 @@ def underactuated_by_slope_continuation(
     guess: Gait | None = None,
     schedule: Sequence[float] = SLOPE_SCHEDULE,
     max_iterations: int = 3000,
-    method: str = "sqp",
+    method: str = "auto",
 ) -> tuple[PeriodicGaitProblem, Array, SolverReport]:
     """Hip-only optimum by continuation in the ground slope, from the passive walker.
 
@@ -1932,7 +1992,7 @@ def underactuated_optimum(
     intervals: int = 40,
     params: CompassParameters | None = None,
     bounds: GaitBounds = UNDER_SCUFF_BOUNDS,
-    method: str = "sqp",
+    method: str = "auto",
     tolerances: ValidationTolerances | None = None,
 ) -> OptimalGait:
     """The hip-only optimal gait as shipped (``compass_dmoc/data/optimal_under.npz``).
@@ -1980,7 +2040,7 @@ def underactuated_optimum_strict(
 
 
 def mesh_check_eta(
-    settings: GaitSettings, optimum: Gait, guess: Gait | None = None, method: str = "sqp"
+    settings: GaitSettings, optimum: Gait, guess: Gait | None = None, method: str = "auto"
 ) -> float | None:
     """eta of the same gait re-optimized on 2N intervals (validation item 3), or None.
 
@@ -2006,7 +2066,7 @@ def optimize_gait(
     formulation: str = "one-shot",
     validate: bool = True,
     tolerances: ValidationTolerances | None = None,
-    method: str = "sqp",
+    method: str = "auto",
 ) -> OptimalGait:
     """Optimize one periodic gait from one initial guess, then validate it.
 

@@ -1509,7 +1509,7 @@ def _opt_settings(quick: bool) -> dict[str, Any]:
     return {
         "params": CompassParameters().to_dict(),
         "formulation": "one-shot",
-        "solver": "sqp",
+        "solver": "auto",
         "initial_guess": "controlled-symmetries limit cycle (full actuation, 200 intervals)",
         "bounds": {k: v for k, v in bounds.items() if k not in ("min_step_length", "scuff_depth")},
         "gaits": gaits,
@@ -1535,8 +1535,9 @@ def _opt_run(ctx: StageContext) -> None:
     ctx.setting(
         "solver",
         "one-shot periodic NLP (compass_dmoc.hybrid_dmoc) solved by our SQP (compass_dmoc.sqp, "
-        "ProxQP subproblems) with exact sparse derivatives; validation: guard check, replay in "
-        "the hybrid simulation, eta at N and 2N",
+        "ProxQP subproblems) with exact sparse derivatives, SciPy trust-constr finishing where "
+        "the SQP does not converge (each gait's solver_method says which); validation: guard "
+        "check, replay in the hybrid simulation, eta at N and 2N",
     )
     for key, _, paper, (fig_traj, fig_snap) in _OPTIMAL_GAITS:
         g = st["gaits"][key]
@@ -1571,6 +1572,7 @@ def _opt_run(ctx: StageContext) -> None:
         )
         p = f"{key}."
         ctx.value(p + "solver_status", r.solver.status, "", f"{label}: NLP solver status")
+        ctx.value(p + "solver_method", r.solver.method, "", f"{label}: solver that finished")
         ctx.value(p + "iterations", int(r.solver.iterations), "", f"{label}: solver iterations")
         ctx.value(p + "solve_time_s", r.solver.wall_time, "s", f"{label}: solver wall time")
         ctx.value(p + "eta", r.eta, "1", f"{label}: specific cost of transport eta at N")

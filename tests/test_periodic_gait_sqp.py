@@ -128,3 +128,18 @@ def test_bad_method_is_a_clear_error(full_problem) -> None:  # type: ignore[no-u
     prob, z0 = full_problem
     with pytest.raises(ValueError, match="method must be one of"):
         solve_nlp(prob, z0, method="ipopt")
+
+
+def test_auto_finishes_with_trust_constr_when_the_sqp_stops_short(full_problem) -> None:  # type: ignore[no-untyped-def]
+    # the SQP capped at 2 iterations cannot converge; "auto" must hand its iterate to
+    # trust-constr, say so in the report, and reach the same optimum as the SQP alone
+    prob, z0 = full_problem
+    capped = replace(GAIT_SQP_OPTIONS, max_iterations=2)
+    z_a, _, rep_a = solve_nlp(prob, z0, sqp_options=capped)
+    z_s, _, rep_s = solve_nlp(prob, z0, method="sqp", sqp_options=capped)
+    assert rep_s.status != "converged" and rep_s.method == "sqp"
+    assert rep_a.status == "converged" and rep_a.method == "sqp+trust-constr"
+    assert rep_a.message.startswith("SQP ") and rep_a.iterations > rep_s.iterations
+    z_ref, _, _ = solve_nlp(prob, z0, method="sqp")
+    assert prob.objective(z_a) == pytest.approx(prob.objective(z_ref), rel=1e-6)
+    assert rep_a.violation <= 1e-8
