@@ -615,7 +615,54 @@ def _shifted(w: sp.csc_matrix, delta: float) -> sp.csc_matrix:
 
 
 def _finite(*arrays: Any) -> bool:
-    return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
+    # math.isfinite for the scalars (the objective): numpy's wrappers cost microseconds
+    return all(
+        math.isfinite(a) if isinstance(a, float) else bool(np.isfinite(np.asarray(a, float)).all())
+        for a in arrays
+    )
+
+
+def _abs_max(a: Array) -> float:
+    """``max(|a|)``, 0 for an empty ``a`` (= ``np.max(np.abs(a), initial=0.0)``, NaN
+    propagated, without numpy's Python-level reduction wrapper)."""
+    return float(np.abs(a).max()) if a.size else 0.0
+
+
+def _nonneg_max(a: Array) -> float:
+    """``max(a)`` of an array of nonnegative entries (or NaN), 0 when empty."""
+    return float(a.max()) if a.size else 0.0
+
+
+def _l1_infeasibility(pt: dict[str, Any]) -> float:
+    """``||c||_1 + sum(ineq)`` of a point, computed once per point (the merit function
+    asks for it for every penalty weight and line-search reference)."""
+    val = pt.get("l1")
+    if val is None:
+        val = pt["l1"] = float(np.abs(pt["c"]).sum()) + float(pt["ineq"].sum())
+    return val
+
+
+def _transpose_product(jac: sp.csc_matrix, v: Array) -> Array:
+    """``J^T v`` for a CSC ``J``: its arrays read as CSR are ``J^T``. scipy's ``J.T``
+    builds (and format-checks) a new matrix on every call, 4-5x the product itself at
+    N = 25; here the transpose's attributes are copied from a template made once per
+    shape. Same kernel (csr_matvec) on the same arrays, so the same result bit for bit."""
+    key = (jac.shape, jac.indices.dtype, jac.indptr.dtype)
+    tmpl = _TRANSPOSE_TEMPLATES.get(key)
+    if tmpl is None:
+        if len(_TRANSPOSE_TEMPLATES) >= 64:
+            _TRANSPOSE_TEMPLATES.clear()
+        # per-matrix state (the arrays, sortedness flags) is not part of the template
+        tmpl = {k: val for k, val in jac.T.__dict__.items() if k not in _PER_MATRIX}
+        _TRANSPOSE_TEMPLATES[key] = tmpl
+    jt = sp.csr_matrix.__new__(sp.csr_matrix)
+    jt.__dict__.update(tmpl)
+    jt.data, jt.indices, jt.indptr = jac.data, jac.indices, jac.indptr
+    return np.asarray(jt @ v)
+
+
+_TRANSPOSE_TEMPLATES: dict[tuple[Any, ...], dict[str, Any]] = {}
+_PER_MATRIX = ("data", "indices", "indptr", "_has_sorted_indices", "_has_canonical_format")
 
 
 def solve_sqp(
@@ -682,26 +729,23 @@ def solve_sqp(
                 file=sys.stderr,
             )
 
+    c_in_t = c_in.T if c_in is not None else None  # a CSR view, built once
+
     def measures(pt: dict[str, Any], lam: Array, zin: Array) -> tuple[float, float]:
-        viol = max(
-            float(np.max(np.abs(pt["c"]), initial=0.0)), float(np.max(pt["ineq"], initial=0.0))
-        )
-        grad_l = pt["g"] + pt["J"].T @ lam
-        if c_in is not None:
-            grad_l = grad_l + c_in.T @ zin
-        s_d = max(100.0, (np.sum(np.abs(lam)) + np.sum(np.abs(zin))) / max(1, m + m_in)) / 100.0
-        return viol, float(np.max(np.abs(grad_l), initial=0.0)) / s_d
+        viol = max(_abs_max(pt["c"]), _nonneg_max(pt["ineq"]))
+        grad_l = pt["g"] + _transpose_product(pt["J"], lam)
+        if c_in_t is not None:
+            grad_l = grad_l + c_in_t @ zin
+        s_d = max(100.0, (np.abs(lam).sum() + np.abs(zin).sum()) / max(1, m + m_in)) / 100.0
+        return viol, _abs_max(grad_l) / s_d
 
     def measures_feas(pt: dict[str, Any]) -> tuple[float, float]:
-        viol = max(
-            float(np.max(np.abs(pt["c"]), initial=0.0)), float(np.max(pt["ineq"], initial=0.0))
-        )
-        return viol, math.inf
+        return max(_abs_max(pt["c"]), _nonneg_max(pt["ineq"])), math.inf
 
     def merit(pt: dict[str, Any], nu: Any) -> float:
         if isinstance(nu, tuple):  # one weight per row (penalty="powell")
             return pt["f"] + float(nu[0] @ np.abs(pt["c"])) + float(nu[1] @ pt["ineq"])
-        return pt["f"] + nu * (float(np.sum(np.abs(pt["c"]))) + float(np.sum(pt["ineq"])))
+        return pt["f"] + nu * _l1_infeasibility(pt)
 
     try:
         pt = ev.point(x)
@@ -777,7 +821,7 @@ def solve_sqp(
                 min(opts.qp_eps_max, max(opts.qp_eps_abs, opts.qp_inexact_factor * min(viol, stat)))
             )
         t_qp = 0.0
-        c_max = float(np.max(np.abs(pt["c"]), initial=0.0))
+        c_max = _abs_max(pt["c"])
 
         def qp_step(
             delta: float,
@@ -803,7 +847,7 @@ def solve_sqp(
                 if ok and opts.qp_step_check > 0.0:
                     # a QP "solution" must satisfy its own linearization: ProxQP stopped
                     # at its iteration limit can return a divergent iterate
-                    lin_res = float(np.max(np.abs(pt["J"] @ d + theta * pt["c"]), initial=0.0))
+                    lin_res = _abs_max(pt["J"] @ d + theta * pt["c"])
                     ok = lin_res <= opts.qp_step_check * max(c_max, opts.tol_violation)
                 if ok and float(d @ (h_qp @ d)) >= opts.kappa * float(d @ d):
                     return (d, y, zq), str(qst), delta, h_qp
@@ -850,7 +894,7 @@ def solve_sqp(
                 status, message = "qp_failed", f"QP subproblem failed ({qst})"
             break
         # -- line search on the l1 merit function --------------------------------------------
-        infeas1 = float(np.sum(np.abs(pt["c"]))) + float(np.sum(pt["ineq"]))
+        infeas1 = _l1_infeasibility(pt)
         rejections = 0
         accepted = None
         alpha = 1.0
@@ -862,11 +906,7 @@ def solve_sqp(
             else:
                 nu = max(
                     nu,
-                    opts.penalty_margin
-                    * max(
-                        float(np.max(np.abs(y), initial=0.0)),
-                        float(np.max(np.abs(zq), initial=0.0)),
-                    ),
+                    opts.penalty_margin * max(_abs_max(y), _abs_max(zq)),
                 )
                 weights = nu
             phi0 = merit(pt, weights)
@@ -903,7 +943,7 @@ def solve_sqp(
                     ):
                         accepted = soc
                         break
-            infeas_t = float(np.sum(np.abs(trial["c"]))) + float(np.sum(trial["ineq"]))
+            infeas_t = _l1_infeasibility(trial)
             if rejections < opts.step_regularizations and infeas_t <= max(
                 infeas1, opts.tol_violation
             ):
@@ -946,7 +986,7 @@ def solve_sqp(
             recent.append(pt)
             del recent[: -opts.nonmonotone]
         ev.derivatives(accepted)
-        step_norm = float(np.max(np.abs(accepted["x"] - pt["x"]), initial=0.0))
+        step_norm = _abs_max(accepted["x"] - pt["x"])
         pt = accepted
         lam = lam + alpha * (y - lam)
         zin = zin + alpha * (zq - zin) if m_in else zin
