@@ -47,21 +47,30 @@ Row = dict[str, Any]
 SOLVERS = ("sqp", "ipopt-callbacks", "ipopt-casadi", "slsqp")
 
 
-def _timed(fn: Callable[[], Row], repeats: int) -> Row:
-    times, solve_times, row = [], [], {}
+def _timed(fns: dict[str, Callable[[], Row]], repeats: int) -> dict[str, Row]:
+    """Median wall time of ``repeats`` solves per solver, the solvers taking turns (repeat 1
+    of each, then repeat 2 of each, ...): a load change on the machine then hits every
+    solver alike instead of the one whose block it falls in."""
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    solve_times: dict[str, list[float]] = {k: [] for k in fns}
+    rows: dict[str, Row] = {}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        row = fn()
-        times.append(time.perf_counter() - t0)
-        if "solve_time_s" in row:
-            solve_times.append(row.pop("solve_time_s"))
-    if solve_times:  # time the solve alone (CasADi: not its symbolic build), every repeat
-        row["total_times_s"] = times
-        times = solve_times
-    row["wall_time_s"] = statistics.median(times)
-    row["wall_times_s"] = times
-    row["repeats"] = repeats
-    return row
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            row = fn()
+            times[name].append(time.perf_counter() - t0)
+            if "solve_time_s" in row:
+                solve_times[name].append(row.pop("solve_time_s"))
+            rows[name] = row
+    for name, row in rows.items():
+        t = times[name]
+        if solve_times[name]:  # time the solve alone (CasADi: not its symbolic build)
+            row["total_times_s"] = t
+            t = solve_times[name]
+        row["wall_time_s"] = statistics.median(t)
+        row["wall_times_s"] = t
+        row["repeats"] = repeats
+    return rows
 
 
 def run_sqp(problem: DMOCProblem, z0: np.ndarray) -> Row:
@@ -249,14 +258,15 @@ def main(argv: list[str] | None = None) -> int:
             "slsqp": (lambda p=problem, z=z0: run_slsqp(p, z), args.repeats if n <= 25 else 1),
         }
         ref: float | None = None
-        for name, (fn, reps) in runners.items():
-            if name not in chosen:
-                continue
-            if name == "slsqp" and n > args.slsqp_max_intervals:
-                skipped.append(n)
-                print(f"N = {n:4d}  slsqp skipped (--slsqp-max-intervals)", file=sys.stderr)
-                continue
-            row = _timed(fn, reps)
+        if "slsqp" in chosen and n > args.slsqp_max_intervals:
+            skipped.append(n)
+            print(f"N = {n:4d}  slsqp skipped (--slsqp-max-intervals)", file=sys.stderr)
+        fast = {k: fn for k, (fn, _) in runners.items() if k in chosen and k != "slsqp"}
+        timed = _timed(fast, args.repeats)
+        if "slsqp" in chosen and n <= args.slsqp_max_intervals:
+            fn, reps = runners["slsqp"]
+            timed.update(_timed({"slsqp": fn}, reps))
+        for name, row in timed.items():
             row.pop("x", None)
             row.update(solver=name, intervals=n, n_variables=problem.n_variables)
             if ref is None:  # our SQP's objective (the first solver run)
