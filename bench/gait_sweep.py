@@ -1,8 +1,9 @@
-"""Lowest validated eta against the step-length floor, both actuations, in one figure.
+"""eta against the step-length floor, both actuations, in one figure.
 
 Issue "Simple Hybrid DMOC", beyond the paper's two points: for each floor d_min in
-0.1..0.6 m a multi-start search (:func:`compass_dmoc.hybrid_dmoc.sweep_step_length`) and
-its lowest validated eta, with T and speed, and the impact-loss lower bound beside it.
+0.1..0.6 m a multi-start search (:func:`compass_dmoc.hybrid_dmoc.sweep_step_length`), its
+lowest converged optimum's discrete eta (validated or not), the continuous-time eta of its
+replayed torques, T and speed, and the impact-loss lower bound beside it.
 Fully actuated on N = 24 intervals with the default bounds; hip only on N = 40 with the
 swing foot allowed 1 cm below the ground (``GaitBounds.scuff_depth``, why: its docstring).
 Writes ``bench/results/gait_sweep_{full,under}.json`` and ``bench/results/gait_sweep.png``.
@@ -57,11 +58,12 @@ def main(argv: list[str] | None = None) -> int:
         }
         print(f"wrote {atomic_write_json(out / f'gait_sweep_{key}.json', doc)}")
         for p in pts:
-            r = p.to_dict()
+            low = p.to_dict()["lowest_converged"] or {}
             print(
-                f"  {key:5s} d >= {p.min_step_length:.2f} m: eta {r['eta']:.6f} "
-                f"(bound {r['impact_loss_lower_bound']:.6f}), T {r['step_time_s']:.3f} s, "
-                f"speed {r['speed_mps']:.3f} m/s"
+                f"  {key:5s} d >= {p.min_step_length:.2f} m: eta {low.get('eta', np.nan):.6f} "
+                f"(replayed {low.get('eta_replay', np.nan):.6f}, bound "
+                f"{low.get('impact_loss_lower_bound', np.nan):.6f}), "
+                f"T {low.get('step_time_s', np.nan):.3f} s, valid {low.get('valid')}"
             )
     import matplotlib
 

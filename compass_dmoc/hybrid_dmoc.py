@@ -1495,12 +1495,19 @@ class ValidationTolerances:
     replay_time : [0.05] |T_sim - T| / T
     mesh : [0.05] |eta(2N) - eta(N)| / eta(N)
     guard : [1e-9] m, a node counts as touching the ground when H <= this
+    replay_eta : [0.1] |eta_replay - eta| / eta: the replayed step's continuous-time cost of
+        transport ``int |dtheta^T B u| dt / (W d)`` against the discrete one. The discrete
+        eta sees the power only through the interval works ``dq_k^T B ubar_k``; an optimum
+        can make those vanish while the power changes sign inside the interval (measured:
+        ``optimal-full`` at N = 24, discrete 0.0085, replayed 0.05), and the 2N mesh check
+        does not see it because the finer optimum does the same
     """
 
     replay_state: float = 0.05
     replay_time: float = 0.05
     mesh: float = 0.05
     guard: float = 1e-9
+    replay_eta: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -1519,6 +1526,9 @@ class GaitValidation:
     replay_state_error : max |x_sim^- - x_N| [rad, rad/s]; replay_end_state : named dict
     replay_time_error : s, T_sim - T
     eta_N, eta_2N : cost of transport at N and 2N intervals; mesh_change : relative
+    eta_replay : the replayed step's continuous-time cost of transport (``int |p| dt`` by
+        :func:`compass_dmoc.stability.absolute_work`, over ``W`` times the replayed step
+        length); NaN without a replayed step
     """
 
     valid: bool
@@ -1535,6 +1545,7 @@ class GaitValidation:
     eta_N: float
     eta_2N: float
     mesh_change: float
+    eta_replay: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -1592,20 +1603,37 @@ def validate_gait(
     system = compass_gait_system(
         None if model is not None else gait.params, model=model, actuation=gait.actuation
     )
+    controller = FeedForward(gait, "time", "piecewise-constant")
     flow = simulate_hybrid(
         system,
-        FeedForward(gait, "time", "piecewise-constant"),
+        controller,
         gait.start_state,
         n_steps=1,
         t_max=2.0 * gait.step_time + 1.0,
     )
     iv = flow.intervals[-1]
+    eta_replay = math.nan
     if flow.success and iv.pre_impact is not None:
+        from .stability import absolute_work
+
         xs = iv.pre_impact
         err = float(np.max(np.abs(xs - gait.end_state)))
         t_sim = iv.duration
         length = step_length(gait.params, xs)
         end = state_to_dict(xs)
+        abs_work, _ = absolute_work(system, controller, iv)
+        eta_replay = abs_work / (gait.params.weight * length) if length > 0.0 else math.inf
+        eta_ref = (
+            float(eta_coarse)
+            if eta_coarse is not None
+            else cost_of_transport(gait.q, gait.u, gait.actuation, gait.params).eta
+        )
+        if abs(eta_replay - eta_ref) > tol.replay_eta * abs(eta_ref):
+            reasons.append(
+                f"the replayed step costs eta = {eta_replay:.4g} in continuous time, "
+                f"{eta_replay / eta_ref:.2f}x the discrete {eta_ref:.4g} (power sign changes "
+                "inside the intervals)"
+            )
         if err > tol.replay_state:
             reasons.append(f"replay ends {err:.3g} (rad, rad/s) from the optimized end state")
         if abs(t_sim - gait.step_time) > tol.replay_time * gait.step_time:
@@ -1635,6 +1663,7 @@ def validate_gait(
         eta_N=e_n,
         eta_2N=e_2n,
         mesh_change=float(change),
+        eta_replay=float(eta_replay),
     )
 
 
@@ -2246,6 +2275,8 @@ class OuterGaitProblem:
         self.inner_iterations = inner_iterations
         self.inner_tolerance = inner_tolerance
         self.inner_solves = 0
+        self.inner_fallbacks = 0
+        self.inner_failures = 0
         self.inner_time = 0.0
         self._cache: dict[bytes, InnerSolution] = {}
         self._anchor = z[self.inner.fcols].copy()
@@ -2254,9 +2285,26 @@ class OuterGaitProblem:
         self._model: tuple[Array, float, Array] | None = None
         self._z = z.copy()
 
+    #: Iteration cap of the inner SQP before the trust-constr fallback. Measured (full, N =
+    #: 8, nested from the controlled-symmetries gait, outer cap 40): with 500, 130 of 137
+    #: inner SQP solves converged (6-78 iterations, 21 on average), the 2 that hit the cap
+    #: spent 78 s of the 121 s run (trust-constr then converged in 0.4-0.7 s) and the outer
+    #: SQP converged; with 150 the run took 43 s but the outer line search failed (428 inner
+    #: solves, 15 by trust-constr, whose ``J*`` is ~1e-9 less accurate).
+    inner_sqp_iterations: int = 500
+
     # -- inner solves ----------------------------------------------------------------------
     def solve_inner(self, p: ArrayLike, start: ArrayLike | None = None) -> InnerSolution:
-        """``J*(p)`` and the inner optimum (cached by ``p``)."""
+        """``J*(p)`` and the inner optimum (cached by ``p``): our SQP (:func:`solve_nlp`,
+        ``method="sqp"``) warm-started from ``start`` (default: the inner optimum at the last
+        accepted outer point). If the SQP ends neither converged nor infeasible, trust-constr
+        from the same start (counted in :attr:`inner_fallbacks`); an SQP end with status
+        "infeasible" (violation > 1e-4, see :func:`solve_nlp`) is final: measured on hip-only
+        boundary data of the controlled-symmetries gait (N = 8), trust-constr ended
+        infeasible too, after 3000 iterations (30-47 s each vs 0.1-0.9 s). Measured on
+        fully actuated boundary data (N = 8): SQP 6-8 iterations / 0.02-0.06 s warm,
+        trust-constr 58-81 / 0.6-1.0 s, the same ``J*`` (to 2e-9) and envelope gradient (to
+        4e-9)."""
         pa = np.asarray(p, dtype=float)
         key = pa.tobytes()
         if key in self._cache:
@@ -2266,12 +2314,28 @@ class OuterGaitProblem:
         x, lam, rep = solve_nlp(
             self.inner,
             x0,
-            max_iterations=self.inner_iterations,
+            max_iterations=min(self.inner_iterations, self.inner_sqp_iterations),
             tolerance=self.inner_tolerance,
-            method="trust-constr",
+            method="sqp",
         )
-        self.inner_solves += 1
         self.inner_time += rep.wall_time
+        if rep.status not in ("converged", "infeasible"):
+            # the SQP stalled near the feasible set (line search / QP failure, iteration
+            # cap): trust-constr from the same warm start
+            self.inner_fallbacks += 1
+            xt, lt, rt = solve_nlp(
+                self.inner,
+                x0,
+                max_iterations=self.inner_iterations,
+                tolerance=self.inner_tolerance,
+                method="trust-constr",
+            )
+            self.inner_time += rt.wall_time
+            if rt.status == "converged" or rt.violation < rep.violation:
+                x, lam, rep = xt, lt, rt
+        self.inner_solves += 1
+        if rep.status != "converged":
+            self.inner_failures += 1
         value = self.inner.objective(x) if rep.status == "converged" else math.nan
         sol = InnerSolution(x, lam, value, rep)
         if len(self._cache) > 64:
@@ -2410,7 +2474,8 @@ def solve_nested(
     hessian_init: str = "fd",
 ) -> tuple[PeriodicGaitProblem, Array, SolverReport]:
     """The paper's two-layer Simple Hybrid DMOC: outer SQP (:func:`solve_sqp`) over the
-    boundary data with the envelope-theorem gradient, inner DMOC solves (:func:`solve_nlp`).
+    boundary data with the envelope-theorem gradient, inner DMOC solves by our SQP
+    (:meth:`OuterGaitProblem.solve_inner`; trust-constr only as its fallback).
 
     ``hessian_init``: "fd" (central differences of the envelope gradient, 18 inner solves)
     or "identity" for the BFGS model's start.
@@ -2444,8 +2509,12 @@ def solve_nested(
     status = "converged" if ok else ("infeasible" if res.status == "infeasible" else res.status)
     if status == "converged" and not ok:  # pragma: no cover
         status = "failed"
+    method = "nested: outer solve_sqp + inner sqp"
+    if outer.inner_fallbacks:
+        method += f" (trust-constr fallback in {outer.inner_fallbacks}/{outer.inner_solves})"
+    message += f"; inner solves not converged: {outer.inner_failures}/{outer.inner_solves}"
     report = SolverReport(
-        "nested: outer solve_sqp + inner trust-constr", status,
+        method, status,
         f"{message}; inner: {sol.report.message}", res.iterations,
         time.perf_counter() - t0, viol, min(res.stationarity, kkt), outer.inner_solves,
     )  # fmt: skip
@@ -2636,6 +2705,7 @@ class SweepPoint:
                 "impact_loss_lower_bound": low.impact_loss_bound,
                 "valid": low.valid,
                 "reasons": [] if low.validation is None else list(low.validation.reasons),
+                "eta_replay": math.nan if low.validation is None else low.validation.eta_replay,
             },
             "min_step_length_m": self.min_step_length,
             "eta": b.eta if b else nan,
@@ -2678,21 +2748,24 @@ def sweep_step_length(
 
 
 def plot_eta_sweep(ax: Any, sweeps: dict[str, Sequence[SweepPoint]]) -> Any:
-    """Lowest validated eta against the step-length floor, one line per actuation, with the
-    impact-loss lower bound of each point dashed beside it and T / speed annotated."""
+    """eta against the step-length floor, per actuation: the lowest converged optimum's
+    discrete eta (filled marker: validated, open: not), the continuous-time eta of its
+    replayed torques (dotted), and its impact-loss lower bound (dashed); T / speed annotated."""
     for label, pts in sweeps.items():
-        d = [p.min_step_length for p in pts if p.best is not None]
-        eta = [p.best.eta for p in pts if p.best is not None]
-        lb = [p.best.impact_loss_bound for p in pts if p.best is not None]
-        (line,) = ax.plot(d, eta, "o-", label=f"{label}: lowest validated eta")
-        ax.plot(d, lb, "--", color=line.get_color(), label=f"{label}: impact-loss bound")
-        for p in pts:
-            if p.best is not None:
-                ax.annotate(
-                    f"T={p.best.step_time:.2f}s\nv={p.best.speed:.2f}m/s",
-                    (p.min_step_length, p.best.eta), fontsize=6, textcoords="offset points",
-                    xytext=(2, 4),
-                )  # fmt: skip
+        found = [(p.min_step_length, p.lowest or p.best) for p in pts]
+        d = [x for x, o in found if o is not None]
+        opt = [o for _, o in found if o is not None]
+        eta = [o.eta for o in opt]
+        (line,) = ax.plot(d, eta, "-", label=f"{label}: discrete eta (DMOC optimum)")
+        c = line.get_color()
+        for x, o in zip(d, opt, strict=True):
+            ax.plot([x], [o.eta], "o", color=c, mfc=c if o.valid else "none")
+            ax.annotate(f"T={o.step_time:.2f}s\nv={o.speed:.2f}m/s", (x, o.eta), fontsize=6,
+                        textcoords="offset points", xytext=(2, 4))  # fmt: skip
+        rep = [math.nan if o.validation is None else o.validation.eta_replay for o in opt]
+        ax.plot(d, rep, "s:", color=c, ms=3, label=f"{label}: eta of the replayed torques")
+        lb = [o.impact_loss_bound for o in opt]
+        ax.plot(d, lb, "--", color=c, label=f"{label}: impact-loss bound")
     ax.set_xlabel("step-length bound d_min [m]")
     ax.set_ylabel("specific cost of transport eta [1]")
     ax.legend(fontsize=7)

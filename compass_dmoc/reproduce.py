@@ -259,6 +259,7 @@ class StageContext:
         self.artifacts: list[str] = []
         self.solver_settings: dict[str, Any] = {}
         self.warnings: list[str] = []
+        self.tables: list[dict[str, Any]] = []
 
     # -- numbers -------------------------------------------------------------------------------
     def value(self, name: str, value: Any, unit: str, description: str) -> Any:
@@ -283,6 +284,26 @@ class StageContext:
         report under the stage and printed at the end of the run; the stage still counts."""
         self.warnings.append(message)
         self.log(f"{self.stage.name}: WARNING: {message}")
+
+    def table(self, key: str, caption: str, header: Sequence[str], rows: Sequence[Any]) -> None:
+        """A table of raw results (numbers, bools, short strings, None), shown under the
+        summary; cells are formatted by :func:`fmt` when the report is rendered."""
+        self.tables.append(
+            {
+                "key": key,
+                "caption": caption,
+                "header": list(header),
+                "rows": [[self._plain(c) for c in row] for row in rows],
+            }
+        )
+
+    @staticmethod
+    def _plain(value: Any) -> Any:
+        if isinstance(value, (np.floating, np.integer)):
+            value = value.item()
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        return value
 
     def setting(self, name: str, value: Any) -> None:
         """A setting found while running (solver, tolerances, ...), shown with the settings."""
@@ -502,6 +523,7 @@ def run_stage(
             if status == "ok"
             else [],
             "figures": ctx.figures,
+            "tables": ctx.tables,
             "artifacts": ctx.artifacts,
             "wall_time_s": wall,
             "run_time_s": wall,
@@ -715,6 +737,9 @@ def _stage_blocks(s: Mapping[str, Any]) -> list[Block]:
                 blocks.append(("p", f"(No summary: this record lacks {exc!s}; rerun the stage.)"))
     for w in s.get("warnings", []):
         blocks.append(("p", f"Warning: {w}"))
+    for t in s.get("tables", []) if s["status"] == "ok" else []:
+        blocks.append(("h3", t["caption"]))
+        blocks.append(("table", t["header"], [[fmt(c) for c in row] for row in t["rows"]]))
     if s.get("comparisons"):
         rows = [
             [
@@ -1631,6 +1656,13 @@ def _opt_run(ctx: StageContext) -> None:
                 f"{label}: max |x_sim(T^-) - x_N| of the open-loop replay",
             )
             ctx.value(p + "replay_status", v.replay_status, "", f"{label}: replay status")
+            ctx.value(
+                p + "eta_replay",
+                v.eta_replay,
+                "1",
+                f"{label}: eta of the replayed torques in continuous time (int |p| dt / W d)",
+            )
+            ctx.compare(p + "eta_replay", f"{paper}.cost_of_transport", "eta, replayed torques")
         if not r.valid:
             ctx.warn(f"the {label} gait is NOT validated: {'; '.join(reasons)}")
         status = "validated" if r.valid else "NOT validated"
@@ -1737,5 +1769,360 @@ register_stage(
         _opt_run,
         _opt_summary,
         requires=("controlled_symmetries",),
+    )
+)
+
+
+# =================================================================================================
+# Beyond the paper: stability, robustness and cost of tracking (paper Sec. VI, open questions)
+# =================================================================================================
+#: Gaits of the stability stage (the registered names; ``optimal-under`` once it is registered).
+_STABILITY_GAITS = ("controlled-symmetries", "passive", "optimal-full", "optimal-under")
+#: Controllers of the stability stage (:data:`compass_dmoc.tracking.CONTROLLER_NAMES`).
+_STABILITY_CONTROLLERS = ("feedforward", "pd-time", "phase", "lqr-time")
+#: The model-error columns of the table, in :data:`compass_dmoc.stability.DEFAULT_MODEL_ERRORS`.
+_MODEL_ERROR_KEYS = (
+    "mass_leg-10%",
+    "mass_leg+10%",
+    "mass_hip-10%",
+    "mass_hip+10%",
+    "leg_length-10%",
+    "leg_length+10%",
+)
+
+
+def _stability_settings(quick: bool) -> dict[str, Any]:
+    from .gaits import gait_names
+
+    # quick: the first optimal gait only, Floquet multipliers and one tracked step
+    gaits = [g for g in _STABILITY_GAITS if g in gait_names()]
+    return {
+        "gaits": [g for g in gaits if g.startswith("optimal")][:1] if quick else gaits,
+        "controllers": [c for c in _STABILITY_CONTROLLERS if not (quick and c == "phase")],
+        "generalized_gaits_tracked_with": "full",
+        "feed_forward_interpolation": "piecewise-constant for DMOC gaits, spline otherwise",
+        "cost_of_tracking_steps": 1 if quick else 20,
+        "basin_push_model_errors": not quick,
+        "bisection_iterations": 6,
+        "push_fraction_of_step": 0.5,
+        # the stability-aware optimization (full runs only: ~1-2 min per bound)
+        "tradeoff_start": "controlled-symmetries",
+        "tradeoff_rho_max": [] if quick else [0.2, 0.3, 0.4, 0.5],
+        "tradeoff_knots": 8,
+        "tradeoff_iterations": 40,
+        "tradeoff_min_step_length_m": 0.35,
+    }
+
+
+def _stability_run(ctx: StageContext) -> None:
+    from . import plots
+    from .gaits import load_gait
+    from .stability import analyze, push_recovery_runs
+    from .stability_plots import plot_basin_radii, plot_multipliers, plot_push_recovery
+    from .tracking import GaitReferenceError, make_controller, reference_system, with_actuation
+
+    st = ctx.settings
+    full = bool(st["basin_push_model_errors"])
+    ctx.setting(
+        "method",
+        "Floquet multipliers by Newton on the Poincare map (exact Jacobian); basin radius = "
+        "smallest bisected post-impact perturbation (theta_s, both signs) that still converges; "
+        "max push = smaller of the forward/backward mid-step hip impulses recovered; eta of "
+        "the simulated steps (cost_of_tracking_steps; |power| quadrature) on the nominal plant "
+        "and with the leg mass, hip mass or leg length off by 10 %; lqr-time gains by the "
+        "periodic discrete-time LQR (compass_dmoc.tracking)",
+    )
+    rows: list[list[Any]] = []
+    multipliers: dict[str, dict[str, Any]] = {}
+    basins: dict[str, dict[str, Any]] = {}
+    pushed: tuple[Any, Any, Any, str] | None = None
+    for name in st["gaits"]:
+        gait = load_gait(name)
+        if gait.actuation == "generalized":
+            gait = with_actuation(gait, st["generalized_gaits_tracked_with"])
+        system = reference_system(gait)
+        multipliers[name] = {}
+        for cname in st["controllers"]:
+            key = f"{name}.{cname}"
+            try:
+                ctrl = make_controller(cname, gait)
+            except (GaitReferenceError, ValueError) as exc:
+                ctx.value(key + ".applicable", False, "", f"{name} / {cname}: {exc}")
+                rows.append([name, gait.actuation, cname, "not applicable"])
+                multipliers[name][cname] = np.zeros(0, complex)  # keeps the figure's styles
+                continue
+            ctx.log(f"{name} / {cname}")
+            rep = analyze(
+                system,
+                ctrl,
+                gait,
+                basin=full,
+                push=full,
+                model_errors=full,
+                n_steps=int(st["cost_of_tracking_steps"]),
+                basin_iterations=int(st["bisection_iterations"]),
+            )
+            fl = rep.floquet
+            label = f"{name} / {cname}"
+            ctx.value(key + ".applicable", True, "", f"{label}: controller built")
+            ctx.value(key + ".max_abs_multiplier", fl.spectral_radius, "1", f"{label}: rho")
+            ctx.value(key + ".stable", bool(fl.stable), "", f"{label}: all |multipliers| < 1")
+            ctx.value(
+                key + ".moduli",
+                [float(abs(z)) for z in fl.multipliers],
+                "1",
+                f"{label}: |Floquet multipliers|",
+            )
+            ctx.value(key + ".eta_reference", rep.reference_eta, "1", f"{label}: gait file eta")
+            nominal = rep.nominal.eta if rep.nominal is not None else None
+            ctx.value(
+                key + ".eta_nominal",
+                nominal,
+                "1",
+                f"{label}: eta over the simulated steps from the fixed point",
+            )
+            if isinstance(rep.gains, dict) and "kp_N_m_per_rad" in rep.gains:
+                ctx.value(
+                    key + ".gains",
+                    f"kp {rep.gains['kp_N_m_per_rad']}, kd {rep.gains['kd_N_m_s_per_rad']}"
+                    + (
+                        f", kv {rep.gains['kv_N_m_s_per_rad']}"
+                        if "kv_N_m_s_per_rad" in rep.gains
+                        else ""
+                    ),
+                    "N m/rad, N m s/rad",
+                    f"{label}: gains",
+                )
+            if "predicted_moduli" in rep.gains:
+                ctx.value(
+                    key + ".gains",
+                    "mean K over the step "
+                    + str(np.round(rep.gains["gains_mean_N_m_per_rad"], 1).tolist()),
+                    "N m/rad, N m s/rad (columns theta_s, theta_ns, dtheta_s, dtheta_ns)",
+                    f"{label}: time-varying LQR gains (mean over the step)",
+                )
+            multipliers[name][cname] = fl.multipliers
+            eta_err: list[Any] = [None] * len(_MODEL_ERROR_KEYS)
+            basin = basin_rate = push = None
+            if full and fl.cycle is not None:
+                basin, basin_rate = rep.basin_radius, rep.basin_rate_radius
+                push = rep.push.max_push if rep.push is not None else None
+                ctx.value(key + ".basin_radius", basin, "rad", f"{label}: basin radius, theta_s")
+                ctx.value(key + ".basin_rate_radius", basin_rate, "rad/s", f"{label}: basin, rates")
+                ctx.value(key + ".max_push", push, "N s", f"{label}: recovered hip impulse")
+                for i, case in enumerate(rep.model_errors):
+                    eta_err[i] = case.cost.eta if case.walks else None
+                    ctx.value(
+                        f"{key}.eta_{_MODEL_ERROR_KEYS[i]}",
+                        eta_err[i],
+                        "1",
+                        f"{label}: eta, {_MODEL_ERROR_KEYS[i]} (n/a: did not walk)",
+                    )
+                basins.setdefault(name, {})[cname] = rep.basin
+                if (
+                    rep.push is not None
+                    and rep.push.forward > 0.0
+                    and (pushed is None or name.startswith("optimal"))
+                ):
+                    pushed = (system, ctrl, fl.cycle, label)
+            rows.append(
+                [name, gait.actuation, cname, fl.spectral_radius, basin, basin_rate, push]
+                + [rep.reference_eta, nominal]
+                + eta_err
+            )
+    header = [
+        "gait",
+        "actuation",
+        "controller",
+        "max |multiplier|",
+        "basin radius [rad]",
+        "basin, rates [rad/s]",
+        "max push [N s]",
+        "eta of the gait",
+        "eta tracked (nominal)",
+    ] + [f"eta, {k}" for k in _MODEL_ERROR_KEYS]
+    ctx.table(
+        "stability_table",
+        "Gait x controller: max |Floquet multiplier|, basin radius, max push, cost of tracking",
+        header,
+        [row + [None] * (len(header) - len(row)) for row in rows],
+    )
+    fig = plots.new_figure(4.2 * max(1, len(multipliers)), 5.6)
+    for i, (name, mult) in enumerate(multipliers.items(), 1):
+        ax = fig.add_subplot(1, len(multipliers), i)
+        plot_multipliers(ax, mult)
+        ax.set_title(name)
+    ctx.save_figure(
+        fig,
+        "stability_multipliers",
+        "Floquet multipliers of each gait under each controller, with the unit circle "
+        "(outside: unstable).",
+        svg=False,
+    )
+    if basins:
+        fig = plots.new_figure(11.0, 3.6 * len(basins))
+        for i, (name, slices) in enumerate(basins.items(), 1):
+            ax = fig.add_subplot(len(basins), 1, i)
+            plot_basin_radii(ax, slices)
+            ax.set_title(f"{name}: basin slices (hatched: search limit)")
+        ctx.save_figure(
+            fig,
+            "stability_basin_slices",
+            "Basin slices: the largest post-impact perturbation along each section coordinate "
+            "from which each closed loop converges (hatched: search limit).",
+            svg=False,
+        )
+    if pushed is not None:
+        system, ctrl, cycle, label = pushed
+        top = float(min(ctx.values[f"{label.replace(' / ', '.')}.max_push"]["value"] or 1.0, 40.0))
+        impulses = [-0.5 * top, 0.25 * top, 0.5 * top, 0.9 * top, 1.2 * top]
+        runs = push_recovery_runs(system, ctrl, cycle, impulses, n_steps=15)
+        fig = plots.new_figure(7.0, 4.5)
+        ax = fig.add_subplot()
+        plot_push_recovery(ax, runs)
+        ax.set_title(f"Push recovery, {label}: hip impulse at mid-step")
+        ctx.save_figure(
+            fig,
+            "stability_push_recovery",
+            f"Push recovery of {label}: deviation of the post-impact state after a horizontal "
+            "hip impulse at mid-step, for impulses up to beyond the largest recovered one.",
+            svg=False,
+        )
+    if st["tradeoff_rho_max"]:
+        _stability_tradeoff(ctx)
+
+
+def _stability_tradeoff(ctx: StageContext) -> None:
+    """The eta-vs-rho curve of the stability-aware optimization (open loop, full actuation)."""
+    from . import plots
+    from .gaits import load_gait
+    from .stability import TradeoffPoint, pareto_front, stability_aware_gait
+    from .stability_plots import plot_stability_tradeoff
+    from .tracking import with_actuation
+
+    st = ctx.settings
+    start = with_actuation(load_gait(st["tradeoff_start"]), "full")
+    start_rho = ctx.values[f"{st['tradeoff_start']}.feedforward.max_abs_multiplier"]["value"]
+    start_eta = ctx.values[f"{st['tradeoff_start']}.feedforward.eta_nominal"]["value"]
+    rows: list[list[Any]] = []
+    points = [(float(start_rho), float(start_eta))]
+    # continuation from the tightest bound up: an optimum under a bound is feasible under every
+    # looser one, so each search starts from the cheapest gait found so far (the curve can
+    # only fall as the bound loosens; a local search from one fixed start does not ensure it)
+    found: list[tuple[float, Any]] = []  # (eta, gait) of the feasible optima so far
+    for rho_max in sorted(st["tradeoff_rho_max"]):
+        ctx.log(f"stability-aware optimization, rho <= {rho_max}")
+        initial = min(found, key=lambda item: item[0])[1] if found else start
+        res = stability_aware_gait(
+            initial,
+            float(rho_max),
+            knots=int(st["tradeoff_knots"]),
+            max_iterations=int(st["tradeoff_iterations"]),
+            min_step_length=float(st["tradeoff_min_step_length_m"]),
+        )
+        key = f"tradeoff.bound_{len(rows)}"
+        ctx.value(key + ".rho_max", float(rho_max), "1", "bound on the open-loop rho")
+        ctx.value(key + ".status", res.status, "", "trust-region SLP status")
+        ctx.value(key + ".eta", res.eta, "1", "eta of the optimized limit cycle")
+        ctx.value(key + ".rho", res.spectral_radius, "1", "its open-loop max |multiplier|")
+        ctx.value(key + ".step_length", res.step_length, "m", "its step length")
+        rows.append([rho_max, res.status, res.eta, res.spectral_radius, res.step_length])
+        if res.gait is not None and np.isfinite(res.eta) and res.status != "infeasible":
+            points.append((res.spectral_radius, res.eta))
+            found.append((res.eta, with_actuation(res.gait, "full")))
+    ctx.table(
+        "stability_tradeoff",
+        f"Stability-aware optimization from the {st['tradeoff_start']} gait (fully actuated, "
+        "open loop): min eta subject to max |multiplier| <= rho_max, by continuation from "
+        "the tightest bound",
+        ["rho_max", "status", "eta", "max |multiplier|", "step length [m]"],
+        rows,
+    )
+    tps = [TradeoffPoint(str(i), start, e, r, "feedforward") for i, (r, e) in enumerate(points)]
+    front = [(p.spectral_radius, p.eta) for p in pareto_front(tps)]
+    fig = plots.new_figure(6.5, 4.5)
+    plot_stability_tradeoff(fig.add_subplot(), points, front)
+    ctx.save_figure(
+        fig,
+        "stability_tradeoff",
+        "Stability-aware optimization: cost of transport against the open-loop spectral "
+        f"radius, from the {st['tradeoff_start']} gait (the point at the largest rho) with "
+        "a bound on rho; the Pareto front is the eta-vs-stability curve.",
+        svg=False,
+    )
+
+
+def _stability_summary(r: Mapping[str, Any]) -> str:
+    v = r["values"]
+    parts = [
+        "The paper leaves open whether its optimal gaits are stable and what tracking them "
+        "costs. Each gait was replayed open loop (feedforward; a DMOC gait with its "
+        "piecewise-constant interval torques, as DMOC applies them) and tracked by joint PD "
+        "(pd-time), a phase-indexed virtual-constraint controller (phase) and a time-varying "
+        "LQR (lqr-time, gains by the periodic discrete-time Riccati equation on the lifted "
+        "step-to-step map, along the replay's own limit cycle); the table gives the largest "
+        "Floquet multiplier modulus, the basin radius, the largest recovered push and the "
+        "cost of transport of the simulated walk, on the nominal plant and with one "
+        "parameter off by 10 %."
+    ]
+    for name in r["settings"]["gaits"]:
+        if f"{name}.feedforward.max_abs_multiplier" not in v:
+            continue
+        stable = v[f"{name}.feedforward.stable"]["value"]
+        text = (
+            f"The {name} gait is {'stable' if stable else 'UNSTABLE'} as it is: its open-loop "
+            f"replay has max |multiplier| {_val(r, f'{name}.feedforward.max_abs_multiplier')} "
+            f"and walks at eta = {_val(r, f'{name}.feedforward.eta_nominal')} (continuous "
+            f"|power|) against {_val(r, f'{name}.feedforward.eta_reference')} for the gait "
+            "file"
+        )
+        if f"{name}.lqr-time.max_abs_multiplier" in v:
+            text += (
+                f"; the LQR tracker brings max |multiplier| to "
+                f"{_val(r, f'{name}.lqr-time.max_abs_multiplier')} at eta = "
+                f"{_val(r, f'{name}.lqr-time.eta_nominal')}"
+            )
+        if f"{name}.pd-time.max_abs_multiplier" in v:
+            text += (
+                f", joint PD to {_val(r, f'{name}.pd-time.max_abs_multiplier')} at eta = "
+                f"{_val(r, f'{name}.pd-time.eta_nominal')}"
+            )
+        if v.get(f"{name}.phase.applicable", {}).get("value") is False:
+            text += (
+                "; the phase controller does not apply (the stance angle is not monotone "
+                "over the step)"
+            )
+        parts.append(text + ".")
+    if any(k.endswith(".feedforward.eta_nominal") and k.startswith("optimal") for k in v):
+        parts.append(
+            "A DMOC gait's own eta counts the work of each interval as its torque times the "
+            "change of the angles over it; the continuous walk under the same "
+            "piecewise-constant torques pays for the instantaneous power, whose sign "
+            "changes within an interval cancel in that product but not in the integral of "
+            "|power|."
+        )
+    bounds = sorted(k[: -len(".rho_max")] for k in v if k.endswith(".rho_max"))
+    if bounds:
+        curve = "; ".join(
+            f"rho <= {_val(r, b + '.rho_max')}: eta = {_val(r, b + '.eta')} at rho = "
+            f"{_val(r, b + '.rho')} ({v[b + '.status']['value']})"
+            for b in bounds
+        )
+        parts.append(
+            f"Stability-aware optimization (beyond the paper; open loop, fully actuated, from "
+            f"the {r['settings']['tradeoff_start']} gait, torque profile of "
+            f"{r['settings']['tradeoff_knots']} knots): {curve}."
+        )
+    return " ".join(parts)
+
+
+register_stage(
+    Stage(
+        "stability",
+        "Beyond the paper: stability, robustness and cost of tracking",
+        "paper Sec. VI, open questions",
+        _stability_settings,
+        _stability_run,
+        _stability_summary,
     )
 )

@@ -67,8 +67,10 @@ Stability-aware optimization (:func:`stability_aware_gait`, :func:`stability_tra
     :func:`pareto_front` / :func:`stability_constrained_choice` select from it.
 
 Cost: a simulated step takes 0.03-0.07 s with the analytic model and the smooth
-references of :mod:`compass_dmoc.tracking`; a full :func:`analyze` (Floquet, 6 basin
-directions, 2 push directions, 6 perturbed plants) is 30-120 s per gait x controller.
+references of :mod:`compass_dmoc.tracking`, 0.04 s (N = 24) to 0.25 s (N = 200) with
+DMOC's piecewise-constant torques integrated knot to knot; a full :func:`analyze`
+(Floquet, 6 basin directions, 2 push directions, 6 perturbed plants) is 30-120 s per
+gait x controller.
 """
 
 from __future__ import annotations
@@ -405,6 +407,9 @@ class _ClockShift:
         self.offset = float(offset)
         self.name = controller.name
         self.actuation = controller.actuation
+        breaks = getattr(controller, "breakpoints", None)
+        # the jumps of a piecewise-constant replay, on the shifted clock
+        self.breakpoints = None if breaks is None else np.asarray(breaks) - self.offset
 
     def __call__(self, t: float, x: ArrayLike) -> Array:
         return self.controller(t + self.offset, x)
@@ -795,6 +800,7 @@ class StabilityReport:
     push : PushRecovery or None
     model_errors : list of RobustnessCase
     elapsed : s
+    interpolation : feed-forward torque between the nodes ("spline", "piecewise-constant")
     """
 
     gait_name: str
@@ -808,6 +814,7 @@ class StabilityReport:
     push: PushRecovery | None = None
     model_errors: list[RobustnessCase] = field(default_factory=list)
     elapsed: float = 0.0
+    interpolation: str = "spline"
 
     @property
     def basin_radius(self) -> float:
@@ -826,6 +833,7 @@ class StabilityReport:
             "gait": self.gait_name,
             "controller": self.controller_name,
             "actuation": self.actuation,
+            "interpolation": self.interpolation,
             "gains": self.gains,
             "floquet": self.floquet.to_dict(),
             "reference_eta": self.reference_eta,
@@ -878,6 +886,7 @@ def analyze(
     report = StabilityReport(
         gait.name, controller.name, system.actuation, gains, fl, gait_eta(gait), None
     )
+    report.interpolation = str(getattr(controller, "interpolation", "spline"))
     if fl.cycle is None:
         report.elapsed = time.perf_counter() - t0
         return report
@@ -1320,6 +1329,7 @@ def table_row(report: StabilityReport) -> dict[str, Any]:
         "gait": report.gait_name,
         "actuation": report.actuation,
         "controller": report.controller_name,
+        "interpolation": report.interpolation,
         "max_abs_multiplier": report.floquet.spectral_radius,
         "basin_radius_rad": report.basin_radius,
         "basin_rate_radius_rad_per_s": report.basin_rate_radius,

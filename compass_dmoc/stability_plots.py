@@ -34,7 +34,9 @@ _LABELS = {
 
 def plot_multipliers(ax: Axes, multipliers: Mapping[str, ArrayLike]) -> Axes:
     """Floquet multipliers of each labelled closed loop in the complex plane, with the unit
-    circle (the stability boundary)."""
+    circle (the stability boundary). The i-th entry always gets marker and colour ``i``
+    (an empty entry is skipped but keeps its style slot, so panels stay consistent); the
+    legend sits below the axes, off the multipliers."""
     phi = np.linspace(0.0, 2.0 * np.pi, 361)
     ax.plot(np.cos(phi), np.sin(phi), color="0.5", lw=1.0, label="unit circle |λ| = 1")
     markers = "osD^vP*X"
@@ -46,7 +48,12 @@ def plot_multipliers(ax: Axes, multipliers: Mapping[str, ArrayLike]) -> Axes:
         rho = float(np.max(np.abs(z)))
         lim = max(lim, 1.1 * rho)
         ax.scatter(
-            z.real, z.imag, marker=markers[i % len(markers)], s=40, label=f"{label} (ρ = {rho:.3f})"
+            z.real,
+            z.imag,
+            marker=markers[i % len(markers)],
+            color=f"C{i % 10}",
+            s=40,
+            label=f"{label} (ρ = {rho:.3f})",
         )
     ax.set_xlim(-lim, lim)
     ax.set_ylim(-lim, lim)
@@ -56,7 +63,7 @@ def plot_multipliers(ax: Axes, multipliers: Mapping[str, ArrayLike]) -> Axes:
     ax.set_xlabel("Re λ (1)")
     ax.set_ylabel("Im λ (1)")
     ax.set_title("Floquet multipliers of the closed-loop Poincaré map")
-    ax.legend(fontsize="small", loc="upper left")
+    ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
     return ax
 
 

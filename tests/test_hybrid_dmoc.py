@@ -257,9 +257,9 @@ def test_nested_started_at_the_one_shot_optimum_stays_there(small_full_solution)
     from compass_dmoc.hybrid_dmoc import solve_nested
     from compass_dmoc.sqp import SQPOptions
 
-    # the nested inner solves are trust-constr's (interior point): start from its one-shot
-    # optimum (our active-set SQP's lands exactly on a grazing clearance row, where the
-    # inner value function J*(p) has a kink and the envelope gradient is not unique)
+    # start from trust-constr's (interior-point) one-shot optimum: our active-set SQP's lands
+    # exactly on a grazing clearance row, where the inner value function J*(p) has a kink
+    # and the envelope gradient is not unique
     prob, z, _ = solve_one_shot(small_full_solution[0].settings, method="trust-constr")
     opts = SQPOptions(max_iterations=3, tol_stationarity=1e-6, qp_eps_abs=1e-10)
     core, zn, rep = solve_nested(prob.settings, prob.to_gait(z), opts, hessian_init="identity")
@@ -338,6 +338,7 @@ def test_sweep_point_and_plot(small_full_solution, tmp_path) -> None:  # type: i
     assert not pts[1].to_dict()["valid_found"]
     fig, ax = plt.subplots()
     plot_eta_sweep(ax, {"full": pts})
-    assert len(ax.lines) == 2  # eta and its impact-loss bound
+    # discrete eta, its (validated?) marker, the replayed eta, the impact-loss bound
+    assert len(ax.lines) == 4
     fig.savefig(tmp_path / "sweep.png")
     plt.close(fig)

@@ -82,6 +82,9 @@ def _toy_stages(calls: list[str], fail: bool = False) -> list[rp.Stage]:
             raise RuntimeError("deliberate failure")
         t = ctx.upstream_value("a", "step_time")
         ctx.value("twice", 2 * t, "s", "twice a's step time")
+        ctx.table(
+            "toy_table", "A toy table", ["name", "x [s]"], [["double", 2 * t], ["none", None]]
+        )
         ctx.warn("a toy warning")
 
     def summary_a(r: Mapping[str, Any]) -> str:
@@ -117,6 +120,9 @@ def test_report_rebuilds_from_results_and_cache_is_used(toy: list[str], tmp_path
     report = (tmp_path / "report.md").read_text()
     assert rp.render_report(loaded) == report
     assert "Step time 0.7431 s vs 0.7433 s." in report  # the summary paragraph
+    # a table of raw values, formatted when the report is rendered
+    assert "### A toy table" in report and "| double | 1.4862 |" in report
+    assert "| none | n/a |" in report
     assert "Warning: a toy warning" in report and loaded["stages"][1]["warnings"] == [
         "a toy warning"
     ]
@@ -256,6 +262,17 @@ def test_quick_reproduction_end_to_end(tmp_path: Path, capsys: pytest.CaptureFix
     assert dm["residual_recheck"]["value"] < 1e-9
     cs = stages["controlled_symmetries"]
     assert all(abs(c["abs_diff"]) < 2e-3 for c in cs["comparisons"] if c["unit"] == "rad")
+    st = stages["stability"]
+    assert st["tables"] and st["tables"][0]["key"] == "stability_table"
+    sv = st["values"]
+    # the validated optimal gait is open-loop unstable; the LQR tracker stabilizes it at the
+    # same cost (its feedback vanishes on the replay's cycle)
+    assert sv["optimal-full.feedforward.max_abs_multiplier"]["value"] > 1.0
+    assert sv["optimal-full.lqr-time.stable"]["value"] is True
+    assert sv["optimal-full.lqr-time.eta_nominal"]["value"] == pytest.approx(
+        sv["optimal-full.feedforward.eta_nominal"]["value"], rel=1e-6
+    )
+    assert "figures/stability_multipliers.png" in listed
     en = stages["energy"]["values"]
     assert en["vi.max_error_last_half"]["value"] <= 1.5 * en["vi.max_error_first_tenth"]["value"]
     assert en["rk4.max_error_last_half"]["value"] > 3 * en["rk4.max_error_first_tenth"]["value"]

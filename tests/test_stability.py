@@ -282,3 +282,34 @@ def test_basin_grid_marks_the_fixed_point_and_a_far_state(cs_full):
     assert grid.converged.shape == (3, 3)
     assert grid.converged[1, 1]  # zero perturbation: the fixed point itself
     assert not grid.converged[0, 2]  # 0.3 rad, -1.5 rad/s: far outside (basin ~0.02 rad)
+
+
+def test_cli_all_controllers_on_the_optimal_gait_writes_the_table(tmp_path, capsys):
+    """``--controller all --json``: the gait x controller table of the closing note. The
+    DMOC optimum is replayed with its piecewise-constant torques and is open-loop
+    unstable; the LQR tracker stabilizes it; the phase controllers do not apply (its stance
+    angle is not monotone)."""
+    import json
+
+    from compass_dmoc.cli import main
+
+    out = tmp_path / "all.json"
+    args = ["stability", "optimal-full", "--controller", "all", "--quick", "--steps", "1"]
+    assert main([*args, "--json", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "skipping phase" in captured.err and "| max_abs_multiplier |" in captured.out
+    table = {row["controller"]: row for row in json.loads(out.read_text())["table"]}
+    assert set(table) == {"feedforward", "pd-time", "lqr-time"}
+    assert table["feedforward"]["interpolation"] == "piecewise-constant"
+    assert table["feedforward"]["max_abs_multiplier"] > 1.0
+    assert table["lqr-time"]["max_abs_multiplier"] < 1.0
+    assert table["pd-time"]["max_abs_multiplier"] < 1.0
+    # the LQR feedback vanishes on the replay's own cycle: the same cost of transport
+    assert table["lqr-time"]["eta_nominal"] == pytest.approx(
+        table["feedforward"]["eta_nominal"], rel=1e-6
+    )
+    bad = ["stability", "optimal-full", "--controller", "lqr-time"]
+    assert main([*bad, "--lqr-q", "1,2"]) == 2
+    assert "--lqr-q needs 4" in capsys.readouterr().err
+    assert main([*bad, "--kp", "1,2", "--kd", "1,2"]) == 2
+    assert main(["stability", "optimal-full", "--controller", "pd-time", "--lqr-r", "1"]) == 2

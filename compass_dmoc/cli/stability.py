@@ -1,7 +1,10 @@
 """``compass-dmoc stability``: stability, robustness and cost of tracking of a gait.
 
 GAIT is a gait file (``.npz``) or a registered gait name. The gait is replayed or tracked
-by ``--controller`` (:mod:`compass_dmoc.tracking`) and analysed
+by ``--controller`` (:mod:`compass_dmoc.tracking`: ``feedforward``, ``feedforward-phase``,
+``pd-time``, ``phase``, or ``lqr-time``, whose gains come from a periodic discrete-time LQR
+on the linearized step-to-step map; a DMOC gait's torques are replayed piecewise-constant
+by default, see ``--interpolation``) and analysed
 (:mod:`compass_dmoc.stability`): Floquet multipliers of the closed-loop Poincare map,
 basin slices, push recovery, robustness to +-10% model errors, and the cost of tracking
 over ``--steps`` steps against the gait's own eta. A gait stored with generalized forces
@@ -30,7 +33,9 @@ from ..stability import (
 )
 from ..tracking import (
     CONTROLLER_NAMES,
+    INTERPOLATIONS,
     GaitReferenceError,
+    LQRWeights,
     PDGains,
     PhaseGains,
     make_controller,
@@ -58,6 +63,14 @@ def register(subparsers: Any) -> None:
         "the gait x controller table",
     )
     p.add_argument(
+        "--interpolation",
+        choices=("auto", *INTERPOLATIONS),
+        default="auto",
+        help="feed-forward torque between the gait's nodes for feedforward and pd-time "
+        "(auto: piecewise-constant for DMOC gaits, as DMOC applies them, spline otherwise; "
+        "the phase-indexed controllers always use the spline)",
+    )
+    p.add_argument(
         "--actuation",
         choices=("full", "under"),
         default=None,
@@ -67,6 +80,16 @@ def register(subparsers: Any) -> None:
     p.add_argument("--kd", default=None, metavar="K[,K]", help="derivative gain(s) [N m s/rad]")
     p.add_argument(
         "--kv", type=float, default=None, metavar="K", help="phase-rate gain [N m s/rad]"
+    )
+    p.add_argument(
+        "--lqr-q",
+        default=None,
+        metavar="Q,Q,Q,Q",
+        help="lqr-time state weights on (theta_s, theta_ns, dtheta_s, dtheta_ns) errors "
+        "[default 1e4,1e4,1e2,1e2]",
+    )
+    p.add_argument(
+        "--lqr-r", type=float, default=None, metavar="R", help="lqr-time input weight [default 1]"
     )
     p.add_argument(
         "--tune", action="store_true", help="pick the gains by minimizing the spectral radius"
@@ -111,8 +134,23 @@ def _floats(text: str | None, label: str) -> tuple[float, ...] | None:
     return vals
 
 
-def _gains(args: argparse.Namespace, n_u: int) -> PDGains | PhaseGains | None:
+def _gains(args: argparse.Namespace, n_u: int) -> PDGains | PhaseGains | LQRWeights | None:
     kp, kd = _floats(args.kp, "kp"), _floats(args.kd, "kd")
+    lqr_q = _floats(args.lqr_q, "lqr-q")
+    if args.controller == "lqr-time":
+        if kp is not None or kd is not None or args.kv is not None:
+            raise UserError("lqr-time takes --lqr-q and --lqr-r, not --kp/--kd/--kv")
+        if lqr_q is None and args.lqr_r is None:
+            return None
+        if lqr_q is not None and (len(lqr_q) != 4 or min(lqr_q) < 0.0):
+            raise UserError(f"--lqr-q needs 4 non-negative weights, got {args.lqr_q!r}")
+        if args.lqr_r is not None and not (math.isfinite(args.lqr_r) and args.lqr_r > 0.0):
+            raise UserError(f"--lqr-r must be a positive number, got {args.lqr_r}")
+        default = LQRWeights()
+        q = default.q if lqr_q is None else (lqr_q[0], lqr_q[1], lqr_q[2], lqr_q[3])
+        return LQRWeights(q=q, r=default.r if args.lqr_r is None else args.lqr_r)
+    if lqr_q is not None or args.lqr_r is not None:
+        raise UserError("--lqr-q/--lqr-r apply to --controller lqr-time only")
     if args.controller == "pd-time":
         if kp is None and kd is None:
             return None
@@ -142,7 +180,8 @@ def summary_table(report: StabilityReport) -> str:
     """The readable summary printed by the command."""
     fl = report.floquet
     lines = [
-        f"gait {report.gait_name!r} ({report.actuation}), controller {report.controller_name}",
+        f"gait {report.gait_name!r} ({report.actuation}), controller {report.controller_name} "
+        f"({report.interpolation} feed-forward)",
         f"  gains: {report.gains or 'none (open loop)'}",
         f"  fixed point: {fl.message}",
         "  |Floquet multipliers|: "
@@ -244,8 +283,12 @@ def run(args: argparse.Namespace) -> int:
     if args.rho_max is not None:
         return _stability_aware(args, gait)
     names = CONTROLLER_NAMES if args.controller == "all" else (args.controller,)
-    if args.controller == "all" and (args.kp or args.kd or args.kv is not None or args.tune):
-        raise UserError("--controller all uses the default gains: drop --kp/--kd/--kv/--tune")
+    if args.controller == "all" and (
+        args.kp or args.kd or args.kv is not None or args.tune or args.lqr_q or args.lqr_r
+    ):
+        raise UserError(
+            "--controller all uses the default gains: drop --kp/--kd/--kv/--lqr-q/--lqr-r/--tune"
+        )
     if args.controller == "all" and args.figures:
         raise UserError("--figures needs a single --controller")
     reports = []
@@ -328,20 +371,24 @@ def _controller(args: argparse.Namespace, gait: Any) -> tuple[Any, Any]:
     try:
         gains = _gains(args, gait.u.shape[1])
         system = reference_system(gait)
+        interpolation = None if args.interpolation == "auto" else args.interpolation
+        if args.controller in ("feedforward-phase", "phase"):
+            interpolation = None
         if args.tune:
             if args.controller not in ("pd-time", "phase"):
                 raise UserError(f"--tune needs controller pd-time or phase, not {args.controller}")
+            assert not isinstance(gains, LQRWeights)  # _gains gives those to lqr-time only
             print("tuning gains (Nelder-Mead on log-gains, minimizing rho)...", file=sys.stderr)
             search = tune_gains(
                 gait, args.controller, gains, system=system,
-                progress=lambda m: print(m, file=sys.stderr),
+                progress=lambda m: print(m, file=sys.stderr), interpolation=interpolation,
             )  # fmt: skip
             gains = search.gains
             print(
                 f"tuned: rho {search.initial_spectral_radius:.4f} -> {search.spectral_radius:.4f}",
                 file=sys.stderr,
             )
-        controller = make_controller(args.controller, gait, gains, args.torque_limit)
+        controller = make_controller(args.controller, gait, gains, args.torque_limit, interpolation)
     except (GaitReferenceError, ValueError) as exc:
         raise UserError(str(exc)) from None
     return system, controller
