@@ -1802,7 +1802,9 @@ def _stability_settings(quick: bool) -> dict[str, Any]:
         "generalized_gaits_tracked_with": "full",
         "feed_forward_interpolation": "piecewise-constant for DMOC gaits, spline otherwise",
         "cost_of_tracking_steps": 1 if quick else 20,
-        "basin_push_model_errors": not quick,
+        # basin, push and model-error runs per gait (full runs): not for optimal-under, whose
+        # open-loop multiplier ~8 makes every bisection run a 20-step failure (~21 min)
+        "basin_push_model_errors": [] if quick else [g for g in gaits if g != "optimal-under"],
         "bisection_iterations": 6,
         "push_fraction_of_step": 0.5,
         # the stability-aware optimization (full runs only: ~1-2 min per bound)
@@ -1822,7 +1824,6 @@ def _stability_run(ctx: StageContext) -> None:
     from .tracking import GaitReferenceError, make_controller, reference_system, with_actuation
 
     st = ctx.settings
-    full = bool(st["basin_push_model_errors"])
     ctx.setting(
         "method",
         "Floquet multipliers by Newton on the Poincare map (exact Jacobian); basin radius = "
@@ -1841,6 +1842,7 @@ def _stability_run(ctx: StageContext) -> None:
         if gait.actuation == "generalized":
             gait = with_actuation(gait, st["generalized_gaits_tracked_with"])
         system = reference_system(gait)
+        full = name in st["basin_push_model_errors"]
         multipliers[name] = {}
         for cname in st["controllers"]:
             key = f"{name}.{cname}"
