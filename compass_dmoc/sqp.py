@@ -51,8 +51,12 @@ multipliers.
   stationarity), qp_eps_abs, 1e-6)``, so early QPs stop after 1-2 ProxQP iterations and
   only the last ones are solved to ``qp_eps_abs``; termination is still tested on the
   NLP's own residuals (below), so the answer is unchanged (N = 400: 62 -> 37 ms).
-* *Kept as they were, measured*: Ruiz preconditioning on (off: more ProxQP
-  iterations), ``nb_iterative_refinement`` 10 (1..3: no difference within the noise),
+* *One iterative refinement step* per KKT solve of a lifted QP (ProxQP's default is 10):
+  the same ProxQP iteration counts, multipliers equal to 1.1e-10, 20-32 % less ProxQP time;
+  and the lifted QP's constraint rows in reverse Cuthill-McKee order of the true Schur
+  complement pattern (ProxQP's factorization time depends on the row order, a random one is
+  30x slower): one factorization at N = 400 2.1 -> 0.8 ms.
+* *Kept as they were, measured*: Ruiz preconditioning on (off: up to 2x slower),
   ``rho`` = 1e-6 (1e-5, 1e-7, 1e-8: no gain or more iterations); dense ProxQP below
   60 variables (at N = 25, n = 98: dense 7 ms per solve in QPs, lifted sparse 1.7 ms).
 * Result (``bench/dmoc_solvers.py``, one run, median of 5): 4.3 / 6.7 / 22.5 ms at
