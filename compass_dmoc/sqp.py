@@ -59,11 +59,13 @@ multipliers.
 * *Kept as they were, measured*: Ruiz preconditioning on (off: up to 2x slower),
   ``rho`` = 1e-6 (1e-5, 1e-7, 1e-8: no gain or more iterations); dense ProxQP below
   60 variables (at N = 25, n = 98: dense 7 ms per solve in QPs, lifted sparse 1.7 ms).
-* Result (``bench/dmoc_solvers.py``, one run, median of 5): 4.3 / 6.7 / 22.5 ms at
-  N = 25 / 100 / 400 (before: ~10 / 35 / 1600 ms), IPOPT with our callbacks 9.4 / 15.1 /
-  27.4 ms, IPOPT through CasADi 3.3 / 6.4 / 16.9 ms. What is left at N = 400 is about
-  half the problem's own callbacks (Jacobian, Hessian) and half ProxQP's fixed cost per
-  QP (``update`` ~1 ms, a 1-2 iteration solve ~2-3 ms). The lifted QP is also the more
+* Result (``bench/dmoc_solvers.py``, one run, solvers taking turns, median of 15, quiet
+  machine): 2.28 / 3.58 / 10.3 ms at N = 25 / 100 / 400 (first version: ~10 / 35 /
+  1600 ms), IPOPT with our callbacks 5.70 / 8.72 / 20.7 ms, IPOPT through CasADi 2.42 /
+  4.57 / 13.3 ms; all in 4 iterations to the same optimum. With the problem's callbacks
+  fused (:class:`~compass_dmoc.discrete_mechanics.SlotTerms`, 1.2 ms at N = 400), about
+  three quarters of what is left at N = 400 is ProxQP's fixed cost per QP (init 1.5 ms,
+  then ``update`` ~0.7 ms and a factorization ~0.9 ms per QP). The lifted QP is also the more
   robust one: on a hanging chain (``tests/test_sqp.py``) the plain sparse QP ends in
   ``line_search_failed`` where the lifted one and dense ProxQP converge.
 
