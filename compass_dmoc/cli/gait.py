@@ -141,6 +141,7 @@ def _summary(r: OptimalGait) -> str:
             f"  replay       {v.replay_status}: step {v.replay_step_length:.4f} m in "
             f"{v.replay_step_time:.4f} s, end-state error {v.replay_state_error:.3g}",
             f"  mesh         eta(N) = {v.eta_N:.6f}, eta(2N) = {v.eta_2N:.6f}",
+            f"  replayed     eta = {v.eta_replay:.6f} (int |p| dt / W d of the replayed torques)",
             f"  touch nodes  {list(v.touch_nodes)}",
         ]
         lines += [f"  invalid: {reason}" for reason in v.reasons]
