@@ -3,7 +3,8 @@
 The whole periodic step is one NLP: the discrete path and torques, the boundary states and
 the step time, under the DEL equations, the discrete Legendre boundary conditions, the
 heel-strike guard and the plastic-impact reset. The gait is then validated: replayed in
-the continuous hybrid simulation and re-solved on twice as many intervals.
+the continuous hybrid simulation (end state, step, and the cost the replayed torques
+really have) and re-solved on twice as many intervals.
 
 Run: python examples/03_optimal_gait.py [--quick] [--out DIR]
 """
@@ -28,6 +29,10 @@ gait = optimize_gait(settings)
 
 # 3. The specific cost of transport eta = (1/(W d)) int |dtheta^T B u| dt, next to the paper's.
 print(f"eta = {gait.eta:.5f} (paper 0.013), impact-loss lower bound {gait.impact_loss_bound:.5f}")
+if gait.validation is not None:
+    # what the walker pays: the torques replayed in continuous time, int |p| dt / (W d); the
+    # discrete eta sees the power only through the interval works and can hide sign changes
+    print(f"eta of the replayed torques = {gait.validation.eta_replay:.5f}")
 print(f"step {gait.step_length:.3f} m in {gait.step_time:.3f} s ({gait.speed:.3f} m/s)")
 print(f"peak torques: {gait.peak_torque} N m; valid: {gait.valid}")
 if gait.validation is not None and not gait.valid:  # e.g. a --quick grid is too coarse
