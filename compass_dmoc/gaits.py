@@ -7,15 +7,17 @@ besides gait files. Built in:
   (level ground, gamma = pi/50), :func:`compass_dmoc.periodic.controlled_symmetries_limit_cycle`;
 * ``passive``: the passive limit cycle down a slope of :data:`PASSIVE_SLOPE`,
   :func:`compass_dmoc.periodic.passive_limit_cycle`;
-* ``optimal-full``: the validated fully actuated Simple Hybrid DMOC optimum (step length
-  >= 0.35 m, N = 24), shipped as ``compass_dmoc/data/optimal_full.npz`` because computing it
-  takes ~20 s; it was written by ``compass-dmoc gait --actuation full --intervals 24 --npz``.
-  A DMOC gait lives on its own grid, so ``n_intervals`` does not resample it;
-* ``optimal-under``: the validated hip-only (underactuated) Simple Hybrid DMOC optimum on flat
-  ground (step length >= 0.37 m, the swing foot allowed 1 cm below the ground at a node,
-  N = 40), shipped as ``compass_dmoc/data/optimal_under.npz``; it was written by
-  ``compass_dmoc.hybrid_dmoc.underactuated_optimum().gait.save(...)`` (~15 s; a test
-  recomputes it). Its ankle torque is identically zero (actuation ``under``);
+* ``optimal-full``: the fully actuated Simple Hybrid DMOC optimum (step length >= 0.35 m,
+  N = 24; guard, replay and mesh checks pass, but its replayed torques cost eta = 0.051
+  against the discrete 0.0085, see ``ValidationTolerances.replay_eta``), shipped as
+  ``compass_dmoc/data/optimal_full.npz`` because computing it takes ~20 s; it was written
+  by ``compass-dmoc gait --actuation full --intervals 24 --npz``. A DMOC gait lives on its
+  own grid, so ``n_intervals`` does not resample it;
+* ``optimal-under``: the hip-only (underactuated) Simple Hybrid DMOC optimum on flat ground
+  (step length >= 0.37 m, the swing foot allowed 1 cm below the ground at a node, N = 40;
+  discrete eta 0.0142, replayed 0.0194), shipped as ``compass_dmoc/data/optimal_under.npz``;
+  it was written by ``compass_dmoc.hybrid_dmoc.underactuated_optimum().gait.save(...)``
+  (~15 s; a test recomputes it). Its ankle torque is identically zero (actuation ``under``);
 * ``optimal-under-strict``: the same with the swing foot at or above the ground at every
   node (T <= 1.5 s, |u_hip| <= 50 N m, heel strike at >= 0.1 m/s), from
   ``underactuated_optimum_strict()``: 7x the cost of transport (hip-only actuation must
@@ -147,18 +149,17 @@ register_gait(
 register_gait(
     "optimal-full",
     _optimal_full,
-    "validated fully actuated minimum cost-of-transport gait, step >= 0.35 m (DMOC, N = 24)",
+    "fully actuated minimum cost-of-transport gait, step >= 0.35 m (DMOC, N = 24)",
 )
 register_gait(
     "optimal-under",
     _optimal_under,
-    "validated hip-only minimum cost-of-transport gait, step >= 0.37 m, 1 cm scuff allowed "
-    "(DMOC, N = 40)",
+    "hip-only minimum cost-of-transport gait, step >= 0.37 m, 1 cm scuff allowed (DMOC, N = 40)",
 )
 register_gait(
     "optimal-under-strict",
     _optimal_under_strict,
-    "validated hip-only minimum cost-of-transport gait, step >= 0.37 m, foot never below the "
+    "hip-only minimum cost-of-transport gait, step >= 0.37 m, foot never below the "
     "ground at a node (DMOC, N = 40)",
 )
 

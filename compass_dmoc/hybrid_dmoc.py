@@ -73,8 +73,9 @@ for comparison (fully actuated, N = 24, same run: 91 vs 482 iterations, 5.0 vs 2
 loaded machine, eta equal to 3e-8 relative).
 
 Every returned gait is validated (:func:`validate_gait`): no guard crossing before the
-last node, replay of its torques in the continuous hybrid simulation, and ``eta`` at
-``N`` and ``2N`` intervals.
+last node, replay of its torques in the continuous hybrid simulation (end state, step time,
+and the continuous-time eta of the replayed torques against the discrete one), and ``eta``
+at ``N`` and ``2N`` intervals.
 """
 
 from __future__ import annotations
