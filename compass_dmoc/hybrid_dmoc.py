@@ -365,6 +365,16 @@ class _Triplets:
 # ============================================================================================
 # The periodic-gait NLP (one-shot) and its layout
 # ============================================================================================
+def _consecutive_slices(sizes: Sequence[tuple[str, int]]) -> tuple[dict[str, slice], int]:
+    """Named blocks laid end to end: ``{name: slice}`` and the total length."""
+    slices: dict[str, slice] = {}
+    o = 0
+    for name, size in sizes:
+        slices[name] = slice(o, o + size)
+        o += size
+    return slices, o
+
+
 class PeriodicGaitProblem:
     r"""The one-shot periodic-gait NLP (module docstring) in :func:`solve_sqp`'s protocol.
 
@@ -413,12 +423,7 @@ class PeriodicGaitProblem:
             ("sr", 1),
             ("sc", m_sc),
         ]
-        self.slices: dict[str, slice] = {}
-        o = 0
-        for name, size in sizes:
-            self.slices[name] = slice(o, o + size)
-            o += size
-        self.n_variables = o
+        self.slices, self.n_variables = _consecutive_slices(sizes)
         rows = [
             ("dynamics", 2 * (n + 1)),
             ("gauge", nu),
@@ -430,12 +435,7 @@ class PeriodicGaitProblem:
             ("rate", 1),
             ("clearance", m_sc),
         ]
-        self.row_slices: dict[str, slice] = {}
-        o = 0
-        for name, size in rows:
-            self.row_slices[name] = slice(o, o + size)
-            o += size
-        self.n_equalities = o
+        self.row_slices, self.n_equalities = _consecutive_slices(rows)
         self.weight = self.params.weight
         z = self.default_point()
         jr, jc, _ = self._jacobian_triplets(z)
