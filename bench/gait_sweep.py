@@ -4,8 +4,9 @@ Issue "Simple Hybrid DMOC", beyond the paper's two points: for each floor d_min 
 0.1..0.6 m a multi-start search (:func:`compass_dmoc.hybrid_dmoc.sweep_step_length`), its
 lowest converged optimum's discrete eta (validated or not), the continuous-time eta of its
 replayed torques, T and speed, and the impact-loss lower bound beside it.
-Fully actuated on N = 24 intervals with the default bounds; hip only on N = 40 with the
+Fully actuated on N = 24 intervals with the default bounds; hip only on N = 60 with the
 swing foot allowed 1 cm below the ground (``GaitBounds.scuff_depth``, why: its docstring).
+Both with the default endpoint-power cost (``GaitSettings.cost_quadrature``).
 Writes ``bench/results/gait_sweep_{full,under}.json`` and ``bench/results/gait_sweep.png``.
 
     .venv/bin/python bench/gait_sweep.py [--starts 1] [--points 6]
@@ -32,7 +33,7 @@ from compass_dmoc.io import atomic_write_json
 CASES: dict[str, GaitSettings] = {
     "full": GaitSettings(actuation="full", intervals=24),
     "under": GaitSettings(
-        actuation="under", intervals=40, bounds=replace(GaitBounds(), scuff_depth=0.01)
+        actuation="under", intervals=60, bounds=replace(GaitBounds(), scuff_depth=0.01)
     ),
 }
 

@@ -28,6 +28,23 @@ exactly, not smoothed: an optimizer splits ``e_k = e_k^+ - e_k^-`` with
 ``e_k^\pm >= 0`` and minimizes ``sum_k (e_k^+ + e_k^-)``, which equals
 ``sum_k |e_k|`` at every optimum (:mod:`compass_dmoc.hybrid_dmoc`).
 
+Endpoint-power quadrature (the library's default cost, beyond the paper)
+--------------------------------------------------------------------------
+The interval work cannot see the power change sign INSIDE an interval: an optimizer can
+drive ``e_k`` to zero while large torques act and the power swings from positive to
+negative (the replayed torques of such optima cost 1.4-6x the discrete eta). The
+trapezoid of ``|power|`` at both ends of every interval, with the nodal velocities of the
+discrete Legendre transforms (``dq_k = M(q_k)^{-1} p_k``),
+
+.. math::
+
+    \int_{t_k}^{t_{k+1}} |\dot\theta^T B \bar u_k|\,dt \approx
+    \frac h2 \big(|\dot\theta_k^T B \bar u_k| + |\dot\theta_{k+1}^T B \bar u_k|\big),
+
+sees it: with the power linear across the interval it over-estimates ``int |P|`` exactly
+when the sign changes, and equals the trapezoid of ``P`` otherwise
+(:func:`endpoint_power_work`). Both halves are split into ``+/-`` parts as above.
+
 Impact-loss lower bound (MODEL.md)
 ----------------------------------
 Over one period of a periodic gait the mechanical energy returns to its value, so the
@@ -38,7 +55,9 @@ net work of the inputs equals the kinetic energy the heel strike dissipates,
 
     \eta \;\ge\; \eta_\mathrm{impact} = \frac{T(x^-) - T(R(x^-))}{W d},
 
-with equality exactly when the input power is never negative.
+with equality exactly when the input power is never negative. (With the endpoint-power
+quadrature the halves sum to the trapezoid of the power, equal to ``sum_k e_k`` up to
+``O(h^2)``, so the bound holds to that order.)
 """
 
 from __future__ import annotations
@@ -59,6 +78,8 @@ Array = NDArray[Any]
 __all__ = [
     "CostOfTransport",
     "cost_of_transport",
+    "endpoint_power_work",
+    "gait_cost_of_transport",
     "impact_loss_lower_bound",
     "interval_work",
 ]
@@ -89,6 +110,39 @@ def interval_work(q: ArrayLike, u: ArrayLike, actuation: Actuation | str) -> Arr
         )
     ubar = 0.5 * (ua[:-1] + ua[1:])
     return np.asarray(np.einsum("ki,ij,kj->k", np.diff(qa, axis=0), b, ubar))
+
+
+def endpoint_power_work(
+    dq: ArrayLike, u: ArrayLike, actuation: Actuation | str, step_time: float
+) -> Array:
+    r"""Endpoint-power work halves ``(h/2) dq_{k+s}^T B ubar_k`` [J], (N, 2) (module docstring).
+
+    Parameters
+    ----------
+    dq : (N+1, 2) rad/s, nodal velocities (discrete Legendre transforms, boundary velocities)
+    u : (N+1, n_u) N m, nodal inputs of ``actuation``
+    actuation : the input set (sets ``B``)
+    step_time : s, ``T = N h``
+
+    Returns
+    -------
+    (N, 2) J: column 0 at the interval's start node, column 1 at its end node
+    """
+    va = np.asarray(dq, dtype=float)
+    ua = np.asarray(u, dtype=float)
+    b = input_map(actuation)
+    if va.ndim != 2 or va.shape[1] != 2 or va.shape[0] < 2:
+        raise ValueError(f"dq must have shape (N+1, 2) with N >= 1, got {va.shape}")
+    if ua.shape != (va.shape[0], b.shape[1]):
+        raise ValueError(
+            f"u must have shape ({va.shape[0]}, {b.shape[1]}) for actuation "
+            f"{Actuation(actuation).value!r}, got {ua.shape}"
+        )
+    if not (np.isfinite(step_time) and step_time > 0.0):
+        raise ValueError(f"step_time must be a finite time > 0 s, got {step_time}")
+    h = float(step_time) / (va.shape[0] - 1)
+    bu = 0.5 * (ua[:-1] + ua[1:]) @ b.T
+    return 0.5 * h * np.stack([np.sum(va[:-1] * bu, 1), np.sum(va[1:] * bu, 1)], axis=1)
 
 
 @dataclass(frozen=True)
@@ -137,6 +191,10 @@ def cost_of_transport(
     params: CompassParameters,
     pre_impact_velocity: ArrayLike | None = None,
     model: CompassModel | None = None,
+    *,
+    quadrature: str = "interval-work",
+    dq: ArrayLike | None = None,
+    step_time: float | None = None,
 ) -> CostOfTransport:
     r"""``eta = sum_k |e_k| / (W d)`` of a discrete step (module docstring).
 
@@ -149,8 +207,19 @@ def cost_of_transport(
     pre_impact_velocity : (2,) rad/s, ``dq(T)``; with it the impact loss and the lower
         bound are filled in (NaN otherwise)
     model : model used for the impact (closed form of the analytic model by default)
+    quadrature : "interval-work" (the paper's ``e_k``) or "endpoint-power" (the halves of
+        :func:`endpoint_power_work`, which need ``dq`` (N+1, 2) rad/s and ``step_time`` s)
     """
-    e = interval_work(q, u, actuation)
+    if quadrature == "interval-work":
+        e = interval_work(q, u, actuation)
+    elif quadrature == "endpoint-power":
+        if dq is None or step_time is None:
+            raise ValueError("the endpoint-power quadrature needs dq (N+1, 2) and step_time")
+        e = endpoint_power_work(dq, u, actuation, step_time).ravel()
+    else:
+        raise ValueError(
+            f"quadrature must be 'interval-work' or 'endpoint-power', got {quadrature!r}"
+        )
     qa = np.asarray(q, dtype=float)
     d = step_length(params, np.concatenate([qa[-1], np.zeros(2)]))
     if not d > 0.0:
@@ -198,3 +267,20 @@ def impact_loss_lower_bound(
     if not d > 0.0:
         raise ValueError(f"pre-impact state has step length {d:.6g} m <= 0 (not a heel strike)")
     return float(impact_energy_loss(mdl, x) / (params.weight * d))
+
+
+def gait_cost_of_transport(gait: Any) -> CostOfTransport:
+    """:func:`cost_of_transport` of a :class:`~compass_dmoc.gait_file.Gait` with the quadrature
+    its producer optimized (``gait.meta["cost_quadrature"]``; the interval work when the file
+    does not say, as for the limit cycles), its nodal velocities and step time."""
+    quad = str(gait.meta.get("cost_quadrature", "interval-work"))
+    return cost_of_transport(
+        gait.q,
+        gait.u,
+        gait.actuation,
+        gait.params,
+        gait.dq[-1],
+        quadrature=quad,
+        dq=gait.dq,
+        step_time=gait.step_time,
+    )

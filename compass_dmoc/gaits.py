@@ -8,20 +8,23 @@ besides gait files. Built in:
 * ``passive``: the passive limit cycle down a slope of :data:`PASSIVE_SLOPE`,
   :func:`compass_dmoc.periodic.passive_limit_cycle`;
 * ``optimal-full``: the fully actuated Simple Hybrid DMOC optimum (step length >= 0.35 m,
-  N = 24; guard, replay and mesh checks pass, but its replayed torques cost eta = 0.051
-  against the discrete 0.0085, see ``ValidationTolerances.replay_eta``), shipped as
-  ``compass_dmoc/data/optimal_full.npz`` because computing it takes ~20 s; it was written
-  by ``compass-dmoc gait --actuation full --intervals 24 --npz``. A DMOC gait lives on its
-  own grid, so ``n_intervals`` does not resample it;
-* ``optimal-under``: the hip-only (underactuated) Simple Hybrid DMOC optimum on flat ground
-  (step length >= 0.37 m, the swing foot allowed 1 cm below the ground at a node, N = 40;
-  discrete eta 0.0142, replayed 0.0194), shipped as ``compass_dmoc/data/optimal_under.npz``;
-  it was written by ``compass_dmoc.hybrid_dmoc.underactuated_optimum().gait.save(...)``
-  (~15 s; a test recomputes it). Its ankle torque is identically zero (actuation ``under``);
+  N = 24, endpoint-power cost; validated: eta 0.00907, 0.00923 at 2N, 0.00920 for its
+  replayed torques), shipped as ``compass_dmoc/data/optimal_full.npz`` because computing
+  and validating it takes ~1 min. A DMOC gait lives on its own grid, so ``n_intervals``
+  does not resample it;
+* ``optimal-under``: the hip-only (underactuated) optimum on flat ground (step length >=
+  0.37 m, the swing foot allowed 1 cm below the ground at a node, N = 60; validated: eta
+  0.0184, 0.0175 at 2N, 0.0183 replayed), shipped as ``compass_dmoc/data/optimal_under.npz``
+  from :func:`compass_dmoc.hybrid_dmoc.underactuated_optimum` (~5 min with validation).
+  Its ankle torque is identically zero (actuation ``under``);
 * ``optimal-under-strict``: the same with the swing foot at or above the ground at every
   node (T <= 1.5 s, |u_hip| <= 50 N m, heel strike at >= 0.1 m/s), from
-  ``underactuated_optimum_strict()``: 7x the cost of transport (hip-only actuation must
-  then pass both legs through the vertical together).
+  :func:`~compass_dmoc.hybrid_dmoc.underactuated_optimum_strict` (N = 60; validated: eta
+  0.106): about 6x the cost of transport, because hip-only actuation must then pass both
+  legs through the vertical together.
+
+Each shipped file's ``meta`` holds its validation figures (``valid``, ``eta``, ``eta_2N``,
+``eta_replay``); ``python scripts/regenerate_gaits.py`` recomputes all three.
 
 Later modules add theirs with :func:`register_gait`. Gaits are computed when asked for
 (nothing is computed at import).

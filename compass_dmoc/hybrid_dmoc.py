@@ -20,15 +20,26 @@ validated eta against the step-length floor.
 Variables (``N`` intervals, ``n_u`` inputs, ``h = T/N``)
 --------------------------------------------------------
 ``q_0..q_N`` (rad), ``u_0..u_N`` (N m, nodal inputs), ``dq(0)``, ``dq(T)`` (rad/s),
-``T`` (s), work slacks ``e_k^+, e_k^- >= 0`` (J, k = 0..N-1), clearance slacks
-``s_k >= 0`` (m, k = 1..N-1), step-length slack ``s_d in [d_min, d_max]`` (m) and
-impact-rate slack ``s_r <= -r_min`` (m/s).
+``T`` (s), work slacks ``e_i^+, e_i^- >= 0`` (J; 2N of each, or N with the interval-work
+quadrature), clearance slacks ``s_k >= -scuff_depth`` (m, k = 1..N-1, with a scuff
+allowance), step-length slack ``s_d in [d_min, d_max]`` (m), impact-rate slack
+``s_r <= -r_min`` (m/s) and, with the endpoint-power quadrature, the interior nodal
+velocities ``dq_1..dq_{N-1}`` (rad/s).
 
 Objective
 ---------
-``eta = sum_k (e_k^+ + e_k^-) / (W d(q_N))`` (:mod:`compass_dmoc.cost_of_transport`): the
-exact split of ``|e_k|``, ``e_k = (q_{k+1} - q_k)^T B ubar_k``; at an optimum one of each
-pair is zero.
+``eta = sum_i (e_i^+ + e_i^-) / (W d(q_N))`` (:mod:`compass_dmoc.cost_of_transport`), the
+exact split of ``|e_i|`` (at an optimum one of each pair is zero), with
+``GaitSettings.cost_quadrature``:
+
+* "endpoint-power" (default): ``e_{2k+s} = (h/2) dq_{k+s}^T B ubar_k``, ``s = 0, 1``, the
+  trapezoid of ``|power|`` at both ends of interval ``k`` with the nodal velocities of the
+  discrete Legendre transforms. It sees the power change sign inside an interval, and the
+  optima's replayed torques cost what the discrete eta says (fully actuated, N = 24:
+  discrete 0.00905, 2N 0.00923, replayed 0.00920);
+* "interval-work" (the paper's): ``e_k = (q_{k+1} - q_k)^T B ubar_k``. Its optimizer drives
+  ``e_k`` to zero while large torques act and the power swings sign inside the interval:
+  the same problem's optimum has discrete eta 0.00846 but costs 0.0509 when replayed.
 
 Constraints (rows in this order)
 --------------------------------
@@ -39,7 +50,7 @@ Constraints (rows in this order)
 2. gauge ``sum_k (-1)^k u_k = 0`` (one row per input): the nodal inputs enter only
    through the interval averages, this removes the one null direction (see
    :mod:`compass_dmoc.dmoc`);
-3. work split ``(q_{k+1} - q_k)^T B ubar_k - e_k^+ + e_k^- = 0``;
+3. work split ``e_i - e_i^+ + e_i^- = 0`` (``e_i`` of the quadrature above);
 4. guard ``th_s + th_ns + 2 gamma = 0`` at the last node (with the swing foot ahead,
    item 6, this is ``H(q_N) = 0``: ``H = -2 l sin((th_s + th_ns)/2 + gamma) sin((th_s -
    th_ns)/2)``);
@@ -54,7 +65,11 @@ Constraints (rows in this order)
    balance);
 7. step length ``d(q_N) - s_d = 0`` with ``d_min <= s_d <= d_max``: the swing foot strikes
    ahead, at least ``d_min`` from the stance foot;
-8. impact rate ``dH/dq(q_N) dq(T) - s_r = 0`` with ``s_r <= -r_min``: the foot comes down.
+8. impact rate ``dH/dq(q_N) dq(T) - s_r = 0`` with ``s_r <= -r_min``: the foot comes down;
+9. with a scuff allowance, clearance ``H(q_k) - s_k = 0`` (instead of the half-planes of 5);
+10. with the endpoint-power quadrature, interior Legendre rows ``M(q_k) dq_k + D1 L_d(q_k,
+    q_{k+1}) + u_k^- = 0`` (``k = 1..N-1``; the forced DEL rows make ``dq_k`` also the
+    velocity of ``p_k^-``).
 
 Bounds that exclude degenerate optima (:class:`GaitBounds`)
 -----------------------------------------------------------
@@ -95,7 +110,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import discrete_mechanics as dm
 from .conventions import ACTUATOR_NAMES, LEG_SWAP, Actuation, input_map, input_names, state_to_dict
-from .cost_of_transport import cost_of_transport
+from .cost_of_transport import cost_of_transport, endpoint_power_work, gait_cost_of_transport
 from .gait_file import Gait
 from .hybrid import (
     SCUFF_TOLERANCE,
@@ -115,6 +130,9 @@ Array = NDArray[Any]
 
 FORMULATIONS: tuple[str, str] = ("one-shot", "nested")
 
+#: Discretizations of the cost ``int |dtheta^T B u| dt`` (:class:`GaitSettings`).
+COST_QUADRATURES: tuple[str, str] = ("endpoint-power", "interval-work")
+
 
 class GaitRequestError(ValueError):
     """A gait request that cannot be posed (empty range, non-positive limit, ...)."""
@@ -131,9 +149,9 @@ class GaitBounds:
     ----------
     min_step_length, max_step_length : m [0.35, 1.0], range of ``d`` at heel strike
     min_step_time, max_step_time : s [0.3, 1.0], range of ``T``. Slower steps are cheaper
-        (fully actuated, d >= 0.35 m: eta = 0.0083 at T <= 1 s, 0.0063 at 1.5 s, 0.0055 at
-        3 s) but fail the open-loop replay: the stance leg is an inverted pendulum and the
-        replay error grows like ``exp(sqrt(g/l) t)``
+        (fully actuated, d >= 0.35 m, interval-work cost: eta = 0.0083 at T <= 1 s, 0.0063
+        at 1.5 s, 0.0055 at 3 s) but fail the open-loop replay: the stance leg is an
+        inverted pendulum and the replay error grows like ``exp(sqrt(g/l) t)``
     torque_limit : N m [100] bound on ``|ubar_k,i|``, or None for none
     foot_clearance : [True] swing foot at or above the ground at every interior node
     min_impact_rate : m/s [0.01] the swing foot hits the ground with ``dH/dt <= -this``
@@ -145,7 +163,8 @@ class GaitBounds:
         ground at an interior node: ``H(q_k) >= -scuff_depth``. 0 keeps ``H(q_k) >= 0``
         exactly (as linear half-planes). A rigid compass keeps ``H >= 0`` only by passing both
         legs through the vertical at the same instant; hip-only actuation cannot time that
-        cheaply (eta 0.054 at N = 24, 0.10 at N = 48, never mesh-converged), while a few mm of
+        cheaply (interval-work cost: eta 0.054 at N = 24, 0.10 at N = 48, never
+        mesh-converged), while a few mm of
         scuff, the mid-stance scuff every compass-gait study ignores, gives a converged gait
     """
 
@@ -213,6 +232,11 @@ class GaitSettings:
     bounds : GaitBounds
     params : CompassParameters (the paper's)
     sqp : SQPOptions of the one-shot solve and of the nested outer solve
+    cost_quadrature : how ``int |dtheta^T B u| dt`` is discretized (:data:`COST_QUADRATURES`,
+        module docstring): "endpoint-power" [default], the trapezoid of ``|power|`` at both
+        ends of every interval from the nodal Legendre velocities; "interval-work", the
+        paper's ``sum_k |(q_{k+1} - q_k)^T B ubar_k|``, which cannot see the power change sign
+        inside an interval (its optima cost 1.4-6x more when replayed)
     """
 
     actuation: str = "full"
@@ -224,6 +248,7 @@ class GaitSettings:
             max_iterations=300, tol_stationarity=1e-8, qp_eps_abs=1e-9
         )
     )
+    cost_quadrature: str = "endpoint-power"
 
     def check(self) -> None:
         """Raise :class:`GaitRequestError` for an unusable request."""
@@ -237,6 +262,11 @@ class GaitSettings:
             raise GaitRequestError(f"intervals must be an integer N >= 4, got {self.intervals!r}")
         if self.intervals < 4:
             raise GaitRequestError(f"intervals must be an integer N >= 4, got {self.intervals}")
+        if self.cost_quadrature not in COST_QUADRATURES:
+            raise GaitRequestError(
+                f"cost_quadrature must be one of {list(COST_QUADRATURES)}, "
+                f"got {self.cost_quadrature!r}"
+            )
         self.bounds.check(self.params)
 
     def with_(self, **changes: Any) -> GaitSettings:
@@ -248,6 +278,7 @@ class GaitSettings:
             "intervals": int(self.intervals),
             "bounds": asdict(self.bounds),
             "params": self.params.to_dict(),
+            "cost_quadrature": self.cost_quadrature,
         }
 
 
@@ -386,9 +417,10 @@ class PeriodicGaitProblem:
     ----------
     n_variables, n_equalities : sizes; N : intervals; n_u : inputs; B : (2, n_u)
     slices : dict name -> slice of the variable vector (``q``, ``u``, ``v0``, ``vT``,
-        ``T``, ``ep``, ``em``, ``sc``, ``sd``, ``sr``)
+        ``T``, ``ep``, ``em``, ``sd``, ``sr``, ``sc``, ``vn``; empty blocks stay in the dict)
     row_slices : dict name -> slice of the constraint vector (``dynamics``, ``gauge``,
-        ``work``, ``clearance``, ``guard``, ``reset_q``, ``reset_dq``, ``length``, ``rate``)
+        ``work``, ``guard``, ``reset_q``, ``reset_dq``, ``length``, ``rate``, ``clearance``,
+        ``legendre``)
     """
 
     def __init__(self, settings: GaitSettings, crossing_node: int | None = None) -> None:
@@ -411,29 +443,36 @@ class PeriodicGaitProblem:
         if not 0 <= int(crossing_node) <= n - 1:
             raise GaitRequestError(f"crossing_node must be in [0, {n - 1}], got {crossing_node}")
         self.crossing_node = int(crossing_node)
+        # endpoint power needs the interior nodal velocities as variables (with their
+        # Legendre rows) and two power slacks pairs per interval instead of one work pair
+        self.endpoint_power = settings.cost_quadrature == "endpoint-power"
+        n_w = 2 * n if self.endpoint_power else n
+        m_leg = 2 * (n - 1) if self.endpoint_power else 0
         sizes = [
             ("q", 2 * (n + 1)),
             ("u", nu * (n + 1)),
             ("v0", 2),
             ("vT", 2),
             ("T", 1),
-            ("ep", n),
-            ("em", n),
+            ("ep", n_w),
+            ("em", n_w),
             ("sd", 1),
             ("sr", 1),
             ("sc", m_sc),
+            ("vn", m_leg),
         ]
         self.slices, self.n_variables = _consecutive_slices(sizes)
         rows = [
             ("dynamics", 2 * (n + 1)),
             ("gauge", nu),
-            ("work", n),
+            ("work", n_w),
             ("guard", 1),
             ("reset_q", 2),
             ("reset_dq", 2),
             ("length", 1),
             ("rate", 1),
             ("clearance", m_sc),
+            ("legendre", m_leg),
         ]
         self.row_slices, self.n_equalities = _consecutive_slices(rows)
         self.weight = self.params.weight
@@ -480,6 +519,16 @@ class PeriodicGaitProblem:
     def row(self, name: str, index: ArrayLike = 0) -> Array:
         return self.row_slices[name].start + np.asarray(index, dtype=np.int64)
 
+    def vcol(self, node: ArrayLike, comp: ArrayLike) -> Array:
+        """Column(s) of the nodal velocity ``dq_k`` (``dq(0)``, interior ``vn``, ``dq(T)``;
+        endpoint-power quadrature only for the interior nodes)."""
+        k = np.asarray(node, dtype=np.int64)
+        c = np.asarray(comp, dtype=np.int64)
+        inner = self.slices["vn"].start + 2 * (k - 1) + c
+        first = self.slices["v0"].start + c
+        last = self.slices["vT"].start + c
+        return np.where(k == 0, first, np.where(k == self.N, last, inner))
+
     # -- variables -----------------------------------------------------------------------------
     def default_point(self) -> Array:
         """A generic point (for building patterns): a straight step of mid-range length."""
@@ -505,7 +554,18 @@ class PeriodicGaitProblem:
         z[self.slices["v0"]] = np.asarray(v0, dtype=float).reshape(2)
         z[self.slices["vT"]] = np.asarray(vt, dtype=float).reshape(2)
         z[self.slices["T"]] = float(step_time)
-        e = np.einsum("ki,ij,kj->k", np.diff(qa, axis=0), self.B, 0.5 * (ua[:-1] + ua[1:]))
+        if self.endpoint_power:
+            h = float(step_time) / n
+            mdl = self.model
+            p_plus = -dm.D1_discrete_lagrangian(mdl, qa[1:-1], qa[2:], h) - dm.discrete_forces(
+                ua[1:], h, self.B
+            )
+            vn = np.linalg.solve(mdl.mass_matrix(qa[1:-1]), p_plus[..., None])[..., 0]
+            z[self.slices["vn"]] = vn.ravel()
+            vel = self._velocities(self.unpack(z))
+            e = endpoint_power_work(vel, ua, self.actuation, float(step_time)).ravel()
+        else:
+            e = np.einsum("ki,ij,kj->k", np.diff(qa, axis=0), self.B, 0.5 * (ua[:-1] + ua[1:]))
         z[self.slices["ep"]] = np.maximum(e, 0.0)
         z[self.slices["em"]] = np.maximum(-e, 0.0)
         p = self.params
@@ -522,7 +582,9 @@ class PeriodicGaitProblem:
 
     def unpack(self, z: ArrayLike) -> dict[str, Any]:
         """Named pieces of ``z``: ``q`` (N+1, 2), ``u`` (N+1, n_u), ``v0``, ``vT`` (2,),
-        ``T``, ``ep``, ``em`` (N,), ``sd``, ``sr``, ``sc`` (N-1 with a scuff allowance, else 0)."""
+        ``T``, ``ep``, ``em`` (N, or 2N with the endpoint-power quadrature), ``sd``, ``sr``,
+        ``sc`` (N-1 with a scuff allowance, else 0), ``vn`` (N-1, 2) interior nodal velocities
+        (endpoint-power quadrature, else (0, 2))."""
         za = np.asarray(z, dtype=float)
         if za.shape != (self.n_variables,):
             raise ValueError(f"z must have shape ({self.n_variables},), got {za.shape}")
@@ -538,7 +600,13 @@ class PeriodicGaitProblem:
             "sd": float(za[s["sd"]][0]),
             "sr": float(za[s["sr"]][0]),
             "sc": za[s["sc"]],
+            "vn": za[s["vn"]].reshape(-1, 2),
         }
+
+    @staticmethod
+    def _velocities(v: dict[str, Any]) -> Array:
+        """Nodal velocity variables (N+1, 2) rad/s: ``dq(0)``, ``vn``, ``dq(T)``."""
+        return np.concatenate([v["v0"][None, :], v["vn"], v["vT"][None, :]])
 
     def initial_guess(self, gait: Gait) -> Array:
         """Resample a gait (any grid, any actuation) onto this problem's grid.
@@ -624,8 +692,14 @@ class PeriodicGaitProblem:
         r[0] += mdl.mass_matrix(q[0]) @ v["v0"]
         r[-1] -= mdl.mass_matrix(q[-1]) @ v["vT"]
         gauge = ((-1.0) ** np.arange(n + 1)) @ u
-        ubar = 0.5 * (u[:-1] + u[1:])
-        work = np.einsum("ki,ij,kj->k", np.diff(q, axis=0), self.B, ubar) - v["ep"] + v["em"]
+        if self.endpoint_power:
+            halves = endpoint_power_work(self._velocities(v), u, self.actuation, v["T"])
+            work = halves.ravel() - v["ep"] + v["em"]
+            legendre = np.einsum("kij,kj->ki", mdl.mass_matrix(q[1:-1]), v["vn"]) + d1[1:] + f[1:]
+        else:
+            ubar = 0.5 * (u[:-1] + u[1:])
+            work = np.einsum("ki,ij,kj->k", np.diff(q, axis=0), self.B, ubar) - v["ep"] + v["em"]
+            legendre = np.zeros((0, 2))
         p = self.params
         qn, vt = q[-1], v["vT"]
         pm, _, _ = impact_velocity_matrix_derivatives(p, qn)
@@ -640,6 +714,7 @@ class PeriodicGaitProblem:
                 [float(ground_distance(p, qn)) - v["sd"]],
                 [float(self._dh(qn) @ vt) - v["sr"]],
                 self._height(q[1:-1]) - v["sc"] if self.scuff else np.zeros(0),
+                legendre.ravel(),
             ]
         )
 
@@ -690,15 +765,56 @@ class PeriodicGaitProblem:
         # -- work split
         ubar = 0.5 * (u[:-1] + u[1:])
         bu = ubar @ b.T  # (n, 2)
-        dq = np.diff(q, axis=0)
-        btdq = 0.5 * dq @ b  # (n, nu)
-        rw = self.row("work", j)
-        tr.add(rw[:, None], self.qcol(j[:, None], c2[None, :]), -bu)
-        tr.add(rw[:, None], self.qcol(j[:, None] + 1, c2[None, :]), bu)
-        tr.add(rw[:, None], self.ucol(j[:, None], np.arange(nu)[None, :]), btdq)
-        tr.add(rw[:, None], self.ucol(j[:, None] + 1, np.arange(nu)[None, :]), btdq)
-        tr.add(rw, self.col("ep", j), -1.0)
-        tr.add(rw, self.col("em", j), 1.0)
+        if self.endpoint_power:
+            # (h/2) dq_{k+s}^T B ubar_k - e^+ + e^- for side s = 0 (start), 1 (end)
+            sides = np.arange(2)
+            rw2 = self.row("work", 2 * j[:, None] + sides[None, :])  # (n, 2)
+            nodes = j[:, None] + sides[None, :]
+            vel = self._velocities(v)[nodes]  # (n, 2 sides, 2)
+            tr.add(rw2, tcol, (0.5 / n) * np.einsum("ksc,kc->ks", vel, bu))
+            tr.add(
+                rw2[:, :, None],
+                self.vcol(nodes[:, :, None], c2[None, None, :]),
+                0.5 * h * np.broadcast_to(bu[:, None, :], (n, 2, 2)),
+            )
+            for src in (j, j + 1):
+                tr.add(
+                    rw2[:, :, None],
+                    self.ucol(src[:, None, None], np.arange(nu)[None, None, :]),
+                    0.25 * h * (vel @ b),
+                )
+            tr.add(rw2, self.col("ep", 2 * j[:, None] + sides[None, :]), -1.0)
+            tr.add(rw2, self.col("em", 2 * j[:, None] + sides[None, :]), 1.0)
+            # interior Legendre rows M(q_k) dq_k + D1 L_d(q_k, q_k+1) + u_k^- = 0
+            ki = np.arange(1, n)
+            rl = self.row("legendre", 2 * (ki - 1)[:, None] + c2[None, :])  # (n-1, 2)
+            tr.add(rl[:, :, None], xcol[ki][:, None, :], j1[ki])
+            tr.add(rl, tcol, (d1_h[ki] + f_h[ki]) / n)
+            for src in (ki, ki + 1):
+                cols = self.ucol(src[:, None, None], np.arange(nu)[None, None, :])
+                tr.add(rl[:, :, None], cols, np.broadcast_to(quarter, (n - 1, 2, nu)))
+            vk = self._velocities(v)[ki]
+            d1mk = mdl.mass_matrix_derivatives(q[ki], 1)
+            tr.add(
+                rl[:, :, None],
+                self.qcol(ki[:, None, None], c2[None, None, :]),
+                np.einsum("kcja,kj->kca", d1mk, vk),
+            )
+            tr.add(
+                rl[:, :, None],
+                self.vcol(ki[:, None, None], c2[None, None, :]),
+                mdl.mass_matrix(q[ki]),
+            )
+        else:
+            dq = np.diff(q, axis=0)
+            btdq = 0.5 * dq @ b  # (n, nu)
+            rw = self.row("work", j)
+            tr.add(rw[:, None], self.qcol(j[:, None], c2[None, :]), -bu)
+            tr.add(rw[:, None], self.qcol(j[:, None] + 1, c2[None, :]), bu)
+            tr.add(rw[:, None], self.ucol(j[:, None], np.arange(nu)[None, :]), btdq)
+            tr.add(rw[:, None], self.ucol(j[:, None] + 1, np.arange(nu)[None, :]), btdq)
+            tr.add(rw, self.col("ep", j), -1.0)
+            tr.add(rw, self.col("em", j), 1.0)
         # -- guard, reset, length, rate
         qn, vt = q[-1], v["vT"]
         qn_cols = self.qcol(n, c2)
@@ -766,17 +882,56 @@ class PeriodicGaitProblem:
         tr.add(q0c[:, None], self.col("v0", c2)[None, :], np.einsum("c,cja->aj", l0, d1m0), True)
         tr.add(qnc[:, None], qnc[None, :], -np.einsum("c,cjab,j->ab", lnn, d2mn, v["vT"]))
         tr.add(qnc[:, None], self.col("vT", c2)[None, :], -np.einsum("c,cja->aj", lnn, d1mn), True)
-        # -- work split: mu_k (q_k+1 - q_k)^T B (u_k + u_k+1)/2
         mw = lam[self.row_slices["work"]]
-        half_b = 0.5 * mw[:, None, None] * b[None, :, :]  # (n, 2, nu)
-        for qn_, sgn in ((j, -1.0), (j + 1, 1.0)):
-            for un_ in (j, j + 1):
+        if self.endpoint_power:
+            # -- power split: mu_ks (T/2N) dq_{k+s}^T B (u_k + u_k+1)/2, trilinear
+            mu = mw.reshape(n, 2)
+            nodes = j[:, None] + np.arange(2)[None, :]
+            vel = self._velocities(v)[nodes]  # (n, 2, 2)
+            bu = 0.5 * (v["u"][:-1] + v["u"][1:]) @ b.T
+            vc = self.vcol(nodes[:, :, None], c2[None, None, :])  # (n, 2, 2)
+            tr.add(tcol, vc, (0.5 / n) * mu[:, :, None] * bu[:, None, :], sym=True)
+            for src in (j, j + 1):
+                ucols = self.ucol(src[:, None, None], np.arange(nu)[None, None, :])
+                tr.add(tcol, ucols, (0.25 / n) * mu[:, :, None] * (vel @ b), sym=True)
                 tr.add(
-                    self.qcol(qn_[:, None, None], c2[None, :, None]),
-                    self.ucol(un_[:, None, None], np.arange(nu)[None, None, :]),
-                    sgn * half_b,
+                    vc[:, :, :, None],
+                    self.ucol(src[:, None, None, None], np.arange(nu)[None, None, None, :]),
+                    0.25 * h * mu[:, :, None, None] * b[None, None, :, :],
                     sym=True,
                 )
+            # -- interior Legendre rows: as the start row, at every interior node
+            ki = np.arange(1, n)
+            ll = lam[self.row_slices["legendre"]].reshape(n - 1, 2)
+            xk = xcol[ki]
+            tr.add(xk[:, :, None], xk[:, None, :], np.einsum("kc,kcab->kab", ll, h1[ki]))
+            tr.add(xk, tcol, np.einsum("kc,kca->ka", ll, d1_hx[ki]) / n, sym=True)
+            tr.add(tcol, tcol, float(np.sum(ll * d1_hh[ki])) / (n * n))
+            for src in (ki, ki + 1):
+                ucols = self.ucol(src[:, None], np.arange(nu)[None, :])
+                tr.add(tcol, ucols, 0.25 * ll @ b / n, sym=True)
+            vk = self._velocities(v)[ki]
+            qk = self.qcol(ki[:, None], c2[None, :])
+            d1mk = mdl.mass_matrix_derivatives(q[ki], 1)
+            d2mk = mdl.mass_matrix_derivatives(q[ki], 2)
+            tr.add(qk[:, :, None], qk[:, None, :], np.einsum("kc,kcjab,kj->kab", ll, d2mk, vk))
+            tr.add(
+                qk[:, :, None],
+                self.vcol(ki[:, None], c2[None, :])[:, None, :],
+                np.einsum("kc,kcja->kaj", ll, d1mk),
+                sym=True,
+            )
+        else:
+            # -- work split: mu_k (q_k+1 - q_k)^T B (u_k + u_k+1)/2
+            half_b = 0.5 * mw[:, None, None] * b[None, :, :]  # (n, 2, nu)
+            for qn_, sgn in ((j, -1.0), (j + 1, 1.0)):
+                for un_ in (j, j + 1):
+                    tr.add(
+                        self.qcol(qn_[:, None, None], c2[None, :, None]),
+                        self.ucol(un_[:, None, None], np.arange(nu)[None, None, :]),
+                        sgn * half_b,
+                        sym=True,
+                    )
         # -- reset velocity, length, rate (all at q_N, dq(T)); the guard row is linear
         qn, vt = q[-1], v["vT"]
         m_len = lam[self.row_slices["length"]][0]
@@ -803,7 +958,7 @@ class PeriodicGaitProblem:
         s = float(np.sum(v["ep"]) + np.sum(v["em"]))
         gd = self._dd(qn)
         w = self.weight
-        wcols = np.concatenate([self.col("ep", j), self.col("em", j)])
+        wcols = self.flat_columns
         cross = 0.0 if convex_objective else -obj_factor / (w * d * d)
         tr.add(wcols[:, None], qnc[None, :], cross * gd[None, :], sym=True)
         hqq = obj_factor * s / w * (2.0 * np.outer(gd, gd) / d**3 - np.diag(self._d2d(qn)) / d**2)
@@ -927,6 +1082,8 @@ class PeriodicGaitProblem:
         """Nodal velocities (N+1, 2) rad/s: ``dq(0)``, discrete Legendre transforms inside
         (:func:`compass_dmoc.discrete_mechanics.nodal_velocities`), ``dq(T)``."""
         v = self.unpack(z)
+        if self.endpoint_power:
+            return self._velocities(v).copy()
         dq = dm.nodal_velocities(self.model, v["q"], v["u"], v["T"] / self.N, self.B)
         dq[0], dq[-1] = v["v0"], v["vT"]
         return dq
@@ -1498,10 +1655,12 @@ class ValidationTolerances:
     guard : [1e-9] m, a node counts as touching the ground when H <= this
     replay_eta : [0.1] |eta_replay - eta| / eta: the replayed step's continuous-time cost of
         transport ``int |dtheta^T B u| dt / (W d)`` against the discrete one. The discrete
-        eta sees the power only through the interval works ``dq_k^T B ubar_k``; an optimum
-        can make those vanish while the power changes sign inside the interval (measured:
-        ``optimal-full`` at N = 24, discrete 0.0085, replayed 0.05), and the 2N mesh check
-        does not see it because the finer optimum does the same
+        eta of the paper's interval-work quadrature sees the power only through the interval
+        works ``dq_k^T B ubar_k``; an optimum can make those vanish while the power changes
+        sign inside the interval (measured, fully actuated, N = 24: discrete 0.0085, replayed
+        0.05), and the 2N mesh check does not see it because the finer optimum does the
+        same. The default endpoint-power quadrature passes (same problem: 0.00905 against
+        0.00920 replayed)
     """
 
     replay_state: float = 0.05
@@ -1624,11 +1783,7 @@ def validate_gait(
         end = state_to_dict(xs)
         abs_work, _ = absolute_work(system, controller, iv)
         eta_replay = abs_work / (gait.params.weight * length) if length > 0.0 else math.inf
-        eta_ref = (
-            float(eta_coarse)
-            if eta_coarse is not None
-            else cost_of_transport(gait.q, gait.u, gait.actuation, gait.params).eta
-        )
+        eta_ref = float(eta_coarse) if eta_coarse is not None else gait_cost_of_transport(gait).eta
         if abs(eta_replay - eta_ref) > tol.replay_eta * abs(eta_ref):
             reasons.append(
                 f"the replayed step costs eta = {eta_replay:.4g} in continuous time, "
@@ -1755,7 +1910,16 @@ def _optimal_gait(
         "start": label,
         "eta": problem.objective(z),
     }
-    cot = cost_of_transport(v["q"], v["u"], problem.actuation, p, v["vT"])
+    cot = cost_of_transport(
+        v["q"],
+        v["u"],
+        problem.actuation,
+        p,
+        v["vT"],
+        quadrature=problem.settings.cost_quadrature,
+        dq=problem.nodal_velocities(z),
+        step_time=v["T"],
+    )
     ubar = 0.5 * (v["u"][:-1] + v["u"][1:])
     names = input_names(problem.actuation)
     peak = {a: 0.0 for a in ACTUATOR_NAMES}
@@ -1769,7 +1933,11 @@ def _optimal_gait(
     valid = bool(validation.valid) if validation is not None else False
     if report.status != "converged":
         valid = False
-    meta.update({"valid": valid, "step_length_m": d, "step_time_s": v["T"]})
+    meta.update({"valid": valid, "step_length_m": d, "step_time_s": v["T"],
+                 "cost_quadrature": problem.settings.cost_quadrature})  # fmt: skip
+    if validation is not None:
+        meta.update({"eta_2N": validation.eta_2N, "eta_replay": validation.eta_replay,
+                     "replay_state_error": validation.replay_state_error})  # fmt: skip
     gait = problem.to_gait(z, name=f"optimal-{problem.actuation.value}", meta=meta)
     return OptimalGait(
         eta=cot.eta,
@@ -2011,15 +2179,17 @@ UNDER_BOUNDS: GaitBounds = GaitBounds(
 
 #: Bounds of the shipped hip-only optimum (:func:`underactuated_optimum`, gait
 #: ``optimal-under``): the defaults with the paper's step floor 0.37 m and the swing foot
-#: allowed 1 cm below the ground at a node (``scuff_depth``). Measured (N = 40, our SQP, from
-#: the controlled-symmetries seed): eta 0.0142 on its impact-loss bound (no negative work),
-#: 2N 0.0146, replay 0.018 away; the deepest node is 6.2 mm down, just after lift-off. With
-#: ``scuff_depth = 0`` the same search gives 0.054 (N = 24) and 0.10 (N = 48).
+#: allowed 1 cm below the ground at a node (``scuff_depth``). Measured (endpoint-power cost,
+#: our SQP with the trust-constr finish, from the controlled-symmetries seed): eta 0.0278 /
+#: 0.0200 / 0.0184 / 0.0175 at N = 20 / 40 / 60 / 120, so N = 60 is the first grid within
+#: the 5 % mesh tolerance; at N = 60 the replayed torques cost 0.0183 and the replay ends
+#: 0.009 from the end state. (The interval-work cost put it on its impact-loss bound, 0.0142
+#: at N = 40, by hiding the braking power near the heel strike: replayed 0.0194.)
 UNDER_SCUFF_BOUNDS: GaitBounds = GaitBounds(min_step_length=0.37, scuff_depth=0.01)
 
 
 def underactuated_optimum(
-    intervals: int = 40,
+    intervals: int = 60,
     params: CompassParameters | None = None,
     bounds: GaitBounds = UNDER_SCUFF_BOUNDS,
     method: str = "auto",
@@ -2037,7 +2207,7 @@ def underactuated_optimum(
 
 
 def underactuated_optimum_strict(
-    intervals: int = 40,
+    intervals: int = 60,
     params: CompassParameters | None = None,
     bounds: GaitBounds = UNDER_BOUNDS,
     seed_slope: float = PASSIVE_SEED_SLOPE,
@@ -2165,9 +2335,9 @@ class InnerGaitProblem:
         mask[outer_only] = False
         self.fcols = np.flatnonzero(mask)
         rs = core.row_slices
-        self.rows = np.concatenate(
-            [np.arange(core.n_equalities)[rs[k]] for k in ("dynamics", "gauge", "work")]
-        )
+        # every row but the outer layer's (guard, reset, step length, impact rate)
+        inner_rows = ("dynamics", "gauge", "work", "clearance", "legendre")
+        self.rows = np.concatenate([np.arange(core.n_equalities)[rs[k]] for k in inner_rows])
         self.n_variables = int(self.fcols.size)
         self.n_equalities = int(self.rows.size)
         lin = core.linear_inequalities()

@@ -1507,18 +1507,19 @@ _OPTIMAL_GAITS: tuple[tuple[str, str, str, tuple[int, int]], ...] = (
 #: Per gait: intervals (full run, --quick) and the swing foot's scuff allowance [m]. Hip-only
 #: actuation cannot keep H >= 0 at every node cheaply (a rigid compass must then pass both
 #: legs through the vertical together): with H >= 0 its optimum is not mesh-converged, with
-#: 1 cm allowed (the mid-stance scuff compass-gait studies ignore) it is, and sits on the
-#: impact-loss bound (``GaitBounds.scuff_depth``).
+#: 1 cm allowed (the mid-stance scuff compass-gait studies ignore) it is
+#: (``GaitBounds.scuff_depth``). N = 60 for hip only: its eta at N = 40 is still 12 % off
+#: the 2N value (endpoint-power cost, measured), at 60 it is within 5 %.
 _OPTIMAL_GRID: dict[str, tuple[int, int, float]] = {
     "full": (24, 12, 0.0),
-    "under": (40, 20, 0.01),
+    "under": (60, 20, 0.01),
 }
 
 
 def _opt_settings(quick: bool) -> dict[str, Any]:
     from dataclasses import asdict
 
-    from .hybrid_dmoc import GaitBounds, ValidationTolerances
+    from .hybrid_dmoc import GaitBounds, GaitSettings, ValidationTolerances
 
     bounds = asdict(GaitBounds())
     gaits = {}
@@ -1535,6 +1536,7 @@ def _opt_settings(quick: bool) -> dict[str, Any]:
         "params": CompassParameters().to_dict(),
         "formulation": "one-shot",
         "solver": "auto",
+        "cost_quadrature": GaitSettings().cost_quadrature,
         "initial_guess": "controlled-symmetries limit cycle (full actuation, 200 intervals)",
         "bounds": {k: v for k, v in bounds.items() if k not in ("min_step_length", "scuff_depth")},
         "gaits": gaits,
@@ -1575,6 +1577,7 @@ def _opt_run(ctx: StageContext) -> None:
                 min_step_length=g["min_step_length"], scuff_depth=g["scuff_depth"], **st["bounds"]
             ),
             params=params,
+            cost_quadrature=st["cost_quadrature"],
         )
         ctx.log(
             f"optimal gait, {label}: N = {n}, step length >= {g['min_step_length']} m, "
@@ -1601,7 +1604,9 @@ def _opt_run(ctx: StageContext) -> None:
         ctx.value(p + "iterations", int(r.solver.iterations), "", f"{label}: solver iterations")
         ctx.value(p + "solve_time_s", r.solver.wall_time, "s", f"{label}: solver wall time")
         ctx.value(p + "eta", r.eta, "1", f"{label}: specific cost of transport eta at N")
-        ctx.compare(p + "eta", f"{paper}.cost_of_transport", f"eta, midpoint work, N = {n}")
+        ctx.compare(
+            p + "eta", f"{paper}.cost_of_transport", f"eta, {st['cost_quadrature']}, N = {n}"
+        )
         ctx.value(p + "step_length", r.step_length, "m", f"{label}: step length at heel strike")
         ctx.value(
             p + "step_length_ratio",

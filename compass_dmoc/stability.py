@@ -62,9 +62,12 @@ Stability-aware optimization (:func:`stability_aware_gait`, :func:`stability_tra
     Beyond the paper: minimize ``eta`` subject to ``rho <= rho_max`` on the open-loop
     (time-indexed feed-forward) Poincare map, by shooting over a coarse torque profile
     (every iterate is an exact limit cycle of the continuous hybrid system); sweeping
-    ``rho_max`` gives the eta-vs-stability curve. :func:`stability_tradeoff` scores any
-    family of gaits (e.g. optimal gaits for a sweep of a bound) by ``(eta, rho)`` and
-    :func:`pareto_front` / :func:`stability_constrained_choice` select from it.
+    ``rho_max`` gives the eta-vs-stability curve. :func:`stability_aware_optimum` runs it
+    from any gait and records the starting point (``compass-dmoc gait --max-spectral-radius
+    RHO`` from the optimizer's gait; :func:`optimize_stable_gait` is the library form).
+    :func:`stability_tradeoff` scores any family of gaits (e.g. optimal gaits for a sweep
+    of a bound) by ``(eta, rho)`` and :func:`pareto_front` /
+    :func:`stability_constrained_choice` select from it.
 
 Cost: a simulated step takes 0.03-0.07 s with the analytic model and the smooth
 references of :mod:`compass_dmoc.tracking`, 0.04 s (N = 24) to 0.25 s (N = 200) with
@@ -86,7 +89,7 @@ from scipy.optimize import brentq
 
 from .controllers import Controller
 from .conventions import state_to_dict
-from .cost_of_transport import cost_of_transport
+from .cost_of_transport import gait_cost_of_transport
 from .gait_file import Gait
 from .hybrid import SimpleHybridSystem, compass_gait_system, step_length
 from .parameters import CompassParameters
@@ -683,8 +686,9 @@ def tracking_cost(
 
 
 def gait_eta(gait: Gait) -> float:
-    """The reference gait's own ``eta`` (discrete, :func:`compass_dmoc.cost_of_transport`)."""
-    return cost_of_transport(gait.q, gait.u, gait.actuation, gait.params).eta
+    """The reference gait's own discrete ``eta``, with the quadrature it was optimized for
+    (:func:`compass_dmoc.cost_of_transport.gait_cost_of_transport`)."""
+    return gait_cost_of_transport(gait).eta
 
 
 # ============================================================================================
@@ -1197,13 +1201,18 @@ def stability_aware_gait(
     and accepts the step if the merit ``eta + P sum max(-c, 0)`` (``P = penalty``) falls.
     A trust region, not a line search, because a long step leaves the region where a
     limit cycle exists at all. ``rho`` is not smooth where two multipliers cross; the
-    result reports the measured ``rho`` of the returned cycle. Never raises: a failed
-    search returns its best feasible iterate (or the initial one) with ``status``.
+    result reports the measured ``rho`` of the returned cycle. Never raises for a failed
+    search (it returns its best feasible iterate, or the initial one, with ``status``);
+    raises ``ValueError`` for a bound ``rho_max`` that is not a positive number or fewer
+    than 2 knots.
     """
     from scipy.optimize import linprog
 
     from .tracking import FeedForward, GaitReference, reference_system
 
+    check_spectral_radius_bound(rho_max)
+    if knots < 2 or max_iterations < 0:
+        raise ValueError(f"need knots >= 2 and max_iterations >= 0, got {knots}, {max_iterations}")
     system = reference_system(initial)
     weight = initial.params.weight
     n_u = initial.u.shape[1]
@@ -1318,6 +1327,159 @@ def stability_aware_gait(
         iterations=it,
         evaluations=count[0],
     )
+
+
+def check_spectral_radius_bound(rho_max: float) -> float:
+    """``rho_max`` as a float if it is a finite positive bound, else ``ValueError``."""
+    try:
+        value = float(rho_max)
+    except (TypeError, ValueError):
+        raise ValueError(f"the spectral-radius bound must be a number, got {rho_max!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(
+            f"the spectral-radius bound must be a finite number > 0 (a bound on max "
+            f"|Floquet multiplier|), got {rho_max!r}"
+        )
+    return value
+
+
+@dataclass
+class StabilityAwareOptimum:
+    """An optimizer's gait re-optimized under a bound on its open-loop spectral radius.
+
+    Attributes
+    ----------
+    initial_name : name of the gait the search started from
+    initial_eta : its own discrete eta (:func:`gait_eta`)
+    initial_spectral_radius : max |multiplier| of its open-loop replay (its faithful
+        :func:`~compass_dmoc.tracking.default_interpolation`; inf: no fixed point)
+    result : StableGaitResult of :func:`stability_aware_gait`
+    meets_bound : the returned gait exists and ``result.spectral_radius <= rho_max``
+    """
+
+    initial_name: str
+    initial_eta: float
+    initial_spectral_radius: float
+    result: StableGaitResult
+    meets_bound: bool
+
+    @property
+    def gait(self) -> Gait | None:
+        """The resulting gait (a limit cycle of the continuous hybrid system) or None."""
+        return self.result.gait
+
+    def to_dict(self) -> dict[str, Any]:
+        def finite(v: float) -> float | None:
+            return float(v) if math.isfinite(v) else None
+
+        r = self.result
+        return {
+            "rho_max": r.rho_max,
+            "spectral_radius": finite(r.spectral_radius),
+            "eta": finite(r.eta),
+            "meets_bound": self.meets_bound,
+            "status": r.status,
+            "message": r.message,
+            "map": "open-loop Poincare map of the time-indexed feed-forward replay",
+            "eta_definition": "int |dtheta^T B u| dt / (W d) over one simulated step of the "
+            "limit cycle (the initial eta: the gait's own discrete eta)",
+            "initial": {
+                "name": self.initial_name,
+                "eta": finite(self.initial_eta),
+                "spectral_radius": finite(self.initial_spectral_radius),
+            },
+            "search": r.to_dict(),
+        }
+
+
+def stability_aware_optimum(
+    initial: Gait,
+    rho_max: float,
+    *,
+    knots: int = 8,
+    max_iterations: int = 40,
+    min_step_length: float = 0.35,
+    torque_limit: float | None = 100.0,
+    progress: Callable[[str], None] | None = None,
+) -> StabilityAwareOptimum:
+    r"""``compass-dmoc gait --max-spectral-radius``: :func:`stability_aware_gait` from a gait.
+
+    Measures the starting gait (its discrete eta and the spectral radius of its open-loop
+    replay), then minimizes eta subject to ``rho <= rho_max`` on the open-loop Poincare
+    map by shooting over ``knots`` interval torques (``max_iterations`` trust-region
+    iterations, step length ``>= min_step_length`` m, ``|torque| <= torque_limit`` N m;
+    None: 1000 N m). The resulting gait's ``meta`` records ``rho_max``,
+    ``spectral_radius``, ``eta`` and ``stability_status``. ``rho_max`` must be finite and
+    > 0 (``ValueError``); a failed search returns its status, never raises.
+    """
+    from .tracking import make_controller, reference_system
+
+    rho_max = check_spectral_radius_bound(rho_max)
+    say = progress or (lambda _m: None)
+    try:
+        fl = floquet_analysis(
+            reference_system(initial), make_controller("feedforward", initial), initial.start_state
+        )
+        rho0 = fl.spectral_radius
+    except ValueError as exc:  # a gait that cannot be replayed (e.g. too few intervals)
+        say(f"initial gait: {exc}")
+        rho0 = math.inf
+    eta0 = gait_eta(initial)
+    say(f"initial gait {initial.name!r}: eta = {eta0:.5f}, open-loop rho = {rho0:.4f}")
+    say(f"minimizing eta subject to rho <= {rho_max:g} ({knots} torque knots)")
+    res = stability_aware_gait(
+        initial,
+        rho_max,
+        knots=knots,
+        max_iterations=max_iterations,
+        min_step_length=min_step_length,
+        torque_limit=1000.0 if torque_limit is None else float(torque_limit),
+        progress=progress,
+    )
+    meets = res.gait is not None and res.spectral_radius <= rho_max
+    if res.gait is not None:
+        res.gait.meta.update(
+            {
+                "rho_max": res.rho_max,
+                "spectral_radius": res.spectral_radius,
+                "eta": res.eta,
+                "stability_status": res.status,
+                "initial_gait": initial.name,
+            }
+        )
+    say(f"done: {res.status}, eta = {res.eta:.5f}, rho = {res.spectral_radius:.4f}")
+    return StabilityAwareOptimum(initial.name, eta0, rho0, res, meets)
+
+
+def optimize_stable_gait(
+    settings: Any,
+    rho_max: float,
+    *,
+    knots: int = 8,
+    max_iterations: int = 40,
+    formulation: str = "one-shot",
+    progress: Callable[[str], None] | None = None,
+) -> tuple[Any, StabilityAwareOptimum]:
+    """The library form of ``compass-dmoc gait ... --max-spectral-radius RHO``.
+
+    :func:`compass_dmoc.hybrid_dmoc.optimize_gait` with ``settings`` (a ``GaitSettings``),
+    then :func:`stability_aware_optimum` from its gait with the same step-length floor and
+    torque bound. Returns ``(OptimalGait, StabilityAwareOptimum)``.
+    """
+    from .hybrid_dmoc import optimize_gait
+
+    check_spectral_radius_bound(rho_max)
+    optimum = optimize_gait(settings, formulation=formulation)
+    stable = stability_aware_optimum(
+        optimum.gait,
+        rho_max,
+        knots=knots,
+        max_iterations=max_iterations,
+        min_step_length=settings.bounds.min_step_length,
+        torque_limit=settings.bounds.torque_limit,
+        progress=progress,
+    )
+    return optimum, stable
 
 
 # ============================================================================================

@@ -43,16 +43,45 @@ Interpolation of the torques (``interpolation=``, :data:`INTERPOLATIONS`)
   ``optimal-full`` gait ends 1.9 rad/s away from the gait's end state, the
   piecewise-constant replay 0.03.
 
-The phase variable is the stance-leg angle ``theta_s``, which decreases monotonically over
-a step; the phase-to-time map ``tau(theta_s)`` is the quintic interpolant of the nodes
-``(theta_s,k, t_k)`` (checked to be monotone, else the monotone C1 PCHIP interpolant),
-continued past the ends like the time signals. A phase-indexed signal is the time
-signal at ``tau(theta_s)``.
+Phase variables (``GaitReference(gait, phase=...)``, :data:`PHASE_VARIABLES`)
+-----------------------------------------------------------------------------
+A phase-indexed signal is the time signal at ``tau(phi)``, ``tau`` the phase-to-time map
+of a phase variable ``phi(q)`` that decreases strictly over the reference step:
+
+* ``"stance"``: ``phi = theta_s``, the stance-leg angle; ``tau(theta_s)`` is the quintic
+  interpolant of the nodes ``(theta_s,k, t_k)`` (checked to be monotone, else the
+  monotone C1 PCHIP interpolant), continued past the ends like the time signals. Only
+  for gaits whose ``theta_s`` decreases strictly node to node.
+* ``"linear"``: the linear phase variable of the virtual-constraints literature
+  (Westervelt, Grizzle and Koditschek 2003, ``theta = c q``),
+
+  .. math::
+
+      \phi = c^T q = \theta_s - \kappa\,\theta_{ns}, \qquad c = (1, -\kappa),
+
+  ``kappa`` chosen from the reference (:func:`max_margin_phase_slope`): ``phi`` decreases
+  along a configuration velocity ``w`` iff ``c . w < 0``, so the best ``c`` is the one
+  opposite to the bisector of the smallest arc holding the directions of all chords
+  ``q_{k+1} - q_k`` and spline tangents ``q_ref'(t)``; it exists iff that arc is less
+  than 180 degrees (the reference never turns back on itself), and its angular margin
+  (``90 - arc/2`` degrees) is :attr:`GaitReference.phase_margin`. ``tau(phi)`` is built
+  from the nodes ``(phi_k, t_k)`` as for the stance angle. ``optimal-full`` (whose
+  ``theta_s`` rises for 0.05 s mid-step) gets ``kappa = 0.318``, margin 13.7 degrees.
+  Two safeguards keep a coarse DMOC reference from being extrapolated: ``phi`` enters
+  ``tau`` through the C2 smooth saturation ``sigma(phi)`` (the identity but within
+  :data:`PHASE_CLAMP` = 1 % of the phase range of each end, where it bends by ``tanh``
+  and never leaves the range), and the feed-forward torque fades out beyond the ends
+  (``u_ff exp(-(d/m)^4)``, ``d`` the distance past the end, ``m`` = :data:`PHASE_FADE`
+  of the range). Its torque is the area-preserving spline with *natural* ends (zero
+  second and third derivatives of the impulse ``U``): the not-a-knot spline of the 24
+  interval averages of ``optimal-full`` starts at 482 N m (the averages at 29 N m).
+* ``"auto"`` (default): ``"stance"`` when ``theta_s`` decreases strictly, else
+  ``"linear"``: gaits with a monotone stance angle behave exactly as before.
 
 Controllers
 -----------
 * :class:`FeedForward` (``index="time"`` or ``"phase"``): ``u = u_ff(t)`` or
-  ``u = u_ff(tau(theta_s))``: open-loop replay (THE feed-forward replay of the library:
+  ``u = u_ff(tau(phi))``: open-loop replay (THE feed-forward replay of the library:
   the spline or, time-indexed, DMOC's piecewise-constant torques).
 * :class:`TimePD` (``"pd-time"``): feed-forward plus PD on the joint errors,
 
@@ -64,20 +93,24 @@ Controllers
   ``A`` the joint map (ankle = theta_s, hip = theta_ns - theta_s), ``S`` selecting the
   actuated joints (both, or the hip alone).
 * :class:`PhaseTracking` (``"phase"``): feed-forward at the phase plus feedback on the
-  virtual-constraint output ``y = theta_ns - h(theta_s)``, ``h = q_ns,ref o tau``,
+  virtual-constraint output ``y = theta_ns - h(phi)``, ``h = q_ns,ref o tau``,
 
   .. math::
 
       u_\mathrm{hip} &= u_\mathrm{ff,hip}(\tau) - k_p\, y - k_d\, \dot y, \qquad
-      \dot y = \dot\theta_{ns} - h'(\theta_s)\,\dot\theta_s, \\
-      u_\mathrm{ankle} &= u_\mathrm{ff,ankle}(\tau) - k_v\,(\dot\theta_s - v(\theta_s))
+      \dot y = \dot\theta_{ns} - h'(\phi)\,\dot\phi, \\
+      u_\mathrm{ankle} &= u_\mathrm{ff,ankle}(\tau) - k_v\,(\dot\phi - v(\phi))
       \quad\text{(full actuation only)},
 
-  ``v = dq_s,ref o tau``: the hip holds the swing leg on the reference path, the ankle
-  (when there is one) regulates the phase rate. Under-actuated, only ``y`` is controlled.
+  ``dphi/dt = c . dq``, ``v = c . dq_ref o tau`` (``phi = theta_s``, ``v = dq_s,ref o
+  tau`` with the stance phase): the hip holds the swing leg on the reference path, the
+  ankle (when there is one) regulates the phase rate. Under-actuated, only ``y`` is
+  controlled. ``(phi, y)`` are coordinates for any ``kappa``: ``d(phi, y)/dq`` has
+  determinant 1.
 
 Gains are parameters (:class:`PDGains`, :class:`PhaseGains`; defaults
-:data:`DEFAULT_PD_GAINS`, :data:`DEFAULT_PHASE_GAINS` from a documented grid scan);
+:data:`DEFAULT_PD_GAINS`, :data:`DEFAULT_PHASE_GAINS`, :data:`DEFAULT_LINEAR_PHASE_GAINS`
+from documented grid scans);
 :func:`tune_gains` picks them by a Nelder-Mead search that minimizes the spectral radius
 of the closed-loop Poincare map. An optional ``torque_limit`` saturates the feedback
 controllers (``|u_i| <= limit``; the Jacobian rows of saturated inputs are zero).
@@ -115,6 +148,13 @@ CONTROLLER_NAMES: tuple[str, ...] = (
 )
 #: Interpolations of the feed-forward torques between the nodes (module docstring).
 INTERPOLATIONS: tuple[str, ...] = ("spline", "piecewise-constant")
+#: Phase variables of :class:`GaitReference` (module docstring): ``"stance"`` (``theta_s``),
+#: ``"linear"`` (``theta_s - kappa theta_ns``), ``"auto"`` (stance if it is monotone).
+PHASE_VARIABLES: tuple[str, ...] = ("auto", "stance", "linear")
+#: Width of the smooth clamp of the linear phase beyond its ends, as a fraction of its range.
+PHASE_CLAMP: float = 0.01
+#: Width of the fade-out of the linear phase's feed-forward beyond its ends (same unit).
+PHASE_FADE: float = 0.01
 
 
 class GaitReferenceError(ValueError):
@@ -176,15 +216,22 @@ class _ScalarPPoly:
         return tuple(out)
 
 
-def _quintic(x: Array, y: Array) -> PPoly:
+def _quintic(x: Array, y: Array, natural: bool = False) -> PPoly:
     """C4 quintic interpolating spline of ``y`` (n, ...) at increasing ``x`` (n,), as PPoly.
 
     With fewer than 6 nodes (a coarse gait of 3-4 intervals) a C2 cubic instead.
+    ``natural``: end conditions zero second and third derivatives (cubic: second) instead of
+    not-a-knot.
     """
     degree = 5 if len(x) >= 6 else 3
     y2 = np.asarray(y, dtype=float).reshape(len(x), -1)
+    bc: Any = None
+    if natural:
+        ends = [(2, 0.0), (3, 0.0)] if degree == 5 else [(2, 0.0)]
+        bc = (ends, ends)
     parts = [
-        PPoly.from_spline(make_interp_spline(x, y2[:, j], k=degree)) for j in range(y2.shape[1])
+        PPoly.from_spline(make_interp_spline(x, y2[:, j], k=degree, bc_type=bc))
+        for j in range(y2.shape[1])
     ]
     c = np.stack([p.c for p in parts], axis=-1)  # the columns share the knots
     return PPoly(c.reshape(c.shape[:2] + np.shape(y)[1:]), parts[0].x)
@@ -232,17 +279,29 @@ class GaitReference:
     Parameters
     ----------
     gait : Gait
-        The reference step; its stance angle must decrease strictly for phase indexing
-        (checked lazily: :attr:`phase_indexable`).
+        The reference step.
+    phase : "auto", "stance" or "linear" (:data:`PHASE_VARIABLES`, module docstring)
+        The phase variable of the phase-indexed signals; a gait without one is still a
+        time-indexed reference (checked lazily: :attr:`phase_indexable`).
+    phase_slope : float, optional
+        ``kappa`` of the linear phase ``theta_s - kappa theta_ns`` (implies ``"linear"``);
+        default :func:`max_margin_phase_slope`.
 
     Attributes
     ----------
     gait : Gait
     step_time : s
     n_u : number of inputs
+    phase_variable : "stance" or "linear"
+    phase_slope : kappa (0 for the stance phase)
+    phase_direction : (2,) ``c = (1, -kappa)``, ``phi = c . q``
+    phase_margin : degrees, angular margin of the chosen linear phase (NaN otherwise)
+    phase_indexable : bool; :attr:`phase_error` says why not
     """
 
-    def __init__(self, gait: Gait) -> None:
+    def __init__(self, gait: Gait, phase: str = "auto", phase_slope: float | None = None) -> None:
+        if phase not in PHASE_VARIABLES:
+            raise ValueError(f"phase must be one of {', '.join(PHASE_VARIABLES)}, got {phase!r}")
         self.gait = gait
         self.step_time = gait.step_time
         self.n_u = int(gait.u.shape[1])
@@ -259,19 +318,74 @@ class GaitReference:
         self._ubar = np.asarray(ubar, dtype=float)
         self._q = _ScalarPPoly(_quintic(t, gait.q))
         self._dq = _ScalarPPoly(_quintic(t, gait.dq))
-        ths = gait.q[:, 0]
-        self.phase_indexable = bool(np.all(np.diff(ths) < 0.0))
+        self.phase_slope = 0.0
+        self.phase_margin = math.nan
+        self.phase_error = ""
         self._tau: _ScalarPPoly | None = None
+        stance_ok = bool(np.all(np.diff(gait.q[:, 0]) < 0.0))
+        if phase_slope is not None:
+            if not math.isfinite(phase_slope):
+                raise ValueError(f"phase_slope must be finite, got {phase_slope}")
+            phase = "linear"
+        if phase == "stance" or (phase == "auto" and stance_ok):
+            self.phase_variable = "stance"
+            if not stance_ok:
+                self.phase_error = (
+                    f"gait {gait.name!r}: the stance angle theta_s does not decrease strictly "
+                    "over the step, so it cannot serve as a phase variable (phase='auto' or "
+                    "'linear' builds one that can)"
+                )
+        else:
+            self.phase_variable = "linear"
+            if phase_slope is None:
+                phase_slope, self.phase_margin = max_margin_phase_slope(self)
+                if not math.isfinite(phase_slope):
+                    self.phase_error = (
+                        f"gait {gait.name!r}: its configuration velocity turns through more "
+                        "than 180 degrees over the step, so no linear phase variable "
+                        "theta_s - kappa theta_ns decreases along it"
+                    )
+            self.phase_slope = float(phase_slope) if math.isfinite(phase_slope) else 0.0
+        self.phase_direction = np.array([1.0, -self.phase_slope])
+        phi = gait.q @ self.phase_direction
+        if not self.phase_error and not np.all(np.diff(phi) < 0.0):
+            self.phase_error = (
+                f"gait {gait.name!r}: the phase variable theta_s - {self.phase_slope:.6g} "
+                "theta_ns does not decrease strictly over the step's nodes, so it cannot "
+                "serve as a phase variable"
+            )
+        self.phase_indexable = not self.phase_error
         if self.phase_indexable:
-            # abscissa -theta_s increases over the step
-            tau = _quintic(-ths, t)
-            fine = np.linspace(-ths[0], -ths[-1], 20 * gait.intervals + 1)
+            # abscissa -phi increases over the step
+            tau = _quintic(-phi, t)
+            fine = np.linspace(-phi[0], -phi[-1], 20 * gait.intervals + 1)
             if np.any(tau.derivative()(fine) <= 0.0):
                 # a quintic overshoots on this gait's nodes: the monotone C1 PCHIP instead
                 # (slower to integrate: its second derivative jumps at every node)
-                pchip = PchipInterpolator(-ths, t)
+                pchip = PchipInterpolator(-phi, t)
                 tau = PPoly(pchip.c, pchip.x)
             self._tau = _ScalarPPoly(tau)
+        # phase-indexed feed-forward (module docstring): the stance phase replays the
+        # time signal; the linear phase the natural area-preserving spline
+        self._u_phase = self._u
+        if self.phase_variable == "linear":
+            self._u_phase = _ScalarPPoly(_quintic(t, impulse, natural=True).derivative())
+        self._phi_range = (float(phi[-1]), float(phi[0]))
+
+    def phase(self, q: ArrayLike) -> float:
+        """The phase variable ``phi = theta_s - kappa theta_ns`` [rad] at ``q`` (2,) rad."""
+        qv = np.asarray(q, dtype=float)
+        return float(qv[0] - self.phase_slope * qv[1])
+
+    def tangent_angles(self, samples_per_interval: int = 20) -> Array:
+        """Directions [rad] of the reference's configuration velocity: of the node-to-node
+        chords ``q_{k+1} - q_k`` and of the spline tangent ``q_ref'(t)`` on a fine grid."""
+        chords = np.diff(self.gait.q, axis=0)
+        ts = np.linspace(0.0, self.step_time, samples_per_interval * self.gait.intervals + 1)
+        tangents = np.array([self._q.eval(float(t), 1)[1] for t in ts])
+        v = np.vstack([chords, tangents])
+        v = v[np.linalg.norm(v, axis=1) > 0.0]
+        return np.asarray(np.arctan2(v[:, 1], v[:, 0]))
 
     # -- time-indexed ----------------------------------------------------------------------
     def input(self, t: float) -> Array:
@@ -300,45 +414,116 @@ class GaitReference:
     # -- phase-indexed ---------------------------------------------------------------------
     def _require_phase(self) -> _ScalarPPoly:
         if self._tau is None:
-            raise GaitReferenceError(
-                f"gait {self.gait.name!r}: the stance angle theta_s does not decrease strictly "
-                "over the step, so it cannot serve as a phase variable"
-            )
+            raise GaitReferenceError(self.phase_error)
         return self._tau
 
-    def phase_time(self, theta_s: float) -> tuple[float, float, float]:
-        """``(tau, dtau/dtheta_s, d2tau/dtheta_s^2)`` [s, s/rad, s/rad^2] at ``theta_s``.
+    def phase_time(self, phi: float) -> tuple[float, float, float]:
+        """``(tau, dtau/dphi, d2tau/dphi^2)`` [s, s/rad, s/rad^2] at the phase ``phi``
+        (``= theta_s`` for the stance phase variable).
 
         Past the ends of the reference ``tau`` continues as described in the module
         docstring (so ``tau`` may leave ``[0, T]`` slightly).
         """
         tau_pp = self._require_phase()
-        v, d1, d2 = tau_pp.eval(-float(theta_s), 2)
-        # tau(theta_s) = P(-theta_s): odd derivatives change sign
-        return float(v[0]), -float(d1[0]), float(d2[0])
+        phi, s1, s2 = float(phi), 1.0, 0.0
+        if self.phase_variable == "linear":
+            phi, s1, s2 = self._clamped_phase(phi)
+        v, d1, d2 = tau_pp.eval(-phi, 2)
+        # tau(phi) = P(-phi): odd derivatives change sign
+        t1, t2 = -float(d1[0]), float(d2[0])
+        return float(v[0]), t1 * s1, t2 * s1 * s1 + t1 * s2
 
-    def phase_signals(self, theta_s: float) -> dict[str, Any]:
-        r"""Reference signals at the phase ``theta_s`` and their ``theta_s``-derivatives.
+    def _clamped_phase(self, phi: float) -> tuple[float, float, float]:
+        """``(sigma, dsigma/dphi, d2sigma/dphi2)``: smooth saturation of the linear phase.
+
+        ``sigma(phi) = phi`` on ``[phi_N + m, phi_0 - m]``, ``m = PHASE_CLAMP`` of the phase
+        range; within ``m`` of an end and beyond it ``sigma = e + m tanh((phi - e)/m)``,
+        ``e = phi_0 - m`` (or ``phi_N + m``, mirrored): C2 (``tanh`` has no curvature at 0)
+        and strictly inside the range, so the reference is never extrapolated (the
+        not-a-knot splines of a coarse DMOC gait have steep ends) and a walker pushed
+        beyond an end sees the reference's end signals.
+        """
+        lo, hi = self._phi_range
+        m = PHASE_CLAMP * (hi - lo)
+        if lo + m <= phi <= hi - m:
+            return phi, 1.0, 0.0
+        end = hi - m if phi > hi - m else lo + m
+        th = math.tanh((phi - end) / m)
+        return end + m * th, 1.0 - th * th, -2.0 * th * (1.0 - th * th) / m
+
+    def _feedforward_fade(self, phi: float) -> tuple[float, float]:
+        """``(w, dw/dphi)``: weight of the linear phase's feed-forward torque, ``1`` on the
+        phase range and ``exp(-(d/m)^4)`` at a distance ``d`` beyond an end (C3),
+        ``m = PHASE_FADE`` of the range: outside the reference no torque profile applies."""
+        lo, hi = self._phi_range
+        if lo <= phi <= hi:
+            return 1.0, 0.0
+        m = PHASE_FADE * (hi - lo)
+        d = (phi - hi if phi > hi else phi - lo) / m
+        w = math.exp(-(d**4))
+        return w, -4.0 * d**3 * w / m
+
+    def phase_signals(self, phi: float) -> dict[str, Any]:
+        r"""Reference signals at the phase ``phi`` and their ``phi``-derivatives.
 
         Returns a dict with ``tau`` [s], ``u`` and ``du`` (n_u,) [N m, N m/rad],
         ``h``, ``dh``, ``ddh`` (the reference ``theta_ns`` and its first two derivatives
-        in ``theta_s``), ``v``, ``dv`` (the reference ``dtheta_s`` [rad/s] and its
-        derivative [1/s]).
+        in ``phi``), ``v``, ``dv`` (the reference phase rate ``dphi/dt = dtheta_s -
+        kappa dtheta_ns`` [rad/s] and its derivative [1/s]). For the stance phase
+        (``kappa = 0``) ``phi = theta_s`` and ``v`` is the reference ``dtheta_s``.
         """
-        tau, ts, tss = self.phase_time(theta_s)
-        u, du = self._u.eval(tau, 1)
+        tau, ts, tss = self.phase_time(phi)
+        u, du = self._u_phase.eval(tau, 1)
+        du = du * ts
+        if self.phase_variable == "linear":
+            w, dw = self._feedforward_fade(float(phi))
+            u, du = u * w, du * w + u * dw
         q0, q1, q2 = self._q.eval(tau, 2)
         dq0, dq1 = self._dq.eval(tau, 1)
+        c = self.phase_direction
         return {
             "tau": tau,
             "u": u,
-            "du": du * ts,
+            "du": du,
             "h": float(q0[1]),
             "dh": float(q1[1] * ts),
             "ddh": float(q2[1] * ts * ts + q1[1] * tss),
-            "v": float(dq0[0]),
-            "dv": float(dq1[0] * ts),
+            "v": float(dq0 @ c),
+            "dv": float(dq1 @ c * ts),
         }
+
+
+def max_margin_phase_slope(reference: GaitReference) -> tuple[float, float]:
+    r"""The slope ``kappa`` of the linear phase variable ``phi = theta_s - kappa theta_ns``
+    that decreases along the reference with the largest angular margin, and that margin.
+
+    ``phi`` decreases along a configuration velocity ``w`` iff ``c . w < 0``, ``c = (1,
+    -kappa)``. With ``alpha_j`` the directions of the reference's chords and spline tangents
+    (:meth:`GaitReference.tangent_angles`), the feasible directions ``-c`` are those within
+    90 degrees of every ``alpha_j``; the best is the bisector of the smallest arc holding
+    all ``alpha_j`` (the complement of the widest gap between consecutive directions):
+
+    .. math::
+
+        -\hat c = (\cos\bar\alpha, \sin\bar\alpha), \qquad
+        \text{margin} = 90^\circ - \tfrac12\,\text{arc},
+
+    normalized to ``c_s = 1``. Returns ``(nan, margin <= 0)`` when the arc is 180 degrees
+    or more (no linear phase exists) or the bisector leaves ``theta_s`` out (``|cos| <
+    0.1``: ``kappa`` would exceed 10). Margin in degrees.
+    """
+    a = np.sort(np.mod(reference.tangent_angles(), 2.0 * math.pi))
+    gaps = np.diff(np.concatenate([a, [a[0] + 2.0 * math.pi]]))
+    j = int(np.argmax(gaps))
+    arc = 2.0 * math.pi - float(gaps[j])
+    start = float(a[(j + 1) % a.size])  # the arc runs counterclockwise from here
+    bisector = start + 0.5 * arc
+    margin = math.degrees(0.5 * math.pi - 0.5 * arc)
+    dx, dy = math.cos(bisector), math.sin(bisector)
+    if margin <= 0.0 or dx > -0.1:
+        # c = -(dx, dy) / (-dx) needs dx < 0: theta_s must fall along the bisector
+        return math.nan, margin
+    return float(-dy / dx), margin
 
 
 # --------------------------------------------------------------------------------------------
@@ -408,6 +593,24 @@ DEFAULT_PHASE_GAINS: dict[str, PhaseGains] = {
     "full": PhaseGains(kp=60.0, kd=18.0, kv=10.0),
     "under": PhaseGains(kp=120.0, kd=6.0),
 }
+#: Default phase-controller gains with the linear phase variable (a gait whose stance angle
+#: is not monotone), from a scan on ``optimal-full`` (kp, kd, kv over {60, 120, 240}, {18,
+#: 36}, {10, 60, 120, 200}): kv = 10 gives rho = 0.16 but falls from +0.05 rad of theta_s;
+#: (60, 18, 60) gives rho = 0.043 and recovers from +-0.05 rad; (240, 36, 200) gives rho
+#: = 8e-4 at a 20-step eta of 0.090 instead of 0.076.
+DEFAULT_LINEAR_PHASE_GAINS: dict[str, PhaseGains] = {
+    "full": PhaseGains(kp=60.0, kd=18.0, kv=60.0),
+    "under": PhaseGains(kp=120.0, kd=6.0),
+}
+
+
+def default_phase_gains(reference: GaitReference) -> PhaseGains:
+    """:data:`DEFAULT_PHASE_GAINS` (stance phase) or :data:`DEFAULT_LINEAR_PHASE_GAINS`
+    (linear phase) for the reference's actuation."""
+    table = (
+        DEFAULT_LINEAR_PHASE_GAINS if reference.phase_variable == "linear" else DEFAULT_PHASE_GAINS
+    )
+    return table[reference.gait.actuation]
 
 
 # --------------------------------------------------------------------------------------------
@@ -477,12 +680,14 @@ class FeedForward:
             return self.reference.interval_input(t)
         if self.index == "time":
             return self.reference.input(t)
-        return self.reference.phase_signals(float(np.asarray(x)[0]))["u"]
+        return self.reference.phase_signals(self.reference.phase(np.asarray(x)[:2]))["u"]
 
     def jacobian(self, t: float, x: ArrayLike) -> Array:
         out = np.zeros((self.reference.n_u, 4))
         if self.index == "phase":
-            out[:, 0] = self.reference.phase_signals(float(np.asarray(x)[0]))["du"]
+            ref = self.reference
+            du = ref.phase_signals(ref.phase(np.asarray(x)[:2]))["du"]
+            out[:, :2] = np.outer(du, ref.phase_direction)
         return out
 
     def __repr__(self) -> str:
@@ -557,11 +762,16 @@ class TimePD:
 class PhaseTracking:
     r"""Phase-indexed feed-forward plus virtual-constraint feedback (module docstring).
 
-    Exact Jacobian, with ``y = th_ns - h``, ``dy = dth_ns - h' dth_s``,
-    ``w = dth_s - v``:
+    With ``phi = c . q``, ``c = (1, -kappa)`` (:attr:`GaitReference.phase_direction`),
+    ``y = th_ns - h(phi)``, ``dy = dth_ns - h'(phi) dphi``, ``dphi = c . dq`` and
+    ``w = dphi - v(phi)``, the exact Jacobian over ``(th_s, th_ns, dth_s, dth_ns)`` is
 
-    ``d u_hip = (du_ff,hip - k_p(-h') - k_d(-h'' dth_s), -k_p, -k_d(-h'), -k_d)``,
-    ``d u_ankle = (du_ff,ankle + k_v v', 0, -k_v, 0)`` over ``(th_s, th_ns, dth_s, dth_ns)``.
+    ``d u_hip = (du_ff,hip + k_p h' + k_d h'' dphi) (c, 0, 0) - k_p (0, 1, 0, 0)
+    - k_d (0, 0, -h' c + (0, 1))``,
+    ``d u_ankle = (du_ff,ankle + k_v v') (c, 0, 0) - k_v (0, 0, c)``
+
+    (for ``kappa = 0``: ``(du_ff,hip + k_p h' + k_d h'' dth_s, -k_p, k_d h', -k_d)`` and
+    ``(du_ff,ankle + k_v v', 0, -k_v, 0)``).
     """
 
     name = "phase"
@@ -582,10 +792,11 @@ class PhaseTracking:
                 "the phase controller drives actuator torques: give the gait with actuation "
                 "'full' or 'under' (see with_actuation)"
             )
-        self.phase_gains = gains or DEFAULT_PHASE_GAINS[self.actuation]
+        self.phase_gains = gains or default_phase_gains(self.reference)
         self.torque_limit = _check_limit(torque_limit)
         self._hip = self.reference.n_u - 1
         self._full = self.actuation == Actuation.FULL.value
+        self._c = self.reference.phase_direction
 
     @property
     def gains(self) -> dict[str, Any]:
@@ -593,41 +804,45 @@ class PhaseTracking:
         if not self._full:
             d.pop("kv_N_m_s_per_rad")
         d["torque_limit_N_m"] = self.torque_limit
+        d["phase_variable"] = self.reference.phase_variable
+        d["phase_slope_kappa"] = self.reference.phase_slope
         return d
 
     def output(self, x: ArrayLike) -> tuple[float, float]:
         """``(y, dy/dt)`` [rad, rad/s]: deviation of the swing leg from the reference path."""
         x = np.asarray(x, dtype=float)
-        s = self.reference.phase_signals(float(x[0]))
-        return float(x[1] - s["h"]), float(x[3] - s["dh"] * x[2])
+        s = self.reference.phase_signals(float(x[:2] @ self._c))
+        return float(x[1] - s["h"]), float(x[3] - s["dh"] * float(x[2:] @ self._c))
 
     def __call__(self, t: float, x: ArrayLike) -> Array:
         return _saturate(self._unsaturated(np.asarray(x, dtype=float)), self.torque_limit)
 
     def _unsaturated(self, x: Array) -> Array:
         g = self.phase_gains
-        s = self.reference.phase_signals(float(x[0]))
+        s = self.reference.phase_signals(float(x[:2] @ self._c))
+        dphi = float(x[2:] @ self._c)
         u = np.array(s["u"], dtype=float)
         y = x[1] - s["h"]
-        dy = x[3] - s["dh"] * x[2]
+        dy = x[3] - s["dh"] * dphi
         u[self._hip] -= g.kp * y + g.kd * dy
         if self._full:
-            u[0] -= g.kv * (x[2] - s["v"])
+            u[0] -= g.kv * (dphi - s["v"])
         return u
 
     def jacobian(self, t: float, x: ArrayLike) -> Array:
         x = np.asarray(x, dtype=float)
-        g = self.phase_gains
-        s = self.reference.phase_signals(float(x[0]))
+        g, c = self.phase_gains, self._c
+        s = self.reference.phase_signals(float(x[:2] @ c))
+        dphi = float(x[2:] @ c)
         out = np.zeros((self.reference.n_u, 4))
-        out[:, 0] = s["du"]
-        out[self._hip, 0] += g.kp * s["dh"] + g.kd * s["ddh"] * x[2]
+        out[:, :2] = np.outer(s["du"], c)
+        out[self._hip, :2] += (g.kp * s["dh"] + g.kd * s["ddh"] * dphi) * c
         out[self._hip, 1] -= g.kp
-        out[self._hip, 2] += g.kd * s["dh"]
+        out[self._hip, 2:] += g.kd * s["dh"] * c
         out[self._hip, 3] -= g.kd
         if self._full:
-            out[0, 0] += g.kv * s["dv"]
-            out[0, 2] -= g.kv
+            out[0, :2] += g.kv * s["dv"] * c
+            out[0, 2:] -= g.kv * c
         if self.torque_limit is not None:
             out[np.abs(self._unsaturated(x)) > self.torque_limit] = 0.0
         return out
@@ -775,6 +990,7 @@ def tune_gains(
     gain_range: tuple[float, float] = (1.0, 1000.0),
     progress: Callable[[str], None] | None = None,
     interpolation: str | None = None,
+    phase: str = "auto",
 ) -> GainSearch:
     r"""Pick tracking gains by minimizing the closed-loop spectral radius (documented search).
 
@@ -785,16 +1001,17 @@ def tune_gains(
     a gain set without a fixed point scores ``10``. Nelder-Mead (SciPy) from ``initial``
     (the defaults) for at most ``max_evaluations`` fixed-point solves. The spectral radius
     is not smooth where two multipliers cross; Nelder-Mead does not need it to be.
+    ``phase`` (:data:`PHASE_VARIABLES`) is the phase variable of the ``phase`` controller.
     """
     if controller_name not in ("pd-time", "phase"):
         raise ValueError(f"only 'pd-time' and 'phase' have gains, got {controller_name!r}")
-    reference = GaitReference(gait)
+    reference = GaitReference(gait, phase=phase)
     system = system or reference_system(gait)
     if initial is None:
         initial = (
             DEFAULT_PD_GAINS[gait.actuation]
             if controller_name == "pd-time"
-            else DEFAULT_PHASE_GAINS[gait.actuation]
+            else default_phase_gains(reference)
         )
     lo, hi = math.log(gain_range[0]), math.log(gain_range[1])
     history: list[tuple[list[float], float]] = []
@@ -1196,6 +1413,7 @@ def gains_dict(controller: Controller) -> dict[str, Any]:
 __all__ = [
     "CONTROLLER_NAMES",
     "DEFAULT_PD_GAINS",
+    "DEFAULT_LINEAR_PHASE_GAINS",
     "DEFAULT_PHASE_GAINS",
     "FeedForward",
     "GainSearch",
@@ -1209,13 +1427,18 @@ __all__ = [
     "LQRDesign",
     "LQRWeights",
     "LQR_ORBITS",
+    "PHASE_CLAMP",
+    "PHASE_FADE",
+    "PHASE_VARIABLES",
     "TimePD",
     "TimeVaryingLQR",
     "closed_loop_cycle",
     "default_interpolation",
+    "default_phase_gains",
     "gains_dict",
     "lqr_design",
     "make_controller",
+    "max_margin_phase_slope",
     "reference_system",
     "tune_gains",
     "with_actuation",

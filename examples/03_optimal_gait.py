@@ -28,10 +28,11 @@ settings = GaitSettings(actuation="full", intervals=12 if args.quick else 24, bo
 gait = optimize_gait(settings)
 
 # 3. The specific cost of transport eta = (1/(W d)) int |dtheta^T B u| dt, next to the paper's.
+#    The default quadrature takes |power| at both ends of every interval (nodal Legendre
+#    velocities): the paper's interval work can hide power sign changes inside an interval.
 print(f"eta = {gait.eta:.5f} (paper 0.013), impact-loss lower bound {gait.impact_loss_bound:.5f}")
 if gait.validation is not None:
-    # what the walker pays: the torques replayed in continuous time, int |p| dt / (W d); the
-    # discrete eta sees the power only through the interval works and can hide sign changes
+    # what the walker pays: the torques replayed in continuous time, int |p| dt / (W d)
     print(f"eta of the replayed torques = {gait.validation.eta_replay:.5f}")
 print(f"step {gait.step_length:.3f} m in {gait.step_time:.3f} s ({gait.speed:.3f} m/s)")
 print(f"peak torques: {gait.peak_torque} N m; valid: {gait.valid}")

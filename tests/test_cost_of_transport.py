@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from compass_dmoc.conventions import input_map
-from compass_dmoc.cost_of_transport import cost_of_transport, impact_loss_lower_bound, interval_work
+from compass_dmoc.cost_of_transport import (
+    cost_of_transport,
+    endpoint_power_work,
+    impact_loss_lower_bound,
+    interval_work,
+)
 from compass_dmoc.hybrid import closed_form_impact_map
 from compass_dmoc.model import AnalyticCompassModel
 from compass_dmoc.parameters import CompassParameters
@@ -53,3 +58,46 @@ def test_bad_inputs_are_refused() -> None:
         cost_of_transport(q, np.zeros((2, 2)), "full", PARAMS)
     with pytest.raises(ValueError, match="shape"):
         interval_work(q, np.zeros((2, 2)), "under")
+
+
+def test_endpoint_power_sees_a_sign_change_the_interval_work_hides() -> None:
+    # one interval, h = 0.5 s, hip torque 10 N m; the relative hip velocity goes from +1 to
+    # -1 rad/s while the path returns to its start: interval work 0, power +10 W then -10 W
+    q = np.array([[0.3, -0.3], [0.3, -0.3]])
+    dq = np.array([[0.0, 1.0], [0.0, -1.0]])
+    u = np.array([[10.0], [10.0]])
+    assert interval_work(q, u, "under")[0] == 0.0
+    halves = endpoint_power_work(dq, u, "under", 0.5)
+    np.testing.assert_allclose(halves, [[2.5, -2.5]], rtol=0, atol=1e-15)  # (h/2) P, J
+    q_end = np.array([[0.3, -0.3], [-0.3, 0.3]])
+    cot = cost_of_transport(
+        q_end, u, "under", PARAMS, quadrature="endpoint-power", dq=dq, step_time=0.5
+    )
+    assert cot.positive_work == pytest.approx(2.5) and cot.negative_work == pytest.approx(2.5)
+    assert cot.eta == pytest.approx(5.0 / (PARAMS.weight * 2 * np.sin(0.3)), rel=1e-14)
+
+
+def test_endpoint_power_is_the_trapezoid_of_the_power_on_a_smooth_step() -> None:
+    # controlled-symmetries step, N = 200: power of one sign almost everywhere, so both
+    # quadratures give the same eta to O(h^2)
+    from compass_dmoc.gaits import named_gait
+
+    g = named_gait("controlled-symmetries", 200)
+    a = cost_of_transport(g.q, g.u, g.actuation, g.params).eta
+    b = cost_of_transport(
+        g.q, g.u, g.actuation, g.params, quadrature="endpoint-power", dq=g.dq, step_time=g.step_time
+    ).eta
+    assert b == pytest.approx(a, rel=1e-3)
+
+
+def test_endpoint_power_bad_inputs_are_refused() -> None:
+    q = np.array([[0.3, -0.3], [-0.3, 0.3]])
+    u = np.zeros((2, 2))
+    with pytest.raises(ValueError, match="needs dq"):
+        cost_of_transport(q, u, "full", PARAMS, quadrature="endpoint-power")
+    with pytest.raises(ValueError, match="quadrature must be"):
+        cost_of_transport(q, u, "full", PARAMS, quadrature="simpson")
+    with pytest.raises(ValueError, match="step_time"):
+        endpoint_power_work(np.zeros((2, 2)), u, "full", 0.0)
+    with pytest.raises(ValueError, match="shape"):
+        endpoint_power_work(np.zeros((3, 2)), u, "full", 1.0)

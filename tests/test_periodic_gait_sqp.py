@@ -29,7 +29,10 @@ N_SMALL = 8
 
 @pytest.fixture(scope="module")
 def full_problem() -> tuple[PeriodicGaitProblem, np.ndarray]:
-    settings = GaitSettings(actuation="full", intervals=N_SMALL)
+    # the solver comparison runs on the paper's interval-work cost: with the endpoint-power
+    # cost, N = 8 has two nearby local optima (eta 0.00876 and 0.00822, measured) and the two
+    # solvers pick different ones from this start (each is a fixed point of the other)
+    settings = GaitSettings(actuation="full", intervals=N_SMALL, cost_quadrature="interval-work")
     guess = controlled_symmetries_guess(settings.params)
     prob = PeriodicGaitProblem(settings, crossing_node=crossing_node(resample_path(guess, N_SMALL)))
     return prob, prob.initial_guess(guess)

@@ -265,9 +265,10 @@ def test_quick_reproduction_end_to_end(tmp_path: Path, capsys: pytest.CaptureFix
     st = stages["stability"]
     assert st["tables"] and st["tables"][0]["key"] == "stability_table"
     sv = st["values"]
-    # the validated optimal gait is open-loop unstable; the LQR tracker stabilizes it at the
-    # same cost (its feedback vanishes on the replay's cycle)
-    assert sv["optimal-full.feedforward.max_abs_multiplier"]["value"] > 1.0
+    # the endpoint-power optimum is open-loop stable (measured: max |multiplier| 0.73; the
+    # interval-work optimum had 1.19); the LQR tracker keeps it stable at the same cost (its
+    # feedback vanishes on the replay's cycle)
+    assert sv["optimal-full.feedforward.max_abs_multiplier"]["value"] < 0.9
     assert sv["optimal-full.lqr-time.stable"]["value"] is True
     assert sv["optimal-full.lqr-time.eta_nominal"]["value"] == pytest.approx(
         sv["optimal-full.feedforward.eta_nominal"]["value"], rel=1e-6

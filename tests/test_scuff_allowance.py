@@ -62,14 +62,20 @@ def test_bad_scuff_depth_is_a_clear_error(depth: float) -> None:
         GaitSettings(bounds=GaitBounds(scuff_depth=depth)).check()
 
 
-def test_underactuated_gait_with_scuff_allowance_reaches_the_impact_loss_bound() -> None:
-    # hip only, d >= 0.37 m (the paper's case): eta sits on the impact-loss bound (no
-    # negative work), far below the exact-clearance optimum, and the foot never dips deeper
-    # than allowed at a node
+@pytest.mark.parametrize("quadrature", ["endpoint-power", "interval-work"])
+def test_underactuated_gait_with_scuff_allowance_against_the_impact_loss_bound(
+    quadrature: str,
+) -> None:
+    # hip only, d >= 0.37 m (the paper's case), N = 20, 1 cm scuff. The paper's interval-work
+    # cost sits on the impact-loss bound (no negative work it can see); the endpoint-power
+    # cost sees the braking hip torque near the heel strike (0.51 J of negative work,
+    # measured) and pays for it (eta 0.0278 at N = 20, 0.0184 at N = 60). Both keep the foot
+    # within the allowed depth.
     settings = GaitSettings(
         actuation="under",
         intervals=20,
         bounds=GaitBounds(min_step_length=0.37, scuff_depth=DEPTH),
+        cost_quadrature=quadrature,
     )
     prob, z, report = solve_one_shot(settings)
     assert report.status == "converged", report
@@ -77,9 +83,13 @@ def test_underactuated_gait_with_scuff_allowance_reaches_the_impact_loss_bound()
     gait = prob.to_gait(z)
     eta = prob.objective(z)
     bound = impact_loss_lower_bound(gait.end_state, settings.params)
-    assert float(np.sum(v["em"])) < 1e-6  # J of negative work
-    assert eta == pytest.approx(bound, rel=0.02)
-    assert eta < 0.027  # the paper's underactuated optimum
+    if quadrature == "interval-work":
+        assert float(np.sum(v["em"])) < 1e-6  # J of negative work
+        assert eta == pytest.approx(bound, rel=0.02)
+        assert eta < 0.027  # the paper's underactuated optimum
+    else:
+        assert float(np.sum(v["em"])) > 0.1  # J: braking near the heel strike
+        assert bound * 1.5 < eta < 0.035
     height = np.cos(gait.q[1:-1, 0]) - np.cos(gait.q[1:-1, 1])
     assert height.min() >= -DEPTH - 1e-8
     assert gait.u.shape[1] == 1  # hip only

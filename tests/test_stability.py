@@ -286,9 +286,8 @@ def test_basin_grid_marks_the_fixed_point_and_a_far_state(cs_full):
 
 def test_cli_all_controllers_on_the_optimal_gait_writes_the_table(tmp_path, capsys):
     """``--controller all --json``: the gait x controller table of the closing note. The
-    DMOC optimum is replayed with its piecewise-constant torques and is open-loop
-    unstable; the LQR tracker stabilizes it; the phase controllers do not apply (its stance
-    angle is not monotone)."""
+    DMOC optimum (endpoint-power cost) is replayed with its piecewise-constant torques and
+    is open-loop stable (rho 0.73, measured); every tracker keeps it stable."""
     import json
 
     from compass_dmoc.cli import main
@@ -297,13 +296,13 @@ def test_cli_all_controllers_on_the_optimal_gait_writes_the_table(tmp_path, caps
     args = ["stability", "optimal-full", "--controller", "all", "--quick", "--steps", "1"]
     assert main([*args, "--json", str(out)]) == 0
     captured = capsys.readouterr()
-    assert "skipping phase" in captured.err and "| max_abs_multiplier |" in captured.out
+    assert "| max_abs_multiplier |" in captured.out
     table = {row["controller"]: row for row in json.loads(out.read_text())["table"]}
-    assert set(table) == {"feedforward", "pd-time", "lqr-time"}
+    assert set(table) == {"feedforward", "feedforward-phase", "pd-time", "phase", "lqr-time"}
     assert table["feedforward"]["interpolation"] == "piecewise-constant"
-    assert table["feedforward"]["max_abs_multiplier"] > 1.0
-    assert table["lqr-time"]["max_abs_multiplier"] < 1.0
-    assert table["pd-time"]["max_abs_multiplier"] < 1.0
+    assert 0.5 < table["feedforward"]["max_abs_multiplier"] < 0.9
+    for name in ("lqr-time", "pd-time", "phase"):
+        assert table[name]["max_abs_multiplier"] < 0.2, name
     # the LQR feedback vanishes on the replay's own cycle: the same cost of transport
     assert table["lqr-time"]["eta_nominal"] == pytest.approx(
         table["feedforward"]["eta_nominal"], rel=1e-6

@@ -71,8 +71,10 @@ def test_phase_reference_refuses_non_monotone_stance_angle(cs_full):
         "stall", cs_full.time, q, cs_full.dq, cs_full.u, cs_full.actuation, cs_full.params
     )
     with pytest.raises(GaitReferenceError, match="phase variable"):
-        make_controller("phase", bad)
+        make_controller("phase", GaitReference(bad, phase="stance"))
     make_controller("pd-time", bad)  # time indexing does not need it
+    # the default phase="auto" falls back to the linear phase theta_s - kappa theta_ns
+    assert GaitReference(bad).phase_variable == "linear"
 
 
 @pytest.mark.parametrize("name", CONTROLLER_NAMES)
@@ -229,14 +231,17 @@ def test_piecewise_constant_is_time_indexed_only(cs_full):
 
 def test_lqr_gains_stabilize_the_optimal_gait_and_predict_its_multipliers():
     """Periodic discrete-time LQR on the lifted step-to-step map of the fully actuated
-    optimal gait (whose open-loop replay is unstable): the closed loop is stable, converges
-    from 0.05 rad, walks the replay's own cycle at its cost, and the design's linear
-    step-to-step map predicts the simulated Floquet multipliers."""
-    from compass_dmoc.gaits import named_gait
+    optimum of the paper's interval-work cost (test data; its open-loop replay is unstable,
+    rho 1.19): the closed loop is stable, converges from 0.05 rad, walks the replay's own
+    cycle at its cost, and the design's linear step-to-step map predicts the simulated
+    Floquet multipliers."""
+    from pathlib import Path
+
+    from compass_dmoc.gait_file import Gait
     from compass_dmoc.stability import tracking_cost
     from compass_dmoc.tracking import TimeVaryingLQR, lqr_design
 
-    gait = named_gait("optimal-full")
+    gait = Gait.load(Path(__file__).parent / "data" / "optimal_full_interval_work.npz")
     system = reference_system(gait)
     design = lqr_design(gait)
     assert design.converged and design.orbit == "cycle"

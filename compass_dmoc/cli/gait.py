@@ -22,6 +22,7 @@ from typing import Any
 
 from ..conventions import STATE_FIELDS
 from ..hybrid_dmoc import (
+    COST_QUADRATURES,
     FORMULATIONS,
     GaitBounds,
     GaitRequestError,
@@ -101,6 +102,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the guesses")
     p.add_argument("--formulation", choices=FORMULATIONS, default="one-shot")
     p.add_argument(
+        "--cost-quadrature",
+        choices=COST_QUADRATURES,
+        default=GaitSettings().cost_quadrature,
+        help="discretization of int |power| dt: endpoint power (sees sign changes inside an "
+        "interval) or the paper's interval work",
+    )
+    p.add_argument(
         "--sweep-step-length",
         default=None,
         metavar="A:B:K",
@@ -115,6 +123,27 @@ def register(subparsers: Any) -> None:
     add_parameter_arguments(p, slope_help="ground slope, positive downhill (default 0: flat)")
     p.add_argument("--json", default=None, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--npz", default=None, metavar="PATH", help="write the step as a gait file")
+    sa = p.add_argument_group(
+        "stability-aware optimization (compass_dmoc.stability.stability_aware_optimum)"
+    )
+    sa.add_argument(
+        "--max-spectral-radius",
+        type=float,
+        default=None,
+        metavar="RHO",
+        help="then minimize eta of the optimized gait's open-loop replay subject to max "
+        "|Floquet multiplier| <= RHO (shooting on torque knots); --npz/--json write that gait",
+    )
+    sa.add_argument(
+        "--stability-knots", type=int, default=8, metavar="K", help="torque knots (default 8)"
+    )
+    sa.add_argument(
+        "--stability-iterations",
+        type=int,
+        default=40,
+        metavar="N",
+        help="trust-region iterations (default 40)",
+    )
     p.set_defaults(func=run)
 
 
@@ -216,13 +245,19 @@ def run(args: argparse.Namespace) -> int:
         )
         params = parameters_from_args(args, 0.0 if args.slope is None else args.slope)
         settings = GaitSettings(
-            actuation=args.actuation, intervals=args.intervals, bounds=bounds, params=params
+            actuation=args.actuation,
+            intervals=args.intervals,
+            bounds=bounds,
+            params=params,
+            cost_quadrature=args.cost_quadrature,
         )
         settings.check()
     except GaitRequestError as exc:
         raise UserError(str(exc)) from exc
     if args.starts < 1:
         raise UserError(f"--starts must be >= 1, got {args.starts}")
+    if getattr(args, "max_spectral_radius", None) is not None:
+        _check_stability_args(args)
     if args.sweep_step_length is not None:
         return _sweep(args, settings)
     print(
@@ -246,8 +281,70 @@ def run(args: argparse.Namespace) -> int:
         print(f"{len(found)} distinct local optima (eta, valid): "
               + ", ".join(f"{o.eta:.6f} {'yes' if o.valid else 'no'}" for o in found))  # fmt: skip
     print(_summary(result))
+    if getattr(args, "max_spectral_radius", None) is not None:
+        return _stability_aware(args, settings, result)
     if args.json:
         print(f"wrote {atomic_write_json(args.json, result.to_dict())}")
     if args.npz:
         print(f"wrote {result.gait.save(args.npz)}")
     return 0 if result.valid else 1
+
+
+def _check_stability_args(args: argparse.Namespace) -> None:
+    """``--max-spectral-radius`` and its knobs: a finite bound > 0, >= 2 knots."""
+    from ..stability import check_spectral_radius_bound
+
+    try:
+        check_spectral_radius_bound(args.max_spectral_radius)
+    except ValueError:
+        raise UserError(
+            "--max-spectral-radius must be a finite number > 0 (a bound on max |Floquet "
+            f"multiplier| of the open-loop replay), got {args.max_spectral_radius}"
+        ) from None
+    if args.stability_knots < 2 or args.stability_iterations < 0:
+        raise UserError(
+            f"--stability-knots must be >= 2 and --stability-iterations >= 0, got "
+            f"{args.stability_knots} and {args.stability_iterations}"
+        )
+    if args.sweep_step_length is not None:
+        raise UserError("--max-spectral-radius applies to one gait, not --sweep-step-length")
+
+
+def _stability_aware(args: argparse.Namespace, settings: GaitSettings, result: OptimalGait) -> int:
+    """``--max-spectral-radius``: re-optimize the optimizer's gait under the bound; exit 0 if
+    the returned gait meets it, 1 if not."""
+    from ..stability import stability_aware_optimum
+
+    sa = stability_aware_optimum(
+        result.gait,
+        args.max_spectral_radius,
+        knots=args.stability_knots,
+        max_iterations=args.stability_iterations,
+        min_step_length=settings.bounds.min_step_length,
+        torque_limit=settings.bounds.torque_limit,
+        progress=_progress,
+    )
+    r = sa.result
+    print(
+        f"stability-aware gait (open-loop rho <= {r.rho_max:g}, {args.stability_knots} torque "
+        f"knots): {r.status}, {'meets the bound' if sa.meets_bound else 'DOES NOT meet the bound'}"
+    )
+    print(f"  initial          eta {sa.initial_eta:.6f}, rho {sa.initial_spectral_radius:.4f}")
+    print(f"  result           eta {r.eta:.6f}, rho {r.spectral_radius:.4f}")
+    print(f"  step length      {r.step_length:.6f} m, step time {r.step_time:.6f} s")
+    print(f"  search           {r.iterations} iterations, {r.evaluations} cycles; {r.message}")
+    if args.json:
+        summary = sa.to_dict()
+        payload = {
+            "rho": summary["spectral_radius"],
+            "eta": summary["eta"],
+            "stability_aware": summary,
+            "optimizer": result.to_dict(),
+        }
+        print(f"wrote {atomic_write_json(args.json, payload)}")
+    if args.npz:
+        if sa.gait is None:
+            print("no gait to write: the search found no limit cycle", file=sys.stderr)
+        else:
+            print(f"wrote {sa.gait.save(args.npz)}")
+    return 0 if sa.meets_bound else 1

@@ -4,8 +4,9 @@ GAIT is a gait file (``.npz``) or a registered gait name. The gait is replayed o
 by ``--controller`` (:mod:`compass_dmoc.tracking`: ``feedforward``, ``feedforward-phase``,
 ``pd-time``, ``phase``, or ``lqr-time``, whose gains come from a periodic discrete-time LQR
 on the linearized step-to-step map; a DMOC gait's torques are replayed piecewise-constant
-by default, see ``--interpolation``) and analysed
-(:mod:`compass_dmoc.stability`): Floquet multipliers of the closed-loop Poincare map,
+by default, see ``--interpolation``; the phase-indexed ones use ``--phase``, the stance
+angle or, for a gait whose stance angle is not monotone, a linear phase variable) and
+analysed (:mod:`compass_dmoc.stability`): Floquet multipliers of the closed-loop Poincare map,
 basin slices, push recovery, robustness to +-10% model errors, and the cost of tracking
 over ``--steps`` steps against the gait's own eta. A gait stored with generalized forces
 (the controlled-symmetries gait) is converted to ``--actuation`` (full by default).
@@ -34,6 +35,8 @@ from ..stability import (
 from ..tracking import (
     CONTROLLER_NAMES,
     INTERPOLATIONS,
+    PHASE_VARIABLES,
+    GaitReference,
     GaitReferenceError,
     LQRWeights,
     PDGains,
@@ -69,6 +72,14 @@ def register(subparsers: Any) -> None:
         help="feed-forward torque between the gait's nodes for feedforward and pd-time "
         "(auto: piecewise-constant for DMOC gaits, as DMOC applies them, spline otherwise; "
         "the phase-indexed controllers always use the spline)",
+    )
+    p.add_argument(
+        "--phase",
+        choices=PHASE_VARIABLES,
+        default="auto",
+        help="phase variable of feedforward-phase and phase: stance (theta_s), linear "
+        "(theta_s - kappa theta_ns, kappa from the gait), auto (stance if theta_s is "
+        "monotone, else linear)",
     )
     p.add_argument(
         "--actuation",
@@ -382,13 +393,17 @@ def _controller(args: argparse.Namespace, gait: Any) -> tuple[Any, Any]:
             search = tune_gains(
                 gait, args.controller, gains, system=system,
                 progress=lambda m: print(m, file=sys.stderr), interpolation=interpolation,
+                phase=args.phase,
             )  # fmt: skip
             gains = search.gains
             print(
                 f"tuned: rho {search.initial_spectral_radius:.4f} -> {search.spectral_radius:.4f}",
                 file=sys.stderr,
             )
-        controller = make_controller(args.controller, gait, gains, args.torque_limit, interpolation)
+        reference = GaitReference(gait, phase=args.phase)
+        controller = make_controller(
+            args.controller, reference, gains, args.torque_limit, interpolation
+        )
     except (GaitReferenceError, ValueError) as exc:
         raise UserError(str(exc)) from None
     return system, controller
