@@ -331,7 +331,8 @@ def test_sweep_point_and_plot(small_full_solution, tmp_path) -> None:  # type: i
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from compass_dmoc.hybrid_dmoc import SweepPoint, _optimal_gait, plot_eta_sweep
+    from compass_dmoc.hybrid_dmoc import SweepPoint, plot_eta_sweep
+    from compass_dmoc.hybrid_dmoc.optimize import _optimal_gait
 
     prob, z, rep = small_full_solution
     og = _optimal_gait(prob, z, rep, "one-shot", "controlled-symmetries", None)

@@ -1,0 +1,257 @@
+"""Many starts and sweeps: :func:`multi_start` over seeded guesses through any
+``concurrent.futures.Executor``, :func:`sweep_step_length` over the step-length floor
+and :func:`plot_eta_sweep`."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ..gait_file import Gait
+from .optimize import OptimalGait, optimize_gait
+from .seeds import controlled_symmetries_guess, linear_guess
+from .settings import GaitRequestError, GaitSettings
+
+
+def initial_guesses(settings: GaitSettings, count: int, seed: int = 0) -> list[tuple[str, Gait]]:
+    """``count`` seeded initial guesses: the controlled-symmetries gait, the straight line
+    between its boundary states, then in turn time-scaled (T x U(0.8, 1.6)), amplitude-scaled
+    (angles, rates and torques x U(0.7, 1.1)) and perturbed (smooth noise of 0.02 rad on the
+    path, 0.1 rad/s on the boundary rates, 3 N m on the torques) copies. Reproducible from
+    ``seed`` (NumPy's default generator)."""
+    if count < 1:
+        raise GaitRequestError(f"the number of starts must be >= 1, got {count}")
+    cs = controlled_symmetries_guess(settings.params)
+    rng = np.random.default_rng(seed)
+    out: list[tuple[str, Gait]] = [("controlled-symmetries", cs)]
+    if count > 1:
+        out.append(("linear", linear_guess(cs)))
+    i = 0
+    while len(out) < count:
+        kind = ("time-scaled", "amplitude-scaled", "perturbed")[i % 3]
+        i += 1
+        if kind == "time-scaled":
+            f = float(rng.uniform(0.8, 1.6))
+            g = Gait(f"{kind} x{f:.3f}", cs.time * f, cs.q, cs.dq / f, cs.u, cs.actuation,
+                     cs.params)  # fmt: skip
+        elif kind == "amplitude-scaled":
+            a = float(rng.uniform(0.7, 1.1))
+            g = Gait(f"{kind} x{a:.3f}", cs.time, cs.q * a, cs.dq * a, cs.u * a, cs.actuation,
+                     cs.params)  # fmt: skip
+        else:
+            s = cs.time / cs.step_time
+            bump = np.sin(np.pi * s)[:, None]
+            q = (
+                cs.q
+                + 0.02
+                * bump
+                * rng.standard_normal(2)
+                * np.sin(np.pi * rng.integers(1, 4) * s)[:, None]
+            )
+            dq = cs.dq.copy()
+            dq[[0, -1]] += 0.1 * rng.standard_normal((2, 2))
+            u = cs.u + 3.0 * rng.standard_normal(cs.u.shape[1]) * bump
+            g = Gait(f"{kind} #{i}", cs.time, q, dq, u, cs.actuation, cs.params)
+        out.append((g.name, g))
+    return out
+
+
+def _run_start(task: tuple[GaitSettings, str, Gait, str, bool]) -> OptimalGait:
+    settings, label, guess, formulation, validate = task
+    return optimize_gait(settings, guess, label, formulation, validate)
+
+
+def same_optimum(a: OptimalGait, b: OptimalGait, tol: float = 1e-5) -> bool:
+    """Two optima are one when eta, T and the end state agree to ``tol`` (relative for eta)."""
+    return (
+        abs(a.eta - b.eta) <= tol * max(abs(a.eta), 1e-12)
+        and abs(a.step_time - b.step_time) <= 10 * tol
+        and float(np.max(np.abs(a.end_state - b.end_state))) <= 10 * tol
+    )
+
+
+@dataclass(frozen=True)
+class MultiStartResult:
+    """All starts and the distinct local optima.
+
+    Attributes
+    ----------
+    optima : distinct converged optima sorted by eta (validated or not; see ``valid``)
+    runs : one OptimalGait per start, in start order
+    seed, starts : how the guesses were drawn
+    """
+
+    optima: tuple[OptimalGait, ...]
+    runs: tuple[OptimalGait, ...]
+    seed: int
+    starts: int
+
+    @property
+    def best_valid(self) -> OptimalGait | None:
+        """The validated optimum with the lowest eta, or None."""
+        return next((o for o in self.optima if o.valid), None)
+
+    def to_dict(self) -> dict[str, Any]:
+        best = self.best_valid
+        return {
+            "seed": self.seed,
+            "starts": self.starts,
+            "best_valid": None if best is None else best.to_dict(),
+            "optima": [o.to_dict() for o in self.optima],
+            "runs": [
+                {"start": r.start_label, "status": r.solver.status, "eta": r.eta, "valid": r.valid}
+                for r in self.runs
+            ],
+        }
+
+
+def multi_start(
+    settings: GaitSettings,
+    starts: int = 4,
+    seed: int = 0,
+    executor: Executor | None = None,
+    formulation: str = "one-shot",
+    validate: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> MultiStartResult:
+    """Optimize from :func:`initial_guesses` through ``executor`` (any
+    ``concurrent.futures.Executor``: a process pool by default, or e.g. a Dask client's
+    ``get_executor()``), and return the distinct local optima sorted by eta. Results do not
+    depend on the executor or on the completion order."""
+    settings.check()
+    guesses = initial_guesses(settings, starts, seed)
+    tasks = [(settings, label, g, formulation, validate) for label, g in guesses]
+    own = executor is None
+    ex: Executor = (
+        executor
+        if executor is not None
+        else ProcessPoolExecutor(max_workers=max(1, min(len(tasks), os.cpu_count() or 1)))
+    )
+    try:
+        futures = [ex.submit(_run_start, t) for t in tasks]
+        runs = []
+        for k, fut in enumerate(futures):
+            r = fut.result()
+            runs.append(r)
+            if progress is not None:
+                progress(
+                    f"start {k + 1}/{len(futures)} ({r.start_label}): {r.solver.status}, "
+                    f"eta = {r.eta:.6f}, {'valid' if r.valid else 'not valid'}"
+                )
+    finally:
+        if own:
+            ex.shutdown()
+    ok = sorted((r for r in runs if r.converged), key=lambda r: (r.eta, r.start_label))
+    distinct: list[OptimalGait] = []
+    for r in ok:
+        if not any(same_optimum(r, d) for d in distinct):
+            distinct.append(r)
+    return MultiStartResult(tuple(distinct), tuple(runs), int(seed), int(starts))
+
+
+# ============================================================================================
+# Sweep over the step-length floor
+# ============================================================================================
+@dataclass(frozen=True)
+class SweepPoint:
+    """Lowest validated eta at one step-length floor.
+
+    Attributes
+    ----------
+    min_step_length : m, the bound; best : the validated optimum with the lowest eta, or
+    None; lowest : the converged optimum with the lowest eta, validated or not;
+    eta, step_length [m], step_time [s], speed [m/s], impact_loss_bound (1): of
+    ``best`` (NaN without one); optima : number of distinct local optima found
+    """
+
+    min_step_length: float
+    best: OptimalGait | None
+    optima: int
+    lowest: OptimalGait | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        b = self.best
+        low = self.lowest
+        nan = float("nan")
+        return {
+            "lowest_converged": None
+            if low is None
+            else {
+                "eta": low.eta,
+                "step_time_s": low.step_time,
+                "speed_mps": low.speed,
+                "impact_loss_lower_bound": low.impact_loss_bound,
+                "valid": low.valid,
+                "reasons": [] if low.validation is None else list(low.validation.reasons),
+                "eta_replay": math.nan if low.validation is None else low.validation.eta_replay,
+            },
+            "min_step_length_m": self.min_step_length,
+            "eta": b.eta if b else nan,
+            "step_length_m": b.step_length if b else nan,
+            "step_time_s": b.step_time if b else nan,
+            "speed_mps": b.speed if b else nan,
+            "impact_loss_lower_bound": b.impact_loss_bound if b else nan,
+            "distinct_optima": self.optima,
+            "valid_found": b is not None,
+        }
+
+
+def sweep_step_length(
+    settings: GaitSettings,
+    lengths: Sequence[float],
+    starts: int = 2,
+    seed: int = 0,
+    executor: Executor | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> list[SweepPoint]:
+    """For each step-length floor, a multi-start search; the lowest validated eta."""
+    out = []
+    for d in lengths:
+        bnd = replace(settings.bounds, min_step_length=float(d),
+                      max_step_length=max(settings.bounds.max_step_length, float(d)))  # fmt: skip
+        res = multi_start(settings.with_(bounds=bnd), starts, seed, executor)
+        low = res.optima[0] if res.optima else None
+        out.append(SweepPoint(float(d), res.best_valid, len(res.optima), low))
+        if progress is not None:
+            b = res.best_valid
+            why = ""
+            if b is None and low is not None and low.validation is not None:
+                why = f" (lowest eta {low.eta:.6f}: " + "; ".join(low.validation.reasons) + ")"
+            progress(
+                f"d_min = {d:.3f} m: "
+                + (f"eta = {b.eta:.6f}, T = {b.step_time:.3f} s" if b else "no validated gait")
+                + why
+            )
+    return out
+
+
+def plot_eta_sweep(ax: Any, sweeps: dict[str, Sequence[SweepPoint]]) -> Any:
+    """eta against the step-length floor, per actuation: the lowest converged optimum's
+    discrete eta (filled marker: validated, open: not), the continuous-time eta of its
+    replayed torques (dotted), and its impact-loss lower bound (dashed); T / speed annotated."""
+    for label, pts in sweeps.items():
+        found = [(p.min_step_length, p.lowest or p.best) for p in pts]
+        d = [x for x, o in found if o is not None]
+        opt = [o for _, o in found if o is not None]
+        eta = [o.eta for o in opt]
+        (line,) = ax.plot(d, eta, "-", label=f"{label}: discrete eta (DMOC optimum)")
+        c = line.get_color()
+        for x, o in zip(d, opt, strict=True):
+            ax.plot([x], [o.eta], "o", color=c, mfc=c if o.valid else "none")
+            ax.annotate(f"T={o.step_time:.2f}s\nv={o.speed:.2f}m/s", (x, o.eta), fontsize=6,
+                        textcoords="offset points", xytext=(2, 4))  # fmt: skip
+        rep = [math.nan if o.validation is None else o.validation.eta_replay for o in opt]
+        ax.plot(d, rep, "s:", color=c, ms=3, label=f"{label}: eta of the replayed torques")
+        lb = [o.impact_loss_bound for o in opt]
+        ax.plot(d, lb, "--", color=c, label=f"{label}: impact-loss bound")
+    ax.set_xlabel("step-length bound d_min [m]")
+    ax.set_ylabel("specific cost of transport eta [1]")
+    ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
+    return ax

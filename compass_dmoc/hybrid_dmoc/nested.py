@@ -1,0 +1,419 @@
+"""The paper's two-layer formulation: :class:`InnerGaitProblem` (DMOC between fixed
+boundary data) inside :class:`OuterGaitProblem` (boundary data under the guard, reset,
+step-length and impact-rate rows, envelope-theorem gradient), :func:`solve_nested`."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+
+from ..gait_file import Gait
+from ..sqp import SQPOptions, solve_sqp
+from .problem import PeriodicGaitProblem, crossing_node, resample_path
+from .seeds import controlled_symmetries_guess
+from .settings import GaitSettings
+from .solver import SolverReport, solve_nlp, total_violation
+
+Array = NDArray[Any]
+
+
+#: Outer-layer parameters, in order: q(0) (2), q(T) (2), dq(0) (2), dq(T) (2), T (1).
+PARAMETER_NAMES: tuple[str, ...] = (
+    "theta_s(0)", "theta_ns(0)", "theta_s(T)", "theta_ns(T)",
+    "dtheta_s(0)", "dtheta_ns(0)", "dtheta_s(T)", "dtheta_ns(T)", "T",
+)  # fmt: skip
+
+
+def _parameter_columns(core: PeriodicGaitProblem) -> Array:
+    c2 = np.arange(2)
+    return np.concatenate(
+        [core.qcol(0, c2), core.qcol(core.N, c2), core.col("v0", c2), core.col("vT", c2),
+         core.col("T", np.arange(1))]
+    )  # fmt: skip
+
+
+class InnerGaitProblem:
+    r"""The inner layer: DMOC with the cost-of-transport objective between fixed boundary
+    states and ``T`` (the paper's inner layer).
+
+    The variables and rows of :class:`PeriodicGaitProblem` restricted to the interior path
+    ``q_1..q_{N-1}``, the inputs and the work slacks; rows: Legendre/DEL, gauge, work split;
+    foot clearance and torque limits as before. The boundary data ``p = (q(0), q(T), dq(0),
+    dq(T), T)`` (:data:`PARAMETER_NAMES`) are parameters, set by :meth:`set_parameters`.
+
+    Envelope theorem: at an inner optimum with multipliers ``lam`` (``L = f + lam^T c``),
+    ``dJ*/dp = df/dp + (dc/dp)^T lam`` (:meth:`envelope_gradient`): the bounds and linear
+    inequalities do not involve ``p``.
+    """
+
+    def __init__(self, core: PeriodicGaitProblem, z: ArrayLike) -> None:
+        self.core = core
+        self.z = np.asarray(z, dtype=float).copy()
+        self.pcols = _parameter_columns(core)
+        outer_only = np.concatenate([core.col("sd", np.arange(1)), core.col("sr", np.arange(1))])
+        mask = np.ones(core.n_variables, dtype=bool)
+        mask[self.pcols] = False
+        mask[outer_only] = False
+        self.fcols = np.flatnonzero(mask)
+        rs = core.row_slices
+        # every row but the outer layer's (guard, reset, step length, impact rate)
+        inner_rows = ("dynamics", "gauge", "work", "clearance", "legendre")
+        self.rows = np.concatenate([np.arange(core.n_equalities)[rs[k]] for k in inner_rows])
+        self.n_variables = int(self.fcols.size)
+        self.n_equalities = int(self.rows.size)
+        lin = core.linear_inequalities()
+        self._lin = None
+        if lin is not None:
+            cmat = sp.csc_matrix(lin[0])
+            if abs(cmat[:, self.pcols]).sum() > 0:  # pragma: no cover - structure guard
+                raise RuntimeError("linear inequalities must not involve the boundary data")
+            self._lin = (sp.csc_matrix(cmat[:, self.fcols]), lin[1], lin[2])
+
+    def set_parameters(self, p: ArrayLike) -> None:
+        self.z[self.pcols] = np.asarray(p, dtype=float)
+
+    @property
+    def parameters(self) -> Array:
+        return self.z[self.pcols].copy()
+
+    def full(self, x: ArrayLike) -> Array:
+        z = self.z.copy()
+        z[self.fcols] = np.asarray(x, dtype=float)
+        return z
+
+    def objective(self, x: ArrayLike) -> float:
+        return self.core.objective(self.full(x))
+
+    def gradient(self, x: ArrayLike) -> Array:
+        return self.core.gradient(self.full(x))[self.fcols]
+
+    def constraints(self, x: ArrayLike) -> Array:
+        return self.core.constraints(self.full(x))[self.rows]
+
+    def jacobian(self, x: ArrayLike) -> sp.csc_matrix:
+        return sp.csc_matrix(self.core.jacobian(self.full(x)).tocsr()[self.rows][:, self.fcols])
+
+    def lagrangian_hessian(
+        self, x: ArrayLike, lam: ArrayLike, obj_factor: float = 1.0, convex_objective: bool = False
+    ) -> sp.csc_matrix:
+        lf = np.zeros(self.core.n_equalities)
+        lf[self.rows] = np.asarray(lam, dtype=float)
+        h = self.core.lagrangian_hessian(self.full(x), lf, obj_factor, convex_objective)
+        return sp.csc_matrix(h.tocsr()[self.fcols][:, self.fcols])
+
+    def bounds(self) -> tuple[Array, Array]:
+        lb, ub = self.core.bounds()
+        return lb[self.fcols], ub[self.fcols]
+
+    def linear_inequalities(self) -> tuple[sp.csc_matrix, Array, Array] | None:
+        return self._lin
+
+    def envelope_gradient(self, x: ArrayLike, lam: ArrayLike) -> Array:
+        """``dJ*/dp`` (9,) at an inner optimum ``x`` with multipliers ``lam``."""
+        z = self.full(x)
+        jac = self.core.jacobian(z).tocsr()[self.rows][:, self.pcols]
+        return np.asarray(self.core.gradient(z)[self.pcols] + jac.T @ np.asarray(lam))
+
+
+@dataclass
+class InnerSolution:
+    """One inner solve: the optimum ``x``, multipliers, ``J*`` and the report."""
+
+    x: Array
+    lam: Array
+    value: float
+    report: SolverReport
+
+
+class OuterGaitProblem:
+    r"""The outer layer: boundary data ``p`` and the slacks ``(s_d, s_r)`` under the guard,
+    reset, step-length and impact-rate constraints, minimizing the inner optimum ``J*(p)``.
+
+    Protocol of :func:`compass_dmoc.sqp.solve_sqp` (11 variables, 7 rows). ``objective``
+    solves the inner problem (warm-started from the inner optimum at the last accepted
+    point); ``gradient`` is the envelope-theorem gradient (:class:`InnerGaitProblem`); the
+    Hessian is a damped BFGS model of ``J*`` (started from central differences of the
+    envelope gradient) plus the exact Hessians of the outer constraints, with its negative
+    eigenvalues clipped (our SQP needs a positive definite model, see
+    :class:`ConvexifiedProblem`).
+    """
+
+    def __init__(
+        self,
+        core: PeriodicGaitProblem,
+        z0: ArrayLike,
+        inner_iterations: int = 3000,
+        inner_tolerance: float = 1e-10,
+        hessian_init: str = "fd",
+    ) -> None:
+        if hessian_init not in ("fd", "identity"):
+            raise ValueError(f"hessian_init must be 'fd' or 'identity', got {hessian_init!r}")
+        self.hessian_init = hessian_init
+        self.core = core
+        z = np.asarray(z0, dtype=float)
+        self.inner = InnerGaitProblem(core, z)
+        c2 = np.arange(2)
+        self.ecols = np.concatenate(
+            [self.inner.pcols, core.col("sd", np.arange(1)), core.col("sr", np.arange(1))]
+        )
+        rs = core.row_slices
+        self.rows = np.concatenate(
+            [np.arange(core.n_equalities)[rs[k]]
+             for k in ("guard", "reset_q", "reset_dq", "length", "rate")]
+        )  # fmt: skip
+        del c2
+        self.n_variables = int(self.ecols.size)
+        self.n_equalities = int(self.rows.size)
+        self.inner_iterations = inner_iterations
+        self.inner_tolerance = inner_tolerance
+        self.inner_solves = 0
+        self.inner_fallbacks = 0
+        self.inner_failures = 0
+        self.inner_time = 0.0
+        self._cache: dict[bytes, InnerSolution] = {}
+        self._anchor = z[self.inner.fcols].copy()
+        self._bfgs: Array | None = None
+        self._last: tuple[Array, Array] | None = None
+        self._model: tuple[Array, float, Array] | None = None
+        self._z = z.copy()
+
+    #: Iteration cap of the inner SQP before the trust-constr fallback. Measured (full, N =
+    #: 8, nested from the controlled-symmetries gait, outer cap 40): with 500, 130 of 137
+    #: inner SQP solves converged (6-78 iterations, 21 on average), the 2 that hit the cap
+    #: spent 78 s of the 121 s run (trust-constr then converged in 0.4-0.7 s) and the outer
+    #: SQP converged; with 150 the run took 43 s but the outer line search failed (428 inner
+    #: solves, 15 by trust-constr, whose ``J*`` is ~1e-9 less accurate).
+    inner_sqp_iterations: int = 500
+
+    # -- inner solves ----------------------------------------------------------------------
+    def solve_inner(self, p: ArrayLike, start: ArrayLike | None = None) -> InnerSolution:
+        """``J*(p)`` and the inner optimum (cached by ``p``): our SQP (:func:`solve_nlp`,
+        ``method="sqp"``) warm-started from ``start`` (default: the inner optimum at the last
+        accepted outer point). If the SQP ends neither converged nor infeasible, trust-constr
+        from the same start (counted in :attr:`inner_fallbacks`); an SQP end with status
+        "infeasible" (violation > 1e-4, see :func:`solve_nlp`) is final: measured on hip-only
+        boundary data of the controlled-symmetries gait (N = 8), trust-constr ended
+        infeasible too, after 3000 iterations (30-47 s each vs 0.1-0.9 s). Measured on
+        fully actuated boundary data (N = 8): SQP 6-8 iterations / 0.02-0.06 s warm,
+        trust-constr 58-81 / 0.6-1.0 s, the same ``J*`` (to 2e-9) and envelope gradient (to
+        4e-9)."""
+        pa = np.asarray(p, dtype=float)
+        key = pa.tobytes()
+        if key in self._cache:
+            return self._cache[key]
+        self.inner.set_parameters(pa)
+        x0 = self._anchor if start is None else np.asarray(start, dtype=float)
+        x, lam, rep = solve_nlp(
+            self.inner,
+            x0,
+            max_iterations=min(self.inner_iterations, self.inner_sqp_iterations),
+            tolerance=self.inner_tolerance,
+            method="sqp",
+        )
+        self.inner_time += rep.wall_time
+        if rep.status not in ("converged", "infeasible"):
+            # the SQP stalled near the feasible set (line search / QP failure, iteration
+            # cap): trust-constr from the same warm start
+            self.inner_fallbacks += 1
+            xt, lt, rt = solve_nlp(
+                self.inner,
+                x0,
+                max_iterations=self.inner_iterations,
+                tolerance=self.inner_tolerance,
+                method="trust-constr",
+            )
+            self.inner_time += rt.wall_time
+            if rt.status == "converged" or rt.violation < rep.violation:
+                x, lam, rep = xt, lt, rt
+        self.inner_solves += 1
+        if rep.status != "converged":
+            self.inner_failures += 1
+        value = self.inner.objective(x) if rep.status == "converged" else math.nan
+        sol = InnerSolution(x, lam, value, rep)
+        if len(self._cache) > 64:
+            self._cache.clear()
+        self._cache[key] = sol
+        return sol
+
+    def envelope_gradient(self, p: ArrayLike) -> Array:
+        """``dJ*/dp`` (9,) from the inner multipliers."""
+        sol = self.solve_inner(p)
+        self.inner.set_parameters(p)
+        return self.inner.envelope_gradient(sol.x, sol.lam)
+
+    # -- protocol --------------------------------------------------------------------------
+    def full(self, y: ArrayLike) -> Array:
+        z = self._z.copy()
+        z[self.ecols] = np.asarray(y, dtype=float)
+        return z
+
+    def initial_point(self) -> Array:
+        return self._z[self.ecols].copy()
+
+    #: Steps shorter than this (inf-norm of ``p``) use the first-order model of ``J*``.
+    model_radius: float = 1e-7
+
+    def objective(self, y: ArrayLike) -> float:
+        """``J*(p)``. The inner optimum is known only to the inner solver's tolerance
+        (~1e-10): within :attr:`model_radius` of the last accepted point ``p_a`` the value is
+        the first-order model ``J*(p_a) + g_a . (p - p_a)``, exact to ``O(|p - p_a|^2)`` below
+        that noise, so that the outer line search can accept the last, tiny steps."""
+        p = np.asarray(y, dtype=float)[:9]
+        if self._model is not None:
+            pa, va, ga = self._model
+            if float(np.max(np.abs(p - pa))) <= self.model_radius:
+                return float(va + ga @ (p - pa))
+        return float(self.solve_inner(p).value)
+
+    def gradient(self, y: ArrayLike) -> Array:
+        ya = np.asarray(y, dtype=float)
+        sol = self.solve_inner(ya[:9])
+        if sol.report.status == "converged":
+            self._anchor = sol.x.copy()
+        g = np.zeros(self.n_variables)
+        g[:9] = self.envelope_gradient(ya[:9])
+        if (
+            self._model is None
+            or float(np.max(np.abs(ya[:9] - self._model[0]))) > self.model_radius
+        ):
+            self._model = (ya[:9].copy(), float(sol.value), g[:9].copy())
+        self._update_bfgs(ya[:9], g[:9])
+        return g
+
+    def _update_bfgs(self, p: Array, g: Array) -> None:
+        if self._bfgs is None:
+            self._bfgs = self._fd_hessian(p) if self.hessian_init == "fd" else np.eye(9)
+        elif self._last is not None:
+            s = p - self._last[0]
+            yv = g - self._last[1]
+            b = self._bfgs
+            bs = b @ s
+            sbs = float(s @ bs)
+            if sbs > 1e-16:
+                sy = float(s @ yv)
+                theta = 1.0 if sy >= 0.2 * sbs else 0.8 * sbs / (sbs - sy)  # Powell damping
+                r = theta * yv + (1.0 - theta) * bs
+                self._bfgs = b - np.outer(bs, bs) / sbs + np.outer(r, r) / float(s @ r)
+        self._last = (p.copy(), g.copy())
+
+    def _fd_hessian(self, p: Array, eps: float = 1e-5) -> Array:
+        cols = []
+        for i in range(9):
+            e = np.zeros(9)
+            e[i] = eps
+            gp = self.envelope_gradient(p + e)
+            gm = self.envelope_gradient(p - e)
+            cols.append((gp - gm) / (2 * eps))
+        h = np.array(cols)
+        h = 0.5 * (h + h.T)
+        if not np.all(np.isfinite(h)):
+            return np.eye(9)
+        return h
+
+    def constraints(self, y: ArrayLike) -> Array:
+        return self.core.constraints(self.full(y))[self.rows]
+
+    def jacobian(self, y: ArrayLike) -> sp.csc_matrix:
+        return sp.csc_matrix(self.core.jacobian(self.full(y)).tocsr()[self.rows][:, self.ecols])
+
+    def lagrangian_hessian(self, y: ArrayLike, lam: ArrayLike) -> sp.csc_matrix:
+        lf = np.zeros(self.core.n_equalities)
+        lf[self.rows] = np.asarray(lam, dtype=float)
+        hc = self.core.lagrangian_hessian(self.full(y), lf, obj_factor=0.0).toarray()
+        w = hc[np.ix_(self.ecols, self.ecols)]
+        if self._bfgs is not None:
+            w[:9, :9] += self._bfgs
+        ev, vec = np.linalg.eigh(0.5 * (w + w.T))
+        floor = 1e-8 * max(1.0, float(np.max(np.abs(ev))))
+        return sp.csc_matrix((vec * np.maximum(ev, floor)) @ vec.T)
+
+    def bounds(self) -> tuple[Array, Array]:
+        lb, ub = self.core.bounds()
+        return lb[self.ecols], ub[self.ecols]
+
+    def linear_inequalities(self) -> None:
+        return None
+
+
+def outer_kkt_residual(outer: OuterGaitProblem, y: ArrayLike, active_tol: float = 1e-8) -> float:
+    r"""``min ||grad J* + J^T lam + z||_inf`` over the equality multipliers ``lam`` and the
+    multipliers ``z`` of the active bounds (``z >= 0`` at an upper, ``z <= 0`` at a lower
+    bound): the outer KKT residual at ``y``, independent of the SQP's multiplier estimates."""
+    from scipy.optimize import lsq_linear
+
+    ya = np.asarray(y, dtype=float)
+    g = outer.gradient(ya)
+    jac = outer.jacobian(ya).toarray()
+    lb, ub = outer.bounds()
+    up = np.flatnonzero(ub - ya <= active_tol)
+    lo = np.flatnonzero(ya - lb <= active_tol)
+    eye = np.eye(ya.size)
+    a = np.hstack([jac.T, eye[:, up], eye[:, lo]])
+    lo_b = np.concatenate(
+        [np.full(jac.shape[0], -np.inf), np.zeros(up.size), np.full(lo.size, -np.inf)]
+    )
+    up_b = np.concatenate(
+        [np.full(jac.shape[0], np.inf), np.full(up.size, np.inf), np.zeros(lo.size)]
+    )
+    fit = lsq_linear(a, -g, bounds=(lo_b, up_b), method="bvls", tol=1e-14)
+    return float(np.max(np.abs(g + a @ fit.x), initial=0.0))
+
+
+def solve_nested(
+    settings: GaitSettings,
+    guess: Gait | None = None,
+    sqp_options: SQPOptions | None = None,
+    hessian_init: str = "fd",
+) -> tuple[PeriodicGaitProblem, Array, SolverReport]:
+    """The paper's two-layer Simple Hybrid DMOC: outer SQP (:func:`solve_sqp`) over the
+    boundary data with the envelope-theorem gradient, inner DMOC solves by our SQP
+    (:meth:`OuterGaitProblem.solve_inner`; trust-constr only as its fallback).
+
+    ``hessian_init``: "fd" (central differences of the envelope gradient, 18 inner solves)
+    or "identity" for the BFGS model's start.
+
+    Returns ``(core problem, z, report)`` with ``z`` the full one-shot variable vector
+    (outer optimum + inner optimum), ``report.inner_solves`` the number of inner solves and
+    ``report.iterations`` the outer SQP iterations.
+    """
+    t0 = time.perf_counter()
+    g = guess if guess is not None else controlled_symmetries_guess(settings.params)
+    kc = crossing_node(resample_path(g, settings.intervals))
+    core = PeriodicGaitProblem(settings, crossing_node=kc)
+    outer = OuterGaitProblem(core, core.initial_guess(g), hessian_init=hessian_init)
+    opts = sqp_options or SQPOptions(
+        max_iterations=100, tol_stationarity=1e-6, tol_violation=1e-10, qp_eps_abs=1e-10
+    )
+    res = solve_sqp(outer, outer.initial_point(), options=opts)
+    y = res.x
+    sol = outer.solve_inner(y[:9])
+    z = outer.full(y)
+    z[outer.inner.fcols] = sol.x
+    viol = total_violation(core, z)
+    kkt = outer_kkt_residual(outer, y)
+    message = f"outer: {res.message}"
+    if res.status != "converged" and viol <= 1e-8 and kkt <= opts.tol_stationarity:
+        # the outer line search stalls on the inner solver's noise once the steps are
+        # ~1e-12; the KKT conditions, checked independently, hold there
+        message += f"; outer KKT residual {kkt:.2e} verified by a multiplier fit"
+        res = replace(res, status="converged")
+    ok = res.status == "converged" and sol.report.status == "converged" and viol <= 1e-8
+    status = "converged" if ok else ("infeasible" if res.status == "infeasible" else res.status)
+    if status == "converged" and not ok:  # pragma: no cover
+        status = "failed"
+    method = "nested: outer solve_sqp + inner sqp"
+    if outer.inner_fallbacks:
+        method += f" (trust-constr fallback in {outer.inner_fallbacks}/{outer.inner_solves})"
+    message += f"; inner solves not converged: {outer.inner_failures}/{outer.inner_solves}"
+    report = SolverReport(
+        method, status,
+        f"{message}; inner: {sol.report.message}", res.iterations,
+        time.perf_counter() - t0, viol, min(res.stationarity, kkt), outer.inner_solves,
+    )  # fmt: skip
+    return core, z, report
