@@ -113,9 +113,17 @@ def interval_work(q: ArrayLike, u: ArrayLike, actuation: Actuation | str) -> Arr
 
 
 def endpoint_power_work(
-    dq: ArrayLike, u: ArrayLike, actuation: Actuation | str, step_time: float
+    dq: ArrayLike,
+    u: ArrayLike,
+    actuation: Actuation | str,
+    step_time: float,
+    per_actuator: bool = False,
 ) -> Array:
     r"""Endpoint-power work halves ``(h/2) dq_{k+s}^T B ubar_k`` [J], (N, 2) (module docstring).
+
+    ``per_actuator=True``: each input's share ``(h/2) (B^T dq_{k+s})_i ubar_{k,i}``, (N, 2,
+    n_u), whose sum over ``i`` is the above (for a cost that splits each actuator's work
+    into positive and negative parts).
 
     Parameters
     ----------
@@ -141,7 +149,10 @@ def endpoint_power_work(
     if not (np.isfinite(step_time) and step_time > 0.0):
         raise ValueError(f"step_time must be a finite time > 0 s, got {step_time}")
     h = float(step_time) / (va.shape[0] - 1)
-    bu = 0.5 * (ua[:-1] + ua[1:]) @ b.T
+    ubar = 0.5 * (ua[:-1] + ua[1:])
+    if per_actuator:
+        return 0.5 * h * np.stack([(va[:-1] @ b) * ubar, (va[1:] @ b) * ubar], axis=1)
+    bu = ubar @ b.T
     return 0.5 * h * np.stack([np.sum(va[:-1] * bu, 1), np.sum(va[1:] * bu, 1)], axis=1)
 
 

@@ -545,17 +545,28 @@ def max_push(
 # ============================================================================================
 # Cost of tracking
 # ============================================================================================
-def _power(system: SimpleHybridSystem, controller: Controller, iv: FlowInterval, t: Array) -> Array:
+def _actuator_power(
+    system: SimpleHybridSystem, controller: Controller, iv: FlowInterval, t: Array
+) -> Array:
+    """Power of each input ``(B^T dtheta)_i u_i`` [W], (len(t), n_u); the row sums are
+    ``dtheta^T B u``."""
     x = iv.state(t)
     b = np.asarray(system.input_map, dtype=float)
     u = np.array(
         [np.asarray(controller(tk - iv.t0, xk), dtype=float) for tk, xk in zip(t, x, strict=True)]
     )
-    return np.einsum("ki,ij,kj->k", x[:, 2:], b, u.reshape(t.size, -1))
+    return np.asarray((x[:, 2:] @ b) * u.reshape(t.size, -1))
+
+
+def _power(system: SimpleHybridSystem, controller: Controller, iv: FlowInterval, t: Array) -> Array:
+    return np.asarray(np.sum(_actuator_power(system, controller, iv, t), axis=1))
 
 
 def absolute_work(
-    system: SimpleHybridSystem, controller: Controller, interval: FlowInterval
+    system: SimpleHybridSystem,
+    controller: Controller,
+    interval: FlowInterval,
+    per_actuator: bool = False,
 ) -> tuple[float, float]:
     r"""``(int |p| dt, int p dt)`` [J] over a simulated interval, ``p = dtheta^T B u``.
 
@@ -563,21 +574,43 @@ def absolute_work(
     ends and the 6 Gauss points; a sign change between consecutive samples is located by
     ``brentq`` and the step split there; each piece is integrated by 6-point
     Gauss-Legendre (exact for the smooth power up to the dense-output accuracy).
+
+    ``per_actuator=True`` gives ``sum_i int |p_i| dt`` instead, ``p_i = (B^T dtheta)_i u_i``
+    the power of input ``i`` (each actuator pays for its own braking; no actuator's
+    negative work powers another), with the same sign-change splitting per input.
     """
-    ts = interval.t
+    if not per_actuator:
+        return _absolute_integral(lambda t: _power(system, controller, interval, t), interval.t)
+    n_u = int(np.asarray(system.input_map).shape[1])
+    parts = [_absolute_integral(_one_input_power(system, controller, interval, i), interval.t)
+             for i in range(n_u)]  # fmt: skip
+    return float(sum(a for a, _ in parts)), float(sum(n for _, n in parts))
+
+
+def _one_input_power(
+    system: SimpleHybridSystem, controller: Controller, iv: FlowInterval, i: int
+) -> Callable[[Array], Array]:
+    def power(t: Array) -> Array:
+        return np.asarray(_actuator_power(system, controller, iv, t)[:, i])
+
+    return power
+
+
+def _absolute_integral(power: Callable[[Array], Array], ts: Array) -> tuple[float, float]:
+    """``(int |p| dt, int p dt)`` of a smooth ``p(t)`` over the solver steps ``ts``."""
     abs_w = net_w = 0.0
     for a, b in zip(ts[:-1], ts[1:], strict=True):
         if b <= a:
             continue
         mid, half = 0.5 * (a + b), 0.5 * (b - a)
         nodes = np.concatenate([[a], mid + half * _GAUSS_X, [b]])
-        pw = _power(system, controller, interval, nodes)
+        pw = power(nodes)
         cuts = [a]
         for i in range(nodes.size - 1):
             if pw[i] * pw[i + 1] < 0.0:
                 cuts.append(
                     brentq(
-                        lambda s: float(_power(system, controller, interval, np.array([s]))[0]),
+                        lambda s: float(power(np.array([s]))[0]),
                         nodes[i],
                         nodes[i + 1],
                         xtol=1e-14,
@@ -591,7 +624,7 @@ def absolute_work(
             continue
         for c0, c1 in zip(cuts[:-1], cuts[1:], strict=True):
             m, h = 0.5 * (c0 + c1), 0.5 * (c1 - c0)
-            val = h * float(_GAUSS_W @ _power(system, controller, interval, m + h * _GAUSS_X))
+            val = h * float(_GAUSS_W @ power(m + h * _GAUSS_X))
             abs_w += abs(val)
             net_w += val
     return abs_w, net_w

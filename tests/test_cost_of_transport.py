@@ -101,3 +101,15 @@ def test_endpoint_power_bad_inputs_are_refused() -> None:
         endpoint_power_work(np.zeros((2, 2)), u, "full", 0.0)
     with pytest.raises(ValueError, match="shape"):
         endpoint_power_work(np.zeros((3, 2)), u, "full", 1.0)
+
+
+def test_per_actuator_shares_sum_to_the_power_and_see_motors_cancelling() -> None:
+    # full actuation; node velocities (0.5, 1.0) rad/s: joint rates ankle 0.5, hip 0.5; the
+    # ankle pushes (+4 N m) while the hip brakes (-4 N m): net power 0, each motor 2 W
+    dq = np.array([[0.5, 1.0], [0.5, 1.0]])
+    u = np.array([[4.0, -4.0], [4.0, -4.0]])
+    share = endpoint_power_work(dq, u, "full", 1.0, per_actuator=True)
+    assert share.shape == (1, 2, 2)
+    np.testing.assert_allclose(share.sum(axis=2), endpoint_power_work(dq, u, "full", 1.0))
+    np.testing.assert_allclose(share[0], [[1.0, -1.0], [1.0, -1.0]], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(endpoint_power_work(dq, u, "full", 1.0), 0.0, atol=1e-15)

@@ -13,6 +13,7 @@ from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 from compass_dmoc.simulation import simulate_hybrid
 from compass_dmoc.stability import (
+    absolute_work,
     basin_radii,
     finite_difference_poincare_jacobian,
     floquet_analysis,
@@ -87,6 +88,24 @@ def test_cost_of_tracking_is_computed_from_the_simulated_steps(cs_full):
     assert cost.distance == pytest.approx(dist, rel=1e-12)
     assert cost.eta == pytest.approx(eta, rel=1e-5)
     assert np.all(cost.step_absolute_work >= np.abs(cost.step_net_work) - 1e-12)
+
+
+def test_per_actuator_absolute_work_against_a_dense_trapezoid(cs_full):
+    # the controlled-symmetries step tracked with ankle and hip: sum_i int |p_i| dt by our
+    # sign-split Gauss quadrature against a 4001-point trapezoid; never below int |p| dt
+    system = reference_system(cs_full)
+    ctrl = make_controller("pd-time", cs_full)
+    flow = simulate_hybrid(system, ctrl, cs_full.start_state, n_steps=1, t_max=5.0)
+    iv = flow.intervals[0]
+    total, net = absolute_work(system, ctrl, iv)
+    per, net_per = absolute_work(system, ctrl, iv, per_actuator=True)
+    t = np.linspace(iv.t0, iv.t1, 4001)
+    x = iv.state(t)
+    u = np.array([ctrl(tk - iv.t0, xk) for tk, xk in zip(t, x, strict=True)])
+    p_i = (x[:, 2:] @ system.input_map) * u
+    assert per == pytest.approx(float(np.trapezoid(np.abs(p_i), t, axis=0).sum()), rel=1e-5)
+    assert net_per == pytest.approx(net, rel=1e-9)
+    assert per >= total - 1e-12
 
 
 def test_nominal_tracking_reproduces_the_gait_eta(cs_full):
