@@ -206,6 +206,7 @@ def cost_of_transport(
     quadrature: str = "interval-work",
     dq: ArrayLike | None = None,
     step_time: float | None = None,
+    per_actuator: bool = False,
 ) -> CostOfTransport:
     r"""``eta = sum_k |e_k| / (W d)`` of a discrete step (module docstring).
 
@@ -220,13 +221,17 @@ def cost_of_transport(
     model : model used for the impact (closed form of the analytic model by default)
     quadrature : "interval-work" (the paper's ``e_k``) or "endpoint-power" (the halves of
         :func:`endpoint_power_work`, which need ``dq`` (N+1, 2) rad/s and ``step_time`` s)
+    per_actuator : endpoint-power only: split each input's work separately, ``eta = sum_i
+        |e_i| / (W d)`` (each actuator pays for its own braking)
     """
     if quadrature == "interval-work":
+        if per_actuator:
+            raise ValueError("per_actuator needs the endpoint-power quadrature")
         e = interval_work(q, u, actuation)
     elif quadrature == "endpoint-power":
         if dq is None or step_time is None:
             raise ValueError("the endpoint-power quadrature needs dq (N+1, 2) and step_time")
-        e = endpoint_power_work(dq, u, actuation, step_time).ravel()
+        e = endpoint_power_work(dq, u, actuation, step_time, per_actuator).ravel()
     else:
         raise ValueError(
             f"quadrature must be 'interval-work' or 'endpoint-power', got {quadrature!r}"
@@ -282,9 +287,11 @@ def impact_loss_lower_bound(
 
 def gait_cost_of_transport(gait: Any) -> CostOfTransport:
     """:func:`cost_of_transport` of a :class:`~compass_dmoc.gait_file.Gait` with the quadrature
-    its producer optimized (``gait.meta["cost_quadrature"]``; the interval work when the file
-    does not say, as for the limit cycles), its nodal velocities and step time."""
+    its producer optimized (``gait.meta["cost_quadrature"]``, ``["work_per_actuator"]``; the
+    interval work when the file does not say, as for the limit cycles), its nodal velocities
+    and step time."""
     quad = str(gait.meta.get("cost_quadrature", "interval-work"))
+    per = bool(gait.meta.get("work_per_actuator", False))
     return cost_of_transport(
         gait.q,
         gait.u,
@@ -294,4 +301,5 @@ def gait_cost_of_transport(gait: Any) -> CostOfTransport:
         quadrature=quad,
         dq=gait.dq,
         step_time=gait.step_time,
+        per_actuator=per,
     )

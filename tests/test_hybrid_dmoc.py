@@ -94,12 +94,20 @@ def test_impact_matrix_derivatives_match_finite_differences() -> None:
     np.testing.assert_allclose(d2p, (d1(c + 1e-6) - d1(c - 1e-6)) / 2e-6, atol=1e-6)
 
 
-@pytest.mark.parametrize("quadrature", ["endpoint-power", "interval-work"])
+@pytest.mark.parametrize(
+    "quadrature", ["endpoint-power", "interval-work", "endpoint-power-per-actuator"]
+)
 @pytest.mark.parametrize("actuation", ["full", "under"])
 def test_jacobian_gradient_and_hessian_match_finite_differences(
     actuation: str, quadrature: str
 ) -> None:
-    settings = GaitSettings(actuation=actuation, intervals=6, cost_quadrature=quadrature)
+    per = quadrature.endswith("-per-actuator")
+    settings = GaitSettings(
+        actuation=actuation,
+        intervals=6,
+        cost_quadrature=quadrature.removesuffix("-per-actuator"),
+        work_per_actuator=per,
+    )
     prob = PeriodicGaitProblem(settings, crossing_node=3)
     rng = np.random.default_rng(2)
     z = prob.default_point() + 0.05 * rng.standard_normal(prob.n_variables)

@@ -109,6 +109,12 @@ def register(subparsers: Any) -> None:
         "interval) or the paper's interval work",
     )
     p.add_argument(
+        "--work-per-actuator",
+        action="store_true",
+        help="cost sum_i |p_i| (each actuator pays for its own braking) instead of the paper's "
+        "|sum_i p_i| (endpoint-power quadrature only)",
+    )
+    p.add_argument(
         "--sweep-step-length",
         default=None,
         metavar="A:B:K",
@@ -250,6 +256,7 @@ def run(args: argparse.Namespace) -> int:
             bounds=bounds,
             params=params,
             cost_quadrature=args.cost_quadrature,
+            work_per_actuator=args.work_per_actuator,
         )
         settings.check()
     except GaitRequestError as exc:

@@ -130,6 +130,7 @@ def _optimal_gait(
         quadrature=problem.settings.cost_quadrature,
         dq=problem.nodal_velocities(z),
         step_time=v["T"],
+        per_actuator=problem.per_actuator,
     )
     ubar = 0.5 * (v["u"][:-1] + v["u"][1:])
     names = input_names(problem.actuation)
@@ -144,8 +145,7 @@ def _optimal_gait(
     valid = bool(validation.valid) if validation is not None else False
     if report.status != "converged":
         valid = False
-    meta.update({"valid": valid, "step_length_m": d, "step_time_s": v["T"],
-                 "cost_quadrature": problem.settings.cost_quadrature})  # fmt: skip
+    meta.update({"valid": valid, "step_length_m": d, "step_time_s": v["T"]})
     if validation is not None:
         meta.update({"eta_2N": validation.eta_2N, "eta_replay": validation.eta_replay,
                      "replay_state_error": validation.replay_state_error})  # fmt: skip

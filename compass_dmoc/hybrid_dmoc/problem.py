@@ -191,7 +191,9 @@ class PeriodicGaitProblem:
         # endpoint power needs the interior nodal velocities as variables (with their
         # Legendre rows) and two power slacks pairs per interval instead of one work pair
         self.endpoint_power = settings.cost_quadrature == "endpoint-power"
-        n_w = 2 * n if self.endpoint_power else n
+        # with work per actuator every (interval, end, input) has its own split
+        self.per_actuator = bool(settings.work_per_actuator)
+        n_w = (2 * n * (nu if self.per_actuator else 1)) if self.endpoint_power else n
         m_leg = 2 * (n - 1) if self.endpoint_power else 0
         sizes = [
             ("q", 2 * (n + 1)),
@@ -308,7 +310,9 @@ class PeriodicGaitProblem:
             vn = np.linalg.solve(mdl.mass_matrix(qa[1:-1]), p_plus[..., None])[..., 0]
             z[self.slices["vn"]] = vn.ravel()
             vel = self._velocities(self.unpack(z))
-            e = endpoint_power_work(vel, ua, self.actuation, float(step_time)).ravel()
+            e = endpoint_power_work(
+                vel, ua, self.actuation, float(step_time), self.per_actuator
+            ).ravel()
         else:
             e = np.einsum("ki,ij,kj->k", np.diff(qa, axis=0), self.B, 0.5 * (ua[:-1] + ua[1:]))
         z[self.slices["ep"]] = np.maximum(e, 0.0)
@@ -438,7 +442,9 @@ class PeriodicGaitProblem:
         r[-1] -= mdl.mass_matrix(q[-1]) @ v["vT"]
         gauge = ((-1.0) ** np.arange(n + 1)) @ u
         if self.endpoint_power:
-            halves = endpoint_power_work(self._velocities(v), u, self.actuation, v["T"])
+            halves = endpoint_power_work(
+                self._velocities(v), u, self.actuation, v["T"], self.per_actuator
+            )
             work = halves.ravel() - v["ep"] + v["em"]
             legendre = np.einsum("kij,kj->ki", mdl.mass_matrix(q[1:-1]), v["vn"]) + d1[1:] + f[1:]
         else:
@@ -510,7 +516,24 @@ class PeriodicGaitProblem:
         # -- work split
         ubar = 0.5 * (u[:-1] + u[1:])
         bu = ubar @ b.T  # (n, 2)
-        if self.endpoint_power:
+        if self.endpoint_power and self.per_actuator:
+            # (h/2) (B^T dq_{k+s})_i ubar_k,i - e^+ + e^-, row (2k + s) n_u + i
+            sides, ia = np.arange(2), np.arange(nu)
+            slot = (2 * j[:, None, None] + sides[None, :, None]) * nu + ia[None, None, :]
+            rw3 = self.row("work", slot)  # (n, 2, nu)
+            nodes = j[:, None] + sides[None, :]
+            btv = self._velocities(v)[nodes] @ b  # (n, 2, nu)
+            tr.add(rw3, tcol, (0.5 / n) * btv * ubar[:, None, :])
+            tr.add(
+                rw3[..., None],
+                self.vcol(nodes[:, :, None, None], c2[None, None, None, :]),
+                0.5 * h * b.T[None, None, :, :] * ubar[:, None, :, None],
+            )
+            for src in (j, j + 1):
+                tr.add(rw3, self.ucol(src[:, None, None], ia[None, None, :]), 0.25 * h * btv)
+            tr.add(rw3, self.col("ep", slot), -1.0)
+            tr.add(rw3, self.col("em", slot), 1.0)
+        elif self.endpoint_power:
             # (h/2) dq_{k+s}^T B ubar_k - e^+ + e^- for side s = 0 (start), 1 (end)
             sides = np.arange(2)
             rw2 = self.row("work", 2 * j[:, None] + sides[None, :])  # (n, 2)
@@ -530,6 +553,7 @@ class PeriodicGaitProblem:
                 )
             tr.add(rw2, self.col("ep", 2 * j[:, None] + sides[None, :]), -1.0)
             tr.add(rw2, self.col("em", 2 * j[:, None] + sides[None, :]), 1.0)
+        if self.endpoint_power:
             # interior Legendre rows M(q_k) dq_k + D1 L_d(q_k, q_k+1) + u_k^- = 0
             ki = np.arange(1, n)
             rl = self.row("legendre", 2 * (ki - 1)[:, None] + c2[None, :])  # (n-1, 2)
@@ -628,7 +652,26 @@ class PeriodicGaitProblem:
         tr.add(qnc[:, None], qnc[None, :], -np.einsum("c,cjab,j->ab", lnn, d2mn, v["vT"]))
         tr.add(qnc[:, None], self.col("vT", c2)[None, :], -np.einsum("c,cja->aj", lnn, d1mn), True)
         mw = lam[self.row_slices["work"]]
-        if self.endpoint_power:
+        if self.endpoint_power and self.per_actuator:
+            # -- per input: mu_ksi (T/2N) (B^T dq_{k+s})_i (u_k,i + u_k+1,i)/2, trilinear
+            mu3 = mw.reshape(n, 2, nu)
+            ia = np.arange(nu)
+            nodes = j[:, None] + np.arange(2)[None, :]
+            btv = self._velocities(v)[nodes] @ b  # (n, 2, nu)
+            ubar = 0.5 * (v["u"][:-1] + v["u"][1:])
+            vc4 = self.vcol(nodes[:, :, None, None], c2[None, None, None, :])  # (n, 2, 1, 2)
+            tr.add(tcol, vc4, (0.5 / n) * mu3[..., None] * b.T[None, None] * ubar[:, None, :, None],
+                   sym=True)  # fmt: skip
+            for src in (j, j + 1):
+                tr.add(tcol, self.ucol(src[:, None, None], ia[None, None, :]),
+                       (0.25 / n) * mu3 * btv, sym=True)  # fmt: skip
+                tr.add(
+                    vc4,
+                    self.ucol(src[:, None, None, None], ia[None, None, :, None]),
+                    0.25 * h * mu3[..., None] * b.T[None, None, :, :],
+                    sym=True,
+                )
+        elif self.endpoint_power:
             # -- power split: mu_ks (T/2N) dq_{k+s}^T B (u_k + u_k+1)/2, trilinear
             mu = mw.reshape(n, 2)
             nodes = j[:, None] + np.arange(2)[None, :]
@@ -645,6 +688,7 @@ class PeriodicGaitProblem:
                     0.25 * h * mu[:, :, None, None] * b[None, None, :, :],
                     sym=True,
                 )
+        if self.endpoint_power:
             # -- interior Legendre rows: as the start row, at every interior node
             ki = np.arange(1, n)
             ll = lam[self.row_slices["legendre"]].reshape(n - 1, 2)
@@ -837,9 +881,14 @@ class PeriodicGaitProblem:
     def to_gait(
         self, z: ArrayLike, name: str = "optimal", meta: dict[str, Any] | None = None
     ) -> Gait:
-        """The step as a :class:`~compass_dmoc.gait_file.Gait` (nodal inputs gauge-fixed)."""
+        """The step as a :class:`~compass_dmoc.gait_file.Gait` (nodal inputs gauge-fixed); its
+        ``meta`` says which cost it minimizes (``cost_quadrature``, ``work_per_actuator``)."""
         v = self.unpack(z)
         t = np.linspace(0.0, v["T"], self.N + 1)
+        cost = {
+            "cost_quadrature": self.settings.cost_quadrature,
+            "work_per_actuator": self.per_actuator,
+        }
         return Gait(
             name,
             t,
@@ -848,7 +897,7 @@ class PeriodicGaitProblem:
             v["u"].copy(),
             self.actuation.value,
             self.params,
-            dict(meta or {}),
+            {**cost, **(meta or {})},
         )
 
 

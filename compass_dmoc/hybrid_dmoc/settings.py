@@ -121,6 +121,11 @@ class GaitSettings:
         ``|power|`` at both ends of every interval from the nodal Legendre velocities;
         "interval-work", the paper's ``sum_k |(q_{k+1} - q_k)^T B ubar_k|``, which cannot see
         the power change sign inside an interval (its optima cost 1.4-6x more when replayed)
+    work_per_actuator : [False] the paper's eta takes ``|dtheta^T B u| = |sum_i p_i|``, the
+        power of all inputs together (one energy source whose braking inputs feed the
+        driving ones, e.g. a shared DC bus); True takes ``sum_i |p_i|``, ``p_i = (B^T
+        dtheta)_i u_i``: each actuator pays for its own positive and negative work. The
+        same for hip-only actuation; with the endpoint-power quadrature only
     """
 
     actuation: str = "full"
@@ -133,6 +138,7 @@ class GaitSettings:
         )
     )
     cost_quadrature: str = "endpoint-power"
+    work_per_actuator: bool = False
 
     def check(self) -> None:
         """Raise :class:`GaitRequestError` for an unusable request."""
@@ -151,6 +157,11 @@ class GaitSettings:
                 f"cost_quadrature must be one of {list(COST_QUADRATURES)}, "
                 f"got {self.cost_quadrature!r}"
             )
+        if self.work_per_actuator and self.cost_quadrature != "endpoint-power":
+            raise GaitRequestError(
+                "work_per_actuator needs cost_quadrature='endpoint-power' (the per-actuator "
+                f"split is not implemented for {self.cost_quadrature!r})"
+            )
         self.bounds.check(self.params)
 
     def with_(self, **changes: Any) -> GaitSettings:
@@ -163,4 +174,5 @@ class GaitSettings:
             "bounds": asdict(self.bounds),
             "params": self.params.to_dict(),
             "cost_quadrature": self.cost_quadrature,
+            "work_per_actuator": bool(self.work_per_actuator),
         }

@@ -64,7 +64,8 @@ class GaitValidation:
     replay_time_error : s, T_sim - T
     eta_N, eta_2N : cost of transport at N and 2N intervals; mesh_change : relative
     eta_replay : the replayed step's continuous-time cost of transport (``int |p| dt`` by
-        :func:`compass_dmoc.stability.absolute_work`, over ``W`` times the replayed step
+        :func:`compass_dmoc.stability.absolute_work`, ``sum_i int |p_i| dt`` for a gait
+        whose ``meta["work_per_actuator"]`` is true, over ``W`` times the replayed step
         length); NaN without a replayed step
     """
 
@@ -158,7 +159,8 @@ def validate_gait(
         t_sim = iv.duration
         length = step_length(gait.params, xs)
         end = state_to_dict(xs)
-        abs_work, _ = absolute_work(system, controller, iv)
+        per = bool(gait.meta.get("work_per_actuator", False))
+        abs_work, _ = absolute_work(system, controller, iv, per_actuator=per)
         eta_replay = abs_work / (gait.params.weight * length) if length > 0.0 else math.inf
         eta_ref = float(eta_coarse) if eta_coarse is not None else gait_cost_of_transport(gait).eta
         if abs(eta_replay - eta_ref) > tol.replay_eta * abs(eta_ref):
