@@ -39,9 +39,9 @@ Interpolation of the torques (``interpolation=``, :data:`INTERPOLATIONS`)
   (restarting the solver at every jump) instead of stalling its error control on them.
   This is the replay :func:`compass_dmoc.hybrid_dmoc.validate_gait` uses. On a coarse
   DMOC gait (N = 24) it is the faithful one: the spline changes the torque within each
-  interval (same impulse, different timing) and its open-loop replay of the shipped
-  ``optimal-full`` gait ends 1.9 rad/s away from the gait's end state, the
-  piecewise-constant replay 0.03.
+  interval (same impulse, different timing) and its open-loop replay of the interval-work
+  optimum of the fully actuated gait (N = 24, ``tests/data/optimal_full_interval_work.npz``)
+  ends 1.9 rad/s away from the gait's end state, the piecewise-constant replay 0.03.
 
 Phase variables (``GaitReference(gait, phase=...)``, :data:`PHASE_VARIABLES`)
 -----------------------------------------------------------------------------
@@ -65,7 +65,8 @@ of a phase variable ``phi(q)`` that decreases strictly over the reference step:
   ``q_{k+1} - q_k`` and spline tangents ``q_ref'(t)``; it exists iff that arc is less
   than 180 degrees (the reference never turns back on itself), and its angular margin
   (``90 - arc/2`` degrees) is :attr:`GaitReference.phase_margin`. ``tau(phi)`` is built
-  from the nodes ``(phi_k, t_k)`` as for the stance angle. ``optimal-full`` (whose
+  from the nodes ``(phi_k, t_k)`` as for the stance angle. The interval-work optimum of
+  the fully actuated gait (``tests/data/optimal_full_interval_work.npz``, whose
   ``theta_s`` rises for 0.05 s mid-step) gets ``kappa = 0.318``, margin 13.7 degrees.
   Two safeguards keep a coarse DMOC reference from being extrapolated: ``phi`` enters
   ``tau`` through the C2 smooth saturation ``sigma(phi)`` (the identity but within
@@ -74,7 +75,7 @@ of a phase variable ``phi(q)`` that decreases strictly over the reference step:
   (``u_ff exp(-(d/m)^4)``, ``d`` the distance past the end, ``m`` = :data:`PHASE_FADE`
   of the range). Its torque is the area-preserving spline with *natural* ends (zero
   second and third derivatives of the impulse ``U``): the not-a-knot spline of the 24
-  interval averages of ``optimal-full`` starts at 482 N m (the averages at 29 N m).
+  interval averages of that gait starts at 482 N m (the averages at 29 N m).
 * ``"auto"`` (default): ``"stance"`` when ``theta_s`` decreases strictly, else
   ``"linear"``: gaits with a monotone stance angle behave exactly as before.
 
@@ -594,7 +595,8 @@ DEFAULT_PHASE_GAINS: dict[str, PhaseGains] = {
     "under": PhaseGains(kp=120.0, kd=6.0),
 }
 #: Default phase-controller gains with the linear phase variable (a gait whose stance angle
-#: is not monotone), from a scan on ``optimal-full`` (kp, kd, kv over {60, 120, 240}, {18,
+#: is not monotone), from a scan on the interval-work optimum of the fully actuated gait
+#: (``tests/data/optimal_full_interval_work.npz``; kp, kd, kv over {60, 120, 240}, {18,
 #: 36}, {10, 60, 120, 200}): kv = 10 gives rho = 0.16 but falls from +0.05 rad of theta_s;
 #: (60, 18, 60) gives rho = 0.043 and recovers from +-0.05 rad; (240, 36, 200) gives rho
 #: = 8e-4 at a 20-step eta of 0.090 instead of 0.076.
@@ -1062,7 +1064,8 @@ class LQRWeights:
     r : input weight [1/(N^2 m^2 s)], the same for every actuator
 
     The defaults (errors of 0.01 rad or 0.1 rad/s cost as much as 1 N m) were picked on the
-    ``optimal-full`` gait: rho 0.08 at a tracking cost within 1 % of the open-loop one;
+    interval-work optimum of the fully actuated gait (``optimal-full`` before the endpoint-
+    power cost): rho 0.08 at a tracking cost within 1 % of the open-loop one;
     ``r = 0.01`` gives rho 1e-3 with twice the gains.
     """
 
@@ -1193,7 +1196,7 @@ def lqr_design(
       is an exact periodic solution of the continuous hybrid system, so the tracker's
       feedback vanishes on it: the closed loop walks the same cycle at the same cost of
       transport as the replay, only stabilized. A DMOC gait's nodes differ from it by the
-      discretization error (0.03 rad/s on ``optimal-full``);
+      discretization error (0.03 rad/s on the interval-work optimum, N = 24);
     * ``"gait"``: the gait's own nodes (``T`` its step time); falls back to this when the
       replay has no limit cycle.
 
