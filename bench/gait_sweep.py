@@ -9,12 +9,14 @@ swing foot allowed 1 cm below the ground (``GaitBounds.scuff_depth``, why: its d
 Both with the default endpoint-power cost (``GaitSettings.cost_quadrature``).
 Writes ``bench/results/gait_sweep_{full,under}.json`` and ``bench/results/gait_sweep.png``.
 
-    .venv/bin/python bench/gait_sweep.py [--starts 1] [--points 6]
+    .venv/bin/python bench/gait_sweep.py [--starts 1] [--points 6] [--actuation full|under]
+    .venv/bin/python bench/gait_sweep.py --replot    # the figure from the JSON files
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -24,7 +26,6 @@ import numpy as np
 from compass_dmoc.hybrid_dmoc import (
     GaitBounds,
     GaitSettings,
-    SweepPoint,
     plot_eta_sweep,
     sweep_step_length,
 )
@@ -43,15 +44,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--starts", type=int, default=1, help="initial guesses per floor")
     ap.add_argument("--points", type=int, default=6, help="floors from 0.1 to 0.6 m")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    ap.add_argument(
+        "--actuation", choices=(*CASES, "both"), default="both", help="which sweep to run"
+    )
+    ap.add_argument(
+        "--replot", action="store_true", help="only redraw the figure from the JSON files"
+    )
     args = ap.parse_args(argv)
     out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     lengths = [float(d) for d in np.linspace(0.1, 0.6, args.points)]
-    sweeps: dict[str, list[SweepPoint]] = {}
-    for key, settings in CASES.items():
+    cases = {} if args.replot else {
+        k: v for k, v in CASES.items() if args.actuation in (k, "both")
+    }  # fmt: skip
+    for key, settings in cases.items():
         pts = sweep_step_length(
             settings, lengths, args.starts, 0, progress=lambda m: print(m, file=sys.stderr)
         )
-        sweeps[key] = pts
         doc = {
             "actuation": key,
             "points": [p.to_dict() for p in pts],
@@ -66,6 +75,12 @@ def main(argv: list[str] | None = None) -> int:
                 f"{low.get('impact_loss_lower_bound', np.nan):.6f}), "
                 f"T {low.get('step_time_s', np.nan):.3f} s, valid {low.get('valid')}"
             )
+    # the figure always comes from the files, so one actuation can be re-run alone
+    sweeps = {}
+    for key in CASES:
+        path = out / f"gait_sweep_{key}.json"
+        if path.is_file():
+            sweeps[key] = json.loads(path.read_text())["points"]
     import matplotlib
 
     matplotlib.use("Agg")
