@@ -98,18 +98,27 @@ def interval_work(q: ArrayLike, u: ArrayLike, actuation: Actuation | str) -> Arr
     -------
     (N,) J
     """
-    qa = np.asarray(q, dtype=float)
-    ua = np.asarray(u, dtype=float)
-    b = input_map(actuation)
-    if qa.ndim != 2 or qa.shape[1] != 2 or qa.shape[0] < 2:
-        raise ValueError(f"q must have shape (N+1, 2) with N >= 1, got {qa.shape}")
-    if ua.shape != (qa.shape[0], b.shape[1]):
-        raise ValueError(
-            f"u must have shape ({qa.shape[0]}, {b.shape[1]}) for actuation "
-            f"{Actuation(actuation).value!r}, got {ua.shape}"
-        )
+    qa, ua, b = _nodal_arrays(q, "q", u, actuation)
     ubar = 0.5 * (ua[:-1] + ua[1:])
     return np.asarray(np.einsum("ki,ij,kj->k", np.diff(qa, axis=0), b, ubar))
+
+
+def _nodal_arrays(
+    x: ArrayLike, name: str, u: ArrayLike, actuation: Actuation | str
+) -> tuple[Array, Array, Array]:
+    """``x`` (N+1, 2) and ``u`` (N+1, n_u) as float arrays with ``B``; ValueError naming the
+    argument whose shape is wrong."""
+    xa = np.asarray(x, dtype=float)
+    ua = np.asarray(u, dtype=float)
+    b = input_map(actuation)
+    if xa.ndim != 2 or xa.shape[1] != 2 or xa.shape[0] < 2:
+        raise ValueError(f"{name} must have shape (N+1, 2) with N >= 1, got {xa.shape}")
+    if ua.shape != (xa.shape[0], b.shape[1]):
+        raise ValueError(
+            f"u must have shape ({xa.shape[0]}, {b.shape[1]}) for actuation "
+            f"{Actuation(actuation).value!r}, got {ua.shape}"
+        )
+    return xa, ua, b
 
 
 def endpoint_power_work(
@@ -136,16 +145,7 @@ def endpoint_power_work(
     -------
     (N, 2) J: column 0 at the interval's start node, column 1 at its end node
     """
-    va = np.asarray(dq, dtype=float)
-    ua = np.asarray(u, dtype=float)
-    b = input_map(actuation)
-    if va.ndim != 2 or va.shape[1] != 2 or va.shape[0] < 2:
-        raise ValueError(f"dq must have shape (N+1, 2) with N >= 1, got {va.shape}")
-    if ua.shape != (va.shape[0], b.shape[1]):
-        raise ValueError(
-            f"u must have shape ({va.shape[0]}, {b.shape[1]}) for actuation "
-            f"{Actuation(actuation).value!r}, got {ua.shape}"
-        )
+    va, ua, b = _nodal_arrays(dq, "dq", u, actuation)
     if not (np.isfinite(step_time) and step_time > 0.0):
         raise ValueError(f"step_time must be a finite time > 0 s, got {step_time}")
     h = float(step_time) / (va.shape[0] - 1)
