@@ -158,7 +158,9 @@ def test_underactuated_optimum_reproduces_the_shipped_gait(name: str) -> None:
         assert opt.valid, v
         # endpoint power: the replayed torques cost what the discrete eta says
         assert v.eta_replay == pytest.approx(opt.eta, rel=0.02)
-    assert opt.eta == pytest.approx(shipped.meta["eta"], rel=1e-6)
+    # meta["eta"] is the NLP objective (sum of the +/- slacks), opt.eta the cost of the
+    # path itself: they differ by the slacks' complementarity gap (5e-6 relative here)
+    assert opt.gait.meta["eta"] == pytest.approx(shipped.meta["eta"], rel=1e-6)
     np.testing.assert_allclose(opt.gait.q, shipped.q, atol=1e-6)
     np.testing.assert_allclose(opt.gait.u, shipped.u, atol=1e-4)
     assert opt.eta >= opt.impact_loss_bound * (1 - 0.05)  # discrete eta ~ above the bound
