@@ -282,6 +282,7 @@ def test_nested_started_at_the_one_shot_optimum_stays_there(small_full_solution)
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # the nested solve takes ~9 min with the endpoint-power cost
 def test_one_shot_and_nested_reach_the_same_optimum_from_the_same_start() -> None:
     from compass_dmoc.hybrid_dmoc import solve_nested
 
