@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.artist import Artist
 from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image
 
@@ -151,10 +152,27 @@ def test_snapshot_strip_equal_aspect_and_ground(tmp_path: Path) -> None:
     assert len(arts) == 5  # t = 0, 0.18, ..., 0.72 within one 0.74 s step
 
 
-def test_animation_is_a_small_gif_with_the_requested_frames(tmp_path: Path) -> None:
-    t0 = time.perf_counter()
+def test_animation_is_a_small_gif_with_the_requested_frames(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # What keeps the animation cheap is blitting: the figure is rendered in full once and
+    # only the biped's artists are drawn per frame. Count the renders, not the seconds.
+    full_renders: list[int] = []
+    artist_draws: list[int] = []
+    real_draw, real_draw_artist = FigureCanvasAgg.draw, Axes.draw_artist
+
+    def counting_draw(self: FigureCanvasAgg) -> None:
+        full_renders.append(1)
+        real_draw(self)
+
+    def counting_draw_artist(self: Axes, a: Artist) -> None:
+        artist_draws.append(1)
+        real_draw_artist(self, a)
+
+    monkeypatch.setattr(FigureCanvasAgg, "draw", counting_draw)
+    monkeypatch.setattr(Axes, "draw_artist", counting_draw_artist)
     path = plots.animate_gait(_gait(), tmp_path / "walk.gif", steps=3, frames=60)
-    elapsed = time.perf_counter() - t0
+    monkeypatch.undo()
     size = path.stat().st_size
     assert 10_000 < size < 1_000_000
     with Image.open(path) as im:
@@ -162,7 +180,9 @@ def test_animation_is_a_small_gif_with_the_requested_frames(tmp_path: Path) -> N
         # real time: (frames - 1) x frame duration spans the three steps, to one frame
         span = (im.n_frames - 1) * im.info["duration"] / 1000.0
         assert abs(span - 3 * 0.74) <= im.info["duration"] / 1000.0
-    assert elapsed < 15.0
+        # one full render; per frame the two legs, the masses and the time label
+        assert len(full_renders) == 1
+        assert len(artist_draws) == 4 * im.n_frames
 
 
 def test_observed_order_and_mesh_figures(tmp_path: Path) -> None:

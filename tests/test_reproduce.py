@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import re
-import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -222,14 +222,31 @@ def test_paper_table_is_the_model_md_table() -> None:
 # -- the real stages, quick ------------------------------------------------------------------------
 
 
-def test_quick_reproduction_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def _counting_runs(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """Wrap every registered stage's ``run`` so that the names of the stages that computed
+    are recorded (the cache key does not involve ``run``, so caching is unaffected)."""
+    computed: list[str] = []
+
+    def counted(stage: rp.Stage) -> rp.Stage:
+        def run(ctx: rp.StageContext) -> None:
+            computed.append(stage.name)
+            stage.run(ctx)
+
+        return dataclasses.replace(stage, run=run)
+
+    monkeypatch.setattr(rp, "STAGES", [counted(s) for s in rp.STAGES])
+    return computed
+
+
+def test_quick_reproduction_end_to_end(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     out = tmp_path / "results"
-    t0 = time.perf_counter()
+    computed = _counting_runs(monkeypatch)
     code = main(["reproduce", "--out", str(out), "--quick", "--quiet-solver"])
-    first = time.perf_counter() - t0
     err = capsys.readouterr().err
     assert code == 0, err
-    assert first < 60.0, f"quick reproduction took {first:.1f} s"
+    assert computed == [s.name for s in rp.STAGES]  # a fresh directory: every stage computes
     for i, stage in enumerate(rp.STAGES, 1):  # progress names every stage
         assert f"stage {i}/{len(rp.STAGES)}: {stage.name}" in err
     res = json.loads((out / "results.json").read_text())
@@ -278,19 +295,18 @@ def test_quick_reproduction_end_to_end(tmp_path: Path, capsys: pytest.CaptureFix
     assert en["vi.max_error_last_half"]["value"] <= 1.5 * en["vi.max_error_first_tenth"]["value"]
     assert en["rk4.max_error_last_half"]["value"] > 3 * en["rk4.max_error_first_tenth"]["value"]
 
-    # second run: everything from the cache, much faster, the same report. The key holds the
-    # package's source hash, so an edit to compass_dmoc/*.py between the runs (other work in
-    # the same tree) is a legitimate miss: then run again, up to twice, on a stable tree.
+    # second run: no stage computes, every one is loaded from the cache, the same report. The
+    # key holds the package's source hash, so an edit to compass_dmoc/*.py between the runs
+    # (other work in the same tree) is a legitimate miss: then run again, up to twice.
     for _ in range(3):
-        t0 = time.perf_counter()
+        computed.clear()
         assert main(["reproduce", "--out", str(out), "--quick", "--quiet-solver"]) == 0
-        second = time.perf_counter() - t0
         res2 = json.loads((out / "results.json").read_text())
         if res2["run"]["code_hash"] == res["run"]["code_hash"]:
             break
         res = res2
+    assert computed == []
     assert [s["name"] for s in res2["stages"] if not s["cached"]] == []
-    assert second < 0.3 * first, (first, second)
     for s, s2 in zip(res["stages"], res2["stages"], strict=True):
         assert s2["values"] == s["values"] and s2["comparisons"] == s["comparisons"]
     assert rp.render_report(res2) == (out / "report.md").read_text()
