@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.optimize import minimize_scalar
 
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.stability import (
@@ -54,9 +55,6 @@ def test_the_gait_needs_a_linear_phase(gait):
         make_controller("phase", stance)
     ref = GaitReference(gait)
     assert ref.phase_variable == "linear" and ref.phase_indexable
-    # the max-margin direction: about 0.32 with a 13.7 degree margin (chords and tangents)
-    assert ref.phase_slope == pytest.approx(0.3177, abs=1e-3)
-    assert ref.phase_margin == pytest.approx(13.72, abs=0.05)
     phi = gait.q @ ref.phase_direction
     assert np.all(np.diff(phi) < 0.0)
     # every chord and spline tangent lies strictly within 90 degrees of -c
@@ -68,6 +66,51 @@ def test_the_gait_needs_a_linear_phase(gait):
     for k in (3, 9, 10, 12, 20):
         tau, _, _ = ref.phase_time(float(phi[k]))
         assert tau == pytest.approx(gait.time[k], abs=1e-10)
+
+
+def _brute_force_max_margin(directions: np.ndarray) -> tuple[float, float]:
+    """``(kappa, margin [deg])`` maximizing ``min_j asin(w . v_j)`` over unit vectors ``w``,
+    ``w`` = -c / |c|, c = (1, -kappa): a scan of 0.1 degree steps, then a bounded 1-D search
+    around the best (the minimum of cosines is concave where it is positive)."""
+    v = directions / np.linalg.norm(directions, axis=1)[:, None]
+
+    def margin(angle: float) -> float:
+        return float(np.degrees(np.arcsin(np.min(v @ [np.cos(angle), np.sin(angle)]))))
+
+    grid = np.linspace(-np.pi, np.pi, 3601)
+    scan = np.degrees(np.arcsin(np.min(np.stack([np.cos(grid), np.sin(grid)], 1) @ v.T, 1)))
+    i = int(np.argmax(scan))
+    best = minimize_scalar(
+        lambda a: -margin(a),
+        bounds=(grid[i - 1], grid[i + 1]),
+        method="bounded",
+        options={"xatol": 1e-10},
+    )
+    assert np.cos(best.x) < 0.0  # theta_s falls along w: c = (1, -kappa) exists
+    return float(-np.tan(best.x)), -float(best.fun)
+
+
+def test_phase_slope_is_the_brute_force_max_margin_direction(gait):
+    """kappa and its margin, recomputed by a search over directions: the reference's velocity
+    by central differences of its positions on a grid 5x finer than the one the code uses."""
+    ref = GaitReference(gait)
+    ts = np.linspace(0.0, gait.step_time, 100 * gait.intervals + 1)
+    h = 1e-6
+    tangents = np.array(
+        [ref.state(min(t + h, gait.step_time))[0] - ref.state(max(t - h, 0.0))[0] for t in ts]
+    )
+    kappa, margin = _brute_force_max_margin(np.vstack([np.diff(gait.q, axis=0), tangents]))
+    # the finer grid finds the continuous tangent field's margin, a little smaller
+    assert ref.phase_slope == pytest.approx(kappa, abs=1e-3)
+    assert ref.phase_margin == pytest.approx(margin, abs=0.02)
+    assert margin > 10.0  # the linear phase is well defined, not marginal
+    # on the code's own directions the search and the closed form (bisector of the smallest
+    # arc) are the same optimum
+    kappa_same, margin_same = _brute_force_max_margin(
+        np.stack([np.cos(ref.tangent_angles()), np.sin(ref.tangent_angles())], 1)
+    )
+    assert ref.phase_slope == pytest.approx(kappa_same, abs=1e-6)
+    assert ref.phase_margin == pytest.approx(margin_same, abs=1e-6)
 
 
 def test_reversed_phase_is_refused(gait):

@@ -10,11 +10,16 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from compass_dmoc import plots
 from compass_dmoc import reproduce as rp
 from compass_dmoc.cli import main
+from compass_dmoc.conventions import STATE_FIELDS
+from compass_dmoc.hybrid import closed_form_impact_map
+from compass_dmoc.parameters import CompassParameters
+from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 
 # -- helpers --------------------------------------------------------------------------------------
 
@@ -209,14 +214,58 @@ def test_register_stage_rejects_duplicates(monkeypatch: pytest.MonkeyPatch) -> N
     assert len(rp.STAGES) == 1
 
 
-def test_paper_table_is_the_model_md_table() -> None:
-    assert rp.PAPER["cs.int_norm_u"].value == 8.0032
-    assert rp.PAPER["dmoc.int_norm_u"].value == 6.5192
-    assert rp.PAPER["cs.step_time"].value == 0.7433
-    assert [rp.PAPER[f"cs.pre_impact.{k}"].value for k in ("theta_s", "dtheta_ns")] == [
-        -0.2884,
-        -1.9762,
-    ]
+# The numbers as the paper prints them (Pekarek, Ames & Marsden 2007), typed from its text:
+# Sec. III "(theta*, dtheta*) ~ (-0.2884, 0.2884, -1.6009, -1.9762)", "R_2D(theta*, dtheta*) ~
+# (0.2884, -0.2884, -1.1235, -0.2830)", "(tau_1 - tau_0) ~ 0.7433 s", "J_d = 8.0032 Nms",
+# "J_d = 6.5192 Nms"; Sec. V "J~_d = 0.013", "J~_d = 0.027", "u_2(0) = 38.44 Nm"; Fig. 5
+# "~0.18 s apart", "35% of its height"; Fig. 7 "~0.20 s apart", "37% of its height".
+PRINTED = {
+    "cs.pre_impact.theta_s": "-0.2884",
+    "cs.pre_impact.theta_ns": "0.2884",
+    "cs.pre_impact.dtheta_s": "-1.6009",
+    "cs.pre_impact.dtheta_ns": "-1.9762",
+    "cs.post_impact.theta_s": "0.2884",
+    "cs.post_impact.theta_ns": "-0.2884",
+    "cs.post_impact.dtheta_s": "-1.1235",
+    "cs.post_impact.dtheta_ns": "-0.2830",
+    "cs.step_time": "0.7433",
+    "cs.int_norm_u": "8.0032",
+    "dmoc.int_norm_u": "6.5192",
+    "opt_full.cost_of_transport": "0.013",
+    "opt_full.step_length_ratio": "0.35",
+    "opt_full.snapshot_spacing": "0.18",
+    "opt_under.cost_of_transport": "0.027",
+    "opt_under.step_length_ratio": "0.37",
+    "opt_under.u_hip_0": "38.44",
+    "opt_under.snapshot_spacing": "0.20",
+}
+
+
+def test_paper_table_prints_what_the_paper_prints() -> None:
+    """Every entry of the table, formatted with its decimals, is the paper's printed text;
+    the one derived entry follows from two printed ones."""
+    assert set(rp.PAPER) == set(PRINTED) | {"dmoc.reduction"}
+    for key, printed in PRINTED.items():
+        entry = rp.PAPER[key]
+        assert rp.fmt_paper(entry.value, entry.decimals) == printed, key
+        assert entry.value == float(printed), key
+    assert rp.PAPER["dmoc.reduction"].value == pytest.approx(1.0 - 6.5192 / 8.0032, rel=1e-15)
+
+
+def test_controlled_symmetries_limit_cycle_reproduces_the_paper() -> None:
+    """The code's controlled-symmetries gait against the paper's printed numbers: the
+    heel-strike state to its printed digits, the step time to 2 units of the last digit, the
+    post-impact velocities to 2e-3 (the plastic impact of the paper's own printed heel-strike
+    state lands 1.3e-3 from its printed post-impact state)."""
+    lc = controlled_symmetries_limit_cycle(CompassParameters(), actuation="full")
+    for name, pre, post in zip(STATE_FIELDS, lc.pre_impact, lc.post_impact, strict=True):
+        assert pre == pytest.approx(float(PRINTED[f"cs.pre_impact.{name}"]), abs=1e-4), name
+        assert post == pytest.approx(float(PRINTED[f"cs.post_impact.{name}"]), abs=2e-3), name
+    assert lc.step_time == pytest.approx(float(PRINTED["cs.step_time"]), abs=2e-4)
+    # the gait is periodic: the reset of its heel-strike state is its start
+    np.testing.assert_allclose(
+        closed_form_impact_map(CompassParameters(), lc.pre_impact), lc.post_impact, atol=1e-9
+    )
 
 
 # -- the real stages, quick ------------------------------------------------------------------------

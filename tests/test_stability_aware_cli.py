@@ -10,11 +10,17 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from compass_dmoc.cli import main
 from compass_dmoc.gait_file import Gait
-from compass_dmoc.stability import floquet_analysis, stability_aware_optimum
+from compass_dmoc.periodic import poincare_map
+from compass_dmoc.stability import (
+    finite_difference_poincare_jacobian,
+    floquet_analysis,
+    stability_aware_optimum,
+)
 from compass_dmoc.tracking import make_controller, reference_system
 
 TINY = ["gait", "--intervals", "8", "--stability-knots", "3", "--stability-iterations", "1"]
@@ -76,6 +82,16 @@ def test_library_call_reports_an_unmet_bound_and_refuses_bad_ones():
     # no iteration: the 3-knot profile of the gait (rho ~ 0.6) cannot meet rho <= 0.05
     res = stability_aware_optimum(gait, 0.05, knots=3, max_iterations=0)
     print(res.to_dict())
-    assert res.initial_spectral_radius == pytest.approx(0.596, abs=0.01)
+    # the starting gait's radius by another route: central differences of simulated steps
+    # about the replay's fixed point (no variational equations, no saltation matrix)
+    system, ctrl = reference_system(gait), make_controller("feedforward", gait)
+    x_star = floquet_analysis(system, ctrl, gait.start_state).fixed_point
+    np.testing.assert_allclose(
+        poincare_map(system, ctrl, x_star, jacobian=False).x_next, x_star, atol=1e-8
+    )
+    jac = finite_difference_poincare_jacobian(system, ctrl, x_star)
+    rho_fd = float(np.max(np.abs(np.linalg.eigvals(jac))))
+    assert res.initial_spectral_radius == pytest.approx(rho_fd, abs=1e-4)
+    assert 0.05 < rho_fd < 1.0  # open-loop stable, far above the requested bound
     assert not res.meets_bound and res.result.status == "infeasible"
     assert res.result.spectral_radius > 0.05

@@ -9,6 +9,7 @@ import pinocchio as pin
 import pytest
 from conftest_ros import expected_walk, sine_gait
 
+from compass_dmoc.conventions import input_map
 from compass_dmoc.gait_file import GaitFileError
 from compass_dmoc.gaits import (
     UnknownGaitError,
@@ -231,4 +232,32 @@ def test_shipped_optimal_gait_is_a_periodic_orbit() -> None:
     np.testing.assert_allclose(
         closed_form_impact_map(gait.params, gait.end_state), gait.start_state, atol=1e-8
     )
-    assert gait.meta["eta"] < 0.013  # below the paper's best, as validated when it was made
+    # eta recomputed from the file's signals by a dense midpoint quadrature of the input
+    # power |dtheta^T B u| (the file's sampling rule: velocities linear, inputs constant per
+    # interval), W = (M + 2 m) g, d = l (|sin theta_s| + |sin theta_ns|) at heel strike
+    p = gait.params
+    n = 200 * gait.intervals
+    _, dq, u = gait.sample((np.arange(n) + 0.5) * gait.step_time / n)
+    power = np.einsum("ti,ij,tj->t", dq, input_map(gait.actuation), u)  # W
+    weight = (p.mass_hip + 2 * p.mass_leg) * p.gravity
+    d = p.leg_length * np.sum(np.abs(np.sin(gait.q[-1])))
+    eta = np.sum(np.abs(power)) * gait.step_time / n / (weight * d)
+    assert gait.meta["eta"] == pytest.approx(eta, rel=1e-6)
+    assert eta < 0.013  # below the paper's best fully actuated local minimum (Sec. V)
+    # energy balance on flat ground: the net input work is what the heel strike dissipates,
+    # T = 1/2 dtheta^T M dtheta with MODEL.md's M in (theta_ns, theta_s) order (O(h^2))
+    assert p.slope == 0.0
+
+    def kinetic(x: np.ndarray) -> float:
+        m, mh, l = p.mass_leg, p.mass_hip, p.leg_length
+        c = np.cos(x[0] - x[1])
+        mass = np.array(
+            [[m * l**2 / 4, -m * l**2 / 2 * c], [-m * l**2 / 2 * c, (1.25 * m + mh) * l**2]]
+        )
+        v = np.array([x[3], x[2]])
+        return float(0.5 * v @ mass @ v)
+
+    loss = kinetic(gait.end_state) - kinetic(closed_form_impact_map(p, gait.end_state))
+    assert np.sum(power) * gait.step_time / n == pytest.approx(loss, rel=3e-3)
+    # so eta is at least the impact-loss bound (|P| >= P)
+    assert eta >= loss / (weight * d) * (1 - 3e-3)
