@@ -51,6 +51,7 @@ while the right leg is.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,6 +122,27 @@ class WalkingSamples:
         return LEFT if bool(self.left_stance[i]) else RIGHT
 
 
+@dataclass(frozen=True, slots=True)
+class WalkingSample:
+    """The walking biped at one walking time (what one JointState carries).
+
+    The fields are those of :class:`WalkingSamples` at one instant, as Python floats.
+    """
+
+    time: float
+    step: int
+    left_stance: bool
+    position: tuple[float, float, float, float]
+    velocity: tuple[float, float, float, float]
+    effort: tuple[float, float, float, float]
+    actuator_torques: tuple[float, float, float]
+
+    @property
+    def stance_leg(self) -> str:
+        """``"left"`` or ``"right"``."""
+        return LEFT if self.left_stance else RIGHT
+
+
 @dataclass(frozen=True)
 class TrajectoryPoints:
     """Nodes of ``steps`` walking steps, for a ``JointTrajectory`` of the leg joints.
@@ -180,6 +202,17 @@ class Walk:
         )
         # Actuator torques (ankle, hip_on_swing) = A^{-T} B u.
         self._actuators_from_inputs: Array = ABSOLUTE_FROM_JOINT.T @ gait.input_map
+        # Tables of :meth:`sample_at`, one row per node or interval, as Python floats: one
+        # sample then costs a bisection and a few float operations instead of ~40 small
+        # NumPy calls (the node samples at clock times, which are not known in advance).
+        u_bar = gait.interval_inputs()
+        self._node_times: list[float] = gait.time.tolist()
+        self._node_q: list[list[float]] = gait.q.tolist()
+        self._node_dq: list[list[float]] = gait.dq.tolist()
+        self._interval_forces: list[list[float]] = (u_bar @ gait.input_map.T).tolist()
+        self._interval_actuators: list[list[float]] = (
+            u_bar @ self._actuators_from_inputs.T
+        ).tolist()
 
     @property
     def step_time(self) -> float:
@@ -263,6 +296,56 @@ class Walk:
             actuator_torques=actuator_torques,
             inputs=u,
         )
+
+    def sample_at(self, t: float, steps: int | None = None) -> WalkingSample:
+        """The walking biped at one walking time ``t`` [s]: :meth:`sample` for a scalar.
+
+        Evaluates the same formulas on the same operands in the same order (bisection for
+        ``searchsorted``), so its values equal :meth:`sample`'s to the last bits of ``sin``
+        and ``cos``; it costs a few microseconds instead of about half a millisecond.
+        """
+        tt = float(t)
+        big_t = self.step_time
+        if not (math.isfinite(tt) and tt >= 0):
+            raise WalkingError("walking times must be finite and >= 0 s")
+        if steps is not None:
+            if steps < 1:
+                raise WalkingError(f"steps must be >= 1, got {steps}")
+            if tt > steps * big_t * (1 + 1e-12):
+                raise WalkingError(f"walking times must lie in [0, {steps * big_t}] s")
+        k = math.floor(tt / big_t)
+        if steps is not None:
+            k = min(k, steps - 1)
+        tau = min(max(tt - k * big_t, 0.0), big_t)
+        times = self._node_times
+        n = len(times) - 1
+        j = min(max(bisect_right(times, tau) - 1, 0), n - 1)
+        s = (tau - times[j]) / (times[j + 1] - times[j])
+        r = 1.0 - s
+        qa, qb = self._node_q[j], self._node_q[j + 1]
+        va, vb = self._node_dq[j], self._node_dq[j + 1]
+        th_s, th_ns = r * qa[0] + s * qb[0], r * qa[1] + s * qb[1]
+        dth_s, dth_ns = r * va[0] + s * vb[0], r * va[1] + s * vb[1]
+        f_s, f_ns = self._interval_forces[j]
+        ankle, hip_on_swing = self._interval_actuators[j]
+        length = self.gait.params.leg_length
+        foot_x, foot_z = float(k) * self.step_advance[0], float(k) * self.step_advance[1]
+        hip_x = foot_x + length * -math.sin(th_s)
+        hip_z = foot_z + length * math.cos(th_s)
+        dhip_x = length * -math.cos(th_s) * dth_s
+        dhip_z = length * -math.sin(th_s) * dth_s
+        left = (k % 2 == 0) == (self.first_stance == LEFT)
+        if left:
+            position = (hip_x, hip_z, th_s, th_ns)
+            velocity = (dhip_x, dhip_z, dth_s, dth_ns)
+            effort = (0.0, 0.0, f_s, f_ns)
+            torques = (ankle, 0.0, hip_on_swing)
+        else:
+            position = (hip_x, hip_z, th_ns, th_s)
+            velocity = (dhip_x, dhip_z, dth_ns, dth_s)
+            effort = (0.0, 0.0, f_ns, f_s)
+            torques = (0.0, ankle, -hip_on_swing)
+        return WalkingSample(tt, int(k), left, position, velocity, effort, torques)
 
     def trajectory(self, steps: int = 1) -> TrajectoryPoints:
         """The nodes of ``steps`` steps (see :class:`TrajectoryPoints`)."""

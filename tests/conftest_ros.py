@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.parameters import CompassParameters
@@ -84,6 +85,54 @@ def expected_walk(gait: Gait, times: np.ndarray, first_left: bool = True, steps:
     }
 
 
+def fit_walking_time(
+    gait: Gait,
+    stamps_ns: np.ndarray,
+    positions: np.ndarray,
+    first_left: bool = True,
+    steps: int | None = None,
+    horizon: float = 120.0,
+) -> tuple[float, float]:
+    """Walking time of the first message that explains a stream, and the worst mismatch.
+
+    If the node samples at its clock's time, every message ``i`` holds the walk at
+    ``t_1 + (stamp_i - stamp_1)``: ``t_1`` is found by a grid search over the first
+    message's position (``horizon`` s, 0.2 ms grid), refined with all messages. Returns
+    ``t_1`` [s] and ``max |position_i - expected(t_1 + stamp_i - stamp_1)|`` (rad or m).
+    """
+    end = horizon if steps is None else steps * gait.step_time
+    grid = np.arange(0.0, end, 2e-4)
+    table = expected_walk(gait, grid, first_left=first_left, steps=steps)["position"]
+    first = grid[np.argmin(np.linalg.norm(table - positions[0], axis=1))]
+    # Differences in integer ns first: a stamp in float64 seconds has a 0.2 us resolution.
+    rel = (stamps_ns - stamps_ns[0]).astype(np.float64) * 1e-9
+    subset = np.unique(np.linspace(0, len(rel) - 1, 60).astype(int))
+
+    def mismatch(first_time: float, rows: np.ndarray) -> float:
+        t = np.clip(rel[rows] + first_time, 0.0, end)
+        got = expected_walk(gait, t, first_left=first_left, steps=steps)["position"]
+        return float(np.max(np.abs(got - positions[rows])))
+
+    result = minimize_scalar(
+        lambda x: mismatch(x, subset),
+        bounds=(max(0.0, first - 5e-4), first + 5e-4),
+        method="bounded",
+        options={"xatol": 1e-11},
+    )
+    first_time = float(result.x)
+    # Gauss-Newton on the one unknown, with the positions' time derivative by central
+    # differences (the search above only brackets the V-shaped max-norm minimum).
+    for _ in range(3):
+        t = np.clip(rel + first_time, 0.0, end)
+        h = 1e-6
+        ahead = expected_walk(gait, np.minimum(t + h, end), first_left, steps)["position"]
+        behind = expected_walk(gait, np.maximum(t - h, 0.0), first_left, steps)["position"]
+        slope = ((ahead - behind) / (2 * h)).ravel()
+        residual = (positions - expected_walk(gait, t, first_left, steps)["position"]).ravel()
+        first_time += float(slope @ residual / (slope @ slope))
+    return first_time, mismatch(first_time, np.arange(len(rel)))
+
+
 def ros_env(tmp: Path) -> dict[str, str]:
     """Environment of child processes: loopback DDS, this run's domain, logs in ``tmp``."""
     env = dict(os.environ)
@@ -111,6 +160,7 @@ class Process:
         )
         self.out = ""
         self.err = ""
+        self._collected = False
 
     def __enter__(self) -> Process:
         return self
@@ -151,6 +201,9 @@ class Process:
         return seen
 
     def communicate(self, timeout: float) -> tuple[str, str]:
+        """Everything the process wrote (read once; later calls return the same)."""
+        if self._collected:
+            return self.out, self.err
         try:
             out, err = self.proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
@@ -160,6 +213,7 @@ class Process:
             out, err = "", ""
         self.out += out or ""
         self.err += err or ""
+        self._collected = True
         return self.out, self.err
 
     def wait(self, timeout: float) -> int:
@@ -261,3 +315,95 @@ def start_subscriber(
 def read_json(path: Path) -> dict[str, Any]:
     assert path.is_file(), f"subscriber wrote no result {path}"
     return json.loads(path.read_text())
+
+
+#: Scripted client in its own process: ``python -c CLIENT OUT SCRIPT_JSON``. It records
+#: joint_states (stamp, position, velocity, arrival), walker_markers, gait_step,
+#: stance_leg and robot_description, then runs SCRIPT, a list of steps:
+#: ``["wait_services"]`` (the node's ~/start, ~/stop, ~/reset, then 0.5 s for the topics
+#: to match), ``["spin", seconds]``, ``["call", "start" | "stop" | "reset"]`` (result and
+#: arrival time recorded), ``["until_quiet", seconds]`` (spin until no JointState came for
+#: that long, 20 s at most). Prints "ready" once subscribed; writes JSON to OUT.
+CLIENT = r"""
+import json, sys, time
+import rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String, UInt32
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+out, script = sys.argv[1], json.loads(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node("test_client")
+data = {"joint_states": [], "markers": [], "step": [], "stance": [], "robot_description": None,
+        "calls": []}
+reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+stamp = lambda h: h.stamp.sec * 10**9 + h.stamp.nanosec
+node.create_subscription(JointState, "joint_states", lambda m: data["joint_states"].append(
+    {"stamp": stamp(m.header), "position": list(m.position), "velocity": list(m.velocity),
+     "name": list(m.name), "recv": time.monotonic()}), reliable)
+node.create_subscription(MarkerArray, "walker_markers", lambda m: data["markers"].append(
+    [{"id": k.id, "type": k.type, "ns": k.ns, "frame_id": k.header.frame_id,
+      "stamp": stamp(k.header),
+      "points": [[p.x, p.y, p.z] for p in k.points] or
+                [[k.pose.position.x, k.pose.position.y, k.pose.position.z]]}
+     for k in m.markers]), reliable)
+node.create_subscription(UInt32, "gait_step",
+                         lambda m: data["step"].append([m.data, time.monotonic()]), latched)
+node.create_subscription(String, "stance_leg",
+                         lambda m: data["stance"].append([m.data, time.monotonic()]), latched)
+node.create_subscription(String, "robot_description",
+                         lambda m: data.update(robot_description=m.data), latched)
+clients = {name: node.create_client(Trigger, f"/gait_publisher/{name}")
+           for name in ("start", "stop", "reset")}
+print("ready", flush=True)
+
+def spin(seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.005)
+
+for step in script:
+    if step[0] == "wait_services":
+        for c in clients.values():
+            assert c.wait_for_service(timeout_sec=20.0), "no service"
+        spin(0.5)
+    elif step[0] == "spin":
+        spin(step[1])
+    elif step[0] == "call":
+        future = clients[step[1]].call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+        r = future.result()
+        data["calls"].append([step[1], r.success, r.message, time.monotonic()])
+    elif step[0] == "until_quiet":
+        start = time.monotonic()
+        while time.monotonic() - start < 20.0:
+            spin(0.05)
+            last = data["joint_states"][-1]["recv"] if data["joint_states"] else start
+            if time.monotonic() - last > step[1]:
+                break
+with open(out, "w") as fh:
+    json.dump(data, fh)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def run_client(
+    tmp: Path, env: dict[str, str], node_args: list[str], script: list[list[Any]], name: str
+) -> tuple[dict[str, Any], Process]:
+    """Start :data:`CLIENT`, then the node; run the script; stop the node; return the data
+    and the (finished) node process."""
+    out = tmp / f"{name}.json"
+    client = Process([PYTHON, "-c", CLIENT, str(out), json.dumps(script)], env)
+    with client:
+        client.wait_for_line("ready", 30.0)
+        with Process(node_args, env) as node:
+            assert client.wait(90.0) == 0, client.err
+            if node.proc.poll() is None:
+                node.proc.send_signal(signal.SIGTERM)
+            assert node.wait(15.0) == 0, node.err
+    return read_json(out), node

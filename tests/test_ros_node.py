@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from contextlib import ExitStack
 from pathlib import Path
 
@@ -20,8 +21,10 @@ from conftest_ros import (
     PYTHON,
     Process,
     expected_walk,
+    fit_walking_time,
     read_json,
     ros_env,
+    run_client,
     start_subscriber,
 )
 
@@ -30,7 +33,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
 
 pytest.importorskip("rclpy")
 
-from compass_dmoc_ros.gait_publisher import PARAMETERS  # noqa: E402
+from compass_dmoc_ros.node import PARAMETERS, LagMonitor  # noqa: E402
 
 from compass_dmoc.gaits import named_gait  # noqa: E402
 from compass_dmoc.walking import ACTUATOR_TORQUE_NAMES, JOINT_NAMES, LEG_JOINT_NAMES  # noqa: E402
@@ -51,6 +54,89 @@ rclpy.spin_until_future_complete(node, future, timeout_sec=15.0)
 if future.result() is None:
     sys.exit("describe_parameters did not answer")
 print(json.dumps([[d.name, d.description] for d in future.result().descriptors]))
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+#: Client of the running node's set_parameters / get_parameters services (what
+#: `ros2 param set/get` call) that also records the JointStates: after 1 s of stream it
+#: tries bad values, sets rate := RATE2, streams 1.5 s more, sets loop := false and records
+#: until the node stops publishing. Writes JSON to argv[1].
+PARAM_CLIENT = r"""
+import json, sys, time
+import rclpy
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+out, rate2 = sys.argv[1], float(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node("param_client")
+stamps, recv = [], []
+positions = []
+def on_js(m):
+    stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+    positions.append(list(m.position))
+    recv.append(time.monotonic())
+node.create_subscription(JointState, "joint_states", on_js,
+                         QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+setter = node.create_client(SetParameters, "/gait_publisher/set_parameters")
+getter = node.create_client(GetParameters, "/gait_publisher/get_parameters")
+print("ready", flush=True)
+assert setter.wait_for_service(timeout_sec=20.0) and getter.wait_for_service(timeout_sec=20.0)
+
+def spin_for(seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.01)
+
+def call(client, request):
+    future = client.call_async(request)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+    return future.result()
+
+def value(kind, v):
+    field = {ParameterType.PARAMETER_DOUBLE: "double_value",
+             ParameterType.PARAMETER_STRING: "string_value",
+             ParameterType.PARAMETER_BOOL: "bool_value",
+             ParameterType.PARAMETER_INTEGER: "integer_value"}[kind]
+    return ParameterValue(type=kind, **{field: v})
+
+def set_one(name, kind, v):
+    r = call(setter, SetParameters.Request(parameters=[Parameter(name=name, value=value(kind, v))]))
+    return [r.results[0].successful, r.results[0].reason]
+
+def get_rate():
+    v = call(getter, GetParameters.Request(names=["rate"])).values[0]
+    return [v.type, v.double_value]
+
+start = time.monotonic()
+while not stamps and time.monotonic() - start < 20:
+    spin_for(0.05)
+spin_for(1.0)
+D, S, B, I = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_STRING,
+              ParameterType.PARAMETER_BOOL, ParameterType.PARAMETER_INTEGER)
+data = {"bad": {
+    "rate_string": set_one("rate", S, "fast"),
+    "rate_zero": set_one("rate", D, 0.0),
+    "rate_too_high": set_one("rate", D, 5000.0),
+    "loop_string": set_one("loop", S, "yes"),
+    "gait": set_one("gait", S, "passive"),
+    "steps": set_one("steps", I, 3),
+}}
+data["rate_after_bad"] = get_rate()
+data["set_rate"] = set_one("rate", D, rate2)
+data["changed_at"] = time.monotonic()
+data["rate_after_set"] = get_rate()
+spin_for(1.5)
+data["set_loop"] = set_one("loop", B, False)
+data["loop_set_at"] = time.monotonic()
+last = time.monotonic()
+while time.monotonic() - recv[-1] < 1.5 and time.monotonic() - last < 15:
+    spin_for(0.05)
+data.update(stamps=stamps, recv=recv, positions=positions)
+with open(out, "w") as fh:
+    json.dump(data, fh)
 node.destroy_node()
 rclpy.try_shutdown()
 """
@@ -75,52 +161,59 @@ def node_args(*params: str) -> list[str]:
     return args
 
 
-def match_indices(positions: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Index of the expected row nearest to each received position."""
-    d = np.linalg.norm(positions[:, None, :] - table[None, :, :], axis=2)
-    return np.argmin(d, axis=1)
-
-
 def check_stream(data: dict, gait, rate: float, collect: float, first_left: bool = True) -> None:
     """Values equal the gait's samples, stamps increase, rate holds, legs are continuous."""
     js = data["joint_states"]
-    assert len(js) > 0.8 * collect * rate, f"only {len(js)} JointStates"
+    # The machine is shared: a tick may come late (the walk keeps its speed, see above), so
+    # the rates are checked to within 30 %, enough to tell any two rates of these tests.
+    assert len(js) > 0.6 * collect * rate, f"only {len(js)} JointStates"
     assert all(m["name"] == list(JOINT_NAMES) for m in js)
     assert all(m["frame_id"] == "world" for m in js)
-    # Every sample the node can have sent in its lifetime (a minute at most).
-    count = int(60 * rate)
-    exp = expected_walk(gait, np.arange(count) / rate, first_left=first_left)
+    # Every message holds the walk at its stamp's clock time (the gait plays at its true
+    # speed), values equal to the gait file's samples.
     pos = np.array([m["position"] for m in js])
-    idx = match_indices(pos, exp["position"])
-    # Each message is one sample, in order, none lost once discovery is done.
-    np.testing.assert_array_equal(np.diff(idx), 1)
-    for key in ("position", "velocity", "effort"):
+    stamps = np.array([m["stamp"] for m in js], dtype=np.int64)
+    first_time, err = fit_walking_time(gait, stamps, pos, first_left=first_left)
+    assert err <= 1e-7, f"positions differ from the walk at the stamps' times by {err:.3g}"
+    times = (stamps - stamps[0]) * 1e-9 + first_time
+    exp = expected_walk(gait, times, first_left=first_left)
+    for key, tol in (("position", 1e-7), ("velocity", 1e-6), ("effort", 1e-12)):
         got = np.array([m[key] for m in js])
-        err = np.max(np.abs(got - exp[key][idx]))
-        assert err <= 1e-12, f"{key} differs from the gait file's samples by {err:.3g}"
-    # Torques (no stamp): consecutive samples too, aligned to the JointStates within 0.5 s.
+        # Efforts are constant on an interval: exact except within stamp rounding of a node.
+        mismatch = np.abs(got - exp[key]).max(axis=1) > tol
+        assert mismatch.mean() <= (0.02 if key == "effort" else 0.0), (
+            f"{key} differs from the gait file's samples at {mismatch.sum()} stamps"
+        )
+    # Torques (no stamp): one per JointState, in order; the two topics' first messages may
+    # be lost differently during discovery, so align them by the best shift.
     tq = np.array(data["torques"])
-    assert tq.shape[1] == 3 and len(tq) > 0.8 * collect * rate
-    offsets = range(max(0, idx[0] - int(rate / 2)), idx[0] + int(rate / 2))
-    err = min(np.max(np.abs(tq - exp["torques"][o : o + len(tq)])) for o in offsets)
-    assert err <= 1e-12, f"torques differ from the gait file's samples by {err:.3g}"
+    assert tq.shape[1] == 3 and len(tq) > 0.6 * collect * rate
+    fractions = []
+    for shift in range(-int(rate), int(rate) + 1):
+        lo, hi = max(0, -shift), min(len(tq), len(js) - shift)
+        if hi - lo > len(tq) // 2:
+            bad = np.abs(tq[lo:hi] - exp["torques"][lo + shift : hi + shift]).max(axis=1) > 1e-9
+            fractions.append(bad.mean())
+    assert min(fractions) <= 0.02, "torques differ from the gait file's samples"
     assert data["layout"] == [[",".join(ACTUATOR_TORQUE_NAMES), 3, 3], 0]
     # Stamps strictly increase; the rate of the stamps and of the arrivals is the parameter's.
-    stamps = np.array([m["stamp"] for m in js], dtype=np.int64)
     assert np.all(np.diff(stamps) > 0)
     measured = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
-    assert abs(measured - rate) <= 0.1 * rate, f"stamp rate {measured:.1f} Hz"
+    assert abs(measured - rate) <= 0.3 * rate, f"stamp rate {measured:.1f} Hz"
     recv = np.array([m["recv"] for m in js])
     arrivals = (len(recv) - 1) / (recv[-1] - recv[0])
-    assert abs(arrivals - rate) <= 0.1 * rate, f"arrival rate {arrivals:.1f} Hz"
+    assert abs(arrivals - rate) <= 0.3 * rate, f"arrival rate {arrivals:.1f} Hz"
     # Across every leg swap in the stream each leg's angle is continuous.
-    steps_seen = exp["step"][idx]
+    steps_seen, left_seen = exp["step"], exp["left"]
     swaps = np.flatnonzero(np.diff(steps_seen))
     assert len(swaps) >= 2, "the stream must cover two heel strikes"
-    bound = np.max(np.abs(gait.dq)) / rate * 1.01
+    # Between two messages a leg turns at most by the steepest interval's slope times the
+    # time between their stamps.
+    slope = np.max(np.abs(np.diff(gait.q, axis=0)) / np.diff(gait.time)[:, None])
     legs = pos[:, 2:]
-    assert np.max(np.abs(np.diff(legs, axis=0))) <= bound
-    stance = np.where(exp["left"][idx], legs[:, 0], legs[:, 1])
+    moved = np.max(np.abs(np.diff(legs, axis=0)), axis=1)
+    assert np.all(moved <= slope * np.diff(stamps) * 1e-9 * (1 + 1e-6) + 1e-12)
+    stance = np.where(left_seen, legs[:, 0], legs[:, 1])
     assert np.min(np.abs(np.diff(stance)[swaps])) > 0.5  # stance/swing would jump
     # Step counter and stance leg: one message per step (the current one transient local),
     # the legs alternating.
@@ -148,6 +241,53 @@ def test_stream_equals_gait_file_samples(cs_gait, tmp_path, env):
     gait_file = cs_gait.save(tmp_path / "cs.npz")
     data = run_stream(tmp_path, env, node_args(f"gait_file:={gait_file}", f"rate:={RATE}"))
     check_stream(data, cs_gait, RATE, 2.5)
+
+
+def test_rate_and_loop_change_at_runtime_bad_values_rejected(tmp_path, env):
+    """What `ros2 param set` does, through the node's set_parameters service: bad values
+    and read-only parameters are rejected with a reason; a new rate changes the stream's
+    rate, not the walk's speed; loop := false ends the walk at the next heel strike."""
+    gait = named_gait("passive", 40)
+    gait_file = gait.save(tmp_path / "passive.npz")
+    rate2 = 50.0
+    out = tmp_path / "params.json"
+    with ExitStack() as stack:
+        client = stack.enter_context(Process([PYTHON, "-c", PARAM_CLIENT, str(out), "50"], env))
+        client.wait_for_line("ready", 30.0)
+        node = stack.enter_context(Process(node_args(f"gait_file:={gait_file}"), env))
+        assert client.wait(60.0) == 0, client.err
+        assert node.wait(15.0) == 0, node.err  # the walk ended by itself
+    data = read_json(out)
+    bad = data["bad"]
+    assert bad["rate_string"] == [False, "parameter 'rate' must be of type float, got 'fast' (str)"]
+    assert bad["rate_zero"] == [False, "parameter 'rate' must be a positive number of Hz, got 0.0"]
+    assert bad["rate_too_high"][0] is False and "<= 1000 Hz" in bad["rate_too_high"][1]
+    assert bad["loop_string"] == [False, "parameter 'loop' must be of type bool, got 'yes' (str)"]
+    assert bad["gait"] == [False, "Trying to set a read-only parameter: gait."]
+    assert bad["steps"] == [False, "Trying to set a read-only parameter: steps."]
+    assert data["rate_after_bad"] == [3, 200.0]  # PARAMETER_DOUBLE, unchanged
+    assert data["set_rate"] == [True, ""] and data["rate_after_set"] == [3, rate2]
+    stamps = np.array(data["stamps"], dtype=np.int64)
+    recv = np.array(data["recv"])
+    before = recv < data["changed_at"]
+    after = (recv > data["changed_at"] + 0.1) & (recv < data["loop_set_at"])
+
+    def stamp_rate(sel: np.ndarray) -> float:
+        s = stamps[sel]
+        return (len(s) - 1) / ((s[-1] - s[0]) * 1e-9)
+
+    # Within 30 % (a shared machine may delay ticks): enough to tell 200 Hz from 50 Hz.
+    assert stamp_rate(before) == pytest.approx(RATE, rel=0.3)
+    assert stamp_rate(after) == pytest.approx(rate2, rel=0.3)
+    # One walk at the gait's own speed throughout: every message is the walk at its stamp.
+    positions = np.array(data["positions"])
+    first_time, err = fit_walking_time(gait, stamps, positions, steps=None)
+    assert err <= 1e-7, f"the walk changed speed with the rate (mismatch {err:.3g})"
+    # loop := false: the last message is the pre-impact state of the step that was running.
+    times = (stamps - stamps[0]) * 1e-9 + first_time
+    last_step_end = np.ceil(times[-2] / gait.step_time) * gait.step_time
+    assert times[-1] == pytest.approx(last_step_end, abs=1e-6)
+    assert f"walked {round(last_step_end / gait.step_time)} step(s); exiting" in node.err
 
 
 def test_finite_walk_exits_after_its_steps(tmp_path, env):
@@ -214,6 +354,7 @@ def test_late_subscriber_gets_trajectory_then_sigterm(cs_gait, tmp_path, env):
         (["rate:=0.0"], "'rate' must be a positive number"),
         (["rate:=-5"], "'rate' must be a positive number"),
         (["rate:=fast"], "'rate' must be of type float"),
+        (["rate:=1000.5"], "'rate' must be <= 1000 Hz (the node's ceiling), got 1000.5"),
         (["steps:=0"], "'steps' must be >= 1"),
         (["gait_file:=controlled-symmetries"], "gait file 'controlled-symmetries' does not exist"),
         (["joint_states_topic:=bad topic"], "'joint_states_topic' = 'bad topic' is not a topic"),
@@ -231,6 +372,88 @@ def test_bad_parameters_exit_nonzero_with_reason(params, reason, tmp_path, env):
     assert reason in log, log
     assert "[ERROR]" in log and "publishing" not in log
     assert "Traceback" not in log
+
+
+@pytest.mark.parametrize(
+    ("ros_args", "reason"),
+    [
+        (["--params-file", "/nonexistent.yaml"], "Couldn't parse params file"),
+        (["-p", "rate"], "Couldn't parse parameter override rule: '-p rate'"),
+    ],
+)
+def test_bad_ros_arguments_one_line_exit_2(ros_args, reason, tmp_path, env):
+    with Process([NODE, "--ros-args", *ros_args], env) as node:
+        code = node.wait(30.0)
+    lines = (node.err + node.out).strip().splitlines()
+    assert code == 2
+    assert len(lines) == 1, lines
+    assert "[ERROR]" in lines[0] and "invalid ROS arguments" in lines[0] and reason in lines[0]
+
+
+def test_repeated_signals_shut_down_cleanly(tmp_path, env):
+    """SIGINT, then more signals shortly after (during shutdown, or while the gait is still
+    being computed): exit 0 and no traceback, every time."""
+    gait_file = named_gait("passive", 20).save(tmp_path / "passive.npz")
+    # (seconds after "publishing" of the first signal or None = during startup, gaps)
+    schedules = [(0.0, [0.0]), (0.0, [0.001, 0.001]), (0.1, [0.005]), (0.0, [0.02, 0.0, 0.05])]
+    schedules += [(None, [0.01]), (None, [0.0, 0.1])]
+    for first, gaps in schedules:
+        with Process(node_args(f"gait_file:={gait_file}"), env) as node:
+            if first is None:
+                time.sleep(0.3)  # rclpy is loading, or the node is starting
+            else:
+                node.wait_for_line("publishing", 30.0, stream="stderr")
+                time.sleep(first)
+            node.proc.send_signal(signal.SIGINT)
+            for gap in gaps:
+                time.sleep(gap)
+                node.proc.send_signal(signal.SIGINT)
+            code = node.wait(15.0)
+        assert code == 0, (first, gaps, node.err)
+        assert "Traceback" not in node.err + node.out, (first, gaps, node.err)
+
+
+def test_lag_monitor_reports_a_short_window():
+    monitor = LagMonitor(1000.0)
+    # 1000 samples in 1 s: keeping up; 500 in the next second: not.
+    reports = [monitor.tick(i * 1e-3) for i in range(1001)]
+    assert reports[-1] is None and all(r is None for r in reports)
+    reports = [monitor.tick(1.0 + i * 2e-3) for i in range(1, 501)]
+    assert reports[-1] == pytest.approx(500.0) and all(r is None for r in reports[:-1])
+    monitor.restart(400.0)
+    assert all(monitor.tick(3.0 + i * 2e-3) is None for i in range(600))
+
+
+def test_finite_walk_at_high_rate_lasts_its_steps(tmp_path, env):
+    """At 1 kHz too the walk plays at the gait's speed: started paused (so that the whole
+    walk is received), every message is the walk at its stamp, the first at walking time
+    0, the last the pre-impact state at steps T."""
+    gait = named_gait("passive", 40)
+    gait_file = gait.save(tmp_path / "passive.npz")
+    steps, rate = 2, 1000.0
+    args = node_args(
+        f"gait_file:={gait_file}",
+        "loop:=false",
+        f"steps:={steps}",
+        "rate:=1000",
+        "start_paused:=true",
+    )
+    script = [["wait_services"], ["spin", 0.3], ["call", "start"], ["until_quiet", 1.0]]
+    data, node = run_client(tmp_path, env, args, script, "fast")
+    js = data["joint_states"]
+    assert data["calls"][0][:2] == ["start", True]
+    stamps = np.array([m["stamp"] for m in js], dtype=np.int64)
+    positions = np.array([m["position"] for m in js])
+    first_time, err = fit_walking_time(gait, stamps, positions, steps=steps)
+    assert err <= 1e-7, f"the walk does not play at the gait's speed (mismatch {err:.3g})"
+    assert first_time == pytest.approx(0.0, abs=0.01)  # published by the ~/start call
+    times = (stamps - stamps[0]) * 1e-9 + first_time
+    assert times[-1] == pytest.approx(steps * gait.step_time, abs=1e-8)
+    end = expected_walk(gait, np.array([steps * gait.step_time]), steps=steps)
+    np.testing.assert_allclose(js[-1]["velocity"], end["velocity"][0], atol=1e-12)
+    # However many samples the machine managed, the whole walk spans steps T of the clock.
+    assert len(js) > 0.2 * rate * steps * gait.step_time
+    assert f"walked {steps} step(s); exiting" in node.err
 
 
 def test_colcon_package_runs_as_ros2_run_does(tmp_path, env, cs_gait):

@@ -232,3 +232,30 @@ def test_shipped_optimal_gait_is_a_periodic_orbit() -> None:
         closed_form_impact_map(gait.params, gait.end_state), gait.start_state, atol=1e-8
     )
     assert gait.meta["eta"] < 0.013  # below the paper's best, as validated when it was made
+
+
+@pytest.mark.parametrize("actuation", ["full", "under"])
+@pytest.mark.parametrize("first", ["left", "right"])
+@pytest.mark.parametrize("steps", [None, 3])
+def test_one_sample_at_a_time_equals_gait_samples(actuation, first, steps):
+    # The node's per-sample path (Walk.sample_at) against Gait.sample and the documented
+    # maps (conftest_ros.expected_walk), including node instants, impacts and the end.
+    gait = sine_gait(actuation)
+    walk = Walk(gait, first)
+    big_t = gait.step_time
+    rng = np.random.default_rng(1)
+    t = np.concatenate(
+        [rng.uniform(0, 3 * big_t, 300), gait.time, big_t + gait.time, [2 * big_t, 3 * big_t]]
+    )
+    exp = expected_walk(gait, t, first_left=first == "left", steps=steps)
+    got = [walk.sample_at(float(ti), steps) for ti in t]
+    for key in ("position", "velocity", "effort"):
+        np.testing.assert_allclose([getattr(s, key) for s in got], exp[key], rtol=0, atol=1e-12)
+    np.testing.assert_allclose([s.actuator_torques for s in got], exp["torques"], atol=1e-12)
+    np.testing.assert_array_equal([s.step for s in got], exp["step"])
+    np.testing.assert_array_equal([s.left_stance for s in got], exp["left"])
+    assert {s.stance_leg for s in got} == {"left", "right"}
+    with pytest.raises(WalkingError, match="finite and >= 0"):
+        walk.sample_at(-1e-3)
+    with pytest.raises(WalkingError, match="must lie in"):
+        walk.sample_at(4 * big_t, steps=3)
