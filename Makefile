@@ -43,6 +43,7 @@ bench: $(STAMP)
 		( apt-get update -qq && apt-get install -y -qq $(BENCH_DEBS) >/dev/null )
 	$(PY) -m pip install --quiet -e ".[$(EXTRAS),bench]"
 	$(PY) bench/dmoc_solvers.py --out bench/results
+	$(PY) bench/node_sampling.py --out bench/results
 
 clean:
 	rm -rf $(VENV) results .mypy_cache .ruff_cache .pytest_cache

@@ -71,8 +71,9 @@ DEFAULT_GAIT = "controlled-symmetries"
 LINGER = 0.5
 #: Leg angles of a periodic gait repeat to this tolerance [rad]; above it the node warns.
 PERIODICITY_TOLERANCE = 1e-6
-#: Ceiling of ``rate`` [Hz]. One tick (sample, two messages, publish) costs ~0.2 ms of
-#: Python and DDS, so 1 kHz takes a fifth of a core; joint controllers run at 1 kHz at most.
+#: Ceiling of ``rate`` [Hz]: what joint controllers run at. A tick (sample, two messages,
+#: publish) costs ~0.05 ms of CPU before DDS delivery (``bench/node_sampling.py``), so
+#: 1 kHz takes ~5 % of a core plus the subscribers' traffic.
 MAX_RATE = 1000.0
 #: Markers are published with the JointState of a tick, at most this often [Hz] (RViz
 #: draws at 30-60 Hz; more would only load the network).
