@@ -12,6 +12,7 @@ validation is written all the same, marked ``valid = False``, and the script exi
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from collections.abc import Callable
@@ -47,7 +48,9 @@ def main(names: list[str]) -> int:
         t0 = time.perf_counter()
         opt = produce()
         v = opt.validation
-        path = opt.gait.save(DATA_DIR / fname)
+        # The file carries the name it is registered under (the producers name their
+        # gaits after the actuation only).
+        path = dataclasses.replace(opt.gait, name=name).save(DATA_DIR / fname)
         print(
             f"{name}: eta {opt.eta:.5f}, eta(2N) {v.eta_2N if v else float('nan'):.5f}, "
             f"replayed {v.eta_replay if v else float('nan'):.5f}, valid {opt.valid} "

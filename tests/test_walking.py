@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import importlib.util
+import types
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
 from conftest_ros import expected_walk, sine_gait
 
-from compass_dmoc.gait_file import GaitFileError
+from compass_dmoc.gait_file import Gait, GaitFileError
 from compass_dmoc.gaits import (
+    DATA_DIR,
     UnknownGaitError,
     gait_names,
     load_gait,
@@ -259,3 +263,32 @@ def test_one_sample_at_a_time_equals_gait_samples(actuation, first, steps):
         walk.sample_at(-1e-3)
     with pytest.raises(WalkingError, match="must lie in"):
         walk.sample_at(4 * big_t, steps=3)
+
+
+def test_every_shipped_gait_file_carries_its_registry_name():
+    files = sorted(DATA_DIR.glob("*.npz"))
+    assert files, "no shipped gait files"
+    for path in files:
+        shipped = Gait.load(path)
+        assert shipped.name in gait_names(), f"{path.name} is named {shipped.name!r}"
+        # ... and that registered name loads this very file.
+        np.testing.assert_array_equal(named_gait(shipped.name).q, shipped.q)
+        assert path.stem == shipped.name.replace("-", "_")
+
+
+def test_regenerate_script_writes_the_registry_name(tmp_path, monkeypatch):
+    # The producers name their gaits after the actuation ("optimal-under" for the strict
+    # one too): the script must store the registry name. Producers replaced by a gait.
+    script = Path(__file__).resolve().parent.parent / "scripts" / "regenerate_gaits.py"
+    spec = importlib.util.spec_from_file_location("regenerate_gaits", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    gait = sine_gait("under")
+    done = types.SimpleNamespace(gait=gait, validation=None, eta=0.1, valid=True, solver=None)
+    monkeypatch.setattr(module, "DATA_DIR", tmp_path)
+    for name in module.PRODUCERS:
+        fname = module.PRODUCERS[name][0]
+        monkeypatch.setitem(module.PRODUCERS, name, (fname, lambda: done))
+    assert module.main([]) == 0
+    for name, (fname, _) in module.PRODUCERS.items():
+        assert Gait.load(tmp_path / fname).name == name
