@@ -29,6 +29,8 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -186,38 +188,147 @@ class Gait:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Gait:
-        """Read a gait file; raises :class:`GaitFileError` saying what is wrong."""
+        """Read a gait file; raises :class:`GaitFileError` saying what is wrong.
+
+        Everything read is checked before use: the file is a zip archive whose members are
+        plain (never pickled) NPY arrays, ``format`` is :data:`FORMAT`, the text fields are
+        strings, the node arrays are finite numbers of one length ``N + 1 >= 2``, ``u`` has
+        ``N + 1`` rows, and ``params`` / ``meta`` are JSON objects.
+        """
         p = Path(path)
         if not p.is_file():
             raise GaitFileError(f"gait file {str(p)!r} does not exist")
-        try:
-            with np.load(p, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise GaitFileError(f"gait file {str(p)!r} is not a readable NPZ file: {exc}") from exc
-        fmt = str(data.get("format", ""))
+        data = _read_npz(p)
+
+        def invalid(why: str) -> GaitFileError:
+            return GaitFileError(f"gait file {str(p)!r} is not a valid gait file: {why}")
+
+        fmt = _text(data, "format", invalid) if "format" in data else None
         if fmt != FORMAT:
-            raise GaitFileError(f"gait file {str(p)!r} has format {fmt!r}, expected {FORMAT!r}")
+            found = "no 'format' field" if fmt is None else f"format {fmt!r}"
+            raise invalid(f"{found}, expected format {FORMAT!r}")
         missing = [
             k
             for k in ("name", "time", "u", "actuation", "params", "meta", *STATE_FIELDS)
             if k not in data
         ]
         if missing:
-            raise GaitFileError(f"gait file {str(p)!r} lacks fields {missing}")
+            raise invalid(f"it lacks the fields {missing}")
+        name = _text(data, "name", invalid)
+        actuation = _text(data, "actuation", invalid)
+        if actuation not in {a.value for a in Actuation}:
+            raise invalid(
+                f"'actuation' is {actuation!r}, expected one of {[a.value for a in Actuation]}"
+            )
+        nodes = {k: _numbers(data, k, invalid) for k in ("time", *STATE_FIELDS)}
+        for key, arr in nodes.items():
+            if arr.ndim != 1:
+                raise invalid(f"{key!r} must be a 1-D array, got shape {arr.shape}")
+        n = nodes["time"].shape[0]
+        uneven = {k: a.shape[0] for k, a in nodes.items() if a.shape[0] != n}
+        if n < 2 or uneven:
+            raise invalid(
+                f"'time' and {list(STATE_FIELDS)} must have one length N + 1 >= 2, got "
+                + ", ".join(f"{k} {a.shape[0]}" for k, a in nodes.items())
+            )
+        u = _numbers(data, "u", invalid)
+        nu = input_map(actuation).shape[1]
+        if u.shape != (n, nu) and not (nu == 1 and u.shape == (n,)):
+            raise invalid(
+                f"'u' must have shape ({n}, {nu}) for actuation {actuation!r}, got {u.shape}"
+            )
+        params_json = _json_object(data, "params", invalid)
         try:
-            params = CompassParameters(**json.loads(str(data["params"])))
-            meta = json.loads(str(data["meta"]))
+            params = CompassParameters(**params_json)
         except (TypeError, ValueError) as exc:
-            raise GaitFileError(f"gait file {str(p)!r} has invalid params/meta: {exc}") from exc
-        x = np.stack([data[f] for f in STATE_FIELDS], axis=1)
-        return cls(
-            name=str(data["name"]),
-            time=data["time"],
-            q=x[:, :2],
-            dq=x[:, 2:],
-            u=np.atleast_2d(data["u"]).reshape(x.shape[0], -1),
-            actuation=str(data["actuation"]),
-            params=params,
-            meta=meta,
+            raise invalid(f"'params' are not compass parameters: {exc}") from exc
+        x = np.stack([nodes[f] for f in STATE_FIELDS], axis=1)
+        try:
+            return cls(
+                name=name,
+                time=nodes["time"],
+                q=x[:, :2],
+                dq=x[:, 2:],
+                u=u.reshape(n, nu),
+                actuation=actuation,
+                params=params,
+                meta=_json_object(data, "meta", invalid),
+            )
+        except GaitFileError as exc:
+            raise invalid(str(exc)) from exc
+
+
+#: How a zip archive starts (an NPZ file is one).
+_ZIP_MAGIC = b"PK\x03\x04"
+
+
+def _read_npz(p: Path) -> dict[str, Array]:
+    """Every member of the NPZ file ``p``, refusing anything but plain NPY arrays."""
+
+    def unreadable(why: str) -> GaitFileError:
+        return GaitFileError(
+            f"gait file {str(p)!r} is not a valid gait file: not a readable NPZ file ({why})"
         )
+
+    with p.open("rb") as fh:
+        head = fh.read(len(_ZIP_MAGIC))
+    if not head:
+        raise unreadable("the file is empty")
+    if head != _ZIP_MAGIC:
+        # numpy would try to unpickle it and talk about allow_pickle.
+        raise unreadable(f"no zip archive: it starts with {head!r}, not {_ZIP_MAGIC!r}")
+    try:
+        with zipfile.ZipFile(p) as archive:
+            damaged = archive.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error) as exc:
+        raise unreadable(f"damaged or truncated zip archive: {exc}") from exc
+    except NotImplementedError as exc:  # a compression method zipfile cannot read
+        raise unreadable(str(exc)) from exc
+    if damaged is not None:
+        raise unreadable(f"member {damaged!r} is damaged (CRC mismatch)")
+    data: dict[str, Array] = {}
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            for key in z.files:
+                try:
+                    data[key] = z[key]
+                except ValueError as exc:
+                    if "pickle" in str(exc) or "Object arrays" in str(exc):
+                        why = f"field {key!r} holds Python objects, which gait files never do"
+                    else:
+                        why = f"field {key!r} is not an NPY array: {exc}"
+                    raise unreadable(why) from exc
+    except (OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise unreadable(str(exc)) from exc
+    return data
+
+
+InvalidGait = Callable[[str], GaitFileError]
+
+
+def _text(data: dict[str, Array], key: str, invalid: InvalidGait) -> str:
+    arr = data[key]
+    if arr.shape != () or arr.dtype.kind != "U":
+        raise invalid(f"{key!r} must be a string, got a {arr.dtype} array of shape {arr.shape}")
+    return str(arr)
+
+
+def _numbers(data: dict[str, Array], key: str, invalid: InvalidGait) -> Array:
+    arr = data[key]
+    if arr.dtype.kind not in "fiu" or arr.dtype == np.bool_:
+        raise invalid(f"{key!r} must hold real numbers, got dtype {arr.dtype}")
+    out = arr.astype(np.float64)
+    if not np.all(np.isfinite(out)):
+        raise invalid(f"{key!r} has non-finite entries")
+    return out
+
+
+def _json_object(data: dict[str, Array], key: str, invalid: InvalidGait) -> dict[str, Any]:
+    text = _text(data, key, invalid)
+    try:
+        obj = json.loads(text)
+    except ValueError as exc:
+        raise invalid(f"{key!r} is not JSON: {exc}") from exc
+    if not isinstance(obj, dict):
+        raise invalid(f"{key!r} must be a JSON object, got {type(obj).__name__}")
+    return obj
