@@ -377,8 +377,8 @@ class Walk:
 def sample_times(rate: float, duration: float) -> Array:
     """Walking times ``t_i = i / rate`` for ``i = 0, 1, ...`` while ``t_i <= duration`` [s].
 
-    ``i / rate`` is computed as one division per sample, as the node does, so a stream and
-    an offline export sample the same instants.
+    The instants of an ideal timer (the bag exporter's); the ROS node samples at its
+    clock's actual times instead, which a late tick moves but never slows down.
     """
     if not (math.isfinite(rate) and rate > 0):
         raise WalkingError(f"rate must be a positive finite number of Hz, got {rate!r}")

@@ -6,7 +6,9 @@
   <description>
     ROS 2 node gait_publisher: streams compass_dmoc gaits (DMOC optima and limit cycles of
     the compass gait biped) as a walking biped: sensor_msgs/JointState, actuator torques as
-    std_msgs/Float64MultiArray, and the step as a trajectory_msgs/JointTrajectory.
+    std_msgs/Float64MultiArray, the steps as a trajectory_msgs/JointTrajectory, the robot as
+    robot_description, optionally visualization_msgs/MarkerArray; std_srvs/Trigger services
+    start, stop and reset.
     Needs the compass_dmoc Python library (pip install compass_dmoc).
   </description>
   <maintainer email="compass-dmoc@users.noreply.github.com">compass_dmoc developers</maintainer>
@@ -19,7 +21,10 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

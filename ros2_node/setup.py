@@ -20,6 +20,9 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        # urdf/ links to the repository's urdf/: compass_gait_walking.urdf is the robot
+        # whose joints the JointStates name (robot_state_publisher, RViz).
+        (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -319,11 +319,12 @@ def read_json(path: Path) -> dict[str, Any]:
 
 #: Scripted client in its own process: ``python -c CLIENT OUT SCRIPT_JSON``. It records
 #: joint_states (stamp, position, velocity, arrival), walker_markers, gait_step,
-#: stance_leg and robot_description, then runs SCRIPT, a list of steps:
+#: stance_leg, robot_description and gait_trajectory, then runs SCRIPT, a list of steps:
 #: ``["wait_services"]`` (the node's ~/start, ~/stop, ~/reset, then 0.5 s for the topics
-#: to match), ``["spin", seconds]``, ``["call", "start" | "stop" | "reset"]`` (result and
-#: arrival time recorded), ``["until_quiet", seconds]`` (spin until no JointState came for
-#: that long, 20 s at most). Prints "ready" once subscribed; writes JSON to OUT.
+#: to match), ``["spin", seconds]``, ``["call", "start" | "stop" | "reset"]`` (recorded as
+#: ``[name, success, message, time sent, time answered]``), ``["until_quiet", seconds]``
+#: (spin until no JointState came for that long, 20 s at most). Prints "ready" once
+#: subscribed; writes JSON to OUT.
 CLIENT = r"""
 import json, sys, time
 import rclpy
@@ -331,13 +332,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String, UInt32
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 out, script = sys.argv[1], json.loads(sys.argv[2])
 rclpy.init()
 node = rclpy.create_node("test_client")
 data = {"joint_states": [], "markers": [], "step": [], "stance": [], "robot_description": None,
-        "calls": []}
+        "calls": [], "trajectory": None}
 reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -357,6 +359,12 @@ node.create_subscription(String, "stance_leg",
                          lambda m: data["stance"].append([m.data, time.monotonic()]), latched)
 node.create_subscription(String, "robot_description",
                          lambda m: data.update(robot_description=m.data), latched)
+node.create_subscription(JointTrajectory, "gait_trajectory", lambda m: data.update(trajectory={
+    "joint_names": list(m.joint_names),
+    "points": [{"positions": list(p.positions), "velocities": list(p.velocities),
+                "effort": list(p.effort),
+                "t": p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec}
+               for p in m.points]}), latched)
 clients = {name: node.create_client(Trigger, f"/gait_publisher/{name}")
            for name in ("start", "stop", "reset")}
 print("ready", flush=True)
@@ -374,10 +382,11 @@ for step in script:
     elif step[0] == "spin":
         spin(step[1])
     elif step[0] == "call":
+        sent = time.monotonic()
         future = clients[step[1]].call_async(Trigger.Request())
         rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
         r = future.result()
-        data["calls"].append([step[1], r.success, r.message, time.monotonic()])
+        data["calls"].append([step[1], r.success, r.message, sent, time.monotonic()])
     elif step[0] == "until_quiet":
         start = time.monotonic()
         while time.monotonic() - start < 20.0:

@@ -6,8 +6,10 @@ and in this run's ROS_DOMAIN_ID, and is killed whatever happens.
 
 from __future__ import annotations
 
+import ast
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,7 +18,9 @@ from contextlib import ExitStack
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
+import yaml
 from conftest_ros import (
     PYTHON,
     Process,
@@ -33,9 +37,16 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 200))
 
 pytest.importorskip("rclpy")
 
-from compass_dmoc_ros.node import PARAMETERS, LagMonitor  # noqa: E402
+from compass_dmoc_ros.node import (  # noqa: E402
+    PARAMETERS,
+    ConfigError,
+    LagMonitor,
+    launch_overrides,
+    launch_text,
+)
 
 from compass_dmoc.gaits import named_gait  # noqa: E402
+from compass_dmoc.urdf import walking_urdf  # noqa: E402
 from compass_dmoc.walking import ACTUATOR_TORQUE_NAMES, JOINT_NAMES, LEG_JOINT_NAMES  # noqa: E402
 
 NODE = str(Path(sys.executable).parent / "compass-dmoc-node")
@@ -454,70 +465,264 @@ def test_finite_walk_at_high_rate_lasts_its_steps(tmp_path, env):
     # However many samples the machine managed, the whole walk spans steps T of the clock.
     assert len(js) > 0.2 * rate * steps * gait.step_time
     assert f"walked {steps} step(s); exiting" in node.err
+    # loop false: the latched trajectory is exactly the walk streamed, to its last sample.
+    check_trajectory(data["trajectory"], gait, steps)
+    assert data["trajectory"]["points"][-1]["positions"] == js[-1]["position"][2:]
 
 
-def test_colcon_package_runs_as_ros2_run_does(tmp_path, env, cs_gait):
-    """colcon build of ros2_node/, the executable found through ament_index_python (what
-    `ros2 run compass_dmoc_ros gait_publisher` does), started, its messages received."""
-    colcon = Path(sys.executable).parent / "colcon"
-    if not colcon.exists():
+def check_trajectory(traj: dict, gait, steps: int, first_left: bool = True) -> None:
+    """The latched trajectory is the first ``steps`` steps of the walk: its points are the
+    walk at the nodes (the legs of conftest_ros.expected_walk), whatever ``loop``."""
+    assert traj is not None, "no gait_trajectory received"
+    assert traj["joint_names"] == list(LEG_JOINT_NAMES)
+    pts = traj["points"]
+    assert len(pts) == steps * gait.intervals + 1
+    t = np.array([p["t"] for p in pts])
+    n, big_t = gait.intervals, gait.step_time
+    nominal = np.concatenate([k * big_t + gait.time[:n] for k in range(steps)] + [[steps * big_t]])
+    np.testing.assert_allclose(t, nominal, atol=1e-9)  # time_from_start is in whole ns
+    # At an impact time k T (k >= 1) the point is the post-impact start of step k.
+    at_impact = (
+        (np.arange(len(t)) % n == 0) & (np.arange(len(t)) > 0) & (np.arange(len(t)) < len(t) - 1)
+    )
+    exp = expected_walk(gait, nominal + 1e-12 * at_impact, first_left=first_left, steps=steps)
+    for key, field in (("position", "positions"), ("velocity", "velocities"), ("effort", "effort")):
+        got = np.array([p[field] for p in pts])
+        np.testing.assert_allclose(got, exp[key][:, 2:], atol=1e-8, err_msg=key)
+
+
+def test_services_robot_description_and_markers(tmp_path, env):
+    """start_paused, then ~/start, ~/stop, ~/reset (std_srvs/Trigger); the robot the
+    JointStates name (robot_description, parsed by Pinocchio); the walker's markers
+    against Pinocchio's kinematics of that robot; the trajectory with loop true."""
+    gait = named_gait("passive", 40)
+    gait_file = gait.save(tmp_path / "passive.npz")
+    steps = 3
+    args = node_args(
+        f"gait_file:={gait_file}", "start_paused:=true", "markers:=true", f"steps:={steps}"
+    )
+    script = [
+        ["wait_services"], ["spin", 0.5], ["call", "start"], ["spin", 1.2],
+        ["call", "stop"], ["spin", 0.6], ["call", "stop"], ["call", "reset"], ["spin", 0.3],
+        ["call", "start"], ["spin", 0.6], ["call", "reset"], ["spin", 0.6],
+    ]  # fmt: skip
+    data, node = run_client(tmp_path, env, args, script, "services")
+    calls = {i: c for i, c in enumerate(data["calls"])}
+    assert [c[:2] for c in calls.values()] == [
+        ["start", True], ["stop", True], ["stop", False], ["reset", True], ["start", True],
+        ["reset", True],
+    ]  # fmt: skip
+    assert calls[0][2] == "walking from t = 0 s (step 0)"
+    assert calls[1][2].startswith("stopped at t = 1.")
+    assert calls[2][2] == "already stopped"
+    assert calls[3][2] == "reset to step 0, stance leg left (stopped)"
+    assert calls[5][2] == "reset to step 0, stance leg left"
+    js = data["joint_states"]
+    recv = np.array([m["recv"] for m in js])
+    stamps = np.array([m["stamp"] for m in js], dtype=np.int64)
+    positions = np.array([m["position"] for m in js])
+    sent = {i: c[3] for i, c in calls.items()}
+    answered = {i: c[4] for i, c in calls.items()}
+    # Paused: nothing before ~/start, nothing between ~/stop and the next ~/start.
+    assert not np.any(recv < sent[0])
+    assert not np.any((recv > answered[1] + 0.1) & (recv < sent[4]))
+    # Each run starts at walking time 0 (a start after a reset, a reset while walking);
+    # messages that may cross a call in flight are left out.
+    segments = [(sent[0], sent[1]), (sent[4], sent[5]), (answered[5] + 0.05, np.inf)]
+    for k, (lo, hi) in enumerate(segments):
+        sel = (recv > lo) & (recv < hi)
+        assert sel.sum() > 30, f"segment {k}: {sel.sum()} JointStates"
+        first_time, err = fit_walking_time(gait, stamps[sel], positions[sel], steps=None)
+        assert err <= 1e-7, f"segment {k} is not the walk at its stamps ({err:.3g})"
+        if k < 2:
+            assert first_time == pytest.approx(0.0, abs=0.02), k
+        else:  # the first message after the reset may be missed by the window
+            assert first_time < 0.2
+    # The step counter restarts at 0 on each reset, the stance leg back to the first leg.
+    steps_seen = [m[0] for m in data["step"]]
+    assert steps_seen[0] == 0 and steps_seen.count(0) >= 3 and 1 in steps_seen
+    assert all(
+        leg == ("left" if k % 2 == 0 else "right")
+        for (k, _), (leg, _) in zip(data["step"], data["stance"], strict=True)
+    )
+    # robot_description: a URDF Pinocchio parses, whose joints are the JointState's.
+    model = pin.buildModelFromXML(data["robot_description"])
+    assert list(model.names)[1:] == list(JOINT_NAMES) == js[0]["name"]
+    assert model.nq == len(JOINT_NAMES)
+    # Markers: legs, hip, feet at Pinocchio's frames of that robot at the JointState of
+    # the same stamp, the ground line under the stance foot; at most 30 Hz.
+    pin_data = model.createData()
+    by_stamp = {m["stamp"]: np.array(m["position"]) for m in js}
+    feet = [model.getFrameId(f"{leg}_foot") for leg in ("left", "right")]
+    hip_frame = model.getFrameId("hip")
+    matched = 0
+    for array in data["markers"]:
+        by_id = {m["id"]: m for m in array}
+        assert sorted(by_id) == [0, 1, 2, 3, 4]
+        assert all(m["ns"] == "compass_gait" and m["frame_id"] == "world" for m in array)
+        stamp = by_id[0]["stamp"]
+        if stamp not in by_stamp:
+            continue
+        matched += 1
+        q = by_stamp[stamp]
+        pin.framesForwardKinematics(model, pin_data, q)
+        hip = pin_data.oMf[hip_frame].translation
+        foot_points = [pin_data.oMf[f].translation for f in feet]
+        np.testing.assert_allclose(by_id[2]["points"][0], hip, atol=1e-9)
+        np.testing.assert_allclose(by_id[3]["points"], foot_points, atol=1e-9)
+        for leg in (0, 1):
+            np.testing.assert_allclose(by_id[leg]["points"], [hip, foot_points[leg]], atol=1e-9)
+        ground = np.array(by_id[4]["points"])
+        slope = gait.params.slope
+        np.testing.assert_allclose(ground[:, 2], -ground[:, 0] * np.tan(slope), atol=1e-12)
+        # The stance foot is on the ground (the swing foot of a compass gait scuffs through
+        # it at mid-swing, so the foot nearer to the ground is the stance foot).
+        height = [abs(p[2] + p[0] * np.tan(slope)) for p in foot_points]
+        assert min(height) <= 1e-9
+    assert matched > 10
+    marker_stamps = np.array([a[0]["stamp"] for a in data["markers"]], dtype=np.int64)
+    assert np.min(np.diff(marker_stamps)) >= 1e9 / 30 * 0.999
+    # loop true, steps 3: the trajectory still holds the first 3 steps.
+    check_trajectory(data["trajectory"], gait, steps)
+
+
+#: Stands in for ros2cli (no wheel) in the README's workspace lines: ``ros2 run PKG EXE
+#: ARGS`` finds the executable as ros2cli does (ament index prefix, lib/PKG/EXE), runs it
+#: until it publishes, then sends SIGINT and requires exit 0; ``ros2 launch PKG FILE
+#: ARGS`` (``launch`` has no wheel either) checks that the package installed FILE and that
+#: every argument is a node parameter of the right type.
+ROS2_SHIM = r"""
+ros2() {
+  case "$1" in
+    run)
+      local prefix pid
+      prefix=$(python -c 'import sys, ament_index_python.packages as index
+print(index.get_package_prefix(sys.argv[1]))' "$2")
+      local exe="$prefix/lib/$2/$3"
+      shift 3
+      "$exe" "$@" > "$ROS2_RUN_LOG" 2>&1 &
+      pid=$!
+      for _ in $(seq 900); do
+        grep -q publishing "$ROS2_RUN_LOG" && break
+        kill -0 "$pid" 2>/dev/null || break
+        sleep 0.1
+      done
+      grep -q publishing "$ROS2_RUN_LOG" || { kill -9 "$pid"; return 1; }
+      kill -INT "$pid"
+      wait "$pid" ;;
+    launch)
+      python - "${@:2}" <<'PY'
+import os, sys
+from ament_index_python.packages import get_package_share_directory
+from compass_dmoc_ros.node import launch_overrides
+package, name, *arguments = sys.argv[1:]
+path = os.path.join(get_package_share_directory(package), "launch", name)
+assert os.path.isfile(path), f"{path} is not installed"
+print("launch overrides:", launch_overrides(dict(a.split(":=", 1) for a in arguments)))
+PY
+      ;;
+    *) echo "ros2 $1: not emulated" >&2; return 1 ;;
+  esac
+}
+"""
+
+
+def readme_workspace_lines() -> list[str]:
+    """The README's workspace commands (the bash block after "From a ROS 2 Jazzy
+    workspace"), line by line."""
+    text = (REPO / "README.md").read_text()
+    start = text.index("From a ROS 2 Jazzy workspace")
+    block = re.search(r"```bash\n(.*?)```", text[start:], flags=re.S)
+    assert block, "README has no workspace block"
+    return [line for line in block.group(1).splitlines() if line.strip()]
+
+
+@pytest.fixture(scope="module")
+def readme_workspace(tmp_path_factory):
+    """A scratch HOME in which the README's workspace lines ran as printed; returns
+    (home, the bash run, the node's log from `ros2 run`)."""
+    if not (Path(sys.executable).parent / "colcon").exists():
         pytest.skip("colcon is not installed (extra 'colcon')")
-    build = subprocess.run(
-        [
-            str(colcon),
-            "--log-base",
-            str(tmp_path / "log"),
-            "build",
-            "--base-paths",
-            str(REPO / "ros2_node"),
-            "--build-base",
-            str(tmp_path / "build"),
-            "--install-base",
-            str(tmp_path / "install"),
-        ],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
+    home = tmp_path_factory.mktemp("readme_home")
+    env = ros_env(home)
+    env["HOME"] = str(home)
+    env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
+    env["ROS2_RUN_LOG"] = str(home / "ros2_run.log")
+    lines = [line.replace("/path/to/compass_dmoc", str(REPO)) for line in readme_workspace_lines()]
+    script = "set -eo pipefail\n" + ROS2_SHIM + "\n".join(lines) + "\n"
+    run = subprocess.run(
+        ["bash", "-c", script], env=env, capture_output=True, text=True, timeout=300, cwd=home
     )
-    assert build.returncode == 0, build.stdout + build.stderr
-    prefix = tmp_path / "install" / "compass_dmoc_ros"
+    log = (home / "ros2_run.log").read_text() if (home / "ros2_run.log").exists() else ""
+    return home, run, log
+
+
+def test_readme_workspace_commands_run_as_printed(readme_workspace):
+    home, run, log = readme_workspace
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:] + log
+    lines = readme_workspace_lines()
+    assert any("colcon build --packages-select compass_dmoc_ros" in line for line in lines)
+    assert any("source install/setup.bash" in line for line in lines)
+    # ros2 run: the node computed the gait, published, and shut down on SIGINT (exit 0).
+    assert "gait 'controlled-symmetries'" in log and "publishing" in log, log
+    assert "Traceback" not in log + run.stderr
+    # ros2 launch: the launch file is installed and its arguments are node parameters.
+    assert "launch overrides: {'gait_file': '/path/gait.npz'}" in run.stdout
+    share = home / "ws" / "install" / "compass_dmoc_ros" / "share" / "compass_dmoc_ros"
+    for f in (
+        "package.xml",
+        "launch/gait_publisher.launch.py",
+        "config/gait_publisher.yaml",
+        "urdf/compass_gait_walking.urdf",
+    ):
+        assert (share / f).is_file(), f
+    assert (share / "urdf/compass_gait_walking.urdf").read_text() == walking_urdf()
+
+
+def test_parameter_file_and_launch_arguments_cover_every_parameter():
+    """The YAML is keyed /** and holds every parameter at its default; the launch file
+    declares an argument per parameter from the node's table; arguments convert to the
+    parameter's type and only those that differ from the default override the file."""
+    config = yaml.safe_load((REPO / "ros2_node/config/gait_publisher.yaml").read_text())
+    assert list(config) == ["/**"]
+    values = config["/**"]["ros__parameters"]
+    assert values == {name: default for name, (default, _) in PARAMETERS.items()}
+    launch = ast.parse((REPO / "ros2_node/launch/gait_publisher.launch.py").read_text())
+    imported = {
+        alias.name
+        for node in ast.walk(launch)
+        if isinstance(node, ast.ImportFrom) and node.module == "compass_dmoc_ros.node"
+        for alias in node.names
+    }
+    assert {"PARAMETERS", "launch_overrides", "launch_text"} <= imported
+    assert launch_overrides({name: launch_text(d) for name, (d, _) in PARAMETERS.items()}) == {}
+    got = launch_overrides({"rate": "100", "loop": "False", "steps": "3", "gait": "passive"})
+    assert got == {"rate": 100.0, "loop": False, "steps": 3, "gait": "passive"}
+    assert type(got["rate"]) is float
+    with pytest.raises(ConfigError, match="launch argument rate:='fast' is not a float"):
+        launch_overrides({"rate": "fast"})
+    with pytest.raises(ConfigError, match="launch argument loop:='yes' is not a bool"):
+        launch_overrides({"loop": "yes"})
+    with pytest.raises(ConfigError, match="unknown parameter 'speed'"):
+        launch_overrides({"speed": "1"})
+
+
+def test_workspace_package_streams_with_its_parameter_file(readme_workspace, tmp_path, cs_gait):
+    """The package the README's lines built, run as `ros2 run` does with its installed
+    parameter file (keyed /**) and overrides, as `ros2 launch` passes them: its messages
+    are the gait file's walk."""
+    home, run, _ = readme_workspace
+    assert run.returncode == 0, run.stderr[-3000:]
+    prefix = home / "ws" / "install" / "compass_dmoc_ros"
     site = prefix / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages"
-    # What sourcing install/setup.sh sets: the package prefix on AMENT_PREFIX_PATH (before
-    # the venv's, which holds the ROS wheels' index) and its site-packages on PYTHONPATH.
-    run_env = dict(env)
-    run_env["AMENT_PREFIX_PATH"] = os.pathsep.join(
-        [str(prefix), sys.prefix, *filter(None, [env.get("AMENT_PREFIX_PATH")])]
-    )
-    run_env["PYTHONPATH"] = os.pathsep.join([str(site), *filter(None, [env.get("PYTHONPATH")])])
-    lookup = subprocess.run(
-        [
-            PYTHON,
-            "-c",
-            "import os, compass_dmoc_ros\n"
-            "from ament_index_python.packages import get_package_prefix, "
-            "get_package_share_directory\n"
-            "prefix = get_package_prefix('compass_dmoc_ros')\n"
-            "exe = os.path.join(prefix, 'lib', 'compass_dmoc_ros', 'gait_publisher')\n"
-            "share = get_package_share_directory('compass_dmoc_ros')\n"
-            "assert os.access(exe, os.X_OK), exe\n"
-            "for f in ('package.xml', 'launch/gait_publisher.launch.py', "
-            "'config/gait_publisher.yaml'):\n"
-            "    assert os.path.isfile(os.path.join(share, f)), f\n"
-            "print(exe)\nprint(compass_dmoc_ros.__file__)\n",
-        ],
-        env=run_env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert lookup.returncode == 0, lookup.stderr
-    exe, module = lookup.stdout.split()
-    assert Path(exe).parent == prefix / "lib" / "compass_dmoc_ros"
-    assert Path(module).is_relative_to(site), module  # the built package, not the pip one
+    # What sourcing install/setup.bash sets: the package prefix on AMENT_PREFIX_PATH and
+    # its site-packages first on PYTHONPATH.
+    env = ros_env(tmp_path)
+    env["AMENT_PREFIX_PATH"] = str(prefix)
+    env["PYTHONPATH"] = os.pathsep.join([str(site), *filter(None, [env.get("PYTHONPATH")])])
+    exe = prefix / "lib" / "compass_dmoc_ros" / "gait_publisher"
     gait_file = cs_gait.save(tmp_path / "cs.npz")
-    # The package's parameter file, then overrides (as `ros2 launch` passes them).
-    args = [exe, "--ros-args", "--params-file", str(REPO / "ros2_node/config/gait_publisher.yaml")]
+    params_file = prefix / "share" / "compass_dmoc_ros" / "config" / "gait_publisher.yaml"
+    args = [str(exe), "--ros-args", "--params-file", str(params_file)]
     args += ["-p", f"gait_file:={gait_file}", "-p", "first_stance_leg:=right"]
-    check_stream(run_stream(tmp_path, run_env, args), cs_gait, RATE, 2.5, first_left=False)
+    check_stream(run_stream(tmp_path, env, args), cs_gait, RATE, 2.5, first_left=False)

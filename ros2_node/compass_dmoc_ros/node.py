@@ -176,6 +176,41 @@ def _typed(name: str, value: Any, kind: type) -> Any:
     return value
 
 
+def launch_text(value: Any) -> str:
+    """A parameter value as a launch argument string (``true``/``false`` for booleans)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def launch_overrides(arguments: dict[str, str]) -> dict[str, Any]:
+    """Parameters to pass after the parameter file: the launch ``arguments`` (name -> text)
+    that differ from their defaults, converted to the parameter's type.
+
+    Arguments left at their default are not passed, so the parameter file decides them.
+    Raises :class:`ConfigError` for an unknown name or a value of the wrong type.
+    """
+    overrides: dict[str, Any] = {}
+    for name, text in arguments.items():
+        if name not in PARAMETERS:
+            raise ConfigError(f"unknown parameter {name!r}; parameters: {', '.join(PARAMETERS)}")
+        default = PARAMETERS[name][0]
+        if text == launch_text(default):
+            continue
+        try:
+            if isinstance(default, bool):
+                if text.lower() not in ("true", "false"):
+                    raise ValueError(text)
+                overrides[name] = text.lower() == "true"
+            else:
+                overrides[name] = type(default)(text)
+        except ValueError:
+            raise ConfigError(
+                f"launch argument {name}:={text!r} is not a {type(default).__name__}"
+            ) from None
+    return overrides
+
+
 def check_rate(value: Any) -> float:
     """``rate`` as a float in ``(0, MAX_RATE]`` Hz, or :class:`ConfigError` saying why not."""
     rate = _typed("rate", value, float)
