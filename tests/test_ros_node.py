@@ -356,49 +356,48 @@ def test_late_subscriber_gets_trajectory_then_sigterm(cs_gait, tmp_path, env):
     assert np.max(np.abs(np.diff(pos, axis=0))) < 0.05  # continuous legs through the impact
 
 
-@pytest.mark.parametrize(
-    ("params", "reason"),
-    [
-        (["gait_file:={tmp}/missing.npz"], "does not exist"),
-        (["gait_file:={tmp}/corrupt.npz"], "not a readable NPZ file"),
-        (["gait:=moonwalk"], "unknown gait 'moonwalk'; valid gait names: controlled-symmetries"),
-        (["rate:=0.0"], "'rate' must be a positive number"),
-        (["rate:=-5"], "'rate' must be a positive number"),
-        (["rate:=fast"], "'rate' must be of type float"),
-        (["rate:=1000.5"], "'rate' must be <= 1000 Hz (the node's ceiling), got 1000.5"),
-        (["steps:=0"], "'steps' must be >= 1"),
-        (["gait_file:=controlled-symmetries"], "gait file 'controlled-symmetries' does not exist"),
-        (["joint_states_topic:=bad topic"], "'joint_states_topic' = 'bad topic' is not a topic"),
-        (["first_stance_leg:=middle"], "'first_stance_leg' must be one of ['left', 'right']"),
-        (["gait:=passive", "gait_file:={tmp}/corrupt.npz"], "set either 'gait_file' or 'gait'"),
-    ],
-)
-def test_bad_parameters_exit_nonzero_with_reason(params, reason, tmp_path, env):
+#: (ROS arguments after --ros-args, what the one error line says); {tmp} is the test's
+#: temporary folder.
+BAD_INPUTS = [
+    (["-p", "gait_file:={tmp}/missing.npz"], "does not exist"),
+    (["-p", "gait_file:={tmp}/corrupt.npz"], "is not a valid gait file: not a readable NPZ"),
+    (["-p", "gait:=moonwalk"], "unknown gait 'moonwalk'; valid gait names: controlled-symmetries"),
+    (["-p", "rate:=0.0"], "'rate' must be a positive number"),
+    (["-p", "rate:=-5"], "'rate' must be a positive number"),
+    (["-p", "rate:=fast"], "'rate' must be of type float"),
+    (["-p", "rate:=1000.5"], "'rate' must be <= 1000 Hz (the node's ceiling), got 1000.5"),
+    (["-p", "steps:=0"], "'steps' must be >= 1"),
+    (
+        ["-p", "gait_file:=controlled-symmetries"],
+        "gait file 'controlled-symmetries' does not exist",
+    ),
+    (["-p", "joint_states_topic:=bad topic"], "'joint_states_topic' = 'bad topic' is not a topic"),
+    (["-p", "first_stance_leg:=middle"], "'first_stance_leg' must be one of ['left', 'right']"),
+    (["-p", "gait:=passive", "-p", "gait_file:={tmp}/corrupt.npz"], "set either 'gait_file' or"),
+    (["-p", "start_paused:=3"], "'start_paused' must be of type bool, got 3 (int)"),
+    (["-p", "markers_topic:=joint_states", "-p", "markers:=true"], "topic names must be distinct"),
+    (["--params-file", "/nonexistent.yaml"], "invalid ROS arguments: Couldn't parse params file"),
+    (["-p", "rate"], "invalid ROS arguments: Couldn't parse parameter override rule: '-p rate'"),
+]
+
+
+def test_bad_input_one_error_line_exit_2(tmp_path, env):
+    """Bad parameters, an unusable gait and bad ROS arguments: exit 2 and one error line,
+    no traceback, nothing published (the processes run side by side to save time)."""
     (tmp_path / "corrupt.npz").write_bytes(b"PK\x03\x04 this is not a gait")
-    args = node_args(*[p.format(tmp=tmp_path) for p in params])
-    with Process(args, env) as node:
-        code = node.wait(30.0)
-    log = node.err + node.out
-    assert code != 0
-    assert reason in log, log
-    assert "[ERROR]" in log and "publishing" not in log
-    assert "Traceback" not in log
-
-
-@pytest.mark.parametrize(
-    ("ros_args", "reason"),
-    [
-        (["--params-file", "/nonexistent.yaml"], "Couldn't parse params file"),
-        (["-p", "rate"], "Couldn't parse parameter override rule: '-p rate'"),
-    ],
-)
-def test_bad_ros_arguments_one_line_exit_2(ros_args, reason, tmp_path, env):
-    with Process([NODE, "--ros-args", *ros_args], env) as node:
-        code = node.wait(30.0)
-    lines = (node.err + node.out).strip().splitlines()
-    assert code == 2
-    assert len(lines) == 1, lines
-    assert "[ERROR]" in lines[0] and "invalid ROS arguments" in lines[0] and reason in lines[0]
+    with ExitStack() as stack:
+        nodes = [
+            stack.enter_context(
+                Process([NODE, "--ros-args", *[a.format(tmp=tmp_path) for a in ros_args]], env)
+            )
+            for ros_args, _ in BAD_INPUTS
+        ]
+        codes = [node.wait(60.0) for node in nodes]
+    for (ros_args, reason), node, code in zip(BAD_INPUTS, nodes, codes, strict=True):
+        lines = (node.err + node.out).strip().splitlines()
+        assert code == 2, (ros_args, code, lines)
+        assert len(lines) == 1, (ros_args, lines)
+        assert "[ERROR]" in lines[0] and reason in lines[0], (ros_args, lines)
 
 
 def test_repeated_signals_shut_down_cleanly(tmp_path, env):
@@ -408,8 +407,13 @@ def test_repeated_signals_shut_down_cleanly(tmp_path, env):
     # (seconds after "publishing" of the first signal or None = during startup, gaps)
     schedules = [(0.0, [0.0]), (0.0, [0.001, 0.001]), (0.1, [0.005]), (0.0, [0.02, 0.0, 0.05])]
     schedules += [(None, [0.01]), (None, [0.0, 0.1])]
-    for first, gaps in schedules:
-        with Process(node_args(f"gait_file:={gait_file}"), env) as node:
+    with ExitStack() as stack:
+        nodes = [
+            stack.enter_context(Process(node_args(f"gait_file:={gait_file}"), env))
+            for _ in schedules
+        ]
+        # Side by side to save time: each node gets its signals on its own schedule.
+        for node, (first, gaps) in zip(nodes, schedules, strict=True):
             if first is None:
                 time.sleep(0.3)  # rclpy is loading, or the node is starting
             else:
@@ -419,9 +423,10 @@ def test_repeated_signals_shut_down_cleanly(tmp_path, env):
             for gap in gaps:
                 time.sleep(gap)
                 node.proc.send_signal(signal.SIGINT)
-            code = node.wait(15.0)
-        assert code == 0, (first, gaps, node.err)
-        assert "Traceback" not in node.err + node.out, (first, gaps, node.err)
+        codes = [node.wait(15.0) for node in nodes]
+    for node, code, schedule in zip(nodes, codes, schedules, strict=True):
+        assert code == 0, (schedule, node.err)
+        assert "Traceback" not in node.err + node.out, (schedule, node.err)
 
 
 def test_lag_monitor_reports_a_short_window():
