@@ -518,7 +518,11 @@ def test_services_robot_description_and_markers(tmp_path, env):
         ["reset", True],
     ]  # fmt: skip
     assert calls[0][2] == "walking from t = 0 s (step 0)"
-    assert calls[1][2].startswith("stopped at t = 1.")
+    # The walk stopped at the time it had walked: between the calls' sending and answers.
+    stopped_at = float(calls[1][2].split()[4])
+    step_at_stop = int(stopped_at // gait.step_time)
+    assert calls[1][2] == f"stopped at t = {stopped_at:.6g} s (step {step_at_stop})"
+    assert calls[1][3] - calls[0][4] - 0.01 <= stopped_at <= calls[1][4] - calls[0][3] + 0.01
     assert calls[2][2] == "already stopped"
     assert calls[3][2] == "reset to step 0, stance leg left (stopped)"
     assert calls[5][2] == "reset to step 0, stance leg left"

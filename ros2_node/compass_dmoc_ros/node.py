@@ -8,15 +8,24 @@ entry point is :func:`compass_dmoc_ros.gait_publisher.main`.
 
 Published (topic names are parameters; defaults shown):
 
-* ``joint_states`` (sensor_msgs/JointState, at ``rate``): joints ``base_x, base_z,
-  left_hip, right_hip`` of ``urdf/compass_gait_walking.urdf``, positions, velocities,
-  efforts (generalized forces), stamped with the node clock;
-* ``joint_torques`` (std_msgs/Float64MultiArray, at ``rate``, right after each JointState):
-  actuator torques ``(left_ankle, right_ankle, hip)`` [N m], layout filled;
+* ``joint_states`` (sensor_msgs/JointState, at ``rate`` while walking): joints ``base_x,
+  base_z, left_hip, right_hip`` of ``urdf/compass_gait_walking.urdf``, positions,
+  velocities, efforts (generalized forces), stamped with the clock time of the sample;
+* ``joint_torques`` (std_msgs/Float64MultiArray, right after each JointState): actuator
+  torques ``(left_ankle, right_ankle, hip)`` [N m], layout filled;
 * ``gait_trajectory`` (trajectory_msgs/JointTrajectory, once, transient local): the nodes of
-  ``steps`` steps for the leg joints, positions, velocities, efforts, time_from_start;
+  the first ``steps`` steps for the leg joints, positions, velocities, efforts,
+  time_from_start, whatever ``loop`` (with ``loop`` false, exactly the walk streamed);
 * ``gait_step`` (std_msgs/UInt32) and ``stance_leg`` (std_msgs/String, ``left``/``right``),
-  transient local, at the start of every step.
+  transient local, at the start of every step and at a reset;
+* ``robot_description`` (std_msgs/String, once, transient local): the walking URDF of the
+  gait's parameters (:func:`compass_dmoc.urdf.walking_urdf`), for robot_state_publisher;
+* ``walker_markers`` (visualization_msgs/MarkerArray, with ``markers`` true, at most
+  :data:`MARKER_RATE`): legs, hip, feet and ground line, see :func:`walker_markers`.
+
+Services (std_srvs/Trigger): ``~/start``, ``~/stop``, ``~/reset`` (step 0, stance leg
+``first_stance_leg``). Parameters :data:`RUNTIME_PARAMETERS` (``rate``, ``loop``) may
+change at runtime, validated by an on-set callback; every other one is read-only.
 """
 
 from __future__ import annotations
