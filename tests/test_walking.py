@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+import types
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -10,8 +13,9 @@ import pytest
 from conftest_ros import expected_walk, sine_gait
 
 from compass_dmoc.conventions import input_map
-from compass_dmoc.gait_file import GaitFileError
+from compass_dmoc.gait_file import Gait, GaitFileError
 from compass_dmoc.gaits import (
+    DATA_DIR,
     UnknownGaitError,
     gait_names,
     load_gait,
@@ -261,3 +265,59 @@ def test_shipped_optimal_gait_is_a_periodic_orbit() -> None:
     assert np.sum(power) * gait.step_time / n == pytest.approx(loss, rel=3e-3)
     # so eta is at least the impact-loss bound (|P| >= P)
     assert eta >= loss / (weight * d) * (1 - 3e-3)
+
+
+@pytest.mark.parametrize("actuation", ["full", "under"])
+@pytest.mark.parametrize("first", ["left", "right"])
+@pytest.mark.parametrize("steps", [None, 3])
+def test_one_sample_at_a_time_equals_gait_samples(actuation, first, steps):
+    # The node's per-sample path (Walk.sample_at) against Gait.sample and the documented
+    # maps (conftest_ros.expected_walk), including node instants, impacts and the end.
+    gait = sine_gait(actuation)
+    walk = Walk(gait, first)
+    big_t = gait.step_time
+    rng = np.random.default_rng(1)
+    t = np.concatenate(
+        [rng.uniform(0, 3 * big_t, 300), gait.time, big_t + gait.time, [2 * big_t, 3 * big_t]]
+    )
+    exp = expected_walk(gait, t, first_left=first == "left", steps=steps)
+    got = [walk.sample_at(float(ti), steps) for ti in t]
+    for key in ("position", "velocity", "effort"):
+        np.testing.assert_allclose([getattr(s, key) for s in got], exp[key], rtol=0, atol=1e-12)
+    np.testing.assert_allclose([s.actuator_torques for s in got], exp["torques"], atol=1e-12)
+    np.testing.assert_array_equal([s.step for s in got], exp["step"])
+    np.testing.assert_array_equal([s.left_stance for s in got], exp["left"])
+    assert {s.stance_leg for s in got} == {"left", "right"}
+    with pytest.raises(WalkingError, match="finite and >= 0"):
+        walk.sample_at(-1e-3)
+    with pytest.raises(WalkingError, match="must lie in"):
+        walk.sample_at(4 * big_t, steps=3)
+
+
+def test_every_shipped_gait_file_carries_its_registry_name():
+    files = sorted(DATA_DIR.glob("*.npz"))
+    assert files, "no shipped gait files"
+    for path in files:
+        shipped = Gait.load(path)
+        assert shipped.name in gait_names(), f"{path.name} is named {shipped.name!r}"
+        # ... and that registered name loads this very file.
+        np.testing.assert_array_equal(named_gait(shipped.name).q, shipped.q)
+        assert path.stem == shipped.name.replace("-", "_")
+
+
+def test_regenerate_script_writes_the_registry_name(tmp_path, monkeypatch):
+    # The producers name their gaits after the actuation ("optimal-under" for the strict
+    # one too): the script must store the registry name. Producers replaced by a gait.
+    script = Path(__file__).resolve().parent.parent / "scripts" / "regenerate_gaits.py"
+    spec = importlib.util.spec_from_file_location("regenerate_gaits", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    gait = sine_gait("under")
+    done = types.SimpleNamespace(gait=gait, validation=None, eta=0.1, valid=True, solver=None)
+    monkeypatch.setattr(module, "DATA_DIR", tmp_path)
+    for name in module.PRODUCERS:
+        fname = module.PRODUCERS[name][0]
+        monkeypatch.setitem(module.PRODUCERS, name, (fname, lambda: done))
+    assert module.main([]) == 0
+    for name, (fname, _) in module.PRODUCERS.items():
+        assert Gait.load(tmp_path / fname).name == name
