@@ -15,12 +15,21 @@ Message stamps and bag timestamps are ``start_time + t_i``. Output: ``FILE.mcap`
 MCAP file, the rosbag2 metadata inside), ``FILE.db3`` (one sqlite3 file) or, for any
 other name, a rosbag2 directory (``metadata.yaml`` + storage file). Files are written in
 a temporary directory beside the target and moved into place, never half-written.
+
+Every topic carries the RIHS01 hash of its message type (REP 2011), read from the type
+description the ROS 2 message packages install (``share/<package>/msg/<Type>.json``), or
+computed by ``rosbags`` from its Jazzy type store when those packages are absent (the
+two agree, a test checks it). rosbag2 Jazzy reads a single MCAP file's topics from its
+channels, so each MCAP channel records the hash under ``topic_type_hash`` beside
+``offered_qos_profiles``, as rosbag2's own MCAP writer does.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -44,6 +53,8 @@ from .walking import (
 STORAGE_BY_SUFFIX: dict[str, str] = {".mcap": "mcap", ".db3": "sqlite3"}
 #: Type store of the messages (ROS 2 Jazzy definitions).
 TYPESTORE_NAME = "ROS2_JAZZY"
+#: MCAP channel metadata key of the type hash, as rosbag2 Jazzy writes and reads it.
+TYPE_HASH_KEY = "topic_type_hash"
 
 
 class BagError(ValueError):
@@ -86,6 +97,71 @@ class BagSummary:
 
 def _absolute(topic: str) -> str:
     return topic if topic.startswith("/") else "/" + topic
+
+
+def installed_type_hash(msgtype: str) -> str | None:
+    """RIHS01 hash of ``msgtype`` (``package/msg/Type``) from the installed type description.
+
+    rosidl installs ``share/<package>/msg/<Type>.json`` with the type's ``type_hashes``;
+    they are looked up under each ``AMENT_PREFIX_PATH`` entry (a sourced ROS install),
+    then under this interpreter's prefix (the ROS 2 wheels). ``None`` if none is found.
+    """
+    package, kind, name = msgtype.split("/")
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    for prefix in [*prefixes, sys.prefix]:
+        description = Path(prefix) / "share" / package / kind / f"{name}.json"
+        if description.is_file():
+            hashes = json.loads(description.read_text())["type_hashes"]
+            for entry in hashes:
+                if entry["type_name"] == msgtype:
+                    return str(entry["hash_string"])
+    return None
+
+
+def _add_channel_type_hashes(mcap_file: Path, hashes: dict[str, str]) -> None:
+    """Copy ``mcap_file`` with ``topic_type_hash`` added to each channel's metadata.
+
+    rosbags records only ``offered_qos_profiles`` per channel; the records are copied
+    unchanged otherwise (header profile, schemas, messages, the rosbag2 metadata record).
+    """
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType
+    from mcap.writer import Writer as McapWriter
+
+    copy = mcap_file.with_name(mcap_file.name + ".copy")
+    with mcap_file.open("rb") as src, copy.open("wb") as dst:
+        reader = make_reader(src)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        if summary is None:
+            raise BagError(f"{mcap_file} has no MCAP summary section")
+        out = McapWriter(dst, compression=CompressionType.NONE)
+        out.start(profile=header.profile, library=header.library)
+        schema_ids = {
+            sid: out.register_schema(schema.name, schema.encoding, schema.data)
+            for sid, schema in sorted(summary.schemas.items())
+        }
+        channel_ids = {
+            cid: out.register_channel(
+                channel.topic,
+                channel.message_encoding,
+                schema_ids[channel.schema_id],
+                {**channel.metadata, TYPE_HASH_KEY: hashes[channel.topic]},
+            )
+            for cid, channel in sorted(summary.channels.items())
+        }
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            out.add_message(
+                channel_ids[channel.id],
+                message.log_time,
+                message.data,
+                message.publish_time,
+                message.sequence,
+            )
+        for record in reader.iter_metadata():
+            out.add_metadata(record.name, record.metadata)
+        out.finish()
+    os.replace(copy, mcap_file)
 
 
 def write_bag(
@@ -195,7 +271,9 @@ def write_bag(
                 key: writer.add_connection(
                     _absolute(names[key]),
                     msgtype.__msgtype__,
-                    typestore=ts,
+                    msgdef=ts.generate_msgdef(msgtype.__msgtype__, ros_version=2)[0],
+                    rihs01=installed_type_hash(msgtype.__msgtype__)
+                    or ts.hash_rihs01(msgtype.__msgtype__),
                     offered_qos_profiles=[stream if key in streamed else latched],
                 )
                 for key, msgtype in (
@@ -206,6 +284,7 @@ def write_bag(
                     ("torques", array_t),
                 )
             }
+            hashes = {conn.topic: conn.digest for conn in conns.values()}
 
             def put(key: str, ns: int, msg: Any) -> None:
                 writer.write(conns[key], ns, ts.serialize_cdr(msg, msg.__msgtype__))
@@ -253,6 +332,8 @@ def write_bag(
                     ),
                 )
                 put("torques", ns, array_t(layout=layout, data=s.actuator_torques[i].copy()))
+        if kind == "mcap":
+            _add_channel_type_hashes(bag_dir / f"{bag_dir.name}.mcap", hashes)
         if single:
             os.replace(bag_dir / f"{bag_dir.name}{target.suffix}", target)
         else:

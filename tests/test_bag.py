@@ -1,17 +1,26 @@
-"""``compass-dmoc export-bag``: the bag, read back with rosbags, holds the walk's samples."""
+"""``compass-dmoc export-bag``: the bag, read back with rosbags and with the ``mcap``
+readers, holds the walk's samples and the type hashes rosbag2 reads."""
 
 from __future__ import annotations
 
+import json
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
+import yaml
 from conftest_ros import expected_walk, sine_gait
 
 pytest.importorskip("rosbags")
 
+from mcap.reader import make_reader  # noqa: E402
+from mcap_ros2.decoder import DecoderFactory  # noqa: E402
 from rosbags.highlevel import AnyReader  # noqa: E402
 from rosbags.interfaces import QosDurability  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
+from compass_dmoc.bag import installed_type_hash  # noqa: E402
 from compass_dmoc.cli import main  # noqa: E402
 from compass_dmoc.gaits import named_gait  # noqa: E402
 from compass_dmoc.walking import ACTUATOR_TORQUE_NAMES, JOINT_NAMES, LEG_JOINT_NAMES  # noqa: E402
@@ -32,8 +41,55 @@ def read_bag(path):
     return out, info
 
 
+TYPES = {
+    "/joint_states": "sensor_msgs/msg/JointState",
+    "/joint_torques": "std_msgs/msg/Float64MultiArray",
+    "/gait_trajectory": "trajectory_msgs/msg/JointTrajectory",
+    "/gait_step": "std_msgs/msg/UInt32",
+    "/stance_leg": "std_msgs/msg/String",
+}
+
+
+def wheel_type_hash(msgtype: str) -> str:
+    """The RIHS01 hash the ROS 2 message wheel installed for ``msgtype``."""
+    package, kind, name = msgtype.split("/")
+    description = Path(sys.prefix) / "share" / package / kind / f"{name}.json"
+    if not description.is_file():
+        pytest.skip(f"no installed type description {description}")
+    hashes = json.loads(description.read_text())["type_hashes"]
+    return next(h["hash_string"] for h in hashes if h["type_name"] == msgtype)
+
+
+def read_mcap(path):
+    """``{topic: [(log time, message)]}`` decoded by ``mcap_ros2``, after checking that the
+    file follows the MCAP ``ros2`` profile and carries the hashes rosbag2 reads."""
+    out: dict[str, list] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        summary = reader.get_summary()
+        assert {c.topic for c in summary.channels.values()} == set(TYPES)
+        for channel in summary.channels.values():
+            schema = summary.schemas[channel.schema_id]
+            assert (schema.name, schema.encoding) == (TYPES[channel.topic], "ros2msg")
+            assert channel.message_encoding == "cdr"
+            assert channel.metadata["topic_type_hash"] == wheel_type_hash(schema.name)
+            assert "durability:" in channel.metadata["offered_qos_profiles"]
+        (record,) = [m for m in reader.iter_metadata() if m.name == "rosbag2"]
+        info = yaml.safe_load(record.metadata["serialized_metadata"])
+        topics = info["topics_with_message_count"]  # the bagfile information, unwrapped
+        assert {
+            t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"]
+            for t in topics
+        } == {topic: wheel_type_hash(msgtype) for topic, msgtype in TYPES.items()}
+        for _, channel, message, decoded in reader.iter_decoded_messages(log_time_order=True):
+            out.setdefault(channel.topic, []).append((message.log_time, decoded))
+    return out
+
+
 def check_bag(path, gait, steps: int, rate: float, first_left: bool = True) -> None:
     msgs, info = read_bag(path)
+    check_messages(msgs, gait, steps, rate, first_left)
     assert info == {
         "/joint_states": ("sensor_msgs/msg/JointState", QosDurability.VOLATILE),
         "/joint_torques": ("std_msgs/msg/Float64MultiArray", QosDurability.VOLATILE),
@@ -41,6 +97,12 @@ def check_bag(path, gait, steps: int, rate: float, first_left: bool = True) -> N
         "/gait_step": ("std_msgs/msg/UInt32", QosDurability.TRANSIENT_LOCAL),
         "/stance_leg": ("std_msgs/msg/String", QosDurability.TRANSIENT_LOCAL),
     }
+    if Path(path).suffix == ".mcap":
+        check_messages(read_mcap(path), gait, steps, rate, first_left)
+
+
+def check_messages(msgs, gait, steps: int, rate: float, first_left: bool) -> None:
+    """The messages ``{topic: [(timestamp, message)]}`` are the expected walk."""
     count = int(np.floor(steps * gait.step_time * rate * (1 + 1e-12))) + 1
     times = np.arange(count) / rate
     exp = expected_walk(gait, times, first_left=first_left, steps=steps)
@@ -101,7 +163,21 @@ def test_export_named_gait_sqlite_and_directory(tmp_path):
         args += ["--steps", "2", "--rate", "100", "--start-time", str(START)]
         assert main([*args, "--first-stance", "right"]) == 0
         check_bag(out, gait, steps=2, rate=100.0, first_left=False)
-    assert (tmp_path / "cs_bag" / "metadata.yaml").is_file()
+    metadata = yaml.safe_load((tmp_path / "cs_bag" / "metadata.yaml").read_text())
+    topics = metadata["rosbag2_bagfile_information"]["topics_with_message_count"]
+    assert {
+        t["topic_metadata"]["name"]: t["topic_metadata"]["type_description_hash"] for t in topics
+    } == {topic: wheel_type_hash(msgtype) for topic, msgtype in TYPES.items()}
+    (storage,) = (tmp_path / "cs_bag").glob("*.mcap")
+    read_mcap(storage)  # the directory's storage file carries the channel hashes too
+
+
+def test_type_hashes_agree_with_rosbags_typestore():
+    """The wheels' RIHS01 hashes and those rosbags computes from its Jazzy type store
+    (the fallback when no ROS message package is installed) are the same."""
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    for msgtype in TYPES.values():
+        assert installed_type_hash(msgtype) == wheel_type_hash(msgtype) == ts.hash_rihs01(msgtype)
 
 
 @pytest.mark.parametrize(
