@@ -35,6 +35,7 @@ from ..hybrid_dmoc import (
 )
 from ..io import atomic_write_json
 from . import HelpFormatter, UserError, add_parameter_arguments, parameters_from_args
+from .executors import add_scheduler_argument, scheduler_executor
 
 #: Default step-length floor per actuation [m]: the paper's optima (35% and 37% of l = 1 m).
 DEFAULT_MIN_STEP = {"full": 0.35, "under": 0.37}
@@ -126,6 +127,7 @@ def register(subparsers: Any) -> None:
         metavar="PATH",
         help="with --sweep-step-length: write the figure (PNG/SVG)",
     )
+    add_scheduler_argument(p)
     add_parameter_arguments(p, slope_help="ground slope, positive downhill (default 0: flat)")
     p.add_argument("--json", default=None, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--npz", default=None, metavar="PATH", help="write the step as a gait file")
@@ -207,8 +209,11 @@ def _sweep(args: argparse.Namespace, settings: GaitSettings) -> int:
                            ).check()  # fmt: skip
         except GaitRequestError as exc:
             raise UserError(str(exc)) from exc
+    scheduler = scheduler_executor(args.scheduler)
     _progress(f"sweep over {len(lengths)} step-length floors, {args.starts} start(s) each")
-    pts = sweep_step_length(settings, lengths, max(1, args.starts), args.seed, progress=_progress)
+    with scheduler as executor:
+        pts = sweep_step_length(settings, lengths, max(1, args.starts), args.seed, executor,
+                                progress=_progress)  # fmt: skip
     print(f"lowest validated eta vs step-length floor ({args.actuation} actuation)")
     print("  d_min [m]      eta      T [s]   speed [m/s]  impact bound")
     for p in pts:
@@ -267,6 +272,9 @@ def run(args: argparse.Namespace) -> int:
         _check_stability_args(args)
     if args.sweep_step_length is not None:
         return _sweep(args, settings)
+    if args.scheduler is not None and args.starts == 1:
+        raise UserError("--scheduler runs the starts of --starts K > 1 or a --sweep-step-length")
+    scheduler = scheduler_executor(args.scheduler)
     print(
         f"compass-dmoc gait: optimizing ({args.actuation}, N = {args.intervals}), then "
         "validating (replay, 2N mesh check) ...",
@@ -277,8 +285,9 @@ def run(args: argparse.Namespace) -> int:
         result = optimize_gait(settings, formulation=args.formulation)
         found = [result]
     else:
-        ms = multi_start(settings, args.starts, args.seed, formulation=args.formulation,
-                         progress=_progress)  # fmt: skip
+        with scheduler as executor:
+            ms = multi_start(settings, args.starts, args.seed, executor,
+                             formulation=args.formulation, progress=_progress)  # fmt: skip
         found = list(ms.optima)
         if not found:
             found = list(ms.runs[:1])

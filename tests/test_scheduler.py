@@ -1,0 +1,92 @@
+"""``--scheduler``: the gait command's starts and sweeps on a Dask cluster give the results
+of the local process pool; a bad address is one error line, quickly."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("distributed")
+
+from distributed import LocalCluster  # noqa: E402
+
+from compass_dmoc.cli import executors, main  # noqa: E402
+
+#: A tiny, fast problem: 8 intervals, the paper's interval-work quadrature.
+GAIT = ["gait", "--intervals", "8", "--max-step-time", "0.8", "--cost-quadrature", "interval-work"]
+
+
+@pytest.fixture(scope="module")
+def scheduler():
+    """A TCP scheduler address of a local cluster: two workers of one thread each."""
+    with LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp",
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://")
+        yield cluster.scheduler_address
+
+
+def _run(args, tmp_path, name, capsys):
+    out = tmp_path / f"{name}.json"
+    code = main([*args, "--json", str(out)])
+    stdout = capsys.readouterr().out
+    return code, json.loads(out.read_text()), stdout
+
+
+def test_multi_start_on_a_cluster_equals_the_process_pool(scheduler, tmp_path, capsys):
+    args = [*GAIT, "--starts", "2", "--seed", "3"]
+    code_pool, pool, out_pool = _run(args, tmp_path, "pool", capsys)
+    code_dask, dask, out_dask = _run([*args, "--scheduler", scheduler], tmp_path, "dask", capsys)
+    assert code_pool == code_dask
+    assert dask["eta"] == pytest.approx(pool["eta"], rel=1e-9)
+    assert dask["valid"] == pool["valid"]
+    for key in ("start_state", "end_state"):  # {field: value}
+        assert dask[key].keys() == pool[key].keys()
+        np.testing.assert_allclose(
+            list(dask[key].values()), list(pool[key].values()), rtol=0, atol=1e-8
+        )
+    # The same distinct optima, in the same order.
+    optima = [line for line in out_pool.splitlines() if "distinct local optima" in line]
+    assert optima == [line for line in out_dask.splitlines() if "distinct local optima" in line]
+
+
+def test_sweep_on_a_cluster_equals_the_process_pool(scheduler, tmp_path, capsys):
+    args = [*GAIT, "--sweep-step-length", "0.32:0.32:1", "--starts", "2"]
+    _, pool, _ = _run(args, tmp_path, "pool", capsys)
+    _, dask, _ = _run([*args, "--scheduler", scheduler], tmp_path, "dask", capsys)
+    assert [p["min_step_length_m"] for p in pool["points"]] == [0.32]
+    for a, b in zip(pool["points"], dask["points"], strict=True):
+        assert a["valid_found"] == b["valid_found"]
+        low_a, low_b = a["lowest_converged"], b["lowest_converged"]
+        assert (low_a is None) == (low_b is None)
+        if low_a is not None:
+            assert low_b["eta"] == pytest.approx(low_a["eta"], rel=1e-9)
+            assert low_b["step_time_s"] == pytest.approx(low_a["step_time_s"], rel=1e-9)
+    assert pool["points"][0]["lowest_converged"] is not None  # the comparison compared gaits
+
+
+@pytest.mark.parametrize(
+    ("address", "message"),
+    [
+        ("tcp://127.0.0.1:1", "no Dask scheduler answered at 'tcp://127.0.0.1:1' within 0.5 s"),
+        ("nonsense", "is not a Dask address"),
+        ("http://127.0.0.1:8786", "is not a Dask address"),
+    ],
+)
+def test_bad_scheduler_is_one_error_line(address, message, monkeypatch, capsys):
+    monkeypatch.setattr(executors, "CONNECT_TIMEOUT", 0.5)
+    assert main([*GAIT, "--starts", "2", "--scheduler", address]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("compass-dmoc gait: error: ") and message in err[0]
+
+
+def test_scheduler_needs_several_starts_or_a_sweep(capsys):
+    assert main([*GAIT, "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert "--starts K > 1" in capsys.readouterr().err
