@@ -36,8 +36,12 @@ def scheduler():
 def _run(args, tmp_path, name, capsys):
     out = tmp_path / f"{name}.json"
     code = main([*args, "--json", str(out)])
-    stdout = capsys.readouterr().out
-    return code, json.loads(out.read_text()), stdout
+    captured = capsys.readouterr()
+    # Not a terminal: the plain progress lines, one per start, no bar.
+    assert "\r" not in captured.err
+    if "--starts" in args and "--sweep-step-length" not in args:
+        assert "compass-dmoc gait: start 1/2 (controlled-symmetries): " in captured.err
+    return code, json.loads(out.read_text()), captured.out
 
 
 def test_multi_start_on_a_cluster_equals_the_process_pool(scheduler, tmp_path, capsys):
@@ -58,10 +62,10 @@ def test_multi_start_on_a_cluster_equals_the_process_pool(scheduler, tmp_path, c
 
 
 def test_sweep_on_a_cluster_equals_the_process_pool(scheduler, tmp_path, capsys):
-    args = [*GAIT, "--sweep-step-length", "0.32:0.32:1", "--starts", "2"]
+    args = [*GAIT, "--sweep-step-length", "0.35:0.35:1", "--starts", "2"]
     _, pool, _ = _run(args, tmp_path, "pool", capsys)
     _, dask, _ = _run([*args, "--scheduler", scheduler], tmp_path, "dask", capsys)
-    assert [p["min_step_length_m"] for p in pool["points"]] == [0.32]
+    assert [p["min_step_length_m"] for p in pool["points"]] == [0.35]
     for a, b in zip(pool["points"], dask["points"], strict=True):
         assert a["valid_found"] == b["valid_found"]
         low_a, low_b = a["lowest_converged"], b["lowest_converged"]

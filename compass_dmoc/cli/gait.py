@@ -36,6 +36,7 @@ from ..hybrid_dmoc import (
 from ..io import atomic_write_json
 from . import HelpFormatter, UserError, add_parameter_arguments, parameters_from_args
 from .executors import add_scheduler_argument, scheduler_executor
+from .progress import Progress, is_iteration
 
 #: Default step-length floor per actuation [m]: the paper's optima (35% and 37% of l = 1 m).
 DEFAULT_MIN_STEP = {"full": 0.35, "under": 0.37}
@@ -185,8 +186,11 @@ def _summary(r: OptimalGait) -> str:
     return "\n".join(lines)
 
 
+PROGRESS_PREFIX = "compass-dmoc gait: "
+
+
 def _progress(msg: str) -> None:
-    print(f"compass-dmoc gait: {msg}", file=sys.stderr, flush=True)
+    print(f"{PROGRESS_PREFIX}{msg}", file=sys.stderr, flush=True)
 
 
 def _parse_sweep(text: str) -> list[float]:
@@ -211,9 +215,9 @@ def _sweep(args: argparse.Namespace, settings: GaitSettings) -> int:
             raise UserError(str(exc)) from exc
     scheduler = scheduler_executor(args.scheduler)
     _progress(f"sweep over {len(lengths)} step-length floors, {args.starts} start(s) each")
-    with scheduler as executor:
+    with scheduler as executor, Progress(PROGRESS_PREFIX, len(lengths), unit="floor") as bar:
         pts = sweep_step_length(settings, lengths, max(1, args.starts), args.seed, executor,
-                                progress=_progress)  # fmt: skip
+                                progress=bar)  # fmt: skip
     print(f"lowest validated eta vs step-length floor ({args.actuation} actuation)")
     print("  d_min [m]      eta      T [s]   speed [m/s]  impact bound")
     for p in pts:
@@ -282,12 +286,13 @@ def run(args: argparse.Namespace) -> int:
     )
     start = time.perf_counter()
     if args.starts == 1:
-        result = optimize_gait(settings, formulation=args.formulation)
+        with Progress(PROGRESS_PREFIX, unit="gait"):
+            result = optimize_gait(settings, formulation=args.formulation)
         found = [result]
     else:
-        with scheduler as executor:
+        with scheduler as executor, Progress(PROGRESS_PREFIX, args.starts, unit="start") as bar:
             ms = multi_start(settings, args.starts, args.seed, executor,
-                             formulation=args.formulation, progress=_progress)  # fmt: skip
+                             formulation=args.formulation, progress=bar)  # fmt: skip
         found = list(ms.optima)
         if not found:
             found = list(ms.runs[:1])
@@ -331,15 +336,18 @@ def _stability_aware(args: argparse.Namespace, settings: GaitSettings, result: O
     the returned gait meets it, 1 if not."""
     from ..stability import stability_aware_optimum
 
-    sa = stability_aware_optimum(
-        result.gait,
-        args.max_spectral_radius,
-        knots=args.stability_knots,
-        max_iterations=args.stability_iterations,
-        min_step_length=settings.bounds.min_step_length,
-        torque_limit=settings.bounds.torque_limit,
-        progress=_progress,
-    )
+    with Progress(
+        PROGRESS_PREFIX, args.stability_iterations, unit="iteration", counts=is_iteration
+    ) as bar:
+        sa = stability_aware_optimum(
+            result.gait,
+            args.max_spectral_radius,
+            knots=args.stability_knots,
+            max_iterations=args.stability_iterations,
+            min_step_length=settings.bounds.min_step_length,
+            torque_limit=settings.bounds.torque_limit,
+            progress=bar,
+        )
     r = sa.result
     print(
         f"stability-aware gait (open-loop rho <= {r.rho_max:g}, {args.stability_knots} torque "

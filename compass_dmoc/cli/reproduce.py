@@ -12,10 +12,16 @@ printed and written into the report), 1 if a stage failed or was skipped.
 from __future__ import annotations
 
 import argparse
+import re
+import sys
 from typing import Any
 
 from ..reproduce import STAGES, run_reproduce
 from . import HelpFormatter, UserError
+from .progress import Progress, is_terminal
+
+#: The line :func:`~compass_dmoc.reproduce.run_reproduce` logs when stage I of N starts.
+STAGE_START = re.compile(r"stage (\d+)/(\d+): ")
 
 
 def register(subparsers: Any) -> None:
@@ -40,17 +46,33 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_run)
 
 
+def _stage_counter(bar: Progress) -> Any:
+    """A ``run_reproduce`` log that moves ``bar`` to the stages finished so far."""
+
+    def log(message: str) -> None:
+        start = STAGE_START.match(message)
+        if start:
+            bar.reached(int(start[1]) - 1, int(start[2]))
+        bar(message)
+
+    return log
+
+
 def _run(args: argparse.Namespace) -> int:
-    try:
-        results = run_reproduce(
-            args.out,
-            quick=args.quick,
-            use_cache=not args.no_cache,
-            only=args.only,
-            verbose=not args.quiet_solver,
-        )
-    except OSError as exc:
-        raise UserError(str(exc)) from exc
+    # On a terminal, a bar over the stages; otherwise run_reproduce's own timed lines.
+    with Progress("reproduce: ", unit="stage", counts=lambda _m: False) as bar:
+        try:
+            results = run_reproduce(
+                args.out,
+                quick=args.quick,
+                use_cache=not args.no_cache,
+                only=args.only,
+                verbose=not args.quiet_solver,
+                log=_stage_counter(bar) if is_terminal(sys.stderr) else None,
+            )
+        except OSError as exc:
+            raise UserError(str(exc)) from exc
+        bar.reached(len(results["stages"]))
     for s in results["stages"]:
         for w in s.get("warnings", []):
             print(f"warning [{s['name']}]: {w}")

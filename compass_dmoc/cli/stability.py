@@ -25,6 +25,7 @@ from ..gait_file import GaitFileError
 from ..gaits import UnknownGaitError, load_gait
 from ..io import atomic_write_json
 from ..stability import (
+    DEFAULT_MODEL_ERRORS,
     StabilityReport,
     analyze,
     basin_grid,
@@ -47,6 +48,7 @@ from ..tracking import (
     with_actuation,
 )
 from . import UserError
+from .progress import Progress, is_iteration
 
 
 def register(subparsers: Any) -> None:
@@ -250,9 +252,9 @@ def _figures(report: StabilityReport, system: Any, controller: Any, out: Path) -
         fig = new_figure()
         plot_basin_radii(fig.add_subplot(), {label: report.basin})
         paths += save_figure(fig, out / "basin_radii", ("png",))
-    say = lambda m: print(m, file=sys.stderr)  # noqa: E731
-    say("basin grid (11 x 11 simulations of up to 25 steps)...")
-    grid = basin_grid(system, controller, cycle.post_impact, n=11, progress=say)
+    print("basin grid (11 x 11 simulations of up to 25 steps)...", file=sys.stderr)
+    with Progress("", 11, unit="row") as bar:
+        grid = basin_grid(system, controller, cycle.post_impact, n=11, progress=bar)
     fig = new_figure(5.5, 4.5)
     plot_basin_grid(fig.add_subplot(), grid)
     paths += save_figure(fig, out / "basin_slice", ("png",))
@@ -314,16 +316,19 @@ def run(args: argparse.Namespace) -> int:
             continue
         system, controller = built
         print(f"== {gait.name} / {name}", file=sys.stderr)
-        report = analyze(
-            system,
-            controller,
-            gait,
-            basin=not args.quick,
-            push=not args.quick,
-            model_errors=not args.quick,
-            n_steps=args.steps,
-            progress=lambda m: print(m, file=sys.stderr),
-        )
+        # One message each: Floquet, cost of tracking, basin, push, every model error.
+        parts = 2 if args.quick else 4 + len(DEFAULT_MODEL_ERRORS)
+        with Progress("", parts, unit="part") as bar:
+            report = analyze(
+                system,
+                controller,
+                gait,
+                basin=not args.quick,
+                push=not args.quick,
+                model_errors=not args.quick,
+                n_steps=args.steps,
+                progress=bar,
+            )
         print(summary_table(report))
         reports.append(report)
     if len(names) > 1:
@@ -353,13 +358,14 @@ def _stability_aware(args: argparse.Namespace, gait: Any) -> int:
     results = []
     for rho in bounds:
         print(f"== eta minimization with rho <= {rho:g}", file=sys.stderr)
-        res = stability_aware_gait(
-            gait,
-            rho,
-            knots=args.knots,
-            max_iterations=args.iterations,
-            progress=lambda m: print(m, file=sys.stderr),
-        )
+        with Progress("", args.iterations, unit="iteration", counts=is_iteration) as bar:
+            res = stability_aware_gait(
+                gait,
+                rho,
+                knots=args.knots,
+                max_iterations=args.iterations,
+                progress=bar,
+            )
         results.append(res)
         if args.npz_dir and res.gait is not None:
             path = res.gait.save(Path(args.npz_dir) / f"stability_aware_rho_{rho:g}.npz")
