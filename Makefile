@@ -3,11 +3,12 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-EXTRAS ?= ros,colcon,dask,test
+EXTRAS ?= ros,colcon,dask,test,docs
 OUT    ?= results
+DOCS   ?= docs/_build/html
 LINT   := $(wildcard compass_dmoc tests bench examples ros2_node)
 
-.PHONY: all test reproduce bench lint install clean
+.PHONY: all test docs reproduce bench lint install clean
 
 all: test
 
@@ -27,9 +28,15 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check $(LINT)
 	$(VENV)/bin/mypy compass_dmoc
 
-# ROS traffic stays on loopback, and each run gets its own DDS domain so that two runs
-# on one machine cannot cross-talk.
+# The API reference from the docstrings and the pages of docs/ (open $(DOCS)/index.html).
+docs: $(STAMP)
+	$(VENV)/bin/sphinx-build -q -b html docs $(DOCS)
+
+# The docs are rebuilt from scratch with warnings as errors, so that a broken docstring
+# fails. ROS traffic stays on loopback, and each run gets its own DDS domain so that two
+# runs on one machine cannot cross-talk.
 test: lint
+	$(VENV)/bin/sphinx-build -q -E -W --keep-going -b html docs $(DOCS)
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 200 + 10 ))} \
 		$(VENV)/bin/pytest -q
 
@@ -45,4 +52,4 @@ bench: $(STAMP)
 	$(PY) bench/dmoc_solvers.py --out bench/results
 
 clean:
-	rm -rf $(VENV) results .mypy_cache .ruff_cache .pytest_cache
+	rm -rf $(VENV) results docs/_build .mypy_cache .ruff_cache .pytest_cache

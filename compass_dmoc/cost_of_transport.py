@@ -45,10 +45,10 @@ sees it: with the power linear across the interval it over-estimates ``int |P|``
 when the sign changes, and equals the trapezoid of ``P`` otherwise
 (:func:`endpoint_power_work`). Both halves are split into ``+/-`` parts as above.
 
-Impact-loss lower bound (MODEL.md)
-----------------------------------
-Over one period of a periodic gait the mechanical energy returns to its value, so the
-net work of the inputs equals the kinetic energy the heel strike dissipates,
+Impact-loss lower bound
+-----------------------
+Over one period of a periodic gait (:doc:`/paper`) the mechanical energy returns to its
+value, so the net work of the inputs equals the kinetic energy the heel strike dissipates,
 ``sum_k e_k = Delta T_impact``. Hence ``sum |e_k| >= sum e_k`` gives
 
 .. math::

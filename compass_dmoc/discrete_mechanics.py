@@ -184,8 +184,8 @@ def slot_derivative_hessians(
 
     Returns
     -------
-    (H1, H2) : each (..., 2, 4, 4) [N m s / rad^2], ``H1[..., c, a, b] =
-    d^2 (D1 L_d)_c / dx_a dx_b``.
+    (H1, H2) : each (..., 2, 4, 4) [N m s / rad^2],
+        ``H1[..., c, a, b] = d^2 (D1 L_d)_c / dx_a dx_b``.
     """
     _require_second_order(model)
     m, v = _pair(q0, q1, h)

@@ -69,7 +69,7 @@ OBJECTIVES: tuple[str, str] = ("effort-squared", "effort")
 #: Smoothing of ``||ubar||`` in the ``"effort"`` objective [N m].
 EFFORT_EPSILON = 1e-6
 
-#: The paper's controlled-symmetries step (MODEL.md), ``(theta_s, theta_ns, dtheta_s,
+#: The paper's controlled-symmetries step (:doc:`/paper`), ``(theta_s, theta_ns, dtheta_s,
 #: dtheta_ns)``: post-impact state at t = 0, pre-impact state at t = T, and T [s].
 PAPER_CS_START = PAPER_CS_POST_IMPACT
 PAPER_CS_END = PAPER_CS_PRE_IMPACT

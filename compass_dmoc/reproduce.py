@@ -85,7 +85,7 @@ def _package_version() -> str:
         return "unknown"
 
 
-# -- the paper's numbers: the ONE table (source: shared/MODEL.md, "The paper's numbers") ------
+# -- the paper's numbers: the ONE table (source: docs/paper.rst, "Printed results") ----------
 
 
 @dataclass(frozen=True)

@@ -110,7 +110,7 @@ def walking_urdf(params: CompassParameters | None = None) -> str:
     foot frame ``left_foot`` / ``right_foot`` at distance l below the hip) on revolute
     joints ``left_hip`` / ``right_hip`` about ``-y`` at the hip. A positive leg angle turns
     the leg counter-clockwise in the x-z plane (x right, z up), so each leg joint's angle
-    equals that leg's absolute angle of MODEL.md (foot-to-hip vector from the upward
+    equals that leg's absolute angle (:doc:`/conventions`: foot-to-hip vector from the upward
     vertical); see :mod:`compass_dmoc.walking` for the stance/swing to left/right map and
     the base pose. Simple visuals (sphere at the hip, cylinders for the legs) are included
     for RViz.

@@ -20,10 +20,10 @@ Joints of the walking URDF (:func:`compass_dmoc.urdf.walking_urdf`)
 ``JOINT_NAMES = (base_x, base_z, left_hip, right_hip)``: the hip point (a body that
 translates, it does not rotate) rides on prismatic ``base_x`` [m] (toward the walking
 direction) and ``base_z`` [m] (up) joints above the world origin, and each leg hangs from
-it on a revolute joint about ``-y``. A leg's joint angle **is its absolute angle** of
-MODEL.md (the foot-to-hip vector's angle counter-clockwise from the upward vertical): the
-hip body does not rotate, and turning the downward hip-to-foot vector by the angle turns
-the upward foot-to-hip vector by the same angle. So
+it on a revolute joint about ``-y``. A leg's joint angle **is its absolute angle**
+(:doc:`/conventions`: the foot-to-hip vector's angle counter-clockwise from the upward
+vertical): the hip body does not rotate, and turning the downward hip-to-foot vector by
+the angle turns the upward foot-to-hip vector by the same angle. So
 
     left_hip = theta_s,  right_hip = theta_ns    while the left leg is in stance,
     left_hip = theta_ns, right_hip = theta_s     while the right leg is in stance.

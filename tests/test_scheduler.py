@@ -4,6 +4,9 @@ of the local process pool; a bad address is one error line, quickly."""
 from __future__ import annotations
 
 import json
+import re
+import shlex
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +15,7 @@ pytest.importorskip("distributed")
 
 from distributed import LocalCluster  # noqa: E402
 
-from compass_dmoc.cli import executors, main  # noqa: E402
+from compass_dmoc.cli import build_parser, executors, main  # noqa: E402
 
 #: A tiny, fast problem: 8 intervals, the paper's interval-work quadrature.
 GAIT = ["gait", "--intervals", "8", "--max-step-time", "0.8", "--cost-quadrature", "interval-work"]
@@ -94,3 +97,18 @@ def test_bad_scheduler_is_one_error_line(address, message, monkeypatch, capsys):
 def test_scheduler_needs_several_starts_or_a_sweep(capsys):
     assert main([*GAIT, "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert "--starts K > 1" in capsys.readouterr().err
+
+
+def test_readme_cluster_sweep_is_a_valid_command():
+    """The README's three lines: a scheduler, a worker, and a gait sweep sent to it."""
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    (block,) = [b for b in re.findall(r"```bash\n(.*?)```", readme, re.S) if "--scheduler" in b]
+    lines = [line.split("#")[0].strip() for line in block.strip().splitlines()]
+    assert len(lines) == 3
+    assert lines[0].startswith("dask scheduler --port 8786")
+    assert lines[1].startswith("dask worker tcp://HEAD:8786")
+    argv = shlex.split(lines[2])
+    assert argv[0] == "compass-dmoc"
+    args = build_parser().parse_args(argv[1:])
+    assert (args.command, args.scheduler) == ("gait", "tcp://HEAD:8786")
+    assert args.sweep_step_length == "0.2:0.5:7" and args.starts == 4

@@ -74,7 +74,7 @@ Constraints (rows in this order)
 Bounds that exclude degenerate optima (:class:`GaitBounds`)
 -----------------------------------------------------------
 Without a step-length floor the cost of transport is minimized by ever shorter, faster
-steps (MODEL.md; the paper's ``||u||^2`` runs collapsed to a zero step in zero time);
+steps (:doc:`/paper`; the paper's ``||u||^2`` runs collapsed to a zero step in zero time);
 ``d_min`` (default 0.35 m, the paper's fully actuated optimum) and ``T_min`` (0.3 s)
 exclude that explicitly. ``T_max`` (1 s: slower steps are cheaper still, but their
 open-loop replay diverges), ``|ubar_k,i| <= torque_limit`` (100 N m, on

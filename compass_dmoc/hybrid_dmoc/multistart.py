@@ -162,12 +162,15 @@ def multi_start(
 class SweepPoint:
     """Lowest validated eta at one step-length floor.
 
+    The dictionary of :meth:`to_dict` adds eta, step length [m], step time [s], speed
+    [m/s] and the impact-loss bound (1) of ``best`` (NaN without one).
+
     Attributes
     ----------
-    min_step_length : m, the bound; best : the validated optimum with the lowest eta, or
-    None; lowest : the converged optimum with the lowest eta, validated or not;
-    eta, step_length [m], step_time [s], speed [m/s], impact_loss_bound (1): of
-    ``best`` (NaN without one); optima : number of distinct local optima found
+    min_step_length : m, the bound
+    best : the validated optimum with the lowest eta, or None
+    optima : number of distinct local optima found
+    lowest : the converged optimum with the lowest eta, validated or not
     """
 
     min_step_length: float

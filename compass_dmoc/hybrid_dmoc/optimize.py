@@ -211,7 +211,7 @@ def underactuated_by_continuation(
     by each limit of ``schedule`` in turn (each solve warm-started from the last converged
     gait, its step time moved off a bound by :func:`inside_step_time`), then the hip-only
     problem from the last gait (``method``: :func:`solve_nlp`'s). The controlled-symmetries
-    step needs ~7 N m s of ankle impulse (MODEL.md), so a hip-only solve started from it is
+    step needs ~7 N m s of ankle impulse (:doc:`/paper`), so a hip-only solve started from it is
     far from feasible. (Experimental: with trust-constr the intermediate solves often end
     infeasible.)"""
     g = guess if guess is not None else controlled_symmetries_guess(settings.params)

@@ -26,6 +26,8 @@ from ..simulation import simulate_hybrid
 class ValidationTolerances:
     """When a gait counts as validated (defaults in brackets).
 
+    Attributes
+    ----------
     replay_state : [0.05] max |x_sim(T_sim^-) - x_N| over (rad, rad/s) at the replayed impact
     replay_time : [0.05] |T_sim - T| / T
     mesh : [0.05] |eta(2N) - eta(N)| / eta(N)
