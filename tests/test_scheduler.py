@@ -23,11 +23,12 @@ GAIT = ["gait", "--intervals", "8", "--max-step-time", "0.8", "--cost-quadrature
 
 @pytest.fixture(scope="module")
 def scheduler():
-    """A TCP scheduler address of a local cluster: two workers of one thread each."""
+    """A TCP scheduler address of a local cluster: two worker processes of one thread each,
+    as the README starts them (tasks and results cross process boundaries, pickled)."""
     with LocalCluster(
         n_workers=2,
         threads_per_worker=1,
-        processes=False,
+        processes=True,
         protocol="tcp",
         host="127.0.0.1",
         dashboard_address=None,
@@ -112,3 +113,42 @@ def test_readme_cluster_sweep_is_a_valid_command():
     args = build_parser().parse_args(argv[1:])
     assert (args.command, args.scheduler) == ("gait", "tcp://HEAD:8786")
     assert args.sweep_step_length == "0.2:0.5:7" and args.starts == 4
+
+
+def _stability(args, tmp_path, name, capsys):
+    out = tmp_path / f"{name}.json"
+    assert main(["stability", "controlled-symmetries", *args, "--json", str(out)]) == 0
+    captured = capsys.readouterr()
+    return json.loads(out.read_text()), captured.out
+
+
+def test_stability_bounds_on_a_cluster_equal_the_local_run(scheduler, tmp_path, capsys):
+    args = ["--rho-max", "0.5,0.45", "--knots", "3", "--iterations", "1"]
+    local, out_local = _stability(args, tmp_path, "local", capsys)
+    dask, out_dask = _stability([*args, "--scheduler", scheduler], tmp_path, "dask", capsys)
+    assert [r["rho_max"] for r in local["stability_aware"]] == [0.5, 0.45]
+    for a, b in zip(local["stability_aware"], dask["stability_aware"], strict=True):
+        assert a["status"] == b["status"]
+        for key in ("eta", "spectral_radius", "step_length_m", "step_time_s"):
+            assert b[key] == pytest.approx(a[key], rel=1e-9), key
+    assert out_local == out_dask  # the same table
+
+
+def test_stability_controllers_on_a_cluster_equal_the_local_run(scheduler, tmp_path, capsys):
+    args = ["--controller", "all", "--quick", "--steps", "2"]
+    local, out_local = _stability(args, tmp_path, "local", capsys)
+    dask, out_dask = _stability([*args, "--scheduler", scheduler], tmp_path, "dask", capsys)
+    assert [r["controller"] for r in local["table"]] == [r["controller"] for r in dask["table"]]
+    assert len(local["table"]) >= 2
+    for a, b in zip(local["reports"], dask["reports"], strict=True):
+        fa, fb = a["floquet"], b["floquet"]
+        assert fb["spectral_radius"] == pytest.approx(fa["spectral_radius"], rel=1e-9)
+        assert b["nominal"]["eta"] == pytest.approx(a["nominal"]["eta"], rel=1e-9)
+    # Same summaries, up to each report's elapsed time.
+    strip = lambda text: re.sub(r"\(\d+\.\d s\)", "", text)  # noqa: E731
+    assert strip(out_local) == strip(out_dask)
+
+
+def test_stability_scheduler_needs_several_tasks(capsys):
+    assert main(["stability", "passive", "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert "--controller all or the bounds of --rho-max" in capsys.readouterr().err

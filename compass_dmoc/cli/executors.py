@@ -1,10 +1,12 @@
 """``--scheduler``: run a command's independent solves on a Dask cluster.
 
-Multi-start searches, step-length sweeps and the stability runs hand their independent
-tasks to a ``concurrent.futures.Executor``. Without ``--scheduler`` that is a local process
-pool, as the library functions create by default; with ``--scheduler tcp://HOST:PORT`` it
-is the executor of a ``distributed.Client`` connected to that scheduler (its workers need
-this package installed). Results do not depend on the executor.
+Multi-start searches, step-length sweeps and the stability runs (one analysis per
+controller of ``--controller all``, one optimization per bound of ``--rho-max R,R,...``) are
+independent tasks. Without ``--scheduler`` they run here: the searches and sweeps on a local
+process pool, as the library functions create by default, the stability runs one after the
+other. With ``--scheduler tcp://HOST:PORT`` they go to the executor of a
+``distributed.Client`` connected to that scheduler (its workers need this package
+installed). Results do not depend on where they ran.
 
 A scheduler that cannot be reached within :data:`CONNECT_TIMEOUT` seconds, or an address
 Dask cannot parse, is a user error (one line, exit code 2).
@@ -31,7 +33,7 @@ def add_scheduler_argument(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="tcp://HOST:PORT",
         help="run the independent solves on this Dask scheduler's workers (needs the "
-        "'dask' extra; workers need compass_dmoc installed); default: a local process pool",
+        "'dask' extra; workers need compass_dmoc installed); default: run them here",
     )
 
 

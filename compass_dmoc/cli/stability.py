@@ -16,12 +16,18 @@ Progress goes to stderr; ``--json`` writes every number, ``--figures DIR`` the f
 from __future__ import annotations
 
 import argparse
+import copy
+import dataclasses
 import math
 import sys
+from collections.abc import Sequence
+from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
-from ..gait_file import GaitFileError
+import numpy as np
+
+from ..gait_file import Gait, GaitFileError
 from ..gaits import UnknownGaitError, load_gait
 from ..io import atomic_write_json
 from ..stability import (
@@ -31,6 +37,7 @@ from ..stability import (
     basin_grid,
     format_table,
     push_recovery_runs,
+    stability_aware_gait,
     table_row,
 )
 from ..tracking import (
@@ -48,6 +55,7 @@ from ..tracking import (
     with_actuation,
 )
 from . import UserError
+from .executors import add_scheduler_argument, scheduler_executor
 from .progress import Progress, is_iteration
 
 
@@ -132,6 +140,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--json", default=None, metavar="PATH", help="write the report as JSON")
     p.add_argument("--figures", default=None, metavar="DIR", help="write the figures here")
+    add_scheduler_argument(p)
     p.set_defaults(func=run)
 
 
@@ -296,6 +305,13 @@ def run(args: argparse.Namespace) -> int:
     if args.rho_max is not None:
         return _stability_aware(args, gait)
     names = CONTROLLER_NAMES if args.controller == "all" else (args.controller,)
+    if args.scheduler is not None:
+        if len(names) == 1:
+            raise UserError(
+                "--scheduler runs the analyses of --controller all or the bounds of --rho-max "
+                "R,R,...; one analysis runs here"
+            )
+        return _analyses_on_cluster(args, gait, names)
     if args.controller == "all" and (
         args.kp or args.kd or args.kv is not None or args.tune or args.lqr_q or args.lqr_r
     ):
@@ -346,26 +362,93 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _own_arrays(gait: Gait) -> Gait:
+    """``gait`` with arrays of its own: on a Dask worker its arrays may view unaligned bytes
+    of the received message, which SciPy's spline routines (the tracking references)
+    reject; a copy is aligned and C-ordered."""
+    arrays = {
+        k: np.array(getattr(gait, k), dtype=float, order="C") for k in ("time", "q", "dq", "u")
+    }
+    return dataclasses.replace(gait, **arrays)  # type: ignore[arg-type]
+
+
+def _remote_analysis(args: argparse.Namespace, gait: Gait) -> tuple[str, Any, Any] | str:
+    """One controller's analysis, on a Dask worker: ``(summary, table row, report dict)``,
+    or the reason the gait does not admit the controller. Returned as text and plain data
+    because the report holds the (unpicklable) hybrid system."""
+    gait = _own_arrays(gait)
+    try:
+        system, controller = _controller(args, gait)
+    except UserError as exc:
+        return str(exc)
+    report = analyze(
+        system,
+        controller,
+        gait,
+        basin=not args.quick,
+        push=not args.quick,
+        model_errors=not args.quick,
+        n_steps=args.steps,
+    )
+    return summary_table(report), table_row(report), report.to_dict()
+
+
+def _analyses_on_cluster(args: argparse.Namespace, gait: Any, names: Sequence[str]) -> int:
+    """``--controller all --scheduler``: one task per controller; output as without it."""
+    tasks = []
+    for name in names:
+        task_args = copy.copy(args)
+        task_args.controller = name
+        tasks.append(task_args)
+    with scheduler_executor(args.scheduler) as executor:
+        assert executor is not None
+        futures = [executor.submit(_remote_analysis, a, gait) for a in tasks]
+        with Progress("", len(futures), unit="analysis") as bar:
+            results = []
+            for name, fut in zip(names, futures, strict=True):
+                results.append(fut.result())
+                bar(f"== {gait.name} / {name}: done")
+    rows, dicts = [], []
+    for name, result in zip(names, results, strict=True):
+        if isinstance(result, str):
+            print(f"skipping {name}: {result}", file=sys.stderr)
+            continue
+        summary, row, as_dict = result
+        print(summary)
+        rows.append(row)
+        dicts.append(as_dict)
+    print()
+    print(format_table(rows))
+    if args.json:
+        atomic_write_json(args.json, _jsonable({"reports": dicts, "table": rows}))
+    return 0
+
+
 def _stability_aware(args: argparse.Namespace, gait: Any) -> int:
     """``--rho-max``: the eta-vs-stability curve by :func:`stability_aware_gait`."""
-    from ..stability import stability_aware_gait
-
     bounds = _floats(args.rho_max, "rho-max") or ()
     if not bounds or any(r <= 0.0 for r in bounds):
         raise UserError(f"--rho-max needs positive bounds, got {args.rho_max!r}")
     if args.knots < 3 or args.iterations < 1:
         raise UserError("--knots must be >= 3 and --iterations >= 1")
+    if args.scheduler is not None and len(bounds) == 1:
+        raise UserError("--scheduler runs the bounds of --rho-max R,R,...; one bound runs here")
     results = []
-    for rho in bounds:
-        print(f"== eta minimization with rho <= {rho:g}", file=sys.stderr)
-        with Progress("", args.iterations, unit="iteration", counts=is_iteration) as bar:
-            res = stability_aware_gait(
-                gait,
-                rho,
-                knots=args.knots,
-                max_iterations=args.iterations,
-                progress=bar,
-            )
+    with scheduler_executor(args.scheduler) as executor:
+        found = _bounds_on_cluster(args, gait, bounds, executor) if executor else None
+    for k, rho in enumerate(bounds):
+        if found is not None:
+            res = found[k]
+        else:
+            print(f"== eta minimization with rho <= {rho:g}", file=sys.stderr)
+            with Progress("", args.iterations, unit="iteration", counts=is_iteration) as bar:
+                res = stability_aware_gait(
+                    gait,
+                    rho,
+                    knots=args.knots,
+                    max_iterations=args.iterations,
+                    progress=bar,
+                )
         results.append(res)
         if args.npz_dir and res.gait is not None:
             path = res.gait.save(Path(args.npz_dir) / f"stability_aware_rho_{rho:g}.npz")
@@ -381,6 +464,26 @@ def _stability_aware(args: argparse.Namespace, gait: Any) -> int:
     if args.json:
         atomic_write_json(args.json, _jsonable({"stability_aware": [r.to_dict() for r in results]}))
     return 0
+
+
+def _remote_bound(gait: Gait, rho_max: float, knots: int, iterations: int) -> Any:
+    """:func:`stability_aware_gait` of ``gait`` under ``rho_max``, on a Dask worker."""
+    return stability_aware_gait(_own_arrays(gait), rho_max, knots=knots, max_iterations=iterations)
+
+
+def _bounds_on_cluster(
+    args: argparse.Namespace, gait: Any, bounds: Sequence[float], executor: Executor
+) -> list[Any]:
+    """``--rho-max R,R,... --scheduler``: one :func:`stability_aware_gait` per bound."""
+    futures = [
+        executor.submit(_remote_bound, gait, rho, args.knots, args.iterations) for rho in bounds
+    ]
+    with Progress("", len(futures), unit="bound") as bar:
+        out = []
+        for rho, fut in zip(bounds, futures, strict=True):
+            out.append(fut.result())
+            bar(f"== eta minimization with rho <= {rho:g}: done")
+    return out
 
 
 def _controller(args: argparse.Namespace, gait: Any) -> tuple[Any, Any]:
