@@ -3,8 +3,9 @@
 Each sub-command module defines ``register(subparsers)``, which adds its parser and
 sets ``func`` (taking the parsed arguments, returning an exit code). User errors
 (bad parameters, missing files, no limit cycle found) raise :class:`UserError` or
-:class:`~compass_dmoc.parameters.ParameterError` and end in a one-line message and
-exit code 2, never a traceback.
+:class:`~compass_dmoc.parameters.ParameterError`, and a path that cannot be read or
+written raises :class:`OSError`: each ends in a one-line message and exit code 2, never a
+traceback.
 """
 
 from __future__ import annotations
@@ -19,6 +20,27 @@ from ..parameters import CompassParameters, ParameterError
 
 class UserError(Exception):
     """An error the user can fix: the message says what was wrong and what was expected."""
+
+
+#: The finest time grid a sub-command builds (the mesh study's finest is 400 intervals):
+#: beyond it a request exhausts memory or time instead of answering.
+MAX_INTERVALS = 2000
+
+#: Accepted physical parameters [kg, kg, m, m/s^2]: beyond these ratios the dynamics
+#: overflow double precision.
+PARAMETER_RANGES = {
+    "mass_leg": (1e-3, 1e4),
+    "mass_hip": (1e-3, 1e4),
+    "leg_length": (1e-3, 1e3),
+    "gravity": (1e-3, 1e3),
+}
+
+
+def check_count(option: str, value: int, lo: int, hi: int) -> int:
+    """``value`` if ``lo <= value <= hi``, else a :class:`UserError` naming ``option``."""
+    if not lo <= value <= hi:
+        raise UserError(f"{option} must be >= {lo} and <= {hi}, got {value}")
+    return value
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
@@ -53,15 +75,22 @@ def add_parameter_arguments(parser: argparse.ArgumentParser, slope_help: str) ->
 def parameters_from_args(args: argparse.Namespace, slope: float) -> CompassParameters:
     """The :class:`CompassParameters` of :func:`add_parameter_arguments`'s options.
 
-    Raises :class:`~compass_dmoc.parameters.ParameterError` (exit code 2) for bad values.
+    Raises :class:`~compass_dmoc.parameters.ParameterError` or :class:`UserError` (exit
+    code 2) for bad values or values outside :data:`PARAMETER_RANGES`.
     """
-    return CompassParameters(
+    params = CompassParameters(
         mass_leg=args.mass_leg,
         mass_hip=args.mass_hip,
         leg_length=args.leg_length,
         gravity=args.gravity,
         slope=slope,
     )
+    for name, (lo, hi) in PARAMETER_RANGES.items():
+        value = getattr(params, name)
+        if not lo <= value <= hi:
+            option = "--" + name.replace("_", "-")
+            raise UserError(f"{option} must be within [{lo:g}, {hi:g}] (SI units), got {value!r}")
+    return params
 
 
 #: Sub-command modules, in the order ``--help`` lists them.
@@ -93,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (UserError, ParameterError, FileNotFoundError) as exc:
+    except (UserError, ParameterError, OSError) as exc:  # OSError: an unreadable/unwritable path
         print(f"compass-dmoc {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

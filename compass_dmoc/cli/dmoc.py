@@ -28,7 +28,7 @@ from ..io import atomic_write_json
 from ..periodic import controlled_symmetries_limit_cycle
 from ..reproduce import PAPER
 from ..sqp import SQPOptions
-from . import HelpFormatter, UserError
+from . import MAX_INTERVALS, HelpFormatter, UserError, check_count
 
 #: Default grid of the comparison: the mesh study (observed order 2.00) puts int ||u||
 #: at N = 100 within 7e-5 relative of N = 400 (N = 25: 1.1e-3).
@@ -81,8 +81,7 @@ def _cost_dict(pair: tuple[float, float]) -> dict[str, float]:
 def run(args: argparse.Namespace) -> int:
     """Solve, print the comparison, write JSON/NPZ."""
     n = args.intervals
-    if n < 2:
-        raise UserError(f"--intervals must be >= 2, got {n}")
+    check_count("--intervals", n, 2, MAX_INTERVALS)
     if args.torque_limit is not None and not (
         math.isfinite(args.torque_limit) and args.torque_limit > 0
     ):

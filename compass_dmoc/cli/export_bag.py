@@ -19,7 +19,11 @@ from typing import Any
 from ..gait_file import GaitFileError
 from ..gaits import DEFAULT_INTERVALS, UnknownGaitError, gait_names, load_gait
 from ..walking import LEGS
-from . import HelpFormatter, UserError
+from . import MAX_INTERVALS, HelpFormatter, UserError, check_count
+
+#: Most samples (JointState + torque messages each) one bag holds: a bound on the time and
+#: memory of one export.
+MAX_BAG_SAMPLES = 10**6
 
 
 def _seconds(text: str) -> Decimal:
@@ -75,12 +79,10 @@ def run(args: argparse.Namespace) -> int:
     """Validate, compute or load the gait, write the bag, print a JSON summary."""
     from ..bag import BagError, write_bag
 
-    if args.steps < 1:
-        raise UserError(f"--steps must be >= 1, got {args.steps}")
+    check_count("--steps", args.steps, 1, MAX_BAG_SAMPLES)
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise UserError(f"--rate must be a positive number of Hz, got {args.rate!r}")
-    if args.n_intervals < 1:
-        raise UserError(f"--n-intervals must be >= 1, got {args.n_intervals}")
+    check_count("--n-intervals", args.n_intervals, 1, MAX_INTERVALS)
     start = args.start_time
     if start is not None and not (start.is_finite() and start >= 0):
         raise UserError(f"--start-time must be >= 0 s, got {str(start)!r}")
@@ -89,6 +91,12 @@ def run(args: argparse.Namespace) -> int:
         gait = load_gait(args.gait, args.n_intervals)
     except (GaitFileError, UnknownGaitError) as exc:
         raise UserError(str(exc)) from exc
+    samples = math.floor(args.steps * gait.step_time * args.rate) + 1
+    if samples > MAX_BAG_SAMPLES:
+        raise UserError(
+            f"{args.steps} step(s) of {gait.step_time:.4g} s at {args.rate:g} Hz are {samples:.3g} "
+            f"samples; a bag holds at most {MAX_BAG_SAMPLES:.0e} (lower --steps or --rate)"
+        )
     start_ns = None if start is None else int((start * 1_000_000_000).to_integral_value())
     print(
         f"compass-dmoc export-bag: writing {args.steps} step(s) at {args.rate:g} Hz "

@@ -34,10 +34,21 @@ from ..hybrid_dmoc import (
     sweep_step_length,
 )
 from ..io import atomic_write_json
-from . import HelpFormatter, UserError, add_parameter_arguments, parameters_from_args
+from . import (
+    MAX_INTERVALS,
+    HelpFormatter,
+    UserError,
+    add_parameter_arguments,
+    check_count,
+    parameters_from_args,
+)
 
 #: Default step-length floor per actuation [m]: the paper's optima (35% and 37% of l = 1 m).
 DEFAULT_MIN_STEP = {"full": 0.35, "under": 0.37}
+#: Most initial guesses of one multi-start search, most trust-region iterations of the
+#: stability-aware search: a bound on how long one request may run.
+MAX_STARTS = 1000
+MAX_ITERATIONS = 10_000
 
 
 def register(subparsers: Any) -> None:
@@ -261,8 +272,8 @@ def run(args: argparse.Namespace) -> int:
         settings.check()
     except GaitRequestError as exc:
         raise UserError(str(exc)) from exc
-    if args.starts < 1:
-        raise UserError(f"--starts must be >= 1, got {args.starts}")
+    check_count("--intervals", args.intervals, 4, MAX_INTERVALS)
+    check_count("--starts", args.starts, 1, MAX_STARTS)
     if getattr(args, "max_spectral_radius", None) is not None:
         _check_stability_args(args)
     if args.sweep_step_length is not None:
@@ -313,6 +324,8 @@ def _check_stability_args(args: argparse.Namespace) -> None:
             f"--stability-knots must be >= 2 and --stability-iterations >= 0, got "
             f"{args.stability_knots} and {args.stability_iterations}"
         )
+    check_count("--stability-knots", args.stability_knots, 2, MAX_INTERVALS)
+    check_count("--stability-iterations", args.stability_iterations, 0, MAX_ITERATIONS)
     if args.sweep_step_length is not None:
         raise UserError("--max-spectral-radius applies to one gait, not --sweep-step-length")
 

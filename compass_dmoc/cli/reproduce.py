@@ -41,6 +41,8 @@ def register(subparsers: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if not args.out:
+        raise UserError("--out must name an output directory, got ''")
     try:
         results = run_reproduce(
             args.out,

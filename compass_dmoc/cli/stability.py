@@ -46,7 +46,12 @@ from ..tracking import (
     tune_gains,
     with_actuation,
 )
-from . import UserError
+from . import MAX_INTERVALS, UserError, check_count
+
+#: Most simulated steps of the cost of tracking, most trust-region iterations of --rho-max:
+#: a bound on how long one request may run.
+MAX_STEPS = 1000
+MAX_ITERATIONS = 10_000
 
 
 def register(subparsers: Any) -> None:
@@ -284,8 +289,7 @@ def run(args: argparse.Namespace) -> int:
         gait = load_gait(args.gait)
     except (GaitFileError, UnknownGaitError) as exc:
         raise UserError(str(exc)) from None
-    if args.steps < 1:
-        raise UserError(f"--steps must be >= 1, got {args.steps}")
+    check_count("--steps", args.steps, 1, MAX_STEPS)
     actuation = args.actuation or ("full" if gait.actuation == "generalized" else gait.actuation)
     try:
         gait = with_actuation(gait, actuation)
@@ -350,6 +354,8 @@ def _stability_aware(args: argparse.Namespace, gait: Any) -> int:
         raise UserError(f"--rho-max needs positive bounds, got {args.rho_max!r}")
     if args.knots < 3 or args.iterations < 1:
         raise UserError("--knots must be >= 3 and --iterations >= 1")
+    check_count("--knots", args.knots, 3, MAX_INTERVALS)
+    check_count("--iterations", args.iterations, 1, MAX_ITERATIONS)
     results = []
     for rho in bounds:
         print(f"== eta minimization with rho <= {rho:g}", file=sys.stderr)
