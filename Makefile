@@ -28,10 +28,12 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy compass_dmoc
 
 # ROS traffic stays on loopback, and each run gets its own DDS domain so that two runs
-# on one machine cannot cross-talk.
+# on one machine cannot cross-talk (tests/conftest.py gives each pytest-xdist worker its
+# own domain after this one). One worker per core; a test file stays on one worker, so
+# its module-scoped fixtures (expensive solves) are computed once.
 test: lint
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-$$(( $$$$ % 200 + 10 ))} \
-		$(VENV)/bin/pytest -q
+		$(VENV)/bin/pytest -q -n auto --dist loadfile
 
 reproduce: $(STAMP)
 	$(VENV)/bin/compass-dmoc reproduce --out $(OUT)

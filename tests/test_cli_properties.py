@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import re
 import resource
@@ -146,13 +147,29 @@ def run_in_process(argv: list[str], cwd: Path) -> Run:
     return Run(argv, code, out.getvalue(), err.getvalue(), exception, frames)
 
 
-def run_subprocess(argv: list[str], cwd: Path, limit: float = WALL_LIMIT) -> Run:
-    """The installed console script, stopped after ``limit`` seconds (then a hang)."""
+def run_subprocess(argv: list[str], cwd: Path, cpu_seconds: float = CPU_LIMIT) -> Run:
+    """The installed console script, killed (SIGXCPU, then a hang) after ``cpu_seconds`` of
+    its own CPU time or WALL_LIMIT seconds of real time."""
     exe = shutil.which("compass-dmoc") or str(Path(sys.executable).parent / "compass-dmoc")
+
+    def limit_cpu() -> None:
+        seconds = int(math.ceil(cpu_seconds))
+        resource.setrlimit(resource.RLIMIT_CPU, (seconds, seconds + 1))
+
     try:
-        proc = subprocess.run([exe, *argv], cwd=cwd, capture_output=True, text=True, timeout=limit)
+        proc = subprocess.run(
+            [exe, *argv],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            timeout=WALL_LIMIT,
+            preexec_fn=limit_cpu,
+        )
     except subprocess.TimeoutExpired as exc:
         return Run(argv, None, "", str(exc.stderr or ""), _Hang(str(exc)))
+    if proc.returncode in (-signal.SIGXCPU, -signal.SIGKILL):
+        hang = _Hang(f"killed after {cpu_seconds:g} CPU s")
+        return Run(argv, None, proc.stdout, proc.stderr, hang)
     return Run(argv, proc.returncode, proc.stdout, proc.stderr)
 
 
@@ -605,8 +622,8 @@ SQP13 = "sqp13 (issue 14, 'Errors that never hang'): an infeasible request runs 
     ids=["dmoc", "gait"],
 )
 def test_infeasible_requests_end_within_seconds(argv: list[str], tmp_path: Path) -> None:
-    """A subprocess, stopped after 10 s: the solver's time inside ProxQP cannot be cut by a
-    signal in this process."""
-    run = run_subprocess(argv, tmp_path, limit=10.0)
+    """A subprocess with 8 s of CPU (start-up takes 1-2 s): ProxQP's time inside one
+    subproblem cannot be cut by a signal in this process."""
+    run = run_subprocess(argv, tmp_path, cpu_seconds=8.0)
     check(run)
     assert run.code == 1, run.describe()
