@@ -28,6 +28,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 import traceback
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -85,14 +86,18 @@ class Run:
 @contextlib.contextmanager
 def _alarms(cpu_seconds: float, wall_seconds: float) -> Iterator[None]:
     """Raise _Hang after ``cpu_seconds`` of this process's CPU time (a limit that does not
-    depend on the machine's load) or ``wall_seconds`` of real time (a run that waits)."""
+    depend on the machine's load) or ``wall_seconds`` of real time (a run that waits).
+
+    pytest-timeout's own real-time alarm, if armed, is put back afterwards with what is
+    left of it."""
 
     def on_alarm(signum: int, frame: Any) -> None:
         raise _Hang(f"still running after {cpu_seconds:g} CPU s or {wall_seconds:g} s")
 
     previous = {sig: signal.signal(sig, on_alarm) for sig in (signal.SIGPROF, signal.SIGALRM)}
+    start = time.monotonic()
     signal.setitimer(signal.ITIMER_PROF, cpu_seconds)
-    signal.setitimer(signal.ITIMER_REAL, wall_seconds)
+    outer, _ = signal.setitimer(signal.ITIMER_REAL, wall_seconds)
     try:
         yield
     finally:
@@ -100,6 +105,8 @@ def _alarms(cpu_seconds: float, wall_seconds: float) -> Iterator[None]:
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        if outer > 0.0:
+            signal.setitimer(signal.ITIMER_REAL, max(outer - (time.monotonic() - start), 1e-3))
 
 
 @contextlib.contextmanager
