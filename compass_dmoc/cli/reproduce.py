@@ -59,6 +59,8 @@ def _stage_counter(bar: Progress) -> Any:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if not args.out:
+        raise UserError("--out must name an output directory, got ''")
     # On a terminal, a bar over the stages; otherwise run_reproduce's own timed lines.
     with Progress("reproduce: ", unit="stage", counts=lambda _m: False) as bar:
         try:
