@@ -58,6 +58,9 @@ _N_COST = len(COST_FIELDS)
 _GUARD_SAMPLES = 8
 #: A guard crossing needs the interval to have lasted this long [s] (not the reset point).
 _MIN_INTERVAL = 1e-9
+#: Default ODE tolerances: the reference accuracy (Poincare maps, Floquet multipliers).
+REFERENCE_RTOL: float = 1e-11
+REFERENCE_ATOL: float = 1e-12
 
 
 @dataclass
@@ -216,8 +219,8 @@ def integrate_interval(
     t_end: float = 10.0,
     *,
     variational: bool = False,
-    rtol: float = 1e-11,
-    atol: float = 1e-12,
+    rtol: float = REFERENCE_RTOL,
+    atol: float = REFERENCE_ATOL,
     method: str = "DOP853",
 ) -> tuple[FlowInterval, str, str]:
     """Integrate one hybrid interval from ``(t0, x0)`` to the first guard crossing.
@@ -346,8 +349,8 @@ def simulate_hybrid(
     t_max: float = 10.0,
     t0: float = 0.0,
     variational: bool = False,
-    rtol: float = 1e-11,
-    atol: float = 1e-12,
+    rtol: float = REFERENCE_RTOL,
+    atol: float = REFERENCE_ATOL,
     method: str = "DOP853",
 ) -> HybridFlow:
     """Simulate the closed-loop hybrid flow from ``x0`` for ``n_steps`` impacts.

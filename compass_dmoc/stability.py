@@ -80,6 +80,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -92,9 +93,23 @@ from .conventions import state_to_dict
 from .cost_of_transport import gait_cost_of_transport
 from .gait_file import Gait
 from .hybrid import SimpleHybridSystem, compass_gait_system, step_length
+from .parallel import (
+    InlineExecutor,
+    Job,
+    default_executor,
+    job_result,
+    run_jobs,
+    submit_jobs,
+)
 from .parameters import CompassParameters
 from .periodic import LimitCycle, LimitCycleError, newton_limit_cycle, poincare_map
-from .simulation import FlowInterval, HybridFlow, integrate_interval, simulate_hybrid
+from .simulation import (
+    REFERENCE_RTOL,
+    FlowInterval,
+    HybridFlow,
+    integrate_interval,
+    simulate_hybrid,
+)
 
 Array = NDArray[Any]
 
@@ -112,6 +127,12 @@ DEFAULT_MODEL_ERRORS: tuple[tuple[str, float], ...] = (
 GEOMETRIC_RATIO: float = 0.95
 #: Largest post-impact deviation [rad, rad/s] still counted as "on the way back".
 DIVERGENCE_LIMIT: float = 1.0
+#: Relative ODE tolerance of the walks (basin, push and model-error runs, cost of tracking;
+#: ``atol = rtol / 10``). A walk asks whether the deviation from ``x*`` falls below ``tol``
+#: (1e-6): at 1e-8 the post-impact state of a step is off the 1e-11 reference by <= 5e-9 on
+#: the shipped gaits under every controller (measured), 200x below ``tol``, at about half
+#: the ODE steps. The Floquet analysis (Newton, variational equations) keeps 1e-11.
+WALK_RTOL: float = 1e-8
 
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(6)
 
@@ -255,17 +276,21 @@ def run_steps(
     n_steps: int = 25,
     tol: float = 1e-6,
     first_deviation: float | None = None,
+    rtol: float = WALK_RTOL,
 ) -> ConvergenceRun:
     """Walk up to ``n_steps`` steps from the post-impact state ``x0`` and judge convergence
     to ``x*`` (module docstring). ``first_deviation`` overrides ``dev_0`` (for a push, whose
-    perturbation happens inside the first step)."""
+    perturbation happens inside the first step). ``rtol``: ODE tolerance (``atol = rtol /
+    10``), :data:`WALK_RTOL` by default."""
     xs = np.asarray(x_star, dtype=float)
     x = np.asarray(x0, dtype=float)
     devs = [first_deviation if first_deviation is not None else _deviation(x, xs)]
     for k in range(n_steps):
         if devs[-1] < tol:
             return ConvergenceRun(True, "converged", k, np.array(devs), f"within {tol:g}")
-        flow = simulate_hybrid(system, controller, x, n_steps=1, t_max=5.0)
+        flow = simulate_hybrid(
+            system, controller, x, n_steps=1, t_max=5.0, rtol=rtol, atol=0.1 * rtol
+        )
         if not flow.success:
             return ConvergenceRun(False, flow.status, k, np.array(devs), flow.message)
         x = flow.final_state
@@ -353,17 +378,34 @@ def basin_radii(
     r_max: float | dict[str, float] | None = None,
     iterations: int = 8,
     n_steps: int = 25,
+    rtol: float = WALK_RTOL,
+    executor: Executor | None = None,
 ) -> list[BasinSlice]:
     """Basin slices along ``coordinates`` (default all three section coordinates), both signs.
 
     ``r_max`` [rad or rad/s]: the largest perturbation tried (default 0.6 rad for
     ``theta_s``, 4 rad/s for the rates); bisection with ``iterations`` halvings gives the
-    radius to ``r_max / 2^iterations``.
+    radius to ``r_max / 2^iterations``. ``rtol``: ODE tolerance of the walks. Each slice is
+    one job on ``executor`` (:mod:`compass_dmoc.parallel`; None: in this process).
     """
+    jobs = _basin_jobs(system, controller, x_star, coordinates, r_max, iterations, n_steps, rtol)
+    return list(run_jobs(executor, jobs))
+
+
+def _basin_jobs(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x_star: ArrayLike,
+    coordinates: Sequence[str] | None,
+    r_max: float | dict[str, float] | None,
+    iterations: int,
+    n_steps: int,
+    rtol: float,
+) -> list[Job]:
+    """One :func:`basin_slice` job per coordinate and sign (the order of the slices)."""
     section = system.section
     assert section is not None
     xs = np.asarray(x_star, dtype=float)
-    zs = section.coordinates(xs)
     names = section.coordinate_names
     chosen = tuple(coordinates) if coordinates is not None else names
     defaults = {n: (0.6 if not n.startswith("d") else 4.0) for n in names}
@@ -371,32 +413,44 @@ def basin_radii(
         defaults.update(r_max)
     elif r_max is not None:
         defaults = {n: float(r_max) for n in names}
-    out = []
+    jobs: list[Job] = []
     for name in chosen:
         if name not in names:
             raise ValueError(f"unknown section coordinate {name!r}; valid: {names}")
-        j = names.index(name)
         for sign in (1, -1):
+            args = (system, controller, xs, name, sign, defaults[name], iterations, n_steps, rtol)
+            jobs.append((basin_slice, args))
+    return jobs
 
-            def converges(r: float, j: int = j, sign: int = sign) -> tuple[bool, str]:
-                z = zs.copy()
-                z[j] += sign * r
-                run = run_steps(system, controller, section.chart(z), xs, n_steps=n_steps)
-                return run.converged, run.status
 
-            radius, fail, at_limit, status = _bisect(converges, defaults[name], iterations)
-            out.append(
-                BasinSlice(
-                    name,
-                    sign,
-                    radius,
-                    "rad/s" if name.startswith("d") else "rad",
-                    at_limit,
-                    fail,
-                    status,
-                )
-            )
-    return out
+def basin_slice(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x_star: ArrayLike,
+    coordinate: str,
+    sign: int,
+    r_max: float,
+    iterations: int = 8,
+    n_steps: int = 25,
+    rtol: float = WALK_RTOL,
+) -> BasinSlice:
+    """The basin slice along ``sign`` times the section coordinate ``coordinate``
+    (bisection on ``[0, r_max]``, see :func:`basin_radii`)."""
+    section = system.section
+    assert section is not None
+    xs = np.asarray(x_star, dtype=float)
+    zs = section.coordinates(xs)
+    j = section.coordinate_names.index(coordinate)
+
+    def converges(r: float) -> tuple[bool, str]:
+        z = zs.copy()
+        z[j] += sign * r
+        run = run_steps(system, controller, section.chart(z), xs, n_steps=n_steps, rtol=rtol)
+        return run.converged, run.status
+
+    radius, fail, at_limit, status = _bisect(converges, r_max, iterations)
+    unit = "rad/s" if coordinate.startswith("d") else "rad"
+    return BasinSlice(coordinate, sign, radius, unit, at_limit, fail, status)
 
 
 # ============================================================================================
@@ -444,20 +498,24 @@ def push_response(
     *,
     push_fraction: float = 0.5,
     n_steps: int = 25,
+    rtol: float = WALK_RTOL,
 ) -> ConvergenceRun:
     """Walk on after a horizontal hip impulse ``impulse`` [N s] at ``push_fraction`` of the
     fixed-point step (module docstring). ``deviations[0]`` is the size of the velocity
-    jump [rad/s]; the run counts the pushed step."""
+    jump [rad/s]; the run counts the pushed step. ``rtol``: ODE tolerance of the walk."""
     x_star = cycle.post_impact
     t_push = push_fraction * cycle.step_time
-    first, status, message = integrate_interval(system, controller, x_star, 0.0, t_push)
+    atol = 0.1 * rtol
+    first, status, message = integrate_interval(
+        system, controller, x_star, 0.0, t_push, rtol=rtol, atol=atol
+    )
     if status != "no_impact":
         return ConvergenceRun(False, status, 0, np.zeros(1), f"before the push: {message}")
     x = first.x[-1].copy()
     dv = hip_impulse_velocity_change(system, x[:2], (impulse, 0.0))
     x[2:] += dv
     second, status, message = integrate_interval(
-        system, _ClockShift(controller, t_push), x, 0.0, 5.0
+        system, _ClockShift(controller, t_push), x, 0.0, 5.0, rtol=rtol, atol=atol
     )
     dev0 = float(np.max(np.abs(dv)))
     if status != "impact" or second.pre_impact is None:
@@ -465,7 +523,7 @@ def push_response(
     x1 = np.asarray(system.reset(second.pre_impact), dtype=float)
     if not _deviation(x1, x_star) < DIVERGENCE_LIMIT:
         return ConvergenceRun(False, "diverged", 1, np.array([dev0]), "after the pushed step")
-    rest = run_steps(system, controller, x1, x_star, n_steps=n_steps - 1)
+    rest = run_steps(system, controller, x1, x_star, n_steps=n_steps - 1, rtol=rtol)
     return ConvergenceRun(
         rest.converged,
         rest.status,
@@ -521,23 +579,65 @@ def max_push(
     iterations: int = 8,
     push_fraction: float = 0.5,
     n_steps: int = 25,
+    rtol: float = WALK_RTOL,
+    executor: Executor | None = None,
 ) -> PushRecovery:
-    """Bisection for the largest forward and backward hip impulse [N s] still recovered."""
-    results = []
-    for sign in (1.0, -1.0):
+    """Bisection for the largest forward and backward hip impulse [N s] still recovered
+    (one job per direction on ``executor``; None: in this process)."""
+    jobs = _push_jobs(system, controller, cycle, p_max, iterations, push_fraction, n_steps, rtol)
+    return _push_recovery(run_jobs(executor, jobs), push_fraction)
 
-        def converges(p: float, sign: float = sign) -> tuple[bool, str]:
-            run = push_response(
-                system,
-                controller,
-                cycle,
-                sign * p,
-                push_fraction=push_fraction,
-                n_steps=n_steps,
-            )
-            return run.converged, run.status
 
-        results.append(_bisect(converges, p_max, iterations))
+def _push_jobs(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    cycle: LimitCycle,
+    p_max: float,
+    iterations: int,
+    push_fraction: float,
+    n_steps: int,
+    rtol: float,
+) -> list[Job]:
+    """The forward and the backward :func:`push_bisection` jobs."""
+    return [
+        (push_bisection, (system, controller, cycle, sign, p_max, iterations, push_fraction,
+                          n_steps, rtol))
+        for sign in (1.0, -1.0)
+    ]  # fmt: skip
+
+
+def push_bisection(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    cycle: LimitCycle,
+    sign: float,
+    p_max: float = 60.0,
+    iterations: int = 8,
+    push_fraction: float = 0.5,
+    n_steps: int = 25,
+    rtol: float = WALK_RTOL,
+) -> tuple[float, float, bool, str]:
+    """Bisection on the impulse ``sign * p``, ``0 <= p <= p_max`` [N s]: ``(largest
+    recovered p, smallest failing p, recovered at p_max, status of the failure)``."""
+
+    def converges(p: float) -> tuple[bool, str]:
+        run = push_response(
+            system,
+            controller,
+            cycle,
+            sign * p,
+            push_fraction=push_fraction,
+            n_steps=n_steps,
+            rtol=rtol,
+        )
+        return run.converged, run.status
+
+    return _bisect(converges, p_max, iterations)
+
+
+def _push_recovery(
+    results: Sequence[tuple[float, float, bool, str]], push_fraction: float
+) -> PushRecovery:
     (f, _, fl, fs), (b, _, bl, bs) = results
     return PushRecovery(f, b, fl, bl, fs, bs, push_fraction)
 
@@ -712,9 +812,13 @@ def tracking_cost(
     controller: Controller,
     x0: ArrayLike,
     n_steps: int = 20,
+    rtol: float = REFERENCE_RTOL,
 ) -> TrackingCost:
-    """Simulate ``n_steps`` steps from the post-impact state ``x0`` and take their ``eta``."""
-    flow = simulate_hybrid(system, controller, x0, n_steps=n_steps, t_max=5.0 * n_steps)
+    """Simulate ``n_steps`` steps from the post-impact state ``x0`` and take their ``eta``
+    (``rtol``: ODE tolerance, ``atol = rtol / 10``)."""
+    flow = simulate_hybrid(
+        system, controller, x0, n_steps=n_steps, t_max=5.0 * n_steps, rtol=rtol, atol=0.1 * rtol
+    )
     return flow_cost(system, controller, flow)
 
 
@@ -783,40 +887,67 @@ def robustness(
     cases: Sequence[tuple[str, float]] = DEFAULT_MODEL_ERRORS,
     n_steps: int = 20,
     progress: Callable[[str], None] | None = None,
+    rtol: float = WALK_RTOL,
+    executor: Executor | None = None,
 ) -> list[RobustnessCase]:
-    """The nominal controller on each perturbed plant of ``cases`` (module docstring)."""
-    xs = np.asarray(x_star, dtype=float)
-    out = []
-    for parameter, change in cases:
-        plant = perturbed_system(system, parameter, change)
-        cost = tracking_cost(plant, controller, xs, n_steps)
-        flow_end = xs
-        settled = floquet_analysis(plant, controller, flow_end)
-        shift = settled_eta = math.nan
-        if settled.cycle is not None:
-            shift = _deviation(settled.fixed_point, xs)
-            one = flow_cost(
-                plant,
-                controller,
-                HybridFlow(intervals=[settled.cycle.interval], status="completed", message=""),
-            )
-            settled_eta = one.eta
-        case = RobustnessCase(
-            parameter,
-            change,
-            cost.status == "completed" and cost.steps == n_steps,
-            cost,
-            settled,
-            shift,
-            settled_eta,
-        )
-        if progress is not None:
-            progress(
-                f"  {parameter} {change:+.0%}: walks={case.walks} eta={cost.eta:.5f} "
-                f"rho={settled.spectral_radius:.4f}"
-            )
-        out.append(case)
+    """The nominal controller on each perturbed plant of ``cases`` (module docstring); the
+    walks at the ODE tolerance ``rtol``, the settled fixed point at the reference one. One
+    job per case on ``executor`` (None: in this process)."""
+    out = run_jobs(executor, _robustness_jobs(system, controller, x_star, cases, n_steps, rtol))
+    for case in out:
+        _say_case(progress, case)
     return out
+
+
+def _robustness_jobs(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x_star: ArrayLike,
+    cases: Sequence[tuple[str, float]],
+    n_steps: int,
+    rtol: float,
+) -> list[Job]:
+    xs = np.asarray(x_star, dtype=float)
+    return [
+        (robustness_case, (system, controller, xs, parameter, change, n_steps, rtol))
+        for parameter, change in cases
+    ]
+
+
+def robustness_case(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x_star: ArrayLike,
+    parameter: str,
+    change: float,
+    n_steps: int = 20,
+    rtol: float = WALK_RTOL,
+) -> RobustnessCase:
+    """The nominal controller on the plant with ``parameter`` scaled by ``1 + change``:
+    ``n_steps`` steps from ``x*`` and the perturbed closed loop's fixed point."""
+    xs = np.asarray(x_star, dtype=float)
+    plant = perturbed_system(system, parameter, change)
+    cost = tracking_cost(plant, controller, xs, n_steps, rtol=rtol)
+    settled = floquet_analysis(plant, controller, xs)
+    shift = settled_eta = math.nan
+    if settled.cycle is not None:
+        shift = _deviation(settled.fixed_point, xs)
+        one = flow_cost(
+            plant,
+            controller,
+            HybridFlow(intervals=[settled.cycle.interval], status="completed", message=""),
+        )
+        settled_eta = one.eta
+    walks = cost.status == "completed" and cost.steps == n_steps
+    return RobustnessCase(parameter, change, walks, cost, settled, shift, settled_eta)
+
+
+def _say_case(progress: Callable[[str], None] | None, case: RobustnessCase) -> None:
+    if progress is not None:
+        progress(
+            f"  {case.parameter} {case.change:+.0%}: walks={case.walks} eta={case.cost.eta:.5f} "
+            f"rho={case.settled.spectral_radius:.4f}"
+        )
 
 
 # ============================================================================================
@@ -906,9 +1037,20 @@ def analyze(
     n_steps: int = 20,
     basin_iterations: int = 8,
     progress: Callable[[str], None] | None = None,
+    rtol: float = WALK_RTOL,
+    executor: Executor | None = None,
 ) -> StabilityReport:
     """Floquet multipliers, basin slices, push recovery, model errors and the cost of
-    tracking of ``gait`` under ``controller`` on ``system`` (module docstring)."""
+    tracking of ``gait`` under ``controller`` on ``system`` (module docstring).
+
+    The Floquet analysis runs here at the reference accuracy; then the walks (the cost of
+    tracking, each basin slice, each push direction, each model error; ODE tolerance
+    ``rtol``) are independent jobs on ``executor``: None makes a process pool of
+    :func:`compass_dmoc.parallel.default_executor` (one worker per core) for this call;
+    :class:`compass_dmoc.parallel.InlineExecutor` runs them in this process; any other
+    ``concurrent.futures.Executor`` (e.g. a Dask client's ``get_executor()``) works too.
+    The report is the same whichever executor runs the jobs.
+    """
     import time
 
     t0 = time.perf_counter()
@@ -927,23 +1069,77 @@ def analyze(
     if fl.cycle is None:
         report.elapsed = time.perf_counter() - t0
         return report
-    report.nominal = tracking_cost(system, controller, fl.fixed_point, n_steps)
-    say(f"cost of tracking over {n_steps} steps: eta = {report.nominal.eta:.5f}")
+    xs = fl.fixed_point
+    # the longest jobs first, so that the last ones to start are short
+    groups: dict[str, list[Job]] = {
+        "model_errors": (
+            _robustness_jobs(system, controller, xs, DEFAULT_MODEL_ERRORS, n_steps, rtol)
+            if model_errors
+            else []
+        ),
+        "nominal": [(tracking_cost, (system, controller, xs, n_steps, rtol))],
+        "push": _push_jobs(system, controller, fl.cycle, 60.0, basin_iterations, 0.5, 25, rtol)
+        if push
+        else [],
+        "basin": _basin_jobs(system, controller, xs, None, None, basin_iterations, 25, rtol)
+        if basin
+        else [],
+    }
+    jobs = [job for group in groups.values() for job in group]
+    kinds = [kind for kind, group in groups.items() for _ in group]
+
+    def done(i: int, result: Any) -> None:
+        if kinds[i] == "basin":
+            say(f"  basin {result.sign:+d} {result.coordinate}: {result.radius:.4g} {result.unit}")
+        elif kinds[i] == "push":
+            say(f"  push {'forward' if jobs[i][1][3] > 0 else 'backward'}: {result[0]:.3g} N s")
+        elif kinds[i] == "model_errors":
+            _say_case(progress, result)
+        else:
+            say(f"cost of tracking over {n_steps} steps: eta = {result.eta:.5f}")
+
+    own = executor is None and len(jobs) > 1  # one job gains nothing from a pool
+    pool = executor if executor is not None else (default_executor() if own else InlineExecutor())
+    try:
+        results = _gather(pool, jobs, done)
+    finally:
+        if own:
+            pool.shutdown()
+    by_kind: dict[str, list[Any]] = {kind: [] for kind in groups}
+    for kind, result in zip(kinds, results, strict=True):
+        by_kind[kind].append(result)
+    report.nominal = by_kind["nominal"][0]
     if basin:
-        report.basin = basin_radii(system, controller, fl.fixed_point, iterations=basin_iterations)
+        report.basin = by_kind["basin"]
         say(
             "basin: "
             + ", ".join(f"{b.sign:+d} {b.coordinate}: {b.radius:.4g}" for b in report.basin)
         )
     if push:
-        report.push = max_push(system, controller, fl.cycle, iterations=basin_iterations)
+        report.push = _push_recovery(by_kind["push"], 0.5)
         say(f"push: forward {report.push.forward:.3g} N s, backward {report.push.backward:.3g} N s")
-    if model_errors:
-        report.model_errors = robustness(
-            system, controller, fl.fixed_point, n_steps=n_steps, progress=progress
-        )
+    report.model_errors = by_kind["model_errors"]
     report.elapsed = time.perf_counter() - t0
     return report
+
+
+def _gather(executor: Executor, jobs: Sequence[Job], done: Callable[[int, Any], None]) -> list[Any]:
+    """The results of ``jobs`` in order; ``done(i, result)`` as each one finishes (in this
+    process, right after the job; on a pool, in the order they complete)."""
+    if isinstance(executor, InlineExecutor):
+        out = []
+        for i, (fn, args) in enumerate(jobs):
+            out.append(fn(*args))
+            done(i, out[-1])
+        return out
+    futures = submit_jobs(executor, jobs)
+    index = {f: i for i, f in enumerate(futures)}
+    results: list[Any] = [None] * len(jobs)
+    for future in as_completed(futures):
+        i = index[future]
+        results[i] = job_result(executor, future)
+        done(i, results[i])
+    return results
 
 
 # ============================================================================================

@@ -24,6 +24,7 @@ from typing import Any
 from ..gait_file import GaitFileError
 from ..gaits import UnknownGaitError, load_gait
 from ..io import atomic_write_json
+from ..parallel import InlineExecutor, default_executor
 from ..stability import (
     StabilityReport,
     analyze,
@@ -303,29 +304,35 @@ def run(args: argparse.Namespace) -> int:
     if args.controller == "all" and args.figures:
         raise UserError("--figures needs a single --controller")
     reports = []
-    for name in names:
-        args.controller = name
-        try:
-            built = _controller(args, gait)
-        except UserError as exc:
-            if len(names) == 1:
-                raise
-            print(f"skipping {name}: {exc}", file=sys.stderr)
-            continue
-        system, controller = built
-        print(f"== {gait.name} / {name}", file=sys.stderr)
-        report = analyze(
-            system,
-            controller,
-            gait,
-            basin=not args.quick,
-            push=not args.quick,
-            model_errors=not args.quick,
-            n_steps=args.steps,
-            progress=lambda m: print(m, file=sys.stderr),
-        )
-        print(summary_table(report))
-        reports.append(report)
+    # one pool for every controller's walks (--quick has one walk per controller)
+    executor = InlineExecutor() if args.quick else default_executor()
+    try:
+        for name in names:
+            args.controller = name
+            try:
+                built = _controller(args, gait)
+            except UserError as exc:
+                if len(names) == 1:
+                    raise
+                print(f"skipping {name}: {exc}", file=sys.stderr)
+                continue
+            system, controller = built
+            print(f"== {gait.name} / {name}", file=sys.stderr)
+            report = analyze(
+                system,
+                controller,
+                gait,
+                basin=not args.quick,
+                push=not args.quick,
+                model_errors=not args.quick,
+                n_steps=args.steps,
+                progress=lambda m: print(m, file=sys.stderr),
+                executor=executor,
+            )
+            print(summary_table(report))
+            reports.append(report)
+    finally:
+        executor.shutdown()
     if len(names) > 1:
         print()
         print(format_table([table_row(r) for r in reports]))
