@@ -56,6 +56,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -65,6 +66,7 @@ import numpy as np
 from .conventions import STATE_FIELDS
 from .gait_file import Gait
 from .io import atomic_write_bytes, atomic_write_json, atomic_write_text
+from .parallel import InlineExecutor, Job, default_executor, job_result, submit_jobs
 from .parameters import PAPER_GAMMA, CompassParameters
 from .periodic import (
     PAPER_CS_COST,
@@ -1798,6 +1800,7 @@ _MODEL_ERROR_KEYS = (
 
 def _stability_settings(quick: bool) -> dict[str, Any]:
     from .gaits import gait_names
+    from .stability import WALK_RTOL
 
     # quick: the first optimal gait only, Floquet multipliers and one tracked step
     gaits = [g for g in _STABILITY_GAITS if g in gait_names()]
@@ -1812,6 +1815,9 @@ def _stability_settings(quick: bool) -> dict[str, Any]:
         "basin_push_model_errors": [] if quick else [g for g in gaits if g != "optimal-under"],
         "bisection_iterations": 6,
         "push_fraction_of_step": 0.5,
+        # ODE tolerance of the walks (basin, push, model-error runs, cost of tracking); the
+        # Floquet multipliers at the reference 1e-11 (compass_dmoc.stability.WALK_RTOL)
+        "walk_rtol": WALK_RTOL,
         # the stability-aware optimization (full runs only: ~1-2 min per bound)
         "tradeoff_start": "controlled-symmetries",
         "tradeoff_rho_max": [] if quick else [0.2, 0.3, 0.4, 0.5],
@@ -1822,11 +1828,50 @@ def _stability_settings(quick: bool) -> dict[str, Any]:
 
 
 def _stability_run(ctx: StageContext) -> None:
-    from . import plots
+    executor = default_executor()
+    try:
+        _stability_stage(ctx, executor)
+    finally:
+        executor.shutdown()
+
+
+def _stability_analysis(
+    name: str, controller: str, settings: Mapping[str, Any]
+) -> tuple[Any, Any, Any, Any]:
+    """One gait x controller of the stability stage (a job): ``(gait, system, controller,
+    StabilityReport)``, or ``(gait, system, None, reason)`` if the controller does not apply."""
     from .gaits import load_gait
-    from .stability import analyze, push_recovery_runs
-    from .stability_plots import plot_basin_radii, plot_multipliers, plot_push_recovery
+    from .stability import analyze
     from .tracking import GaitReferenceError, make_controller, reference_system, with_actuation
+
+    gait = load_gait(name)
+    if gait.actuation == "generalized":
+        gait = with_actuation(gait, settings["generalized_gaits_tracked_with"])
+    system = reference_system(gait)
+    try:
+        ctrl = make_controller(controller, gait)
+    except (GaitReferenceError, ValueError) as exc:
+        return gait, system, None, str(exc)
+    full = name in settings["basin_push_model_errors"]
+    report = analyze(
+        system,
+        ctrl,
+        gait,
+        basin=full,
+        push=full,
+        model_errors=full,
+        n_steps=int(settings["cost_of_tracking_steps"]),
+        basin_iterations=int(settings["bisection_iterations"]),
+        rtol=float(settings["walk_rtol"]),
+        executor=InlineExecutor(),
+    )
+    return gait, system, ctrl, report
+
+
+def _stability_stage(ctx: StageContext, executor: Executor) -> None:
+    from . import plots
+    from .stability import push_recovery_runs
+    from .stability_plots import plot_basin_radii, plot_multipliers, plot_push_recovery
 
     st = ctx.settings
     ctx.setting(
@@ -1838,105 +1883,96 @@ def _stability_run(ctx: StageContext) -> None:
         "and with the leg mass, hip mass or leg length off by 10 %; lqr-time gains by the "
         "periodic discrete-time LQR (compass_dmoc.tracking)",
     )
+    # every gait x controller is one job, the trade-off's chain of searches another (the
+    # longest: submitted first); the numbers are recorded here, in the stage's order
+    pairs = [(name, cname) for name in st["gaits"] for cname in st["controllers"]]
+    jobs: list[Job] = [(_tradeoff_searches, (dict(st),))] if st["tradeoff_rho_max"] else []
+    jobs += [(_stability_analysis, (name, cname, dict(st))) for name, cname in pairs]
+    futures = submit_jobs(executor, jobs)
+    tradeoff = futures.pop(0) if st["tradeoff_rho_max"] else None
     rows: list[list[Any]] = []
     multipliers: dict[str, dict[str, Any]] = {}
     basins: dict[str, dict[str, Any]] = {}
     pushed: tuple[Any, Any, Any, str] | None = None
-    for name in st["gaits"]:
-        gait = load_gait(name)
-        if gait.actuation == "generalized":
-            gait = with_actuation(gait, st["generalized_gaits_tracked_with"])
-        system = reference_system(gait)
+    for (name, cname), future in zip(pairs, futures, strict=True):
+        gait, system, ctrl, rep = job_result(executor, future)
         full = name in st["basin_push_model_errors"]
-        multipliers[name] = {}
-        for cname in st["controllers"]:
-            key = f"{name}.{cname}"
-            try:
-                ctrl = make_controller(cname, gait)
-            except (GaitReferenceError, ValueError) as exc:
-                ctx.value(key + ".applicable", False, "", f"{name} / {cname}: {exc}")
-                rows.append([name, gait.actuation, cname, "not applicable"])
-                multipliers[name][cname] = np.zeros(0, complex)  # keeps the figure's styles
-                continue
-            ctx.log(f"{name} / {cname}")
-            rep = analyze(
-                system,
-                ctrl,
-                gait,
-                basin=full,
-                push=full,
-                model_errors=full,
-                n_steps=int(st["cost_of_tracking_steps"]),
-                basin_iterations=int(st["bisection_iterations"]),
-            )
-            fl = rep.floquet
-            label = f"{name} / {cname}"
-            ctx.value(key + ".applicable", True, "", f"{label}: controller built")
-            ctx.value(key + ".max_abs_multiplier", fl.spectral_radius, "1", f"{label}: rho")
-            ctx.value(key + ".stable", bool(fl.stable), "", f"{label}: all |multipliers| < 1")
+        multipliers.setdefault(name, {})
+        key = f"{name}.{cname}"
+        if ctrl is None:
+            ctx.value(key + ".applicable", False, "", f"{name} / {cname}: {rep}")
+            rows.append([name, gait.actuation, cname, "not applicable"])
+            multipliers[name][cname] = np.zeros(0, complex)  # keeps the figure's styles
+            continue
+        ctx.log(f"{name} / {cname}: done in {rep.elapsed:.1f} s")
+        fl = rep.floquet
+        label = f"{name} / {cname}"
+        ctx.value(key + ".applicable", True, "", f"{label}: controller built")
+        ctx.value(key + ".max_abs_multiplier", fl.spectral_radius, "1", f"{label}: rho")
+        ctx.value(key + ".stable", bool(fl.stable), "", f"{label}: all |multipliers| < 1")
+        ctx.value(
+            key + ".moduli",
+            [float(abs(z)) for z in fl.multipliers],
+            "1",
+            f"{label}: |Floquet multipliers|",
+        )
+        ctx.value(key + ".eta_reference", rep.reference_eta, "1", f"{label}: gait file eta")
+        nominal = rep.nominal.eta if rep.nominal is not None else None
+        ctx.value(
+            key + ".eta_nominal",
+            nominal,
+            "1",
+            f"{label}: eta over the simulated steps from the fixed point",
+        )
+        if isinstance(rep.gains, dict) and "kp_N_m_per_rad" in rep.gains:
             ctx.value(
-                key + ".moduli",
-                [float(abs(z)) for z in fl.multipliers],
-                "1",
-                f"{label}: |Floquet multipliers|",
+                key + ".gains",
+                f"kp {rep.gains['kp_N_m_per_rad']}, kd {rep.gains['kd_N_m_s_per_rad']}"
+                + (
+                    f", kv {rep.gains['kv_N_m_s_per_rad']}"
+                    if "kv_N_m_s_per_rad" in rep.gains
+                    else ""
+                ),
+                "N m/rad, N m s/rad",
+                f"{label}: gains",
             )
-            ctx.value(key + ".eta_reference", rep.reference_eta, "1", f"{label}: gait file eta")
-            nominal = rep.nominal.eta if rep.nominal is not None else None
+        if "predicted_moduli" in rep.gains:
             ctx.value(
-                key + ".eta_nominal",
-                nominal,
-                "1",
-                f"{label}: eta over the simulated steps from the fixed point",
+                key + ".gains",
+                "mean K over the step "
+                + str(np.round(rep.gains["gains_mean_N_m_per_rad"], 1).tolist()),
+                "N m/rad, N m s/rad (columns theta_s, theta_ns, dtheta_s, dtheta_ns)",
+                f"{label}: time-varying LQR gains (mean over the step)",
             )
-            if isinstance(rep.gains, dict) and "kp_N_m_per_rad" in rep.gains:
+        multipliers[name][cname] = fl.multipliers
+        eta_err: list[Any] = [None] * len(_MODEL_ERROR_KEYS)
+        basin = basin_rate = push = None
+        if full and fl.cycle is not None:
+            basin, basin_rate = rep.basin_radius, rep.basin_rate_radius
+            push = rep.push.max_push if rep.push is not None else None
+            ctx.value(key + ".basin_radius", basin, "rad", f"{label}: basin radius, theta_s")
+            ctx.value(key + ".basin_rate_radius", basin_rate, "rad/s", f"{label}: basin, rates")
+            ctx.value(key + ".max_push", push, "N s", f"{label}: recovered hip impulse")
+            for i, case in enumerate(rep.model_errors):
+                eta_err[i] = case.cost.eta if case.walks else None
                 ctx.value(
-                    key + ".gains",
-                    f"kp {rep.gains['kp_N_m_per_rad']}, kd {rep.gains['kd_N_m_s_per_rad']}"
-                    + (
-                        f", kv {rep.gains['kv_N_m_s_per_rad']}"
-                        if "kv_N_m_s_per_rad" in rep.gains
-                        else ""
-                    ),
-                    "N m/rad, N m s/rad",
-                    f"{label}: gains",
+                    f"{key}.eta_{_MODEL_ERROR_KEYS[i]}",
+                    eta_err[i],
+                    "1",
+                    f"{label}: eta, {_MODEL_ERROR_KEYS[i]} (n/a: did not walk)",
                 )
-            if "predicted_moduli" in rep.gains:
-                ctx.value(
-                    key + ".gains",
-                    "mean K over the step "
-                    + str(np.round(rep.gains["gains_mean_N_m_per_rad"], 1).tolist()),
-                    "N m/rad, N m s/rad (columns theta_s, theta_ns, dtheta_s, dtheta_ns)",
-                    f"{label}: time-varying LQR gains (mean over the step)",
-                )
-            multipliers[name][cname] = fl.multipliers
-            eta_err: list[Any] = [None] * len(_MODEL_ERROR_KEYS)
-            basin = basin_rate = push = None
-            if full and fl.cycle is not None:
-                basin, basin_rate = rep.basin_radius, rep.basin_rate_radius
-                push = rep.push.max_push if rep.push is not None else None
-                ctx.value(key + ".basin_radius", basin, "rad", f"{label}: basin radius, theta_s")
-                ctx.value(key + ".basin_rate_radius", basin_rate, "rad/s", f"{label}: basin, rates")
-                ctx.value(key + ".max_push", push, "N s", f"{label}: recovered hip impulse")
-                for i, case in enumerate(rep.model_errors):
-                    eta_err[i] = case.cost.eta if case.walks else None
-                    ctx.value(
-                        f"{key}.eta_{_MODEL_ERROR_KEYS[i]}",
-                        eta_err[i],
-                        "1",
-                        f"{label}: eta, {_MODEL_ERROR_KEYS[i]} (n/a: did not walk)",
-                    )
-                basins.setdefault(name, {})[cname] = rep.basin
-                if (
-                    rep.push is not None
-                    and rep.push.forward > 0.0
-                    and (pushed is None or name.startswith("optimal"))
-                ):
-                    pushed = (system, ctrl, fl.cycle, label)
-            rows.append(
-                [name, gait.actuation, cname, fl.spectral_radius, basin, basin_rate, push]
-                + [rep.reference_eta, nominal]
-                + eta_err
-            )
+            basins.setdefault(name, {})[cname] = rep.basin
+            if (
+                rep.push is not None
+                and rep.push.forward > 0.0
+                and (pushed is None or name.startswith("optimal"))
+            ):
+                pushed = (system, ctrl, fl.cycle, label)
+        rows.append(
+            [name, gait.actuation, cname, fl.spectral_radius, basin, basin_rate, push]
+            + [rep.reference_eta, nominal]
+            + eta_err
+        )
     header = [
         "gait",
         "actuation",
@@ -1983,7 +2019,7 @@ def _stability_run(ctx: StageContext) -> None:
         system, ctrl, cycle, label = pushed
         top = float(min(ctx.values[f"{label.replace(' / ', '.')}.max_push"]["value"] or 1.0, 40.0))
         impulses = [-0.5 * top, 0.25 * top, 0.5 * top, 0.9 * top, 1.2 * top]
-        runs = push_recovery_runs(system, ctrl, cycle, impulses, n_steps=15)
+        runs = push_recovery_runs(system, ctrl, cycle, impulses, n_steps=15, executor=executor)
         fig = plots.new_figure(7.0, 4.5)
         ax = fig.add_subplot()
         plot_push_recovery(ax, runs)
@@ -1995,15 +2031,44 @@ def _stability_run(ctx: StageContext) -> None:
             "hip impulse at mid-step, for impulses up to beyond the largest recovered one.",
             svg=False,
         )
-    if st["tradeoff_rho_max"]:
-        _stability_tradeoff(ctx)
+    if tradeoff is not None:
+        _stability_tradeoff(ctx, job_result(executor, tradeoff))
 
 
-def _stability_tradeoff(ctx: StageContext) -> None:
-    """The eta-vs-rho curve of the stability-aware optimization (open loop, full actuation)."""
+def _tradeoff_searches(settings: Mapping[str, Any]) -> list[Any]:
+    """The stability-aware optimizations of the stage (a job), one StableGaitResult per
+    bound, by continuation from the tightest bound up: an optimum under a bound is feasible
+    under every looser one, so each search starts from the cheapest gait found so far (the
+    curve can only fall as the bound loosens; a local search from one fixed start does not
+    ensure it)."""
+    from .gaits import load_gait
+    from .stability import stability_aware_gait
+    from .tracking import with_actuation
+
+    start = with_actuation(load_gait(settings["tradeoff_start"]), "full")
+    found: list[tuple[float, Any]] = []  # (eta, gait) of the feasible optima so far
+    out = []
+    for rho_max in sorted(settings["tradeoff_rho_max"]):
+        initial = min(found, key=lambda item: item[0])[1] if found else start
+        res = stability_aware_gait(
+            initial,
+            float(rho_max),
+            knots=int(settings["tradeoff_knots"]),
+            max_iterations=int(settings["tradeoff_iterations"]),
+            min_step_length=float(settings["tradeoff_min_step_length_m"]),
+        )
+        out.append(res)
+        if res.gait is not None and np.isfinite(res.eta) and res.status != "infeasible":
+            found.append((res.eta, with_actuation(res.gait, "full")))
+    return out
+
+
+def _stability_tradeoff(ctx: StageContext, results: Sequence[Any]) -> None:
+    """The eta-vs-rho curve of the stability-aware optimization (open loop, full actuation)
+    from the searches of :func:`_tradeoff_searches`."""
     from . import plots
     from .gaits import load_gait
-    from .stability import TradeoffPoint, pareto_front, stability_aware_gait
+    from .stability import TradeoffPoint, pareto_front
     from .stability_plots import plot_stability_tradeoff
     from .tracking import with_actuation
 
@@ -2013,20 +2078,8 @@ def _stability_tradeoff(ctx: StageContext) -> None:
     start_eta = ctx.values[f"{st['tradeoff_start']}.feedforward.eta_nominal"]["value"]
     rows: list[list[Any]] = []
     points = [(float(start_rho), float(start_eta))]
-    # continuation from the tightest bound up: an optimum under a bound is feasible under every
-    # looser one, so each search starts from the cheapest gait found so far (the curve can
-    # only fall as the bound loosens; a local search from one fixed start does not ensure it)
-    found: list[tuple[float, Any]] = []  # (eta, gait) of the feasible optima so far
-    for rho_max in sorted(st["tradeoff_rho_max"]):
-        ctx.log(f"stability-aware optimization, rho <= {rho_max}")
-        initial = min(found, key=lambda item: item[0])[1] if found else start
-        res = stability_aware_gait(
-            initial,
-            float(rho_max),
-            knots=int(st["tradeoff_knots"]),
-            max_iterations=int(st["tradeoff_iterations"]),
-            min_step_length=float(st["tradeoff_min_step_length_m"]),
-        )
+    for rho_max, res in zip(sorted(st["tradeoff_rho_max"]), results, strict=True):
+        ctx.log(f"stability-aware optimization, rho <= {rho_max}: {res.status}")
         key = f"tradeoff.bound_{len(rows)}"
         ctx.value(key + ".rho_max", float(rho_max), "1", "bound on the open-loop rho")
         ctx.value(key + ".status", res.status, "", "trust-region SLP status")
@@ -2036,7 +2089,6 @@ def _stability_tradeoff(ctx: StageContext) -> None:
         rows.append([rho_max, res.status, res.eta, res.spectral_radius, res.step_length])
         if res.gait is not None and np.isfinite(res.eta) and res.status != "infeasible":
             points.append((res.spectral_radius, res.eta))
-            found.append((res.eta, with_actuation(res.gait, "full")))
     ctx.table(
         "stability_tradeoff",
         f"Stability-aware optimization from the {st['tradeoff_start']} gait (fully actuated, "

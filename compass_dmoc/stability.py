@@ -133,6 +133,11 @@ DIVERGENCE_LIMIT: float = 1.0
 #: the shipped gaits under every controller (measured), 200x below ``tol``, at about half
 #: the ODE steps. The Floquet analysis (Newton, variational equations) keeps 1e-11.
 WALK_RTOL: float = 1e-8
+#: A walk of the cost of tracking whose consecutive post-impact states agree to this [rad,
+#: rad/s] is on its limit cycle: :func:`analyze` and :func:`robustness` count its remaining
+#: steps as copies of the last one (not simulated). 20x the walks' integration noise (the
+#: post-impact state of a step at WALK_RTOL wanders by ~5e-9), so a settled walk is seen.
+SETTLED_TOL: float = 1e-7
 
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(6)
 
@@ -746,6 +751,9 @@ class TrackingCost:
     step_absolute_work, step_net_work : (steps,) J per step
     step_lengths, step_times : (steps,) m, s
     impact_losses : (steps,) J
+    simulated_steps : steps actually simulated; the others repeat the last one (a walk
+        settled on its limit cycle, see :func:`tracking_cost`)
+    final_state : (4,) post-impact state after the last simulated step (None if none)
     """
 
     status: str
@@ -760,6 +768,12 @@ class TrackingCost:
     step_lengths: Array
     step_times: Array
     impact_losses: Array
+    simulated_steps: int = -1
+    final_state: Array | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.simulated_steps < 0:
+            self.simulated_steps = self.steps
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -772,11 +786,15 @@ class TrackingCost:
             "weight_N": self.weight,
             "mean_step_length_m": float(np.mean(self.step_lengths)) if self.steps else None,
             "mean_step_time_s": float(np.mean(self.step_times)) if self.steps else None,
+            "simulated_steps": self.simulated_steps,
         }
 
 
-def flow_cost(system: SimpleHybridSystem, controller: Controller, flow: HybridFlow) -> TrackingCost:
-    """:class:`TrackingCost` of the completed steps of a simulated ``flow``."""
+def flow_cost(
+    system: SimpleHybridSystem, controller: Controller, flow: HybridFlow, repeat_last: int = 0
+) -> TrackingCost:
+    """:class:`TrackingCost` of the completed steps of a simulated ``flow``, and of
+    ``repeat_last`` more steps equal to its last one (a flow settled on its cycle)."""
     params = system.params or CompassParameters()
     done = [iv for iv in flow.intervals if iv.pre_impact is not None]
     aw, nw, lengths, times, losses = [], [], [], [], []
@@ -788,12 +806,16 @@ def flow_cost(system: SimpleHybridSystem, controller: Controller, flow: HybridFl
         lengths.append(step_length(params, iv.pre_impact))
         times.append(iv.duration)
         losses.append(float(iv.impact_energy_loss or 0.0))
+    simulated = len(done)
+    if done and repeat_last > 0:
+        for values in (aw, nw, lengths, times, losses):
+            values.extend([values[-1]] * repeat_last)
     dist = float(np.sum(lengths))
     w = params.weight
     eta = float(np.sum(aw) / (w * dist)) if done and dist > 0 else math.nan
     return TrackingCost(
         status=flow.status,
-        steps=len(done),
+        steps=len(aw),
         eta=eta,
         absolute_work=float(np.sum(aw)),
         net_work=float(np.sum(nw)),
@@ -804,6 +826,8 @@ def flow_cost(system: SimpleHybridSystem, controller: Controller, flow: HybridFl
         step_lengths=np.array(lengths),
         step_times=np.array(times),
         impact_losses=np.array(losses),
+        simulated_steps=simulated,
+        final_state=flow.final_state.copy() if flow.intervals else None,
     )
 
 
@@ -813,13 +837,41 @@ def tracking_cost(
     x0: ArrayLike,
     n_steps: int = 20,
     rtol: float = REFERENCE_RTOL,
+    settled_tol: float | None = None,
 ) -> TrackingCost:
     """Simulate ``n_steps`` steps from the post-impact state ``x0`` and take their ``eta``
-    (``rtol``: ODE tolerance, ``atol = rtol / 10``)."""
-    flow = simulate_hybrid(
-        system, controller, x0, n_steps=n_steps, t_max=5.0 * n_steps, rtol=rtol, atol=0.1 * rtol
-    )
-    return flow_cost(system, controller, flow)
+    (``rtol``: ODE tolerance, ``atol = rtol / 10``).
+
+    With ``settled_tol`` [rad, rad/s] the walk stops once two consecutive post-impact
+    states agree to it (``||x_k - x_{k-1}||_inf < settled_tol``): it is then on a limit
+    cycle, and the remaining steps are counted as copies of the last simulated one
+    (``simulated_steps`` says how many were simulated).
+    """
+    if settled_tol is None:
+        flow = simulate_hybrid(
+            system, controller, x0, n_steps=n_steps, t_max=5.0 * n_steps, rtol=rtol,
+            atol=0.1 * rtol,
+        )  # fmt: skip
+        return flow_cost(system, controller, flow)
+    intervals: list[FlowInterval] = []
+    x, t = np.asarray(x0, dtype=float), 0.0
+    status, message = "completed", ""
+    for k in range(n_steps):
+        step = simulate_hybrid(
+            system, controller, x, n_steps=1, t0=t, t_max=5.0 * n_steps, rtol=rtol,
+            atol=0.1 * rtol,
+        )  # fmt: skip
+        intervals += step.intervals
+        if not step.success:
+            status, message = step.status, step.message
+            break
+        x_next, t = step.final_state, step.t_final
+        settled = float(np.max(np.abs(x_next - x))) < settled_tol
+        x = x_next
+        if settled:
+            flow = HybridFlow(intervals, "completed", f"settled after {k + 1} step(s)")
+            return flow_cost(system, controller, flow, repeat_last=n_steps - k - 1)
+    return flow_cost(system, controller, HybridFlow(intervals, status, message))
 
 
 def gait_eta(gait: Gait) -> float:
@@ -891,7 +943,8 @@ def robustness(
     executor: Executor | None = None,
 ) -> list[RobustnessCase]:
     """The nominal controller on each perturbed plant of ``cases`` (module docstring); the
-    walks at the ODE tolerance ``rtol``, the settled fixed point at the reference one. One
+    walks at the ODE tolerance ``rtol`` (stopped once settled, see :data:`SETTLED_TOL`), the
+    settled fixed point at the reference one. One
     job per case on ``executor`` (None: in this process)."""
     out = run_jobs(executor, _robustness_jobs(system, controller, x_star, cases, n_steps, rtol))
     for case in out:
@@ -927,8 +980,11 @@ def robustness_case(
     ``n_steps`` steps from ``x*`` and the perturbed closed loop's fixed point."""
     xs = np.asarray(x_star, dtype=float)
     plant = perturbed_system(system, parameter, change)
-    cost = tracking_cost(plant, controller, xs, n_steps, rtol=rtol)
-    settled = floquet_analysis(plant, controller, xs)
+    cost = tracking_cost(plant, controller, xs, n_steps, rtol=rtol, settled_tol=SETTLED_TOL)
+    walks = cost.status == "completed" and cost.steps == n_steps
+    # Newton from where the walk settled (next to the perturbed fixed point) if it walked
+    guess = cost.final_state if walks and cost.final_state is not None else xs
+    settled = floquet_analysis(plant, controller, guess)
     shift = settled_eta = math.nan
     if settled.cycle is not None:
         shift = _deviation(settled.fixed_point, xs)
@@ -938,7 +994,6 @@ def robustness_case(
             HybridFlow(intervals=[settled.cycle.interval], status="completed", message=""),
         )
         settled_eta = one.eta
-    walks = cost.status == "completed" and cost.steps == n_steps
     return RobustnessCase(parameter, change, walks, cost, settled, shift, settled_eta)
 
 
@@ -1077,7 +1132,7 @@ def analyze(
             if model_errors
             else []
         ),
-        "nominal": [(tracking_cost, (system, controller, xs, n_steps, rtol))],
+        "nominal": [(tracking_cost, (system, controller, xs, n_steps, rtol, SETTLED_TOL))],
         "push": _push_jobs(system, controller, fl.cycle, 60.0, basin_iterations, 0.5, 25, rtol)
         if push
         else [],
@@ -1206,12 +1261,25 @@ def push_recovery_runs(
     impulses: Sequence[float],
     *,
     n_steps: int = 25,
+    executor: Executor | None = None,
 ) -> dict[float, ConvergenceRun]:
-    """:func:`push_response` for each impulse [N s] (for the push-recovery figure)."""
-    return {
-        float(p): push_response(system, controller, cycle, float(p), n_steps=n_steps)
-        for p in impulses
-    }
+    """:func:`push_response` for each impulse [N s] (for the push-recovery figure), one job
+    per impulse on ``executor`` (None: in this process)."""
+    jobs: list[Job] = [
+        (_push_run, (system, controller, cycle, float(p), n_steps)) for p in impulses
+    ]
+    runs = run_jobs(executor, jobs)
+    return {float(p): run for p, run in zip(impulses, runs, strict=True)}
+
+
+def _push_run(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    cycle: LimitCycle,
+    impulse: float,
+    n_steps: int,
+) -> ConvergenceRun:
+    return push_response(system, controller, cycle, impulse, n_steps=n_steps)
 
 
 # ============================================================================================

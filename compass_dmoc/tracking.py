@@ -180,18 +180,23 @@ class _ScalarPPoly:
         self.lo, self.hi = float(self.x[0]), float(self.x[-1])
         self.margin = 0.1 * (self.hi - self.lo)
         self.k = int(pp.c.shape[0])
-        coefs = []
+        c0 = np.asarray(pp.c, dtype=float)
+        self.dim = int(np.prod(c0.shape[2:], dtype=int))
+        # per interval i one (k, (max_order + 1) dim) matrix: the powers (d^(k-1), ..., 1)
+        # times it give the value and the derivatives side by side in one product
+        stacked = np.zeros((c0.shape[1], self.k, max_order + 1, self.dim))
         for r in range(max_order + 1):
             c = np.asarray(pp.derivative(r).c if r else pp.c, dtype=float)
-            coefs.append(c.reshape(c.shape[0], c.shape[1], -1))
-        self._coefs = coefs
-        self.dim = coefs[0].shape[2]
+            stacked[:, r:, r, :] = np.transpose(c.reshape(c.shape[0], c.shape[1], -1), (1, 0, 2))
+        self._stacked = stacked.reshape(c0.shape[1], self.k, -1)
+        self._exponents = np.arange(self.k - 1, -1, -1, dtype=float)
 
     def _inside(self, s: float, order: int) -> list[Array]:
         i = min(max(bisect.bisect_right(self._breaks, s) - 1, 0), len(self._breaks) - 2)
         d = s - self._breaks[i]
-        powers = d ** np.arange(self.k - 1, -1, -1, dtype=float)
-        return [powers[r:] @ self._coefs[r][:, i, :] for r in range(order + 1)]
+        v = (d**self._exponents) @ self._stacked[i]
+        n = self.dim
+        return [v[r * n : (r + 1) * n] for r in range(order + 1)]
 
     def eval(self, s: float, order: int = 0) -> tuple[Array, ...]:
         """Values and derivatives ``0..order`` (<= 2) at ``s``.

@@ -16,6 +16,7 @@ from compass_dmoc.parameters import CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 from compass_dmoc.simulation import REFERENCE_RTOL
 from compass_dmoc.stability import (
+    SETTLED_TOL,
     WALK_RTOL,
     analyze,
     basin_radii,
@@ -23,6 +24,7 @@ from compass_dmoc.stability import (
     max_push,
     robustness,
     run_steps,
+    tracking_cost,
 )
 from compass_dmoc.tracking import make_controller, reference_system
 
@@ -108,3 +110,15 @@ def test_inline_executor_and_job_errors():
     assert isinstance(default_executor(1), InlineExecutor)
     with pytest.raises(ValueError, match="max_workers"):
         default_executor(0)
+
+
+def test_settled_walk_counts_its_remaining_steps_as_copies(open_loop):
+    # from the fixed point the walk is on its cycle after one step: the 6-step eta from one
+    # simulated step equals the 6 simulated steps at the reference accuracy
+    _, system, ctrl, fl = open_loop
+    quick = tracking_cost(system, ctrl, fl.fixed_point, 6, rtol=WALK_RTOL, settled_tol=SETTLED_TOL)
+    full = tracking_cost(system, ctrl, fl.fixed_point, 6)
+    assert (quick.steps, quick.simulated_steps, full.simulated_steps) == (6, 1, 6)
+    assert quick.status == full.status == "completed"
+    assert quick.eta == pytest.approx(full.eta, rel=1e-6)
+    assert quick.distance == pytest.approx(full.distance, rel=1e-6)
