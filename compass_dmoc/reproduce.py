@@ -1883,13 +1883,12 @@ def _stability_stage(ctx: StageContext, executor: Executor) -> None:
         "and with the leg mass, hip mass or leg length off by 10 %; lqr-time gains by the "
         "periodic discrete-time LQR (compass_dmoc.tracking)",
     )
-    # every gait x controller is one job, the trade-off's chain of searches another (the
-    # longest: submitted first); the numbers are recorded here, in the stage's order
+    # first the trade-off's chain of searches (each gradient's columns are jobs), then every
+    # gait x controller as one job; the numbers are recorded here, in the stage's order
+    tradeoff = _tradeoff_searches(st, executor) if st["tradeoff_rho_max"] else None
     pairs = [(name, cname) for name in st["gaits"] for cname in st["controllers"]]
-    jobs: list[Job] = [(_tradeoff_searches, (dict(st),))] if st["tradeoff_rho_max"] else []
-    jobs += [(_stability_analysis, (name, cname, dict(st))) for name, cname in pairs]
+    jobs: list[Job] = [(_stability_analysis, (name, cname, dict(st))) for name, cname in pairs]
     futures = submit_jobs(executor, jobs)
-    tradeoff = futures.pop(0) if st["tradeoff_rho_max"] else None
     rows: list[list[Any]] = []
     multipliers: dict[str, dict[str, Any]] = {}
     basins: dict[str, dict[str, Any]] = {}
@@ -2032,15 +2031,15 @@ def _stability_stage(ctx: StageContext, executor: Executor) -> None:
             svg=False,
         )
     if tradeoff is not None:
-        _stability_tradeoff(ctx, job_result(executor, tradeoff))
+        _stability_tradeoff(ctx, tradeoff)
 
 
-def _tradeoff_searches(settings: Mapping[str, Any]) -> list[Any]:
-    """The stability-aware optimizations of the stage (a job), one StableGaitResult per
-    bound, by continuation from the tightest bound up: an optimum under a bound is feasible
-    under every looser one, so each search starts from the cheapest gait found so far (the
-    curve can only fall as the bound loosens; a local search from one fixed start does not
-    ensure it)."""
+def _tradeoff_searches(settings: Mapping[str, Any], executor: Executor) -> list[Any]:
+    """The stability-aware optimizations of the stage (gradient columns on ``executor``),
+    one StableGaitResult per bound, by continuation from the tightest bound up: an optimum
+    under a bound is feasible under every looser one, so each search starts from the
+    cheapest gait found so far (the curve can only fall as the bound loosens; a local search
+    from one fixed start does not ensure it)."""
     from .gaits import load_gait
     from .stability import stability_aware_gait
     from .tracking import with_actuation
@@ -2056,6 +2055,7 @@ def _tradeoff_searches(settings: Mapping[str, Any]) -> list[Any]:
             knots=int(settings["tradeoff_knots"]),
             max_iterations=int(settings["tradeoff_iterations"]),
             min_step_length=float(settings["tradeoff_min_step_length_m"]),
+            executor=executor,
         )
         out.append(res)
         if res.gait is not None and np.isfinite(res.eta) and res.status != "infeasible":

@@ -69,11 +69,13 @@ Stability-aware optimization (:func:`stability_aware_gait`, :func:`stability_tra
     of a bound) by ``(eta, rho)`` and :func:`pareto_front` /
     :func:`stability_constrained_choice` select from it.
 
-Cost: a simulated step takes 0.03-0.07 s with the analytic model and the smooth
-references of :mod:`compass_dmoc.tracking`, 0.04 s (N = 24) to 0.25 s (N = 200) with
-DMOC's piecewise-constant torques integrated knot to knot; a full :func:`analyze`
-(Floquet, 6 basin directions, 2 push directions, 6 perturbed plants) is 30-120 s per
-gait x controller.
+Accuracy and cost: the Floquet analysis integrates at the reference tolerance (rtol
+1e-11); the walks (basin, push and model-error runs, cost of tracking) at
+:data:`WALK_RTOL` (1e-8), about half the ODE steps, and a cost-of-tracking walk that has
+settled on its cycle (:data:`SETTLED_TOL`) counts its remaining steps as copies of the
+last one. :func:`analyze` runs the walks as independent jobs (one per basin direction,
+push direction and model error) on a ``concurrent.futures`` executor, a process pool by
+default (:mod:`compass_dmoc.parallel`).
 """
 
 from __future__ import annotations
@@ -1440,6 +1442,30 @@ class StableGaitResult:
         }
 
 
+#: ``(eta, rho, step length [m], limit cycle)`` of one torque profile of
+#: :func:`stability_aware_gait` (``(nan, 10, 0, None)`` where no limit cycle was found).
+_ShootingValue = tuple[float, float, float, LimitCycle | None]
+
+
+def _shooting_point(
+    system: SimpleHybridSystem, initial: Gait, pv: Array, knots: int, guess: Array
+) -> _ShootingValue:
+    """The limit cycle of the open-loop replay of the interval torques ``pv`` (Newton from
+    the post-impact state ``guess``), its ``eta`` (``int |p| dt / (W d)``), ``rho`` and
+    step length."""
+    from .tracking import FeedForward, GaitReference
+
+    n_u = initial.u.shape[1]
+    gait = _profile_gait(initial, np.asarray(pv).reshape(knots, n_u), knots)
+    ctrl = FeedForward(GaitReference(gait), "time")
+    fl = floquet_analysis(system, ctrl, guess)
+    if fl.cycle is None:
+        return (math.nan, 10.0, 0.0, None)
+    aw, _ = absolute_work(system, ctrl, fl.cycle.interval)
+    d = fl.cycle.step_length
+    return (aw / (initial.params.weight * d), fl.spectral_radius, d, fl.cycle)
+
+
 def _profile_gait(template: Gait, ubar: Array, knots: int) -> Gait:
     """A gait on ``knots`` uniform intervals of ``[0, T]`` with interval torques ``ubar``
     (states resampled from ``template``; a time-indexed replay uses only the torques)."""
@@ -1473,6 +1499,7 @@ def stability_aware_gait(
     min_radius: float = 1e-3,
     penalty: float = 10.0,
     progress: Callable[[str], None] | None = None,
+    executor: Executor | None = None,
 ) -> StableGaitResult:
     r"""Minimize the cost of transport of a periodic gait subject to ``rho <= rho_max``.
 
@@ -1501,17 +1528,17 @@ def stability_aware_gait(
     result reports the measured ``rho`` of the returned cycle. Never raises for a failed
     search (it returns its best feasible iterate, or the initial one, with ``status``);
     raises ``ValueError`` for a bound ``rho_max`` that is not a positive number or fewer
-    than 2 knots.
+    than 2 knots. The gradient's columns are independent jobs on ``executor`` (None: in
+    this process), each Newton solve started from the fixed point at the current iterate.
     """
     from scipy.optimize import linprog
 
-    from .tracking import FeedForward, GaitReference, reference_system
+    from .tracking import GaitReference, reference_system
 
     check_spectral_radius_bound(rho_max)
     if knots < 2 or max_iterations < 0:
         raise ValueError(f"need knots >= 2 and max_iterations >= 0, got {knots}, {max_iterations}")
     system = reference_system(initial)
-    weight = initial.params.weight
     n_u = initial.u.shape[1]
     ubar0 = np.array(
         [initial.sample(t)[2] for t in (np.arange(knots) + 0.5) * initial.step_time / knots]
@@ -1522,37 +1549,39 @@ def stability_aware_gait(
     for k in range(knots):
         ts = 0.5 * (edges[k] + edges[k + 1]) + 0.5 * (edges[k + 1] - edges[k]) * _GAUSS_X
         ubar0[k] = 0.5 * sum(w * ref0.input(t) for w, t in zip(_GAUSS_W, ts, strict=True))
-    cache: dict[bytes, tuple[float, float, float, LimitCycle | None]] = {}
+    cache: dict[bytes, _ShootingValue] = {}
     guess = [initial.start_state.copy()]
     count = [0]
 
-    def evaluate(pv: Array) -> tuple[float, float, float, LimitCycle | None]:
+    def evaluate(pv: Array) -> _ShootingValue:
         key = np.round(pv, 12).tobytes()
         if key in cache:
             return cache[key]
         count[0] += 1
-        gait = _profile_gait(initial, pv.reshape(knots, n_u), knots)
-        ctrl = FeedForward(GaitReference(gait), "time")
-        fl = floquet_analysis(system, ctrl, guess[0])
-        val: tuple[float, float, float, LimitCycle | None] = (math.nan, 10.0, 0.0, None)
-        if fl.cycle is not None:
-            aw, _ = absolute_work(system, ctrl, fl.cycle.interval)
-            d = fl.cycle.step_length
-            val = (aw / (weight * d), fl.spectral_radius, d, fl.cycle)
-            guess[0] = fl.fixed_point
+        val = _shooting_point(system, initial, pv, knots, guess[0])
+        if val[3] is not None:
+            guess[0] = val[3].post_impact.copy()
         cache[key] = val
         return val
 
-    def values(pv: Array) -> Array:
-        eta, rho, d, _ = evaluate(pv)
+    def values_of(val: _ShootingValue) -> Array:
+        eta, rho, d, _ = val
         return np.array([eta if math.isfinite(eta) else 10.0, rho_max - rho, d - min_step_length])
 
+    def values(pv: Array) -> Array:
+        return values_of(evaluate(pv))
+
     def gradient(pv: Array, f0: Array) -> Array:
+        # the columns are independent jobs, each Newton from the fixed point at pv
+        points = [pv + step * np.eye(pv.size)[j] for j in range(pv.size)]
+        todo = [p for p in points if np.round(p, 12).tobytes() not in cache]
+        jobs: list[Job] = [(_shooting_point, (system, initial, p, knots, guess[0])) for p in todo]
+        for p, val in zip(todo, run_jobs(executor, jobs), strict=True):
+            cache[np.round(p, 12).tobytes()] = val
+        count[0] += len(todo)
         g = np.empty((3, pv.size))
-        for j in range(pv.size):
-            e = np.zeros(pv.size)
-            e[j] = step
-            g[:, j] = (values(pv + e) - f0) / step
+        for j, p in enumerate(points):
+            g[:, j] = (values_of(cache[np.round(p, 12).tobytes()]) - f0) / step
         return g
 
     def merit(f: Array) -> float:

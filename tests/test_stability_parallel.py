@@ -24,6 +24,7 @@ from compass_dmoc.stability import (
     max_push,
     robustness,
     run_steps,
+    stability_aware_gait,
     tracking_cost,
 )
 from compass_dmoc.tracking import make_controller, reference_system
@@ -122,3 +123,13 @@ def test_settled_walk_counts_its_remaining_steps_as_copies(open_loop):
     assert quick.status == full.status == "completed"
     assert quick.eta == pytest.approx(full.eta, rel=1e-6)
     assert quick.distance == pytest.approx(full.distance, rel=1e-6)
+
+
+def test_stability_aware_gradient_columns_in_parallel_give_the_serial_search(open_loop, pool):
+    gait = open_loop[0]
+    kwargs = {"knots": 3, "max_iterations": 1}
+    serial = stability_aware_gait(gait, 0.9, **kwargs)
+    parallel = stability_aware_gait(gait, 0.9, executor=pool, **kwargs)
+    assert parallel.status == serial.status and parallel.evaluations == serial.evaluations
+    np.testing.assert_array_equal(parallel.torques, serial.torques)
+    assert (parallel.eta, parallel.spectral_radius) == (serial.eta, serial.spectral_radius)
