@@ -38,6 +38,7 @@ Numerics
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -242,11 +243,12 @@ def integrate_interval(
         s = min(max(t - t0, seg[0]), seg[1])
         u = np.asarray(controller(s, x), dtype=float)
         tau = b @ u
+        tau_sq = float(tau @ tau)
         dy = np.empty(n_y)
         dy[:n] = system.vector_field(x, u)
-        dy[n] = np.sqrt(tau @ tau)
-        dy[n + 1] = tau @ tau
-        dy[n + 2] = x[n // 2 :] @ tau
+        dy[n] = math.sqrt(tau_sq)
+        dy[n + 1] = tau_sq
+        dy[n + 2] = float(x[n // 2 :] @ tau)
         if variational:
             a = closed_loop_jacobian(system, controller, s, x, u)
             dy[n + _N_COST :] = (a @ y[n + _N_COST :].reshape(n, n)).ravel()
@@ -287,7 +289,8 @@ def integrate_interval(
             break
         dense = solver.dense_output()
         sub = np.linspace(t_prev, solver.t, _GUARD_SAMPLES + 1)
-        hs = [guard_fn(dense, s) for s in sub]
+        x_sub = np.asarray(dense(sub))[:n]  # one call for all sub-points
+        hs = [float(system.unilateral_constraint(x_sub[:, k])) for k in range(sub.size)]
         for i in range(_GUARD_SAMPLES):
             if not (hs[i] > 0.0 >= hs[i + 1]):
                 continue
