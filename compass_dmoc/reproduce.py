@@ -1815,8 +1815,8 @@ def _stability_settings(quick: bool) -> dict[str, Any]:
         "basin_push_model_errors": [] if quick else [g for g in gaits if g != "optimal-under"],
         "bisection_iterations": 6,
         "push_fraction_of_step": 0.5,
-        # ODE tolerance of the walks (basin, push, model-error runs, cost of tracking); the
-        # Floquet multipliers at the reference 1e-11 (compass_dmoc.stability.WALK_RTOL)
+        # ODE tolerance of the basin and push walks; the Floquet multipliers and the cost of
+        # tracking at the reference 1e-11 (compass_dmoc.stability.WALK_RTOL)
         "walk_rtol": WALK_RTOL,
         # the stability-aware optimization (full runs only: ~1-2 min per bound)
         "tradeoff_start": "controlled-symmetries",

@@ -69,12 +69,12 @@ Stability-aware optimization (:func:`stability_aware_gait`, :func:`stability_tra
     of a bound) by ``(eta, rho)`` and :func:`pareto_front` /
     :func:`stability_constrained_choice` select from it.
 
-Accuracy and cost: the Floquet analysis integrates at the reference tolerance (rtol
-1e-11); the walks (basin, push and model-error runs, cost of tracking) at
-:data:`WALK_RTOL` (1e-8), about half the ODE steps, and a cost-of-tracking walk that has
-settled on its cycle (:data:`SETTLED_TOL`) counts its remaining steps as copies of the
-last one. :func:`analyze` runs the walks as independent jobs (one per basin direction,
-push direction and model error) on a ``concurrent.futures`` executor, a process pool by
+Accuracy and cost: the Floquet analysis and the cost of tracking integrate at the
+reference tolerance (rtol 1e-11), the basin and push walks at :data:`WALK_RTOL` (1e-8),
+about half the ODE steps; a cost-of-tracking walk that has settled on its cycle
+(:data:`SETTLED_TOL`) counts its remaining steps as copies of the last one.
+:func:`analyze` runs the walks as independent jobs (one per basin direction, push
+direction and model error) on a ``concurrent.futures`` executor, a process pool by
 default (:mod:`compass_dmoc.parallel`).
 """
 
@@ -129,16 +129,17 @@ DEFAULT_MODEL_ERRORS: tuple[tuple[str, float], ...] = (
 GEOMETRIC_RATIO: float = 0.95
 #: Largest post-impact deviation [rad, rad/s] still counted as "on the way back".
 DIVERGENCE_LIMIT: float = 1.0
-#: Relative ODE tolerance of the walks (basin, push and model-error runs, cost of tracking;
-#: ``atol = rtol / 10``). A walk asks whether the deviation from ``x*`` falls below ``tol``
-#: (1e-6): at 1e-8 the post-impact state of a step is off the 1e-11 reference by <= 5e-9 on
-#: the shipped gaits under every controller (measured), 200x below ``tol``, at about half
-#: the ODE steps. The Floquet analysis (Newton, variational equations) keeps 1e-11.
+#: Relative ODE tolerance of the basin and push walks (``atol = rtol / 10``). Such a walk
+#: asks whether the deviation from ``x*`` falls below ``tol`` (1e-6): at 1e-8 the
+#: post-impact state of a step is off the 1e-11 reference by <= 6e-9 on the shipped gaits
+#: under every controller (measured), 150x below ``tol``, at about half the ODE steps. The
+#: Floquet analysis and the cost of tracking keep 1e-11: ``int |p| dt`` is integrated on
+#: the solver's steps, and on the longer steps of 1e-8 eta moved by up to 1e-5 (measured).
 WALK_RTOL: float = 1e-8
 #: A walk of the cost of tracking whose consecutive post-impact states agree to this [rad,
 #: rad/s] is on its limit cycle: :func:`analyze` and :func:`robustness` count its remaining
-#: steps as copies of the last one (not simulated). 20x the walks' integration noise (the
-#: post-impact state of a step at WALK_RTOL wanders by ~5e-9), so a settled walk is seen.
+#: steps as copies of the last one (not simulated; eta then moves by < 1e-6 relative,
+#: measured on the shipped gaits).
 SETTLED_TOL: float = 1e-7
 
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(6)
@@ -941,12 +942,12 @@ def robustness(
     cases: Sequence[tuple[str, float]] = DEFAULT_MODEL_ERRORS,
     n_steps: int = 20,
     progress: Callable[[str], None] | None = None,
-    rtol: float = WALK_RTOL,
+    rtol: float = REFERENCE_RTOL,
     executor: Executor | None = None,
 ) -> list[RobustnessCase]:
     """The nominal controller on each perturbed plant of ``cases`` (module docstring); the
-    walks at the ODE tolerance ``rtol`` (stopped once settled, see :data:`SETTLED_TOL`), the
-    settled fixed point at the reference one. One
+    walks at the ODE tolerance ``rtol`` (the reference one by default; stopped once settled,
+    see :data:`SETTLED_TOL`), the settled fixed point at the reference one. One
     job per case on ``executor`` (None: in this process)."""
     out = run_jobs(executor, _robustness_jobs(system, controller, x_star, cases, n_steps, rtol))
     for case in out:
@@ -976,7 +977,7 @@ def robustness_case(
     parameter: str,
     change: float,
     n_steps: int = 20,
-    rtol: float = WALK_RTOL,
+    rtol: float = REFERENCE_RTOL,
 ) -> RobustnessCase:
     """The nominal controller on the plant with ``parameter`` scaled by ``1 + change``:
     ``n_steps`` steps from ``x*`` and the perturbed closed loop's fixed point."""
@@ -1101,8 +1102,9 @@ def analyze(
     tracking of ``gait`` under ``controller`` on ``system`` (module docstring).
 
     The Floquet analysis runs here at the reference accuracy; then the walks (the cost of
-    tracking, each basin slice, each push direction, each model error; ODE tolerance
-    ``rtol``) are independent jobs on ``executor``: None makes a process pool of
+    tracking and each model error at the reference accuracy, stopped once settled; each
+    basin slice and push direction at the ODE tolerance ``rtol``) are independent jobs on
+    ``executor``: None makes a process pool of
     :func:`compass_dmoc.parallel.default_executor` (one worker per core) for this call;
     :class:`compass_dmoc.parallel.InlineExecutor` runs them in this process; any other
     ``concurrent.futures.Executor`` (e.g. a Dask client's ``get_executor()``) works too.
@@ -1127,14 +1129,15 @@ def analyze(
         report.elapsed = time.perf_counter() - t0
         return report
     xs = fl.fixed_point
+    ref = REFERENCE_RTOL  # the cost of tracking's walks (WALK_RTOL comment)
     # the longest jobs first, so that the last ones to start are short
     groups: dict[str, list[Job]] = {
         "model_errors": (
-            _robustness_jobs(system, controller, xs, DEFAULT_MODEL_ERRORS, n_steps, rtol)
+            _robustness_jobs(system, controller, xs, DEFAULT_MODEL_ERRORS, n_steps, ref)
             if model_errors
             else []
         ),
-        "nominal": [(tracking_cost, (system, controller, xs, n_steps, rtol, SETTLED_TOL))],
+        "nominal": [(tracking_cost, (system, controller, xs, n_steps, ref, SETTLED_TOL))],
         "push": _push_jobs(system, controller, fl.cycle, 60.0, basin_iterations, 0.5, 25, rtol)
         if push
         else [],

@@ -114,12 +114,16 @@ def test_inline_executor_and_job_errors():
 
 
 def test_settled_walk_counts_its_remaining_steps_as_copies(open_loop):
-    # from the fixed point the walk is on its cycle after one step: the 6-step eta from one
-    # simulated step equals the 6 simulated steps at the reference accuracy
+    # 1e-6 off the fixed point (rho 0.6) the walk settles within a few steps; the 8-step eta
+    # with the settled steps copied equals the 8 simulated steps
     _, system, ctrl, fl = open_loop
-    quick = tracking_cost(system, ctrl, fl.fixed_point, 6, rtol=WALK_RTOL, settled_tol=SETTLED_TOL)
-    full = tracking_cost(system, ctrl, fl.fixed_point, 6)
-    assert (quick.steps, quick.simulated_steps, full.simulated_steps) == (6, 1, 6)
+    z = system.section.coordinates(fl.fixed_point)
+    z[2] += 1e-6
+    x0 = system.section.chart(z)
+    quick = tracking_cost(system, ctrl, x0, 8, settled_tol=SETTLED_TOL)
+    full = tracking_cost(system, ctrl, x0, 8)
+    assert quick.steps == full.simulated_steps == 8
+    assert 1 < quick.simulated_steps < 8
     assert quick.status == full.status == "completed"
     assert quick.eta == pytest.approx(full.eta, rel=1e-6)
     assert quick.distance == pytest.approx(full.distance, rel=1e-6)
