@@ -15,6 +15,7 @@ serialization (nothing leaves the process).
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
@@ -47,14 +48,20 @@ def available_cores() -> int:
     return max(1, os.cpu_count() or 1)
 
 
-def default_executor(max_workers: int | None = None) -> Executor:
+def default_executor(max_workers: int | None = None, start_method: str | None = None) -> Executor:
     """A process pool of ``max_workers`` (default :func:`available_cores`) workers, or an
     :class:`InlineExecutor` when that is a single worker (a pool of one only adds the
-    cost of moving the jobs between processes)."""
+    cost of moving the jobs between processes). ``start_method``: how the workers start
+    (:func:`multiprocessing.get_context`; None: the platform's default). A second pool
+    made while another one runs should use ``"forkserver"`` (or ``"spawn"``): forking a
+    process whose pool threads are running may copy a lock one of them holds."""
     workers = available_cores() if max_workers is None else int(max_workers)
     if workers < 1:
         raise ValueError(f"max_workers must be >= 1, got {max_workers}")
-    return InlineExecutor() if workers == 1 else ProcessPoolExecutor(max_workers=workers)
+    if workers == 1:
+        return InlineExecutor()
+    context = multiprocessing.get_context(start_method) if start_method is not None else None
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context)
 
 
 def _run_serialized(payload: bytes) -> bytes:

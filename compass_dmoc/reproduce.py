@@ -1828,11 +1828,19 @@ def _stability_settings(quick: bool) -> dict[str, Any]:
 
 
 def _stability_run(ctx: StageContext) -> None:
-    executor = default_executor()
+    # two pools: the gait x controller jobs on one, the trade-off's gradient columns on the
+    # other (its workers from a fork server, see default_executor), so that the analyses
+    # keep the cores busy while the trade-off's serial steps run in this process
+    analyses = default_executor()
+    gradients = None
+    if ctx.settings["tradeoff_rho_max"]:
+        gradients = default_executor(start_method="forkserver")
     try:
-        _stability_stage(ctx, executor)
+        _stability_stage(ctx, analyses, gradients)
     finally:
-        executor.shutdown()
+        analyses.shutdown()
+        if gradients is not None:
+            gradients.shutdown()
 
 
 def _stability_analysis(
@@ -1868,7 +1876,7 @@ def _stability_analysis(
     return gait, system, ctrl, report
 
 
-def _stability_stage(ctx: StageContext, executor: Executor) -> None:
+def _stability_stage(ctx: StageContext, executor: Executor, gradients: Executor | None) -> None:
     from . import plots
     from .stability import push_recovery_runs
     from .stability_plots import plot_basin_radii, plot_multipliers, plot_push_recovery
@@ -1883,12 +1891,15 @@ def _stability_stage(ctx: StageContext, executor: Executor) -> None:
         "and with the leg mass, hip mass or leg length off by 10 %; lqr-time gains by the "
         "periodic discrete-time LQR (compass_dmoc.tracking)",
     )
-    # first the trade-off's chain of searches (each gradient's columns are jobs), then every
-    # gait x controller as one job; the numbers are recorded here, in the stage's order
-    tradeoff = _tradeoff_searches(st, executor) if st["tradeoff_rho_max"] else None
+    # every gait x controller is one job on ``executor``; meanwhile the trade-off's chain of
+    # searches runs here (its gradients on ``gradients``); the numbers are recorded here, in
+    # the stage's order
     pairs = [(name, cname) for name in st["gaits"] for cname in st["controllers"]]
     jobs: list[Job] = [(_stability_analysis, (name, cname, dict(st))) for name, cname in pairs]
     futures = submit_jobs(executor, jobs)
+    tradeoff = None
+    if st["tradeoff_rho_max"]:
+        tradeoff = _tradeoff_searches(st, gradients if gradients is not None else executor)
     rows: list[list[Any]] = []
     multipliers: dict[str, dict[str, Any]] = {}
     basins: dict[str, dict[str, Any]] = {}

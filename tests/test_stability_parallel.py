@@ -24,7 +24,6 @@ from compass_dmoc.stability import (
     max_push,
     robustness,
     run_steps,
-    stability_aware_gait,
     tracking_cost,
 )
 from compass_dmoc.tracking import make_controller, reference_system
@@ -129,11 +128,20 @@ def test_settled_walk_counts_its_remaining_steps_as_copies(open_loop):
     assert quick.distance == pytest.approx(full.distance, rel=1e-6)
 
 
-def test_stability_aware_gradient_columns_in_parallel_give_the_serial_search(open_loop, pool):
-    gait = open_loop[0]
-    kwargs = {"knots": 3, "max_iterations": 1}
-    serial = stability_aware_gait(gait, 0.9, **kwargs)
-    parallel = stability_aware_gait(gait, 0.9, executor=pool, **kwargs)
-    assert parallel.status == serial.status and parallel.evaluations == serial.evaluations
+def test_reproduce_tradeoff_chain_on_a_fork_server_pool_equals_the_serial_one():
+    # the stability stage's trade-off searches with their gradients on a second pool whose
+    # workers come from a fork server (the stage's gait x controller pool runs meanwhile)
+    from compass_dmoc.reproduce import _tradeoff_searches
+
+    settings = {
+        "tradeoff_start": "controlled-symmetries",
+        "tradeoff_rho_max": [0.9],
+        "tradeoff_knots": 3,
+        "tradeoff_iterations": 1,
+        "tradeoff_min_step_length_m": 0.35,
+    }
+    (serial,) = _tradeoff_searches(settings, InlineExecutor())
+    with default_executor(2, start_method="forkserver") as pool:
+        (parallel,) = _tradeoff_searches(settings, pool)
     np.testing.assert_array_equal(parallel.torques, serial.torques)
-    assert (parallel.eta, parallel.spectral_radius) == (serial.eta, serial.spectral_radius)
+    assert (parallel.status, parallel.eta) == (serial.status, serial.eta)
