@@ -38,6 +38,7 @@ Numerics
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -58,6 +59,9 @@ _N_COST = len(COST_FIELDS)
 _GUARD_SAMPLES = 8
 #: A guard crossing needs the interval to have lasted this long [s] (not the reset point).
 _MIN_INTERVAL = 1e-9
+#: Default ODE tolerances: the reference accuracy (Poincare maps, Floquet multipliers).
+REFERENCE_RTOL: float = 1e-11
+REFERENCE_ATOL: float = 1e-12
 
 
 @dataclass
@@ -216,8 +220,8 @@ def integrate_interval(
     t_end: float = 10.0,
     *,
     variational: bool = False,
-    rtol: float = 1e-11,
-    atol: float = 1e-12,
+    rtol: float = REFERENCE_RTOL,
+    atol: float = REFERENCE_ATOL,
     method: str = "DOP853",
 ) -> tuple[FlowInterval, str, str]:
     """Integrate one hybrid interval from ``(t0, x0)`` to the first guard crossing.
@@ -239,11 +243,12 @@ def integrate_interval(
         s = min(max(t - t0, seg[0]), seg[1])
         u = np.asarray(controller(s, x), dtype=float)
         tau = b @ u
+        tau_sq = float(tau @ tau)
         dy = np.empty(n_y)
         dy[:n] = system.vector_field(x, u)
-        dy[n] = np.sqrt(tau @ tau)
-        dy[n + 1] = tau @ tau
-        dy[n + 2] = x[n // 2 :] @ tau
+        dy[n] = math.sqrt(tau_sq)
+        dy[n + 1] = tau_sq
+        dy[n + 2] = float(x[n // 2 :] @ tau)
         if variational:
             a = closed_loop_jacobian(system, controller, s, x, u)
             dy[n + _N_COST :] = (a @ y[n + _N_COST :].reshape(n, n)).ravel()
@@ -284,7 +289,8 @@ def integrate_interval(
             break
         dense = solver.dense_output()
         sub = np.linspace(t_prev, solver.t, _GUARD_SAMPLES + 1)
-        hs = [guard_fn(dense, s) for s in sub]
+        x_sub = np.asarray(dense(sub))[:n]  # one call for all sub-points
+        hs = [float(system.unilateral_constraint(x_sub[:, k])) for k in range(sub.size)]
         for i in range(_GUARD_SAMPLES):
             if not (hs[i] > 0.0 >= hs[i + 1]):
                 continue
@@ -346,8 +352,8 @@ def simulate_hybrid(
     t_max: float = 10.0,
     t0: float = 0.0,
     variational: bool = False,
-    rtol: float = 1e-11,
-    atol: float = 1e-12,
+    rtol: float = REFERENCE_RTOL,
+    atol: float = REFERENCE_ATOL,
     method: str = "DOP853",
 ) -> HybridFlow:
     """Simulate the closed-loop hybrid flow from ``x0`` for ``n_steps`` impacts.

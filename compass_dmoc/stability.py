@@ -69,17 +69,20 @@ Stability-aware optimization (:func:`stability_aware_gait`, :func:`stability_tra
     of a bound) by ``(eta, rho)`` and :func:`pareto_front` /
     :func:`stability_constrained_choice` select from it.
 
-Cost: a simulated step takes 0.03-0.07 s with the analytic model and the smooth
-references of :mod:`compass_dmoc.tracking`, 0.04 s (N = 24) to 0.25 s (N = 200) with
-DMOC's piecewise-constant torques integrated knot to knot; a full :func:`analyze`
-(Floquet, 6 basin directions, 2 push directions, 6 perturbed plants) is 30-120 s per
-gait x controller.
+Accuracy and cost: the Floquet analysis and the cost of tracking integrate at the
+reference tolerance (rtol 1e-11), the basin and push walks at :data:`WALK_RTOL` (1e-8),
+about half the ODE steps; a cost-of-tracking walk that has settled on its cycle
+(:data:`SETTLED_TOL`) counts its remaining steps as copies of the last one.
+:func:`analyze` runs the walks as independent jobs (one per basin direction, push
+direction and model error) on a ``concurrent.futures`` executor, a process pool by
+default (:mod:`compass_dmoc.parallel`).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -92,9 +95,23 @@ from .conventions import state_to_dict
 from .cost_of_transport import gait_cost_of_transport
 from .gait_file import Gait
 from .hybrid import SimpleHybridSystem, compass_gait_system, step_length
+from .parallel import (
+    InlineExecutor,
+    Job,
+    default_executor,
+    job_result,
+    run_jobs,
+    submit_jobs,
+)
 from .parameters import CompassParameters
 from .periodic import LimitCycle, LimitCycleError, newton_limit_cycle, poincare_map
-from .simulation import FlowInterval, HybridFlow, integrate_interval, simulate_hybrid
+from .simulation import (
+    REFERENCE_RTOL,
+    FlowInterval,
+    HybridFlow,
+    integrate_interval,
+    simulate_hybrid,
+)
 
 Array = NDArray[Any]
 
@@ -112,6 +129,18 @@ DEFAULT_MODEL_ERRORS: tuple[tuple[str, float], ...] = (
 GEOMETRIC_RATIO: float = 0.95
 #: Largest post-impact deviation [rad, rad/s] still counted as "on the way back".
 DIVERGENCE_LIMIT: float = 1.0
+#: Relative ODE tolerance of the basin and push walks (``atol = rtol / 10``). Such a walk
+#: asks whether the deviation from ``x*`` falls below ``tol`` (1e-6): at 1e-8 the
+#: post-impact state of a step is off the 1e-11 reference by <= 6e-9 on the shipped gaits
+#: under every controller (measured), 150x below ``tol``, at about half the ODE steps. The
+#: Floquet analysis and the cost of tracking keep 1e-11: ``int |p| dt`` is integrated on
+#: the solver's steps, and on the longer steps of 1e-8 eta moved by up to 1e-5 (measured).
+WALK_RTOL: float = 1e-8
+#: A walk of the cost of tracking whose consecutive post-impact states agree to this [rad,
+#: rad/s] is on its limit cycle: :func:`analyze` and :func:`robustness` count its remaining
+#: steps as copies of the last one (not simulated; eta then moves by < 1e-6 relative,
+#: measured on the shipped gaits).
+SETTLED_TOL: float = 1e-7
 
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(6)
 
@@ -255,17 +284,21 @@ def run_steps(
     n_steps: int = 25,
     tol: float = 1e-6,
     first_deviation: float | None = None,
+    rtol: float = WALK_RTOL,
 ) -> ConvergenceRun:
     """Walk up to ``n_steps`` steps from the post-impact state ``x0`` and judge convergence
     to ``x*`` (module docstring). ``first_deviation`` overrides ``dev_0`` (for a push, whose
-    perturbation happens inside the first step)."""
+    perturbation happens inside the first step). ``rtol``: ODE tolerance (``atol = rtol /
+    10``), :data:`WALK_RTOL` by default."""
     xs = np.asarray(x_star, dtype=float)
     x = np.asarray(x0, dtype=float)
     devs = [first_deviation if first_deviation is not None else _deviation(x, xs)]
     for k in range(n_steps):
         if devs[-1] < tol:
             return ConvergenceRun(True, "converged", k, np.array(devs), f"within {tol:g}")
-        flow = simulate_hybrid(system, controller, x, n_steps=1, t_max=5.0)
+        flow = simulate_hybrid(
+            system, controller, x, n_steps=1, t_max=5.0, rtol=rtol, atol=0.1 * rtol
+        )
         if not flow.success:
             return ConvergenceRun(False, flow.status, k, np.array(devs), flow.message)
         x = flow.final_state
@@ -353,17 +386,34 @@ def basin_radii(
     r_max: float | dict[str, float] | None = None,
     iterations: int = 8,
     n_steps: int = 25,
+    rtol: float = WALK_RTOL,
+    executor: Executor | None = None,
 ) -> list[BasinSlice]:
     """Basin slices along ``coordinates`` (default all three section coordinates), both signs.
 
     ``r_max`` [rad or rad/s]: the largest perturbation tried (default 0.6 rad for
     ``theta_s``, 4 rad/s for the rates); bisection with ``iterations`` halvings gives the
-    radius to ``r_max / 2^iterations``.
+    radius to ``r_max / 2^iterations``. ``rtol``: ODE tolerance of the walks. Each slice is
+    one job on ``executor`` (:mod:`compass_dmoc.parallel`; None: in this process).
     """
+    jobs = _basin_jobs(system, controller, x_star, coordinates, r_max, iterations, n_steps, rtol)
+    return list(run_jobs(executor, jobs))
+
+
+def _basin_jobs(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x_star: ArrayLike,
+    coordinates: Sequence[str] | None,
+    r_max: float | dict[str, float] | None,
+    iterations: int,
+    n_steps: int,
+    rtol: float,
+) -> list[Job]:
+    """One :func:`basin_slice` job per coordinate and sign (the order of the slices)."""
     section = system.section
     assert section is not None
     xs = np.asarray(x_star, dtype=float)
-    zs = section.coordinates(xs)
     names = section.coordinate_names
     chosen = tuple(coordinates) if coordinates is not None else names
     defaults = {n: (0.6 if not n.startswith("d") else 4.0) for n in names}
@@ -371,32 +421,44 @@ def basin_radii(
         defaults.update(r_max)
     elif r_max is not None:
         defaults = {n: float(r_max) for n in names}
-    out = []
+    jobs: list[Job] = []
     for name in chosen:
         if name not in names:
             raise ValueError(f"unknown section coordinate {name!r}; valid: {names}")
-        j = names.index(name)
         for sign in (1, -1):
+            args = (system, controller, xs, name, sign, defaults[name], iterations, n_steps, rtol)
+            jobs.append((basin_slice, args))
+    return jobs
 
-            def converges(r: float, j: int = j, sign: int = sign) -> tuple[bool, str]:
-                z = zs.copy()
-                z[j] += sign * r
-                run = run_steps(system, controller, section.chart(z), xs, n_steps=n_steps)
-                return run.converged, run.status
 
-            radius, fail, at_limit, status = _bisect(converges, defaults[name], iterations)
-            out.append(
-                BasinSlice(
-                    name,
-                    sign,
-                    radius,
-                    "rad/s" if name.startswith("d") else "rad",
-                    at_limit,
-                    fail,
-                    status,
-                )
-            )
-    return out
+def basin_slice(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x_star: ArrayLike,
+    coordinate: str,
+    sign: int,
+    r_max: float,
+    iterations: int = 8,
+    n_steps: int = 25,
+    rtol: float = WALK_RTOL,
+) -> BasinSlice:
+    """The basin slice along ``sign`` times the section coordinate ``coordinate``
+    (bisection on ``[0, r_max]``, see :func:`basin_radii`)."""
+    section = system.section
+    assert section is not None
+    xs = np.asarray(x_star, dtype=float)
+    zs = section.coordinates(xs)
+    j = section.coordinate_names.index(coordinate)
+
+    def converges(r: float) -> tuple[bool, str]:
+        z = zs.copy()
+        z[j] += sign * r
+        run = run_steps(system, controller, section.chart(z), xs, n_steps=n_steps, rtol=rtol)
+        return run.converged, run.status
+
+    radius, fail, at_limit, status = _bisect(converges, r_max, iterations)
+    unit = "rad/s" if coordinate.startswith("d") else "rad"
+    return BasinSlice(coordinate, sign, radius, unit, at_limit, fail, status)
 
 
 # ============================================================================================
@@ -444,20 +506,24 @@ def push_response(
     *,
     push_fraction: float = 0.5,
     n_steps: int = 25,
+    rtol: float = WALK_RTOL,
 ) -> ConvergenceRun:
     """Walk on after a horizontal hip impulse ``impulse`` [N s] at ``push_fraction`` of the
     fixed-point step (module docstring). ``deviations[0]`` is the size of the velocity
-    jump [rad/s]; the run counts the pushed step."""
+    jump [rad/s]; the run counts the pushed step. ``rtol``: ODE tolerance of the walk."""
     x_star = cycle.post_impact
     t_push = push_fraction * cycle.step_time
-    first, status, message = integrate_interval(system, controller, x_star, 0.0, t_push)
+    atol = 0.1 * rtol
+    first, status, message = integrate_interval(
+        system, controller, x_star, 0.0, t_push, rtol=rtol, atol=atol
+    )
     if status != "no_impact":
         return ConvergenceRun(False, status, 0, np.zeros(1), f"before the push: {message}")
     x = first.x[-1].copy()
     dv = hip_impulse_velocity_change(system, x[:2], (impulse, 0.0))
     x[2:] += dv
     second, status, message = integrate_interval(
-        system, _ClockShift(controller, t_push), x, 0.0, 5.0
+        system, _ClockShift(controller, t_push), x, 0.0, 5.0, rtol=rtol, atol=atol
     )
     dev0 = float(np.max(np.abs(dv)))
     if status != "impact" or second.pre_impact is None:
@@ -465,7 +531,7 @@ def push_response(
     x1 = np.asarray(system.reset(second.pre_impact), dtype=float)
     if not _deviation(x1, x_star) < DIVERGENCE_LIMIT:
         return ConvergenceRun(False, "diverged", 1, np.array([dev0]), "after the pushed step")
-    rest = run_steps(system, controller, x1, x_star, n_steps=n_steps - 1)
+    rest = run_steps(system, controller, x1, x_star, n_steps=n_steps - 1, rtol=rtol)
     return ConvergenceRun(
         rest.converged,
         rest.status,
@@ -521,23 +587,65 @@ def max_push(
     iterations: int = 8,
     push_fraction: float = 0.5,
     n_steps: int = 25,
+    rtol: float = WALK_RTOL,
+    executor: Executor | None = None,
 ) -> PushRecovery:
-    """Bisection for the largest forward and backward hip impulse [N s] still recovered."""
-    results = []
-    for sign in (1.0, -1.0):
+    """Bisection for the largest forward and backward hip impulse [N s] still recovered
+    (one job per direction on ``executor``; None: in this process)."""
+    jobs = _push_jobs(system, controller, cycle, p_max, iterations, push_fraction, n_steps, rtol)
+    return _push_recovery(run_jobs(executor, jobs), push_fraction)
 
-        def converges(p: float, sign: float = sign) -> tuple[bool, str]:
-            run = push_response(
-                system,
-                controller,
-                cycle,
-                sign * p,
-                push_fraction=push_fraction,
-                n_steps=n_steps,
-            )
-            return run.converged, run.status
 
-        results.append(_bisect(converges, p_max, iterations))
+def _push_jobs(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    cycle: LimitCycle,
+    p_max: float,
+    iterations: int,
+    push_fraction: float,
+    n_steps: int,
+    rtol: float,
+) -> list[Job]:
+    """The forward and the backward :func:`push_bisection` jobs."""
+    return [
+        (push_bisection, (system, controller, cycle, sign, p_max, iterations, push_fraction,
+                          n_steps, rtol))
+        for sign in (1.0, -1.0)
+    ]  # fmt: skip
+
+
+def push_bisection(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    cycle: LimitCycle,
+    sign: float,
+    p_max: float = 60.0,
+    iterations: int = 8,
+    push_fraction: float = 0.5,
+    n_steps: int = 25,
+    rtol: float = WALK_RTOL,
+) -> tuple[float, float, bool, str]:
+    """Bisection on the impulse ``sign * p``, ``0 <= p <= p_max`` [N s]: ``(largest
+    recovered p, smallest failing p, recovered at p_max, status of the failure)``."""
+
+    def converges(p: float) -> tuple[bool, str]:
+        run = push_response(
+            system,
+            controller,
+            cycle,
+            sign * p,
+            push_fraction=push_fraction,
+            n_steps=n_steps,
+            rtol=rtol,
+        )
+        return run.converged, run.status
+
+    return _bisect(converges, p_max, iterations)
+
+
+def _push_recovery(
+    results: Sequence[tuple[float, float, bool, str]], push_fraction: float
+) -> PushRecovery:
     (f, _, fl, fs), (b, _, bl, bs) = results
     return PushRecovery(f, b, fl, bl, fs, bs, push_fraction)
 
@@ -646,6 +754,9 @@ class TrackingCost:
     step_absolute_work, step_net_work : (steps,) J per step
     step_lengths, step_times : (steps,) m, s
     impact_losses : (steps,) J
+    simulated_steps : steps actually simulated; the others repeat the last one (a walk
+        settled on its limit cycle, see :func:`tracking_cost`)
+    final_state : (4,) post-impact state after the last simulated step (None if none)
     """
 
     status: str
@@ -660,6 +771,12 @@ class TrackingCost:
     step_lengths: Array
     step_times: Array
     impact_losses: Array
+    simulated_steps: int = -1
+    final_state: Array | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.simulated_steps < 0:
+            self.simulated_steps = self.steps
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -672,11 +789,15 @@ class TrackingCost:
             "weight_N": self.weight,
             "mean_step_length_m": float(np.mean(self.step_lengths)) if self.steps else None,
             "mean_step_time_s": float(np.mean(self.step_times)) if self.steps else None,
+            "simulated_steps": self.simulated_steps,
         }
 
 
-def flow_cost(system: SimpleHybridSystem, controller: Controller, flow: HybridFlow) -> TrackingCost:
-    """:class:`TrackingCost` of the completed steps of a simulated ``flow``."""
+def flow_cost(
+    system: SimpleHybridSystem, controller: Controller, flow: HybridFlow, repeat_last: int = 0
+) -> TrackingCost:
+    """:class:`TrackingCost` of the completed steps of a simulated ``flow``, and of
+    ``repeat_last`` more steps equal to its last one (a flow settled on its cycle)."""
     params = system.params or CompassParameters()
     done = [iv for iv in flow.intervals if iv.pre_impact is not None]
     aw, nw, lengths, times, losses = [], [], [], [], []
@@ -688,12 +809,16 @@ def flow_cost(system: SimpleHybridSystem, controller: Controller, flow: HybridFl
         lengths.append(step_length(params, iv.pre_impact))
         times.append(iv.duration)
         losses.append(float(iv.impact_energy_loss or 0.0))
+    simulated = len(done)
+    if done and repeat_last > 0:
+        for values in (aw, nw, lengths, times, losses):
+            values.extend([values[-1]] * repeat_last)
     dist = float(np.sum(lengths))
     w = params.weight
     eta = float(np.sum(aw) / (w * dist)) if done and dist > 0 else math.nan
     return TrackingCost(
         status=flow.status,
-        steps=len(done),
+        steps=len(aw),
         eta=eta,
         absolute_work=float(np.sum(aw)),
         net_work=float(np.sum(nw)),
@@ -704,6 +829,8 @@ def flow_cost(system: SimpleHybridSystem, controller: Controller, flow: HybridFl
         step_lengths=np.array(lengths),
         step_times=np.array(times),
         impact_losses=np.array(losses),
+        simulated_steps=simulated,
+        final_state=flow.final_state.copy() if flow.intervals else None,
     )
 
 
@@ -712,10 +839,42 @@ def tracking_cost(
     controller: Controller,
     x0: ArrayLike,
     n_steps: int = 20,
+    rtol: float = REFERENCE_RTOL,
+    settled_tol: float | None = None,
 ) -> TrackingCost:
-    """Simulate ``n_steps`` steps from the post-impact state ``x0`` and take their ``eta``."""
-    flow = simulate_hybrid(system, controller, x0, n_steps=n_steps, t_max=5.0 * n_steps)
-    return flow_cost(system, controller, flow)
+    """Simulate ``n_steps`` steps from the post-impact state ``x0`` and take their ``eta``
+    (``rtol``: ODE tolerance, ``atol = rtol / 10``).
+
+    With ``settled_tol`` [rad, rad/s] the walk stops once two consecutive post-impact
+    states agree to it (``||x_k - x_{k-1}||_inf < settled_tol``): it is then on a limit
+    cycle, and the remaining steps are counted as copies of the last simulated one
+    (``simulated_steps`` says how many were simulated).
+    """
+    if settled_tol is None:
+        flow = simulate_hybrid(
+            system, controller, x0, n_steps=n_steps, t_max=5.0 * n_steps, rtol=rtol,
+            atol=0.1 * rtol,
+        )  # fmt: skip
+        return flow_cost(system, controller, flow)
+    intervals: list[FlowInterval] = []
+    x, t = np.asarray(x0, dtype=float), 0.0
+    status, message = "completed", ""
+    for k in range(n_steps):
+        step = simulate_hybrid(
+            system, controller, x, n_steps=1, t0=t, t_max=5.0 * n_steps, rtol=rtol,
+            atol=0.1 * rtol,
+        )  # fmt: skip
+        intervals += step.intervals
+        if not step.success:
+            status, message = step.status, step.message
+            break
+        x_next, t = step.final_state, step.t_final
+        settled = float(np.max(np.abs(x_next - x))) < settled_tol
+        x = x_next
+        if settled:
+            flow = HybridFlow(intervals, "completed", f"settled after {k + 1} step(s)")
+            return flow_cost(system, controller, flow, repeat_last=n_steps - k - 1)
+    return flow_cost(system, controller, HybridFlow(intervals, status, message))
 
 
 def gait_eta(gait: Gait) -> float:
@@ -783,40 +942,70 @@ def robustness(
     cases: Sequence[tuple[str, float]] = DEFAULT_MODEL_ERRORS,
     n_steps: int = 20,
     progress: Callable[[str], None] | None = None,
+    rtol: float = REFERENCE_RTOL,
+    executor: Executor | None = None,
 ) -> list[RobustnessCase]:
-    """The nominal controller on each perturbed plant of ``cases`` (module docstring)."""
-    xs = np.asarray(x_star, dtype=float)
-    out = []
-    for parameter, change in cases:
-        plant = perturbed_system(system, parameter, change)
-        cost = tracking_cost(plant, controller, xs, n_steps)
-        flow_end = xs
-        settled = floquet_analysis(plant, controller, flow_end)
-        shift = settled_eta = math.nan
-        if settled.cycle is not None:
-            shift = _deviation(settled.fixed_point, xs)
-            one = flow_cost(
-                plant,
-                controller,
-                HybridFlow(intervals=[settled.cycle.interval], status="completed", message=""),
-            )
-            settled_eta = one.eta
-        case = RobustnessCase(
-            parameter,
-            change,
-            cost.status == "completed" and cost.steps == n_steps,
-            cost,
-            settled,
-            shift,
-            settled_eta,
-        )
-        if progress is not None:
-            progress(
-                f"  {parameter} {change:+.0%}: walks={case.walks} eta={cost.eta:.5f} "
-                f"rho={settled.spectral_radius:.4f}"
-            )
-        out.append(case)
+    """The nominal controller on each perturbed plant of ``cases`` (module docstring); the
+    walks at the ODE tolerance ``rtol`` (the reference one by default; stopped once settled,
+    see :data:`SETTLED_TOL`), the settled fixed point at the reference one. One
+    job per case on ``executor`` (None: in this process)."""
+    out = run_jobs(executor, _robustness_jobs(system, controller, x_star, cases, n_steps, rtol))
+    for case in out:
+        _say_case(progress, case)
     return out
+
+
+def _robustness_jobs(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x_star: ArrayLike,
+    cases: Sequence[tuple[str, float]],
+    n_steps: int,
+    rtol: float,
+) -> list[Job]:
+    xs = np.asarray(x_star, dtype=float)
+    return [
+        (robustness_case, (system, controller, xs, parameter, change, n_steps, rtol))
+        for parameter, change in cases
+    ]
+
+
+def robustness_case(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x_star: ArrayLike,
+    parameter: str,
+    change: float,
+    n_steps: int = 20,
+    rtol: float = REFERENCE_RTOL,
+) -> RobustnessCase:
+    """The nominal controller on the plant with ``parameter`` scaled by ``1 + change``:
+    ``n_steps`` steps from ``x*`` and the perturbed closed loop's fixed point."""
+    xs = np.asarray(x_star, dtype=float)
+    plant = perturbed_system(system, parameter, change)
+    cost = tracking_cost(plant, controller, xs, n_steps, rtol=rtol, settled_tol=SETTLED_TOL)
+    walks = cost.status == "completed" and cost.steps == n_steps
+    # Newton from where the walk settled (next to the perturbed fixed point) if it walked
+    guess = cost.final_state if walks and cost.final_state is not None else xs
+    settled = floquet_analysis(plant, controller, guess)
+    shift = settled_eta = math.nan
+    if settled.cycle is not None:
+        shift = _deviation(settled.fixed_point, xs)
+        one = flow_cost(
+            plant,
+            controller,
+            HybridFlow(intervals=[settled.cycle.interval], status="completed", message=""),
+        )
+        settled_eta = one.eta
+    return RobustnessCase(parameter, change, walks, cost, settled, shift, settled_eta)
+
+
+def _say_case(progress: Callable[[str], None] | None, case: RobustnessCase) -> None:
+    if progress is not None:
+        progress(
+            f"  {case.parameter} {case.change:+.0%}: walks={case.walks} eta={case.cost.eta:.5f} "
+            f"rho={case.settled.spectral_radius:.4f}"
+        )
 
 
 # ============================================================================================
@@ -906,9 +1095,21 @@ def analyze(
     n_steps: int = 20,
     basin_iterations: int = 8,
     progress: Callable[[str], None] | None = None,
+    rtol: float = WALK_RTOL,
+    executor: Executor | None = None,
 ) -> StabilityReport:
     """Floquet multipliers, basin slices, push recovery, model errors and the cost of
-    tracking of ``gait`` under ``controller`` on ``system`` (module docstring)."""
+    tracking of ``gait`` under ``controller`` on ``system`` (module docstring).
+
+    The Floquet analysis runs here at the reference accuracy; then the walks (the cost of
+    tracking and each model error at the reference accuracy, stopped once settled; each
+    basin slice and push direction at the ODE tolerance ``rtol``) are independent jobs on
+    ``executor``: None makes a process pool of
+    :func:`compass_dmoc.parallel.default_executor` (one worker per core) for this call;
+    :class:`compass_dmoc.parallel.InlineExecutor` runs them in this process; any other
+    ``concurrent.futures.Executor`` (e.g. a Dask client's ``get_executor()``) works too.
+    The report is the same whichever executor runs the jobs.
+    """
     import time
 
     t0 = time.perf_counter()
@@ -927,23 +1128,78 @@ def analyze(
     if fl.cycle is None:
         report.elapsed = time.perf_counter() - t0
         return report
-    report.nominal = tracking_cost(system, controller, fl.fixed_point, n_steps)
-    say(f"cost of tracking over {n_steps} steps: eta = {report.nominal.eta:.5f}")
+    xs = fl.fixed_point
+    ref = REFERENCE_RTOL  # the cost of tracking's walks (WALK_RTOL comment)
+    # the longest jobs first, so that the last ones to start are short
+    groups: dict[str, list[Job]] = {
+        "model_errors": (
+            _robustness_jobs(system, controller, xs, DEFAULT_MODEL_ERRORS, n_steps, ref)
+            if model_errors
+            else []
+        ),
+        "nominal": [(tracking_cost, (system, controller, xs, n_steps, ref, SETTLED_TOL))],
+        "push": _push_jobs(system, controller, fl.cycle, 60.0, basin_iterations, 0.5, 25, rtol)
+        if push
+        else [],
+        "basin": _basin_jobs(system, controller, xs, None, None, basin_iterations, 25, rtol)
+        if basin
+        else [],
+    }
+    jobs = [job for group in groups.values() for job in group]
+    kinds = [kind for kind, group in groups.items() for _ in group]
+
+    def done(i: int, result: Any) -> None:
+        if kinds[i] == "basin":
+            say(f"  basin {result.sign:+d} {result.coordinate}: {result.radius:.4g} {result.unit}")
+        elif kinds[i] == "push":
+            say(f"  push {'forward' if jobs[i][1][3] > 0 else 'backward'}: {result[0]:.3g} N s")
+        elif kinds[i] == "model_errors":
+            _say_case(progress, result)
+        else:
+            say(f"cost of tracking over {n_steps} steps: eta = {result.eta:.5f}")
+
+    own = executor is None and len(jobs) > 1  # one job gains nothing from a pool
+    pool = executor if executor is not None else (default_executor() if own else InlineExecutor())
+    try:
+        results = _gather(pool, jobs, done)
+    finally:
+        if own:
+            pool.shutdown()
+    by_kind: dict[str, list[Any]] = {kind: [] for kind in groups}
+    for kind, result in zip(kinds, results, strict=True):
+        by_kind[kind].append(result)
+    report.nominal = by_kind["nominal"][0]
     if basin:
-        report.basin = basin_radii(system, controller, fl.fixed_point, iterations=basin_iterations)
+        report.basin = by_kind["basin"]
         say(
             "basin: "
             + ", ".join(f"{b.sign:+d} {b.coordinate}: {b.radius:.4g}" for b in report.basin)
         )
     if push:
-        report.push = max_push(system, controller, fl.cycle, iterations=basin_iterations)
+        report.push = _push_recovery(by_kind["push"], 0.5)
         say(f"push: forward {report.push.forward:.3g} N s, backward {report.push.backward:.3g} N s")
-    if model_errors:
-        report.model_errors = robustness(
-            system, controller, fl.fixed_point, n_steps=n_steps, progress=progress
-        )
+    report.model_errors = by_kind["model_errors"]
     report.elapsed = time.perf_counter() - t0
     return report
+
+
+def _gather(executor: Executor, jobs: Sequence[Job], done: Callable[[int, Any], None]) -> list[Any]:
+    """The results of ``jobs`` in order; ``done(i, result)`` as each one finishes (in this
+    process, right after the job; on a pool, in the order they complete)."""
+    if isinstance(executor, InlineExecutor):
+        out = []
+        for i, (fn, args) in enumerate(jobs):
+            out.append(fn(*args))
+            done(i, out[-1])
+        return out
+    futures = submit_jobs(executor, jobs)
+    index = {f: i for i, f in enumerate(futures)}
+    results: list[Any] = [None] * len(jobs)
+    for future in as_completed(futures):
+        i = index[future]
+        results[i] = job_result(executor, future)
+        done(i, results[i])
+    return results
 
 
 # ============================================================================================
@@ -1010,12 +1266,25 @@ def push_recovery_runs(
     impulses: Sequence[float],
     *,
     n_steps: int = 25,
+    executor: Executor | None = None,
 ) -> dict[float, ConvergenceRun]:
-    """:func:`push_response` for each impulse [N s] (for the push-recovery figure)."""
-    return {
-        float(p): push_response(system, controller, cycle, float(p), n_steps=n_steps)
-        for p in impulses
-    }
+    """:func:`push_response` for each impulse [N s] (for the push-recovery figure), one job
+    per impulse on ``executor`` (None: in this process)."""
+    jobs: list[Job] = [
+        (_push_run, (system, controller, cycle, float(p), n_steps)) for p in impulses
+    ]
+    runs = run_jobs(executor, jobs)
+    return {float(p): run for p, run in zip(impulses, runs, strict=True)}
+
+
+def _push_run(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    cycle: LimitCycle,
+    impulse: float,
+    n_steps: int,
+) -> ConvergenceRun:
+    return push_response(system, controller, cycle, impulse, n_steps=n_steps)
 
 
 # ============================================================================================
@@ -1176,6 +1445,30 @@ class StableGaitResult:
         }
 
 
+#: ``(eta, rho, step length [m], limit cycle)`` of one torque profile of
+#: :func:`stability_aware_gait` (``(nan, 10, 0, None)`` where no limit cycle was found).
+_ShootingValue = tuple[float, float, float, LimitCycle | None]
+
+
+def _shooting_point(
+    system: SimpleHybridSystem, initial: Gait, pv: Array, knots: int, guess: Array
+) -> _ShootingValue:
+    """The limit cycle of the open-loop replay of the interval torques ``pv`` (Newton from
+    the post-impact state ``guess``), its ``eta`` (``int |p| dt / (W d)``), ``rho`` and
+    step length."""
+    from .tracking import FeedForward, GaitReference
+
+    n_u = initial.u.shape[1]
+    gait = _profile_gait(initial, np.asarray(pv).reshape(knots, n_u), knots)
+    ctrl = FeedForward(GaitReference(gait), "time")
+    fl = floquet_analysis(system, ctrl, guess)
+    if fl.cycle is None:
+        return (math.nan, 10.0, 0.0, None)
+    aw, _ = absolute_work(system, ctrl, fl.cycle.interval)
+    d = fl.cycle.step_length
+    return (aw / (initial.params.weight * d), fl.spectral_radius, d, fl.cycle)
+
+
 def _profile_gait(template: Gait, ubar: Array, knots: int) -> Gait:
     """A gait on ``knots`` uniform intervals of ``[0, T]`` with interval torques ``ubar``
     (states resampled from ``template``; a time-indexed replay uses only the torques)."""
@@ -1209,6 +1502,7 @@ def stability_aware_gait(
     min_radius: float = 1e-3,
     penalty: float = 10.0,
     progress: Callable[[str], None] | None = None,
+    executor: Executor | None = None,
 ) -> StableGaitResult:
     r"""Minimize the cost of transport of a periodic gait subject to ``rho <= rho_max``.
 
@@ -1237,17 +1531,17 @@ def stability_aware_gait(
     result reports the measured ``rho`` of the returned cycle. Never raises for a failed
     search (it returns its best feasible iterate, or the initial one, with ``status``);
     raises ``ValueError`` for a bound ``rho_max`` that is not a positive number or fewer
-    than 2 knots.
+    than 2 knots. The gradient's columns are independent jobs on ``executor`` (None: in
+    this process), each Newton solve started from the fixed point at the current iterate.
     """
     from scipy.optimize import linprog
 
-    from .tracking import FeedForward, GaitReference, reference_system
+    from .tracking import GaitReference, reference_system
 
     check_spectral_radius_bound(rho_max)
     if knots < 2 or max_iterations < 0:
         raise ValueError(f"need knots >= 2 and max_iterations >= 0, got {knots}, {max_iterations}")
     system = reference_system(initial)
-    weight = initial.params.weight
     n_u = initial.u.shape[1]
     ubar0 = np.array(
         [initial.sample(t)[2] for t in (np.arange(knots) + 0.5) * initial.step_time / knots]
@@ -1258,37 +1552,39 @@ def stability_aware_gait(
     for k in range(knots):
         ts = 0.5 * (edges[k] + edges[k + 1]) + 0.5 * (edges[k + 1] - edges[k]) * _GAUSS_X
         ubar0[k] = 0.5 * sum(w * ref0.input(t) for w, t in zip(_GAUSS_W, ts, strict=True))
-    cache: dict[bytes, tuple[float, float, float, LimitCycle | None]] = {}
+    cache: dict[bytes, _ShootingValue] = {}
     guess = [initial.start_state.copy()]
     count = [0]
 
-    def evaluate(pv: Array) -> tuple[float, float, float, LimitCycle | None]:
+    def evaluate(pv: Array) -> _ShootingValue:
         key = np.round(pv, 12).tobytes()
         if key in cache:
             return cache[key]
         count[0] += 1
-        gait = _profile_gait(initial, pv.reshape(knots, n_u), knots)
-        ctrl = FeedForward(GaitReference(gait), "time")
-        fl = floquet_analysis(system, ctrl, guess[0])
-        val: tuple[float, float, float, LimitCycle | None] = (math.nan, 10.0, 0.0, None)
-        if fl.cycle is not None:
-            aw, _ = absolute_work(system, ctrl, fl.cycle.interval)
-            d = fl.cycle.step_length
-            val = (aw / (weight * d), fl.spectral_radius, d, fl.cycle)
-            guess[0] = fl.fixed_point
+        val = _shooting_point(system, initial, pv, knots, guess[0])
+        if val[3] is not None:
+            guess[0] = val[3].post_impact.copy()
         cache[key] = val
         return val
 
-    def values(pv: Array) -> Array:
-        eta, rho, d, _ = evaluate(pv)
+    def values_of(val: _ShootingValue) -> Array:
+        eta, rho, d, _ = val
         return np.array([eta if math.isfinite(eta) else 10.0, rho_max - rho, d - min_step_length])
 
+    def values(pv: Array) -> Array:
+        return values_of(evaluate(pv))
+
     def gradient(pv: Array, f0: Array) -> Array:
+        # the columns are independent jobs, each Newton from the fixed point at pv
+        points = [pv + step * np.eye(pv.size)[j] for j in range(pv.size)]
+        todo = [p for p in points if np.round(p, 12).tobytes() not in cache]
+        jobs: list[Job] = [(_shooting_point, (system, initial, p, knots, guess[0])) for p in todo]
+        for p, val in zip(todo, run_jobs(executor, jobs), strict=True):
+            cache[np.round(p, 12).tobytes()] = val
+        count[0] += len(todo)
         g = np.empty((3, pv.size))
-        for j in range(pv.size):
-            e = np.zeros(pv.size)
-            e[j] = step
-            g[:, j] = (values(pv + e) - f0) / step
+        for j, p in enumerate(points):
+            g[:, j] = (values_of(cache[np.round(p, 12).tobytes()]) - f0) / step
         return g
 
     def merit(f: Array) -> float:

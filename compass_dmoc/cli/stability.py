@@ -30,6 +30,7 @@ import numpy as np
 from ..gait_file import Gait, GaitFileError
 from ..gaits import UnknownGaitError, load_gait
 from ..io import atomic_write_json
+from ..parallel import InlineExecutor, default_executor
 from ..stability import (
     DEFAULT_MODEL_ERRORS,
     StabilityReport,
@@ -325,32 +326,38 @@ def run(args: argparse.Namespace) -> int:
     if args.controller == "all" and args.figures:
         raise UserError("--figures needs a single --controller")
     reports = []
-    for name in names:
-        args.controller = name
-        try:
-            built = _controller(args, gait)
-        except UserError as exc:
-            if len(names) == 1:
-                raise
-            print(f"skipping {name}: {exc}", file=sys.stderr)
-            continue
-        system, controller = built
-        print(f"== {gait.name} / {name}", file=sys.stderr)
-        # One message each: Floquet, cost of tracking, basin, push, every model error.
-        parts = 2 if args.quick else 4 + len(DEFAULT_MODEL_ERRORS)
-        with Progress("", parts, unit="part") as bar:
-            report = analyze(
-                system,
-                controller,
-                gait,
-                basin=not args.quick,
-                push=not args.quick,
-                model_errors=not args.quick,
-                n_steps=args.steps,
-                progress=bar,
-            )
-        print(summary_table(report))
-        reports.append(report)
+    # one pool for every controller's walks (--quick has one walk per controller)
+    executor = InlineExecutor() if args.quick else default_executor()
+    try:
+        for name in names:
+            args.controller = name
+            try:
+                built = _controller(args, gait)
+            except UserError as exc:
+                if len(names) == 1:
+                    raise
+                print(f"skipping {name}: {exc}", file=sys.stderr)
+                continue
+            system, controller = built
+            print(f"== {gait.name} / {name}", file=sys.stderr)
+            # One message each: Floquet, cost of tracking, basin, push, every model error.
+            parts = 2 if args.quick else 4 + len(DEFAULT_MODEL_ERRORS)
+            with Progress("", parts, unit="part") as bar:
+                report = analyze(
+                    system,
+                    controller,
+                    gait,
+                    basin=not args.quick,
+                    push=not args.quick,
+                    model_errors=not args.quick,
+                    n_steps=args.steps,
+                    progress=bar,
+                    executor=executor,
+                )
+            print(summary_table(report))
+            reports.append(report)
+    finally:
+        executor.shutdown()
     if len(names) > 1:
         print()
         print(format_table([table_row(r) for r in reports]))
@@ -385,6 +392,7 @@ def _remote_analysis(args: argparse.Namespace, gait: Gait) -> tuple[str, Any, An
         system, controller = _controller(args, gait)
     except UserError as exc:
         return str(exc)
+    # a Dask worker is a daemonic process, which may not start a pool of its own
     report = analyze(
         system,
         controller,
@@ -393,6 +401,7 @@ def _remote_analysis(args: argparse.Namespace, gait: Gait) -> tuple[str, Any, An
         push=not args.quick,
         model_errors=not args.quick,
         n_steps=args.steps,
+        executor=InlineExecutor(),
     )
     return summary_table(report), table_row(report), report.to_dict()
 
