@@ -4,10 +4,15 @@
 (Floquet multipliers, 6 basin slices, 2 push directions, 6 perturbed plants, the cost of
 tracking over 20 steps). Two settings of the same code, taking turns per controller:
 
-* ``reference``: every walk at the reference ODE accuracy (rtol 1e-11) in this process,
-  one after the other (what the analysis did before the walks became parallel jobs);
-* ``default``: the walks at :data:`compass_dmoc.stability.WALK_RTOL` as jobs on a process
-  pool with one worker per core (:func:`compass_dmoc.parallel.default_executor`).
+* ``reference``: the basin and push walks at the reference ODE accuracy (rtol 1e-11), all
+  jobs in this process, one after the other;
+* ``default``: the basin and push walks at :data:`compass_dmoc.stability.WALK_RTOL` and
+  every job on a process pool with one worker per core
+  (:func:`compass_dmoc.parallel.default_executor`).
+
+Both share the rest of the code (the cost of tracking at 1e-11, stopped once settled; the
+Floquet analysis): the ratio measures the walk tolerance and the pool only, not the
+commit-to-commit change (for that, time ``compass-dmoc stability`` on both commits).
 
 Per run: wall time, CPU time (this process and its workers), the machine's load average
 before and after, and the table's numbers (:func:`compass_dmoc.stability.table_row`);
