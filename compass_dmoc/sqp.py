@@ -899,6 +899,18 @@ def solve_sqp(
             else:
                 status, message = "qp_failed", f"QP subproblem failed ({qst})"
             break
+        if theta == 1.0 and viol <= opts.tol_violation:
+            # the QP's multipliers are a fresh estimate at the current point: there
+            # grad L = -(W + delta I) d, so a short step certifies a KKT point that the
+            # running estimate (blended by the step lengths, zero at the start) cannot
+            # see. A solve started at an optimum then stops there instead of stepping on
+            # its Hessian model's error.
+            _, stat_qp = measures(pt, step[1], step[2])
+            if stat_qp <= opts.tol_stationarity:
+                qp_time += t_qp
+                lam, zin, stat = step[1], step[2], stat_qp
+                status, message = "converged", "KKT conditions satisfied (QP multipliers)"
+                break
         # -- line search on the l1 merit function --------------------------------------------
         infeas1 = _l1_infeasibility(pt)
         rejections = 0

@@ -370,3 +370,26 @@ def test_curvature_test_uses_the_regularized_hessian() -> None:
     moving = [r for r in records if r["step"] > 1e-6]
     assert moving and all(r["delta"] > 1.0 for r in moving)  # W + delta I is convex
     assert _kkt_residual(prob, res) <= 1e-8
+
+
+def test_a_start_at_the_optimum_is_recognized_with_the_qp_multipliers() -> None:
+    # min x0^2 + x1^2 s.t. x0 + x1 = 1, x1 <= 0.4: the optimum (0.6, 0.4) has the equality
+    # multiplier -1.2 and the bound's 0.4 (2 x - lam = 0 per coordinate, by hand); started
+    # there with zero multipliers, the first QP's multipliers certify it without a step
+    prob = SmallProblem(
+        2,
+        lambda x: x @ x,
+        lambda x: 2.0 * x,
+        lambda x: 2.0 * np.eye(2),
+        lambda x: np.array([x[0] + x[1] - 1.0]),
+        lambda x: np.array([[1.0, 1.0]]),
+        lambda x, lam: np.zeros((2, 2)),
+        ub=[np.inf, 0.4],
+    )
+    res = solve_sqp(prob, np.array([0.6, 0.4]), options=SQPOptions(tol_stationarity=1e-9))
+    assert res.status == "converged"
+    assert res.iterations == 0
+    np.testing.assert_allclose(res.x, [0.6, 0.4], atol=1e-14)
+    np.testing.assert_allclose(res.multipliers_eq, [-1.2], atol=1e-8)
+    np.testing.assert_allclose(res.multipliers_bounds, [0.0, 0.4], atol=1e-8)
+    assert _kkt_residual(prob, res) <= 1e-8
