@@ -121,6 +121,7 @@ import proxsuite
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linprog
 
 Array = NDArray[np.float64]
 
@@ -150,7 +151,12 @@ class SQPOptions:
     qp_inexact: inexact SQP, QP tolerance ``clip(qp_inexact_factor * min(violation,
     stationarity), qp_eps_abs, qp_eps_max)`` [True, 1e-2, 1e-6],
     qp_mu_decrease: let ProxQP decrease ``mu_eq`` below ``qp_mu_eq`` [False],
-    qp_settings: further ProxQP settings as ``(name, value)`` pairs, applied last [()].
+    qp_settings: further ProxQP settings as ``(name, value)`` pairs, applied last [()],
+    qp_eps_primal_inf: ProxQP's primal infeasibility threshold; a QP it reports infeasible,
+    or that hits its iteration limit, is declared infeasible only if an LP on its linearized
+    rows agrees (then no retries: the restoration phase follows); 0 turns ProxQP's test
+    off [1e-4], qp_probe_iter: ProxQP iterations of a step's first QP before that LP test;
+    a feasible QP then continues with the whole ``qp_max_iter`` budget [50].
 
     Globalization for degenerate, nearly LP-like problems (module docstring,
     "Regularized steps"; the defaults keep the plain method):
@@ -224,6 +230,8 @@ class SQPOptions:
     nonmonotone: int = 0
     qp_relax: tuple[float, ...] = ()
     nonmonotone_below: float = 1e-4
+    qp_eps_primal_inf: float = 1e-4
+    qp_probe_iter: int = 50
 
 
 @dataclass(frozen=True)
@@ -471,6 +479,7 @@ class _QP:
         self.eps = opts.qp_eps_abs
         self.mu_eq = opts.qp_mu_eq
         self.rho = opts.qp_rho
+        self.strict_primal = opts.qp_eps_primal_inf <= 0.0
         self.last_info: dict[str, float] = {}
 
     def _new_solver(self, n: int, m: int) -> Any:
@@ -482,11 +491,12 @@ class _QP:
         s.eps_rel = opts.qp_eps_rel
         s.max_iter = opts.qp_max_iter
         s.verbose = False
-        # ProxQP's infeasibility certificates are tested against absolute thresholds
-        # (1e-4) that misfire at the small curvature/large Jacobian scales of these
-        # problems; the SQP decides infeasibility itself (restoration), so keep them strict
+        # ProxQP's infeasibility certificates are tested against absolute thresholds that
+        # misfire at the small curvature/large Jacobian scales of these problems: a dual
+        # one is never believed (strict), a primal one only after an LP confirms it
+        # (:meth:`solve`), and after one misfire this instance keeps it strict too
         s.eps_dual_inf = 1e-14
-        s.eps_primal_inf = 1e-14
+        s.eps_primal_inf = 1e-14 if self.strict_primal else opts.qp_eps_primal_inf
         s.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
         # no decrease of mu_eq below its start: on the sparse backend each decrease is a
         # rank-one update of the factorization per constraint row, measured 100-150 ms
@@ -517,7 +527,10 @@ class _QP:
         lo: Array | None,
         up: Array | None,
         warm: tuple[Array, Array, Array],
+        max_iter: int | None = None,
     ) -> tuple[bool, str, Array, Array, Array]:
+        """Solve the QP with at most ``max_iter`` ProxQP iterations (default: the options'
+        ``qp_max_iter``); ``(accepted, ProxQP status, x, y, z)``."""
         n = g.size
         try:
             if self.lift_wanted and (self.lifting is None or not self.lifting.matches(h, a)):
@@ -543,9 +556,29 @@ class _QP:
             else:
                 self.qp.init(*args, rho=self.rho, mu_eq=self.mu_eq)
                 self.ready = True
+            self.qp.settings.max_iter = self.opts.qp_max_iter if max_iter is None else max_iter
             self.qp.solve(*start)
         except (RuntimeError, ValueError) as exc:  # ProxSuite reports bad data this way
             return False, f"ProxQP error: {exc}", np.zeros(n), warm[1], warm[2]
+        self._last_data = (h, g, a, b, c, lo, up)
+        return self._outcome()
+
+    def resume(self) -> tuple[bool, str, Array, Array, Array]:
+        """Continue the last solve (same data) from where it stopped, with the whole
+        ``qp_max_iter`` budget."""
+        res = self.qp.results
+        self.qp.settings.max_iter = self.opts.qp_max_iter
+        try:
+            self.qp.solve(np.asarray(res.x).copy(), np.asarray(res.y).copy(),
+                          np.asarray(res.z).copy())  # fmt: skip
+        except (RuntimeError, ValueError) as exc:  # pragma: no cover - same data as before
+            return False, f"ProxQP error: {exc}", np.zeros(self._last_data[1].size), *(
+                np.zeros(0), np.zeros(0))  # fmt: skip
+        return self._outcome()
+
+    def _outcome(self) -> tuple[bool, str, Array, Array, Array]:
+        h, g, a, b, c, lo, up = self._last_data
+        n = g.size
         res = self.qp.results
         st = res.info.status
         self.last_info = {
@@ -567,6 +600,12 @@ class _QP:
         ok = ok and bool(np.all(np.isfinite(x)))
         return ok, str(st), x, y, z
 
+    def make_primal_test_strict(self) -> None:
+        """Turn ProxQP's primal infeasibility test off (after it misfired)."""
+        self.strict_primal = True
+        if self.qp is not None:
+            self.qp.settings.eps_primal_inf = 1e-14
+
     @staticmethod
     def _residuals(
         h: Any, g: Array, a: Any, b: Any, c: Any, lo: Any, up: Any, x: Array, y: Array, z: Array
@@ -581,6 +620,50 @@ class _QP:
             cx = c @ x
             primal = max(primal, float(np.max(np.maximum(lo - cx, cx - up), initial=0.0)))
         return max(primal, float(np.max(np.abs(dual), initial=0.0)))
+
+
+#: QP status of :meth:`_QP.solve` when the linearized rows have no solution (an LP says so).
+PRIMAL_INFEASIBLE = "PRIMAL_INFEASIBLE (linearized rows, verified by an LP)"
+
+
+def _linear_rows_feasible(
+    a: Any, b: Array | None, c: Any, lo: Array | None, up: Array | None, n: int
+) -> bool:
+    r"""Whether ``{d : a d = b, lo <= c d <= up}`` is nonempty, by the elastic LP
+
+    .. math:: r = \min_{d, s^\pm \ge 0} \mathbf{1}^T (s^+ + s^-) \quad
+        \text{s.t.}\ a d + s^+ - s^- = b,\ lo \le c d \le up
+
+    (HiGHS; always feasible, so it ends with a number even where a plain feasibility LP
+    reports numerical trouble): nonempty when ``r <= 1e-6 (1 + ||b||_1)``. True when the
+    LP solver itself fails (then the QP solver's answer stands)."""
+    m = 0 if a is None or b is None else b.size
+    a_ub, b_ub = None, None
+    if c is not None and lo is not None and up is not None:
+        cs = sp.csr_matrix(c)
+        fin_up, fin_lo = np.isfinite(up), np.isfinite(lo)
+        a_ub = sp.hstack(
+            [
+                sp.vstack([cs[fin_up], -cs[fin_lo]]),
+                sp.csr_matrix((int(fin_up.sum() + fin_lo.sum()), 2 * m)),
+            ],
+            format="csr",
+        )
+        b_ub = np.concatenate([up[fin_up], -lo[fin_lo]])
+    if m == 0:
+        a_eq, b_eq = None, None
+    else:
+        eye = sp.identity(m, format="csr")
+        a_eq = sp.hstack([sp.csr_matrix(a), eye, -eye], format="csr")
+        b_eq = b
+    cost = np.concatenate([np.zeros(n), np.ones(2 * m)])
+    bounds = [(None, None)] * n + [(0.0, None)] * (2 * m)
+    res = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    if res.status == 2:  # the linear inequalities alone are inconsistent
+        return False
+    if res.status != 0:
+        return True
+    return bool(res.fun <= 1e-6 * (1.0 + float(np.abs(b).sum() if b is not None else 0.0)))
 
 
 class _Evaluator:
@@ -690,6 +773,9 @@ def solve_sqp(
 
     # -- linear inequality rows: the problem's own, then finite variable bounds ---------
     lb, ub = (np.asarray(v, dtype=float) for v in problem.bounds())
+    # start inside the simple bounds: every QP step keeps an iterate there, and the
+    # restoration phase then minimizes the violation of the nonlinear rows alone
+    x = np.clip(x, lb, ub)
     bidx = np.flatnonzero(np.isfinite(lb) | np.isfinite(ub))
     blocks, lows, ups = [], [], []
     lin = problem.linear_inequalities() if hasattr(problem, "linear_inequalities") else None
@@ -843,12 +929,34 @@ def solve_sqp(
             nonlocal t_qp
             lo_d, up_d = bounds_d
             retries = 0
+            rows_feasible: bool | None = None
             while True:
                 h_qp = w if delta == 0.0 else _shifted(w, delta)
                 t0 = time.perf_counter()
+                probe = rows_feasible is None and opts.qp_probe_iter < opts.qp_max_iter
                 ok, qst, d, y, zq = qp.solve(
-                    h_qp, pt["g"], pt["J"], -theta * pt["c"], c_in, lo_d, up_d, warm
-                )
+                    h_qp, pt["g"], pt["J"], -theta * pt["c"], c_in, lo_d, up_d, warm,
+                    opts.qp_probe_iter if probe else None,
+                )  # fmt: skip
+                if not ok and ("PRIMAL_INFEASIBLE" in qst or "MAX_ITER" in qst):
+                    # an unfinished or "infeasible" QP: its linearized rows decide, by an
+                    # LP (exact, milliseconds at these sizes, independent of delta: once
+                    # per step). Retries at a larger delta cannot help an infeasible QP,
+                    # and ProxQP does not always certify one: on the sparse backend each
+                    # attempt would cost its whole budget (measured: 39 s at N = 100).
+                    if rows_feasible is None:
+                        rows_feasible = _linear_rows_feasible(
+                            pt["J"], -theta * pt["c"], c_in, lo_d, up_d, n
+                        )
+                    if not rows_feasible:
+                        t_qp += time.perf_counter() - t0
+                        return None, PRIMAL_INFEASIBLE, delta, h_qp
+                    if "PRIMAL_INFEASIBLE" in qst and not qp.strict_primal:
+                        qp.make_primal_test_strict()  # a misfire: ProxQP's test off, again
+                        t_qp += time.perf_counter() - t0
+                        continue
+                    if probe:  # feasible, only unfinished: the whole budget
+                        ok, qst, d, y, zq = qp.resume()
                 t_qp += time.perf_counter() - t0
                 if ok and opts.qp_step_check > 0.0:
                     # a QP "solution" must satisfy its own linearization: ProxQP stopped
@@ -1120,6 +1228,48 @@ def _least_norm_correction(jac: sp.csc_matrix, c: Array) -> Array | None:
     return p if np.all(np.isfinite(p)) else None
 
 
+#: ProxQP iteration budget of a restoration QP (at least), and of its Newton step's QP.
+RESTORATION_QP_MAX_ITER = 1000
+RESTORATION_NEWTON_QP_MAX_ITER = 30
+
+
+#: Levenberg-Marquardt shifts tried per restoration step (x100 each) before it gives up.
+RESTORATION_LM_SHIFTS = 8
+
+
+def _restoration_step(
+    jac: sp.csc_matrix,
+    c: Array,
+    delta: float,
+    c_in: sp.csc_matrix | None,
+    lo_d: Array | None,
+    up_d: Array | None,
+    z: Array,
+    dense: bool,
+    opts: SQPOptions,
+) -> tuple[Array, Array] | None:
+    r"""The bounded Levenberg-Marquardt step of ``1/2 ||c||^2``, as a QP in ``(d, r)``:
+
+    .. math:: \min \tfrac12 \|r\|^2 + \tfrac{\delta}{2} \|d\|^2 \quad
+        \text{s.t.}\ J d - r = -c,\ lo_d \le C d \le up_d,
+
+    i.e. ``min 1/2 ||J d + c||^2 + delta/2 ||d||^2``, with ``J`` as equality rows rather
+    than inside ``J^T J`` (on which ProxQP took 30-5000 iterations per QP, measured on the
+    gait NLP; in this form, as in the SQP's own QPs, a few). Returns ``(d, z)`` (``z``:
+    the multipliers of the ``C`` rows, those of ``J^T c + C^T z = 0`` at a stationary
+    point), or None when ProxQP fails."""
+    m, n = jac.shape
+    hq = sp.diags(np.concatenate([np.full(n, delta), np.ones(m)]), format="csc")
+    aq = sp.hstack([jac, -sp.identity(m, format="csc")], format="csc")
+    cq = (
+        None if c_in is None else sp.hstack([c_in, sp.csc_matrix((c_in.shape[0], m))], format="csc")
+    )
+    qp = _QP(n + m, m, 0 if c_in is None else c_in.shape[0], dense, opts)
+    ok, _, x, _, zq = qp.solve(hq, np.zeros(n + m), aq, -c, cq, lo_d, up_d,
+                               (np.zeros(n + m), c.copy(), z))  # fmt: skip
+    return (x[:n], zq) if ok else None
+
+
 def _restoration(
     problem: Any,
     ev: _Evaluator,
@@ -1130,33 +1280,39 @@ def _restoration(
     opts: SQPOptions,
     dense: bool,
 ) -> tuple[str, dict[str, Any], str, float]:
-    r"""Newton's method on ``theta(x) = 1/2 ||c(x)||^2`` under ``lo <= C x <= up``.
+    r"""Newton / Levenberg-Marquardt on ``theta(x) = 1/2 ||c(x)||^2`` under ``lo <= C x <= up``.
 
-    Exact Hessian ``J^T J + sum_i c_i grad^2 c_i``, the second term obtained from the
-    problem's own callback as ``W(x, c) - W(x, 0)``; inertia by the same curvature test
-    as the SQP; Armijo backtracking on ``theta``. Infeasible (a local certificate):
+    Newton's step (exact Hessian ``J^T J + sum_i c_i grad^2 c_i``, the second term from the
+    problem's callback as ``W(x, c) - W(x, 0)``) where ProxQP finishes it within
+    :data:`RESTORATION_NEWTON_QP_MAX_ITER` iterations with positive curvature, else the
+    Levenberg-Marquardt step of :func:`_restoration_step` (adaptive shift); Armijo
+    backtracking on ``theta``.
+    Infeasible (a local certificate):
     ``||c||_inf`` above the tolerance at a stationary point of ``theta``, i.e.
     ``r = ||J^T c + C^T z||_inf / (||J||_inf ||c||_2) <= 1e-12``, or ``r <=
     tol_infeasible`` while five Newton steps reduced ``theta`` by less than 1%.
-    (Where ``c`` tends to zero, Newton's method converges fast, so a feasible problem
-    does not stall.)
+    (Where ``c`` tends to zero, Gauss-Newton converges fast, so a feasible problem does
+    not stall.)
 
     Returns ``("feasible" | "infeasible" | "stalled", point, message, qp_time)``.
     """
-    n = pt["x"].size
-    m = pt["c"].size
     m_in = lo.size
     cur = dict(pt)
     if "J" not in cur:
         ev.derivatives(cur)
     z = np.zeros(m_in)
     t_qp = 0.0
-    eye = sp.identity(n, format="csc")
     thetas: list[float] = []
-    # the restoration QPs (no equality rows, a fresh pattern whenever delta changes) use
-    # the plain formulation with ProxQP's own mu_eq schedule: the lifted one converges
-    # poorly on J^T J (whose entries ~ 1/h^2 nearly cancel in the lifted diagonal)
-    rest_opts = replace(opts, qp_lift_hessian=False, qp_mu_eq=1e-8, qp_mu_decrease=True)
+    lm_shift: float | None = None
+    # the restoration QPs (diagonal Hessian, a fresh QP per step) take ProxQP's own mu_eq
+    # schedule and its usual budget: the small one some NLPs give the SQP's QPs (to
+    # abandon nonconvex ones early) left these convex QPs unfinished
+    rest_opts = replace(
+        opts, qp_lift_hessian=False, qp_mu_eq=1e-8, qp_mu_decrease=True, qp_eps_primal_inf=0.0,
+        qp_max_iter=max(opts.qp_max_iter, RESTORATION_QP_MAX_ITER), qp_settings=(),
+    )  # fmt: skip
+    newton_opts = replace(rest_opts, qp_max_iter=RESTORATION_NEWTON_QP_MAX_ITER)
+    n = pt["x"].size
     for _ in range(opts.restoration_iterations):
         c, jac = cur["c"], cur["J"]
         theta = 0.5 * float(c @ c)
@@ -1179,33 +1335,37 @@ def _restoration(
                 f"{float(np.max(np.abs(c))):.3e}",
                 t_qp,
             )
-        w0 = sp.csc_matrix(problem.lagrangian_hessian(cur["x"], np.zeros(m)))
-        wc = sp.csc_matrix(problem.lagrangian_hessian(cur["x"], c)) - w0
-        h_exact = ((jac.T @ jac) + wc).tocsc()
         cx = c_in @ cur["x"] if c_in is not None else None
-        delta = 0.0
+        lo_d = lo - cx if cx is not None else None
+        up_d = up - cx if cx is not None else None
         d = None
-        while delta <= opts.delta_max:
-            qp = _QP(n, 0, m_in, dense, rest_opts)  # the pattern changes with delta: fresh QP
+        # Newton's step if ProxQP finishes it within a small budget and it has positive
+        # curvature, else Levenberg-Marquardt on the Gauss-Newton model. Measured: on the
+        # gait NLP (d >= 0.9 m, |u| <= 5 N m, N = 24) Newton with the exact Hessian
+        # shifted until convex crept (||c|| falling 0.1 % per step; 30-5000 ProxQP
+        # iterations per QP, 5 s of QPs in 29 steps), LM took 49 QPs, 0.24 s; on the
+        # hip-only DMOC (N = 25) Newton certifies in a few steps, LM did not in 60
+        w0 = sp.csc_matrix(problem.lagrangian_hessian(cur["x"], np.zeros(c.size)))
+        h_exact = jac.T @ jac + sp.csc_matrix(problem.lagrangian_hessian(cur["x"], c)) - w0
+        t0 = time.perf_counter()
+        qp = _QP(n, 0, m_in, dense, newton_opts)
+        ok, _, dd, _, zq = qp.solve(h_exact.tocsc(), jac.T @ c, None, None, c_in, lo_d, up_d,
+                                    (np.zeros(n), np.zeros(0), z))  # fmt: skip
+        t_qp += time.perf_counter() - t0
+        delta = 0.0
+        if ok and float(dd @ (h_exact @ dd)) >= opts.kappa * float(dd @ dd):
+            d, z = dd, zq
+        if d is None and lm_shift is None:
+            lm_shift = 1e-10 * jscale**2
+        for k in range(RESTORATION_LM_SHIFTS if d is None else 0):
+            assert lm_shift is not None
+            delta = lm_shift * 100.0**k
             t0 = time.perf_counter()
-            ok, qst, dd, _, zq = qp.solve(
-                (h_exact + delta * eye).tocsc(),
-                grad,
-                None,
-                None,
-                c_in,
-                lo - cx if cx is not None else None,
-                up - cx if cx is not None else None,
-                (np.zeros(n), np.zeros(0), z),
-            )
+            found = _restoration_step(jac, c, delta, c_in, lo_d, up_d, z, dense, rest_opts)
             t_qp += time.perf_counter() - t0
-            if ok and float(dd @ (h_exact @ dd)) + delta * float(dd @ dd) >= opts.kappa * float(
-                dd @ dd
-            ):
-                d = dd
-                z = zq
+            if found is not None:
+                d, z = found
                 break
-            delta = max(1e-8 * jscale**2, 10.0 * delta)
         if d is None:
             return "stalled", cur, "restoration QP failed", t_qp
         alpha = 1.0
@@ -1232,6 +1392,9 @@ def _restoration(
                 f"alpha={alpha:.1e} delta={delta:.1e}",
                 file=sys.stderr,
             )
+        # the usual Levenberg-Marquardt update: a full step trusts the model more
+        if delta > 0.0:
+            lm_shift = max(1e-16 * jscale**2, delta / 10.0) if alpha == 1.0 else 10.0 * delta
         ev.derivatives(new)
         cur = new
     return "stalled", cur, "restoration did not converge", t_qp

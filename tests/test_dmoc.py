@@ -219,9 +219,14 @@ def test_active_torque_limit_is_respected(problem, solution_from_cs) -> None:
 
 @pytest.mark.parametrize("guess", ["straight-line", "controlled-symmetries"])
 def test_underactuated_on_the_cs_boundary_states_is_infeasible(problem, cs_gait, guess) -> None:
+    # hip only, |u| <= 50 N m (5x the controlled-symmetries step's peak torque): no path
+    # joins the controlled-symmetries boundary states in T. Without a torque limit one does
+    # (the restoration phase finds it: the swing leg spins through 4.7 rad under ~1000 N m;
+    # DEL residuals 9e-11 through Pinocchio), so the bound is part of the claim.
     prob = DMOCProblem(
-        problem.start_state, problem.end_state, problem.step_time, N, actuation="under"
-    )
+        problem.start_state, problem.end_state, problem.step_time, N, actuation="under",
+        torque_limit=50.0,
+    )  # fmt: skip
     z0 = (
         prob.initial_guess_linear()
         if guess == "straight-line"
@@ -230,6 +235,7 @@ def test_underactuated_on_the_cs_boundary_states_is_infeasible(problem, cs_gait,
     sol = solve_dmoc(prob, z0)
     assert sol.status == "infeasible", sol.sqp.message
     assert sol.sqp.violation > 1e-3
+    assert np.max(np.abs(sol.interval_inputs)) <= 50.0 + 1e-9
 
 
 @pytest.mark.parametrize(
@@ -286,3 +292,33 @@ def test_cli_writes_the_comparison(tmp_path) -> None:
     assert Gait.load(gait).intervals == N
     assert main(["dmoc", "--intervals", "1"]) == 2
     assert main(["dmoc", "--intervals", str(N), "--torque-limit", "0"]) == 2
+
+
+@pytest.mark.timeout(120)  # a hang guard only: the run takes seconds
+def test_cli_infeasible_torque_limit_ends_infeasible_with_its_least_violation_point(
+    tmp_path, capsys
+) -> None:
+    import json
+
+    from compass_dmoc.cli import main
+
+    out, npz = tmp_path / "dmoc.json", tmp_path / "dmoc.npz"
+    # 0.5 N m cannot carry the step (the controlled-symmetries torques reach 10 N m)
+    code = main(["dmoc", "--intervals", str(N), "--torque-limit", "0.5", "--json", str(out),
+                 "--npz", str(npz)])  # fmt: skip
+    assert code == 1
+    text = capsys.readouterr().out
+    assert "DMOC optimum" not in text and "NOT an optimum" in text
+    summary = json.loads(out.read_text())
+    assert summary["status"] == "infeasible" and summary["dmoc_point"] == "best iterate"
+    # found by the restoration phase, not by SQP steps on an infeasible linearization
+    assert summary["iterations"] <= 2
+    # the reported violation is that of the returned point, re-checked through Pinocchio
+    gait = Gait.load(npz)
+    cs = controlled_symmetries_limit_cycle().to_gait(N)
+    prob = DMOCProblem(cs.start_state, cs.end_state, cs.step_time, N, torque_limit=0.5)
+    res = prob.residuals(gait.q, gait.u, PinocchioCompassModel(cs.params))
+    recheck = max(float(np.max(np.abs(r))) for r in res.values())
+    assert summary["constraint_violation"] == pytest.approx(recheck, rel=1e-6)
+    assert summary["constraint_violation"] > 1e-3
+    assert np.max(np.abs(gait.interval_inputs())) <= 0.5 + 1e-9

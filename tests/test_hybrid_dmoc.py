@@ -360,3 +360,24 @@ def test_sweep_point_and_plot(small_full_solution, tmp_path) -> None:  # type: i
     assert len(ax.lines) == 4
     fig.savefig(tmp_path / "sweep.png")
     plt.close(fig)
+
+
+@pytest.mark.timeout(120)  # a hang guard only: the run takes seconds
+def test_cli_gait_no_gait_meets_the_bounds_ends_infeasible(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    out, npz = tmp_path / "gait.json", tmp_path / "gait.npz"
+    # a 0.9 m step (0.35 m is the paper's) on 5 N m of torque
+    args = ["gait", "--intervals", "12", "--min-step-length", "0.9", "--torque-limit", "5",
+            "--json", str(out), "--npz", str(npz)]  # fmt: skip
+    assert main(args) == 1
+    text = capsys.readouterr().out
+    assert "NO optimal gait" in text and "solver infeasible" in text
+    assert not text.startswith("optimal gait") and "VALID" not in text
+    summary = json.loads(out.read_text())
+    solver = summary["solver"]
+    assert solver["status"] == "infeasible" and solver["method"] == "sqp"
+    assert solver["iterations"] <= 2  # the restoration phase decides, not SQP steps
+    assert solver["violation"] > 1e-3
+    # no validation (2N re-solve, replay) is spent on a point that is no gait
+    assert summary["valid"] is False and summary["validation"] is None
+    gait = Gait.load(npz)
+    assert np.max(np.abs(gait.interval_inputs())) <= 5.0 + 1e-9  # the bounds still hold

@@ -158,6 +158,8 @@ def run(args: argparse.Namespace) -> int:
         "constraint_violation": _finite_or_none(sol.sqp.violation),
         "solve_time_s": sol.sqp.time_total,
         "qp_time_s": sol.sqp.time_qp,
+        # "optimum" only when the SQP converged; otherwise its best (least-violation) iterate
+        "dmoc_point": "optimum" if sol.converged else "best iterate",
         "dmoc": _cost_dict((sol.int_norm_u, sol.int_norm_u_squared)),
         "controlled_symmetries": _cost_dict(cs_costs),
         "paper": {
@@ -177,9 +179,17 @@ def run(args: argparse.Namespace) -> int:
         f"  stationarity {sol.sqp.stationarity:.2e}, violation {sol.sqp.violation:.2e} N m s, "
         f"{1e3 * sol.sqp.time_total:.1f} ms ({1e3 * sol.sqp.time_qp:.1f} ms in ProxQP)"
     )
+    if not sol.converged:
+        what = (
+            "no input sequence meets the dynamics within the bounds: the least-violation point"
+            if sol.status == "infeasible"
+            else "the SQP did not converge: its best iterate"
+        )
+        print(f"  NOT an optimum ({what}, violation {sol.sqp.violation:.3e} N m s)")
     print(f"{'':24s}{'int ||u|| [N m s]':>20s}{'int ||u||^2 [N^2 m^2 s]':>26s}")
     print(f"{'controlled symmetries':24s}{cs_costs[0]:20.4f}{cs_costs[1]:26.4f}")
-    print(f"{'DMOC optimum':24s}{sol.int_norm_u:20.4f}{sol.int_norm_u_squared:26.4f}")
+    label = "DMOC optimum" if sol.converged else f"DMOC {sol.status} iterate"
+    print(f"{label:24s}{sol.int_norm_u:20.4f}{sol.int_norm_u_squared:26.4f}")
     print(f"{'paper (CS / DMOC)':24s}{PAPER_CS_INT_NORM_U:12.4f} / {PAPER_DMOC_INT_NORM_U:.4f}")
     if args.json:
         atomic_write_json(args.json, summary)

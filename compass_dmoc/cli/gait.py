@@ -155,9 +155,20 @@ def register(subparsers: Any) -> None:
 
 def _summary(r: OptimalGait) -> str:
     v = r.validation
-    lines = [
-        f"optimal gait ({r.settings.actuation} actuation, {r.settings.intervals} intervals, "
-        f"{r.formulation}): {'VALID' if r.valid else 'NOT VALID'}",
+    what = f"{r.settings.actuation} actuation, {r.settings.intervals} intervals, {r.formulation}"
+    if r.converged:
+        head = [f"optimal gait ({what}): {'VALID' if r.valid else 'NOT VALID'}"]
+    else:
+        meaning = {
+            "infeasible": "no gait meets these bounds (the violation has a local minimum > 0 "
+            "here); below is that point",
+        }.get(r.solver.status, "the solver stopped; below is its best iterate, not an optimum")
+        head = [
+            f"NO optimal gait ({what}): solver {r.solver.status}, constraint violation "
+            f"{r.solver.violation:.3e}",
+            f"  {meaning}",
+        ]
+    lines = head + [
         f"  eta              {r.eta:.6f}   (impact-loss bound {r.impact_loss_bound:.6f})",
         f"  step length      {r.step_length:.6f} m",
         f"  step time        {r.step_time:.6f} s",

@@ -197,7 +197,7 @@ class OuterGaitProblem:
         ``method="sqp"``) warm-started from ``start`` (default: the inner optimum at the last
         accepted outer point). If the SQP ends neither converged nor infeasible, trust-constr
         from the same start (counted in :attr:`inner_fallbacks`); an SQP end with status
-        "infeasible" (violation > 1e-4, see :func:`solve_nlp`) is final: measured on hip-only
+        "infeasible" (the restoration phase's certificate) is final: measured on hip-only
         boundary data of the controlled-symmetries gait (N = 8), trust-constr ended
         infeasible too, after 3000 iterations (30-47 s each vs 0.1-0.9 s). Measured on
         fully actuated boundary data (N = 8): SQP 6-8 iterations / 0.02-0.06 s warm,

@@ -366,7 +366,11 @@ def _solve_nlp_auto(
         problem, z0, max_iterations, tolerance, objective_scale, feasibility_tolerance,
         sqp_options,
     )  # fmt: skip
-    if rep.status == "converged":
+    if rep.status in ("converged", "infeasible"):
+        # "infeasible" is the restoration phase's certificate (a stationary point of the
+        # constraint violation away from zero): trust-constr from there ends infeasible
+        # too, after its whole iteration budget (measured: 360 s for d >= 0.9 m with
+        # |u| <= 5 N m, N = 30)
         return z, lam, rep
     lb, ub = problem.bounds()
     starts = []
@@ -401,7 +405,7 @@ def _solve_nlp_auto(
 def _nlp_status(sqp_status: str, viol: float, feasibility_tolerance: float) -> str:
     if sqp_status == "converged" and viol <= feasibility_tolerance:
         return "converged"
-    if sqp_status == "infeasible" or viol > 1e-4:
+    if sqp_status == "infeasible":  # the restoration phase's certificate, nothing less
         return "infeasible"
     return "max_iterations" if sqp_status == "max_iterations" else "failed"
 
