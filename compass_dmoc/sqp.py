@@ -1228,6 +1228,9 @@ def _least_norm_correction(jac: sp.csc_matrix, c: Array) -> Array | None:
     return p if np.all(np.isfinite(p)) else None
 
 
+#: Below this multiple of ``tol_violation`` a stalled restoration certifies nothing.
+RESTORATION_ROUNDOFF = 1000.0
+
 #: ProxQP iteration budget of a restoration QP (at least), and of its Newton step's QP.
 RESTORATION_QP_MAX_ITER = 1000
 RESTORATION_NEWTON_QP_MAX_ITER = 30
@@ -1327,6 +1330,17 @@ def _restoration(
         ratio = float(np.max(np.abs(kkt), initial=0.0)) / (jscale * cnorm)
         thetas.append(theta)
         stalled = len(thetas) > 5 and thetas[-6] - theta <= 1e-2 * theta
+        cmax = float(np.max(np.abs(c), initial=0.0))
+        if (stalled or ratio <= 1e-12) and cmax <= RESTORATION_ROUNDOFF * opts.tol_violation:
+            # the round-off floor of c, not a minimum of the violation away from zero
+            # (measured on the gait NLP: "infeasible" at ||c|| = 1.5e-9); no certificate
+            # either way (continuing the SQP from here re-met the same failing QPs)
+            return (
+                "stalled",
+                cur,
+                f"restoration stalled at the round-off floor, ||c||_inf = {cmax:.1e}",
+                t_qp,
+            )
         if ratio <= 1e-12 or (stalled and ratio <= opts.tol_infeasible):
             return (
                 "infeasible",
