@@ -98,7 +98,7 @@ def _require_second_order(model: Any) -> None:
         if not hasattr(model, name):
             raise TypeError(
                 f"exact derivatives of the discrete Lagrangian need model.{name}; use "
-                "AnalyticCompassModel (Pinocchio's bindings have no second-order terms)"
+                "AnalyticCompassModel or PinocchioCompassModel"
             )
 
 

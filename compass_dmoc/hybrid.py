@@ -53,14 +53,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .conventions import (
-    ABSOLUTE_FROM_JOINT,
-    JOINT_FROM_ABSOLUTE,
     LEG_SWAP,
     STATE_FIELDS,
     Actuation,
     input_map,
 )
-from .model import AnalyticCompassModel, CompassModel, PinocchioCompassModel
+from .model import (
+    AnalyticCompassModel,
+    CompassCoefficients,
+    CompassModel,
+    PinocchioCompassModel,
+)
 from .parameters import CompassParameters
 
 Array = NDArray[np.float64]
@@ -292,33 +295,22 @@ def impact_matrices(params: CompassParameters, q: ArrayLike) -> tuple[Array, Arr
     r"""``(Q^+, Q^-)`` (2, 2) [kg m^2] of the impact balance ``Q^+ dtheta^+ = Q^- dtheta^-``.
 
     Rows: (1) angular momentum of the whole biped about the impacting (new stance) foot,
-    (2) angular momentum of the trailing (old stance) leg about the hip. Both are
-    conserved: the ground impulse acts at the new stance foot, the old stance foot leaves
-    the ground without impulse, and the only impulse on the trailing leg is the hip's.
-    With point masses ``m`` at mid-leg, ``M`` at the hip and ``c = cos(th_s^- - th_ns^-)``
-    (``dtheta^-`` in the pre-impact labelling, ``dtheta^+`` after the swap):
+    (2) angular momentum of the trailing (old stance) leg about the hip; both are conserved
+    (the ground impulse acts at the new stance foot, the old stance foot leaves the ground
+    without impulse, and the only impulse on the trailing leg is the hip's). For the
+    general compass, with ``c = cos(th_s^- - th_ns^-)``:
 
     .. math::
 
-        Q^- = \begin{pmatrix} (m + M) l^2 c - m l^2/4 & -m l^2/4 \\ -m l^2/4 & 0\end{pmatrix},
-        \quad
-        Q^+ = \begin{pmatrix} (5m/4 + M) l^2 - (m l^2/2) c & m l^2/4 - (m l^2/2) c \\
-                              -(m l^2/2) c & m l^2/4 \end{pmatrix}
+        Q^- = \begin{pmatrix} (2 m a l + M l^2) c - m a b + I_c & I_c - m a b \\
+                              I_c - m a b & 0 \end{pmatrix},\quad
+        Q^+ = \begin{pmatrix} m_{ss} - m l b c & m_{nn} - m l b c \\
+                              -m l b c & m_{nn} \end{pmatrix}
 
-    (Goswami, Thuilot & Espiau 1998, with ``a = b = l/2``; the first row of ``Q^+`` is
-    the sum of the rows of ``M(theta^+)``, the momentum of a rigid rotation about the foot).
+    (:meth:`~compass_dmoc.model.AnalyticCompassModel.impact_matrices`; ``a = b = l/2``,
+    ``I_c = 0`` is Goswami, Thuilot & Espiau's point-mass form).
     """
-    q = np.asarray(q, dtype=float).reshape(2)
-    m, mh, l2 = params.mass_leg, params.mass_hip, params.leg_length**2
-    c = np.cos(q[0] - q[1])
-    q_minus = np.array([[(m + mh) * l2 * c - 0.25 * m * l2, -0.25 * m * l2], [-0.25 * m * l2, 0.0]])
-    q_plus = np.array(
-        [
-            [(1.25 * m + mh) * l2 - 0.5 * m * l2 * c, 0.25 * m * l2 - 0.5 * m * l2 * c],
-            [-0.5 * m * l2 * c, 0.25 * m * l2],
-        ]
-    )
-    return q_plus, q_minus
+    return AnalyticCompassModel(params).impact_matrices(q)
 
 
 def impact_velocity_matrix(params: CompassParameters, q: ArrayLike) -> Array:
@@ -328,7 +320,7 @@ def impact_velocity_matrix(params: CompassParameters, q: ArrayLike) -> Array:
 
 
 def closed_form_impact_map(params: CompassParameters, x: ArrayLike) -> Array:
-    r"""Textbook compass-gait reset ``R(x^-) = (S theta^-, P(theta^-) dtheta^-)`` (4,).
+    r"""Closed-form compass-gait reset ``R(x^-) = (S theta^-, P(theta^-) dtheta^-)`` (4,).
 
     ``S`` swaps the legs, ``P = (Q^+)^{-1} Q^-`` from angular-momentum conservation
     (:func:`impact_matrices`). Does not depend on the slope or on gravity.
@@ -341,15 +333,15 @@ def closed_form_impact_jacobian(params: CompassParameters, x: ArrayLike) -> Arra
     r"""Exact ``dR/dx`` (4, 4) of :func:`closed_form_impact_map`.
 
     ``dR/dx = [[S, 0], [dP/dtheta dtheta^-, P]]``; ``P`` depends on ``theta`` only through
-    ``c = cos(th_s - th_ns)``: ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)``,
-    ``dc/dtheta = (-sin(th_s - th_ns), sin(th_s - th_ns))``.
+    ``c = cos(th_s - th_ns)`` and ``Q^\pm`` are affine in ``c``:
+    ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)``, ``dc/dtheta = (-sin(th_s - th_ns),
+    sin(th_s - th_ns))``.
     """
     x = np.asarray(x, dtype=float).reshape(4)
-    m, mh, l2 = params.mass_leg, params.mass_hip, params.leg_length**2
-    q_plus, q_minus = impact_matrices(params, x[:2])
+    model = AnalyticCompassModel(params)
+    q_plus, q_minus = model.impact_matrices(x[:2])
+    dq_plus_dc, dq_minus_dc = model.impact_matrices_cos_derivatives()
     p = np.linalg.solve(q_plus, q_minus)
-    dq_minus_dc = np.array([[(m + mh) * l2, 0.0], [0.0, 0.0]])
-    dq_plus_dc = -0.5 * m * l2 * np.array([[1.0, 1.0], [1.0, 0.0]])
     dp_dc = np.linalg.solve(q_plus, dq_minus_dc - dq_plus_dc @ p)
     s = np.sin(x[0] - x[1])
     dc_dtheta = np.array([-s, s])
@@ -408,21 +400,7 @@ def lagrangian_acceleration(
     ``tau_joint = A^{-T} tau``).
     """
     if isinstance(model, PinocchioCompassModel):
-        import pinocchio as pin
-
-        a, ainv = JOINT_FROM_ABSOLUTE, ABSOLUTE_FROM_JOINT
-        ddq_dq_j, ddq_dv_j, minv_j = pin.computeABADerivatives(
-            model.model, model.data, a @ q, a @ dq, ainv.T @ tau
-        )
-        minv_j = np.triu(np.asarray(minv_j))
-        minv_j = minv_j + np.triu(minv_j, 1).T
-        ddq = ainv @ np.asarray(model.data.ddq)
-        return (
-            ddq,
-            ainv @ np.asarray(ddq_dq_j) @ a,
-            ainv @ np.asarray(ddq_dv_j) @ a,
-            ainv @ minv_j @ ainv.T,
-        )
+        return model.acceleration_derivatives(q, dq, tau)
     derivs = getattr(model, "mass_matrix_derivatives", None)
     if derivs is None:
         raise TypeError(
@@ -447,20 +425,19 @@ def lagrangian_acceleration(
 def table_one_vector_field(
     params: CompassParameters, b: Array
 ) -> tuple[Callable[[Array, Array], Array], Callable[[Array, Array], tuple[Array, Array]]]:
-    r"""Scalar closed form of :func:`mechanical_vector_field` for the Table-I model (fast path).
+    r"""Scalar closed form of :func:`mechanical_vector_field` for the analytic general compass.
 
-    With ``Delta = th_s - th_ns``, ``c = cos Delta``, ``s = sin Delta``,
-    ``a_s = (5m/4 + M) l^2``, ``a_n = m l^2/4``, ``k = m l^2/2``, ``v_s = g l (3m + 2M)/2``,
-    ``v_n = g l m/2``: ``M = [[a_s, -k c], [-k c, a_n]]``,
+    With ``Delta = th_s - th_ns``, ``c = cos Delta``, ``s = sin Delta`` and the constants of
+    :class:`~compass_dmoc.model.CompassCoefficients` (``a_s = m_ss``, ``a_n = m_nn``,
+    ``k = m l b``, ``v_s``, ``v_n``): ``M = [[a_s, -k c], [-k c, a_n]]``,
     ``r = tau - C dq - N``
     ``= (tau_s + k s w_ns^2 + v_s sin th_s, tau_ns - k s w_s^2 - v_n sin th_ns)``,
     ``ddq = M^{-1} r``, ``d ddq/dq_a = M^{-1}(dr/dq_a - dM/dq_a ddq)`` with
     ``dM/dDelta = [[0, k s], [k s, 0]]``, ``d ddq/dw = M^{-1} dr/dw``. Equal to the
     generic path of :class:`~compass_dmoc.model.AnalyticCompassModel` (tested).
     """
-    m, mh, lg, g = params.mass_leg, params.mass_hip, params.leg_length, params.gravity
-    a_s, a_n, k = (1.25 * m + mh) * lg**2, 0.25 * m * lg**2, 0.5 * m * lg**2
-    v_s, v_n = 0.5 * g * lg * (3.0 * m + 2.0 * mh), 0.5 * g * lg * m
+    co = CompassCoefficients.of(params)
+    a_s, a_n, k, v_s, v_n = co.m_ss, co.m_nn, co.k, co.v_s, co.v_n
     n_u = b.shape[1]
 
     def parts(x: Array, u: Array) -> tuple[float, ...]:
@@ -511,11 +488,7 @@ def mechanical_vector_field(
         q, dq = x[:2], x[2:]
         tau = b @ u
         if isinstance(model, PinocchioCompassModel):
-            import pinocchio as pin
-
-            a = JOINT_FROM_ABSOLUTE
-            ddqj = pin.aba(model.model, model.data, a @ q, a @ dq, ABSOLUTE_FROM_JOINT.T @ tau)
-            return np.concatenate([dq, ABSOLUTE_FROM_JOINT @ np.asarray(ddqj)])
+            return np.concatenate([dq, model.acceleration(q, dq, tau)])
         mass = model.mass_matrix(q)
         rhs = tau - model.coriolis_matrix(q, dq) @ dq - model.gravity(q)
         return np.concatenate([dq, np.linalg.solve(mass, rhs)])

@@ -3,35 +3,48 @@ r"""Lagrangian model of the compass biped: ``L = 1/2 dq^T M(q) dq - V(q)``.
 Two implementations of one interface, both in the absolute angles
 ``q = (theta_s, theta_ns)`` of :mod:`compass_dmoc.conventions`:
 
-* :class:`PinocchioCompassModel` -- the URDF of :mod:`compass_dmoc.urdf` through
-  Pinocchio (``crba``, ``rnea``, ``computeGeneralizedGravity``, ``impulseDynamics``),
-  mapped from joint coordinates by the constant matrix ``A``
-  (``M_theta = A^T M_joint A``, ``N_theta = A^T g_joint``).
-* :class:`AnalyticCompassModel` -- the closed form of Ames & Gregg's Table I
-  (the paper's reference [2]), vectorized over leading batch axes and with exact
-  derivatives of every order the discrete mechanics needs.
+* :class:`PinocchioCompassModel` -- a compass-walker URDF (the generated one of
+  :mod:`compass_dmoc.urdf`, or the user's, :func:`load_compass_urdf`) through Pinocchio
+  (``crba``, ``computeGeneralizedGravity``, ``aba``, ``impulseDynamics``), mapped from
+  joint coordinates by the identified affine joint map.
+* :class:`AnalyticCompassModel` -- the closed form of Goswami's general compass
+  (Ames & Gregg's Table I, the paper's reference [2], when ``a = b = l/2, I_c = 0``),
+  vectorized over leading batch axes and with exact derivatives of every order the
+  discrete mechanics needs.
 
 Both accept a single state (``q`` of shape ``(2,)``) or a batch (``(..., 2)``).
 
-The analytic form, with ``Delta = theta_s - theta_ns``:
+The analytic form: each leg has mass ``m`` with its centre of mass on the leg at ``a`` from
+the foot (``b = l - a`` from the hip) and inertia ``I_c`` about it, the hip a point mass
+``M``; with ``Delta = theta_s - theta_ns``,
 
 .. math::
 
-    M(q) = \begin{pmatrix} (5m/4 + M) l^2 & -(m l^2/2)\cos\Delta \\
-                           -(m l^2/2)\cos\Delta & m l^2/4 \end{pmatrix},\qquad
-    V(q) = \tfrac{g l}{2}\big((3m + 2M)\cos\theta_s - m\cos\theta_{ns}\big).
+    M(q) = \begin{pmatrix} m a^2 + I_c + (m + M) l^2 & -m l b\cos\Delta \\
+                           -m l b\cos\Delta & m b^2 + I_c \end{pmatrix},\qquad
+    V(q) = g\big((m a + (m + M) l)\cos\theta_s - m b\cos\theta_{ns}\big).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from .conventions import ABSOLUTE_FROM_JOINT, JOINT_FROM_ABSOLUTE
-from .parameters import CompassParameters
+from .conventions import LEG_SWAP
+from .parameters import CompassParameters, ParameterError
 from .urdf import compass_urdf
+from .urdf_loader import (
+    URDFModelError,
+    build_models,
+    identify_compass,
+    read_urdf_text,
+    urdf_sha256,
+)
 
 Array = NDArray[Any]
 
@@ -91,24 +104,86 @@ def forward_dynamics(model: CompassModel, q: ArrayLike, dq: ArrayLike, tau: Arra
     return np.linalg.solve(model.mass_matrix(q), rhs[..., None])[..., 0]
 
 
+@dataclass(frozen=True)
+class CompassCoefficients:
+    r"""The constants of the general compass's Lagrangian and impact balance.
+
+    ``M = [[m_ss, -k cos Delta], [-k cos Delta, m_nn]]``, ``V = v_s cos th_s - v_n cos th_ns``:
+    ``m_ss = m a^2 + I_c + (m + M) l^2``, ``m_nn = m b^2 + I_c``, ``k = m l b``,
+    ``v_s = g (m a + (m + M) l)``, ``v_n = g m b``; impact: ``j_foot = 2 m a l + M l^2``,
+    ``j_trail = I_c - m a b`` (:meth:`AnalyticCompassModel.impact_matrices`).
+    """
+
+    m_ss: float
+    m_nn: float
+    k: float
+    v_s: float
+    v_n: float
+    j_foot: float
+    j_trail: float
+
+    @classmethod
+    def of(cls, p: CompassParameters) -> CompassCoefficients:
+        m, mh, lg, g = p.mass_leg, p.mass_hip, p.leg_length, p.gravity
+        a, b, i_c = p.com_from_foot, p.com_from_hip, p.leg_inertia
+        return cls(
+            m_ss=m * a * a + i_c + (m + mh) * lg * lg,
+            m_nn=m * b * b + i_c,
+            k=m * lg * b,
+            v_s=g * (m * a + (m + mh) * lg),
+            v_n=g * m * b,
+            j_foot=2.0 * m * a * lg + mh * lg * lg,
+            j_trail=i_c - m * a * b,
+        )
+
+
 class AnalyticCompassModel:
-    """Closed-form compass biped (Table I of Ames & Gregg), vectorized.
+    """Closed-form general compass biped (module docstring), vectorized.
 
     Parameters
     ----------
     params : CompassParameters
-        Masses [kg], leg length [m], gravity [m/s^2].
+        Masses [kg], leg length [m], leg centre of mass [m] and inertia [kg m^2],
+        gravity [m/s^2].
     """
 
     def __init__(self, params: CompassParameters | None = None) -> None:
         self.params = params or CompassParameters()
-        p = self.params
-        l2 = p.leg_length**2
-        self._m_ss = (1.25 * p.mass_leg + p.mass_hip) * l2
-        self._m_nn = 0.25 * p.mass_leg * l2
-        self._b = 0.5 * p.mass_leg * l2  # M_sn = -b cos(Delta)
-        self._vs = 0.5 * p.gravity * p.leg_length * (3.0 * p.mass_leg + 2.0 * p.mass_hip)
-        self._vn = 0.5 * p.gravity * p.leg_length * p.mass_leg  # V = vs cos(ts) - vn cos(tns)
+        self.coefficients = c = CompassCoefficients.of(self.params)
+        self._m_ss, self._m_nn, self._b = c.m_ss, c.m_nn, c.k  # M_sn = -b cos(Delta)
+        self._vs, self._vn = c.v_s, c.v_n  # V = vs cos(ts) - vn cos(tns)
+
+    # -- impact ------------------------------------------------------------------------------
+    def impact_matrices(self, q: ArrayLike) -> tuple[Array, Array]:
+        r"""``(Q^+, Q^-)`` (2, 2) [kg m^2] of the plastic impact ``Q^+ dtheta^+ = Q^- dtheta^-``.
+
+        ``q = theta^-`` (2,), ``c = cos(th_s^- - th_ns^-)``; ``dtheta^-`` in the pre-impact
+        labelling, ``dtheta^+`` after the leg swap. Row 1: angular momentum of the whole
+        biped about the impacting foot (the ground impulse acts there); row 2: of the
+        trailing (old stance) leg about the hip (its only impulse is the hip's). Summing
+        ``I_c omega + m (r - p) x v`` over the bodies:
+
+        .. math::
+
+            Q^- = \begin{pmatrix} (2 m a l + M l^2) c - m a b + I_c & I_c - m a b \\
+                                  I_c - m a b & 0 \end{pmatrix},\quad
+            Q^+ = \begin{pmatrix} m_{ss} - m l b c & m_{nn} - m l b c \\
+                                  -m l b c & m_{nn} \end{pmatrix}
+
+        (the first row of ``Q^+`` is the sum of the rows of ``M(theta^+)``, the second its
+        second row). ``a = b = l/2, I_c = 0`` is Goswami, Thuilot & Espiau's point-mass form.
+        """
+        q = _as_q(q).reshape(2)
+        co = self.coefficients
+        c = float(np.cos(q[0] - q[1]))
+        q_minus = np.array([[co.j_foot * c + co.j_trail, co.j_trail], [co.j_trail, 0.0]])
+        q_plus = np.array([[co.m_ss - co.k * c, co.m_nn - co.k * c], [-co.k * c, co.m_nn]])
+        return q_plus, q_minus
+
+    def impact_matrices_cos_derivatives(self) -> tuple[Array, Array]:
+        """``(dQ^+/dc, dQ^-/dc)`` (2, 2) [kg m^2]: both matrices are affine in ``c``."""
+        co = self.coefficients
+        return -co.k * np.array([[1.0, 1.0], [1.0, 0.0]]), np.array([[co.j_foot, 0.0], [0.0, 0.0]])
 
     # -- mass matrix and its derivatives --------------------------------------------------
     def mass_matrix(self, q: ArrayLike) -> Array:
@@ -184,62 +259,204 @@ class AnalyticCompassModel:
         return 0.5 * np.einsum("...i,...ij,...j->...", dq, self.mass_matrix(q), dq)
 
 
+def _relative_gap(a: ArrayLike, b: ArrayLike, scale: float) -> float:
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b)))) / scale
+
+
 class PinocchioCompassModel:
-    """The compass biped URDF through Pinocchio, in absolute angles.
+    r"""A compass-walker URDF through Pinocchio, in absolute angles.
 
     Parameters
     ----------
+    params : CompassParameters, optional
+        Generate the URDF from these (:func:`~compass_dmoc.urdf.compass_urdf`; default:
+        the paper's robot); gravity and slope come from them.
+    urdf : str or Path, optional
+        Instead, the user's URDF (a path, or the XML text); see
+        :mod:`compass_dmoc.urdf_loader` for what is accepted. Not with ``params``.
+    ankle_joint, hip_joint, foot_frame : str, optional
+        Names, when the URDF's chain does not tell them (they are checked when given).
+    gravity : m/s^2, slope : rad
+        With ``urdf`` (default 9.8 and 0): ``model.gravity = -g e_z`` (Pinocchio's default
+        is 9.81) and the ground's slope.
+
+    Attributes
+    ----------
     params : CompassParameters
-        Masses, lengths and gravity; the URDF is generated from them and
-        ``model.gravity`` is set to ``-g e_z`` (Pinocchio's default is 9.81).
+        The general compass identified from the loaded model (for ``params=``: those).
+    urdf : str
+        The URDF text. ``identity`` : dict naming the robot (generator parameters or the
+        text's SHA-256, joints, foot frame, gravity, slope), for results to record.
+    joint_map : :class:`~compass_dmoc.urdf_loader.JointMap`
+        ``theta = A phi + theta_0``; ``M(q) = A^{-T} M_joint A^{-1}``,
+        ``N(q) = A^{-T} g_joint``, ``C(q, dq) dq = A^{-T} (C_joint dphi)``.
 
     Notes
     -----
-    Joint coordinates are ``q_joint = A q`` with ``A`` =
-    :data:`~compass_dmoc.conventions.JOINT_FROM_ABSOLUTE`, so
-    ``M(q) = A^T M_joint(A q) A``, ``N(q) = A^T g_joint(A q)``, ``C(q, dq) dq = A^T
-    (C_joint dq_joint)``. Batched inputs are evaluated state by state.
+    M, C, N, the energies, ``aba`` and its derivatives (``computeABADerivatives``),
+    ``dM/dq`` (``computeRNEADerivatives``), ``dN/dq`` and the impact (``impulseDynamics``
+    on the free-base model) come from Pinocchio. Pinocchio's Python bindings have no
+    second- or third-order derivatives; those (:meth:`mass_matrix_derivatives` of order 2
+    and 3, :meth:`gravity_hessian`) come from the trigonometric structure of a planar
+    two-joint compass, the general compass identified from the loaded model and verified
+    against Pinocchio at load to 1e-10 (``crba``, ``computeGeneralizedGravity``, the foot
+    frame placement and ``impulseDynamics`` at random states), so they are exact for it.
+    Batched inputs are evaluated state by state.
     """
 
-    def __init__(self, params: CompassParameters | None = None) -> None:
-        import pinocchio as pin
+    #: Relative tolerance of the load-time check of the identified compass.
+    VERIFY_TOLERANCE: float = 1e-10
 
-        self._pin = pin
-        self.params = params or CompassParameters()
-        self.model = pin.buildModelFromXML(compass_urdf(self.params))
-        self.model.gravity.linear = np.array([0.0, 0.0, -self.params.gravity])
+    def __init__(
+        self,
+        params: CompassParameters | None = None,
+        *,
+        urdf: str | Path | None = None,
+        ankle_joint: str | None = None,
+        hip_joint: str | None = None,
+        foot_frame: str | None = None,
+        gravity: float | None = None,
+        slope: float | None = None,
+    ) -> None:
+        if urdf is not None and params is not None:
+            raise ValueError("give params (the generated URDF) or urdf (yours), not both")
+        if urdf is None:
+            if (ankle_joint, hip_joint, foot_frame, gravity, slope) != (None,) * 5:
+                raise ValueError(
+                    "ankle_joint, hip_joint, foot_frame, gravity and slope go with urdf; the "
+                    "generated URDF takes them from params"
+                )
+            given = params or CompassParameters()
+            self.urdf = compass_urdf(given)
+            grav, slp = given.gravity, given.slope
+        else:
+            given = None
+            self.urdf = read_urdf_text(urdf)
+            grav = 9.8 if gravity is None else float(gravity)
+            slp = 0.0 if slope is None else float(slope)
+        ident = identify_compass(
+            self.urdf, ankle_joint=ankle_joint, hip_joint=hip_joint, foot_frame=foot_frame
+        )
+        try:
+            identified = CompassParameters(
+                mass_leg=ident.mass_leg,
+                mass_hip=ident.mass_hip,
+                leg_length=ident.leg_length,
+                gravity=grav,
+                slope=slp,
+                leg_com=ident.leg_com,
+                leg_inertia=ident.leg_inertia,
+            )
+        except ParameterError as exc:
+            raise URDFModelError(f"the URDF's compass is out of range: {exc}") from exc
+        self.params = identified if given is None else given
+        self.identification = ident
+        self.joint_map = ident.joint_map
+        self._a = ident.joint_map.absolute_from_joint
+        self._ainv = ident.joint_map.joint_from_absolute
+        self.identity: dict[str, Any] = {
+            "source": "urdf" if given is None else "generator",
+            "urdf_sha256": urdf_sha256(self.urdf),
+            "ankle_joint": ident.ankle_joint,
+            "hip_joint": ident.hip_joint,
+            "foot_frame": ident.foot_frame,
+            "gravity": float(grav),
+            "slope": float(slp),
+        }
+        if given is not None:
+            self.identity["params"] = given.to_dict()
+        self.model, self.floating_model = build_models(self.urdf, grav)
         self.data = self.model.createData()
-        self.floating_model = pin.buildModelFromXML(compass_urdf(self.params, floating_base=True))
-        self.floating_model.gravity.linear = np.array([0.0, 0.0, -self.params.gravity])
         self.floating_data = self.floating_model.createData()
-        self.swing_foot_frame = self.floating_model.getFrameId("swing_foot")
-        self.fixed_swing_foot_frame = self.model.getFrameId("swing_foot")
+        self.fixed_swing_foot_frame = self.model.getFrameId(ident.foot_frame)
+        self.swing_foot_frame = self.floating_model.getFrameId(ident.foot_frame)
+        self._stance_foot = ident.stance_foot
+        self.twin = AnalyticCompassModel(self.params)
+        self._verify(identified, given)
+
+    # -- load-time check ---------------------------------------------------------------------
+    def _verify(self, identified: CompassParameters, given: CompassParameters | None) -> None:
+        """Refuse a URDF whose Pinocchio dynamics are not the identified general compass
+        (and, for the generated URDF, one that does not identify as its parameters)."""
+        if given is not None:
+            gap = max(
+                abs(getattr(identified, k) - getattr(given, k)) / max(abs(getattr(given, k)), 1.0)
+                for k in ("mass_leg", "mass_hip", "leg_length", "com_from_foot", "leg_inertia")
+            )
+            if gap > 1e-9:
+                raise URDFModelError(
+                    f"the generated URDF identifies as {identified}, not as {given} (gap {gap:.2e})"
+                )
+        p, twin = identified, AnalyticCompassModel(identified)
+        rng = np.random.default_rng(12)
+        m_scale = p.total_mass * p.leg_length**2
+        v_scale = p.weight * p.leg_length
+        worst: dict[str, float] = {}
+        for _ in range(3):
+            q = rng.uniform(-np.pi, np.pi, 2)
+            dq = rng.uniform(-5.0, 5.0, 2)
+            checks = {
+                "mass matrix (crba)": _relative_gap(
+                    self._mass_one(q), twin.mass_matrix(q), m_scale
+                ),
+                "gravity (computeGeneralizedGravity)": _relative_gap(
+                    self._gravity_one(q), twin.gravity(q), v_scale
+                ),
+                "swing foot frame placement": _relative_gap(
+                    self.swing_foot_position(q), _twin_swing_foot(p, q), p.leg_length
+                ),
+                # the balance's residual: well conditioned even where Q^+ is not
+                "impact map (impulseDynamics)": _relative_gap(
+                    twin.impact_matrices(q)[0] @ LEG_SWAP @ self.plastic_impact_velocity(q, dq)[2:],
+                    twin.impact_matrices(q)[1] @ dq,
+                    m_scale * max(1.0, float(np.max(np.abs(dq)))),
+                ),
+            }
+            for k, v in checks.items():
+                worst[k] = max(worst.get(k, 0.0), v)
+        bad = {k: v for k, v in worst.items() if not v <= self.VERIFY_TOLERANCE}
+        if bad:
+            what = ", ".join(f"{k} differs by {v:.2e} (relative)" for k, v in bad.items())
+            raise URDFModelError(f"the URDF is not a compass walker: {what}")
+
+    # -- joint coordinates ---------------------------------------------------------------------
+    def configuration(self, q: ArrayLike) -> Array:
+        """Pinocchio configuration of the fixed-base model at ``theta = q`` (one state)."""
+        return self.joint_map.configuration(_as_q(q).reshape(2))
+
+    def joint_velocity(self, dq: ArrayLike) -> Array:
+        """``dphi = A^{-1} dtheta`` [rad/s]."""
+        return self._ainv @ _as_q(dq).reshape(2)
+
+    def joint_torque(self, tau: ArrayLike) -> Array:
+        """``tau_phi = A^T tau_theta`` [N m]: generalized forces in joint coordinates."""
+        return self._a.T @ np.asarray(tau, dtype=float).reshape(2)
 
     # -- single-state kernels ------------------------------------------------------------
     def _mass_one(self, q: Array) -> Array:
-        mj = self._pin.crba(self.model, self.data, JOINT_FROM_ABSOLUTE @ q)
+        mj = pin.crba(self.model, self.data, self.configuration(q))
         mj = np.triu(mj) + np.triu(mj, 1).T  # crba fills the upper triangle
-        return JOINT_FROM_ABSOLUTE.T @ mj @ JOINT_FROM_ABSOLUTE
+        return self._ainv.T @ mj @ self._ainv
 
     def _gravity_one(self, q: Array) -> Array:
-        gj = self._pin.computeGeneralizedGravity(self.model, self.data, JOINT_FROM_ABSOLUTE @ q)
-        return JOINT_FROM_ABSOLUTE.T @ gj
+        gj = pin.computeGeneralizedGravity(self.model, self.data, self.configuration(q))
+        return self._ainv.T @ gj
 
     def _coriolis_one(self, q: Array, dq: Array) -> Array:
-        cj = self._pin.computeCoriolisMatrix(
-            self.model, self.data, JOINT_FROM_ABSOLUTE @ q, JOINT_FROM_ABSOLUTE @ dq
+        cj = pin.computeCoriolisMatrix(
+            self.model, self.data, self.configuration(q), self.joint_velocity(dq)
         )
-        return JOINT_FROM_ABSOLUTE.T @ cj @ JOINT_FROM_ABSOLUTE
+        return self._ainv.T @ cj @ self._ainv
 
     def _potential_one(self, q: Array) -> float:
-        return float(
-            self._pin.computePotentialEnergy(self.model, self.data, JOINT_FROM_ABSOLUTE @ q)
-        )
+        # Pinocchio's zero is the world origin; the model's is the stance foot's height
+        v = float(pin.computePotentialEnergy(self.model, self.data, self.configuration(q)))
+        return v - self.params.weight * float(self._stance_foot[1])
 
     def _kinetic_one(self, q: Array, dq: Array) -> float:
         return float(
-            self._pin.computeKineticEnergy(
-                self.model, self.data, JOINT_FROM_ABSOLUTE @ q, JOINT_FROM_ABSOLUTE @ dq
+            pin.computeKineticEnergy(
+                self.model, self.data, self.configuration(q), self.joint_velocity(dq)
             )
         )
 
@@ -274,61 +491,102 @@ class PinocchioCompassModel:
         ]
         return np.array(out).reshape(q.shape[:-1])
 
-    # -- derivatives from Pinocchio's derivative algorithms ------------------------------------
+    # -- dynamics through aba ------------------------------------------------------------------
+    def acceleration(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike) -> Array:
+        """``ddq = M^{-1}(tau - C dq - N)`` [rad/s^2] by ``aba`` (one state)."""
+        ddphi = pin.aba(
+            self.model,
+            self.data,
+            self.configuration(q),
+            self.joint_velocity(dq),
+            self.joint_torque(tau),
+        )
+        return self._a @ np.asarray(ddphi)
+
+    def acceleration_derivatives(
+        self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike
+    ) -> tuple[Array, Array, Array, Array]:
+        """``(ddq, d ddq/dq, d ddq/d dq, M^{-1})`` by ``computeABADerivatives`` (one state).
+
+        ``theta = A phi + theta_0``, ``tau_phi = A^T tau``: ``d ddq/dq = A (d ddphi/dphi)
+        A^{-1}``, likewise for ``dq``, ``M^{-1} = A M_joint^{-1} A^T``. For a continuous joint
+        Pinocchio's configuration derivative is along its tangent, i.e. ``d/dphi``.
+        """
+        a, ainv = self._a, self._ainv
+        ddq_dq_j, ddq_dv_j, minv_j = pin.computeABADerivatives(
+            self.model,
+            self.data,
+            self.configuration(q),
+            self.joint_velocity(dq),
+            self.joint_torque(tau),
+        )
+        minv_j = np.triu(np.asarray(minv_j))
+        minv_j = minv_j + np.triu(minv_j, 1).T
+        ddq = a @ np.asarray(self.data.ddq)
+        return (
+            ddq,
+            a @ np.asarray(ddq_dq_j) @ ainv,
+            a @ np.asarray(ddq_dv_j) @ ainv,
+            a @ minv_j @ a.T,
+        )
+
+    # -- derivatives ---------------------------------------------------------------------------
     def mass_matrix_jacobian(self, q: ArrayLike) -> Array:
         """``dM/dq`` [kg m^2/rad] at one state, shape ``(2, 2, 2)``, by ``computeRNEADerivatives``.
 
         With ``dq = 0`` and ``ddq = e_j``, RNEA returns ``M e_j + g``; its ``q``-derivative
-        minus ``dg/dq`` is column ``j`` of ``dM/dq`` (joint coordinates, then mapped).
+        minus ``dg/dq`` is column ``j`` of ``dM/dq`` (joint coordinates, then mapped:
+        ``dM_theta/dq_a = sum_k A^{-T} dM_joint/dphi_k A^{-1} (A^{-1})_ka``).
         """
-        q = _as_q(q).reshape(2)
-        pin = self._pin
-        qj = JOINT_FROM_ABSOLUTE @ q
+        ainv = self._ainv
+        qj = self.configuration(q)
         dg = pin.computeGeneralizedGravityDerivatives(self.model, self.data, qj)
-        djoint = np.zeros((2, 2, 2))  # [i, j, k] = d M_joint_ij / d qj_k
+        djoint = np.zeros((2, 2, 2))  # [i, j, k] = d M_joint_ij / d phi_k
         for j in range(2):
             dtau_dq, _, _ = pin.computeRNEADerivatives(
                 self.model, self.data, qj, np.zeros(2), np.eye(2)[j]
             )
             djoint[:, j, :] = np.asarray(dtau_dq) - np.asarray(dg)
-        # M_theta = A^T M_joint(A q) A  =>  dM_theta/dq_a = sum_k A^T dM_joint/dqj_k A A_ka
-        return np.einsum(
-            "ri,rsk,sj,ka->ija",
-            JOINT_FROM_ABSOLUTE,
-            djoint,
-            JOINT_FROM_ABSOLUTE,
-            JOINT_FROM_ABSOLUTE,
-        )
+        return np.einsum("ri,rsk,sj,ka->ija", ainv, djoint, ainv, ainv)
+
+    def mass_matrix_derivatives(self, q: ArrayLike, order: int) -> Array:
+        """``d^k M/dq^k``, ``k`` in 1..3 (:meth:`AnalyticCompassModel.mass_matrix_derivatives`)
+        of the compass identified and verified at load (class Notes)."""
+        return self.twin.mass_matrix_derivatives(q, order)
 
     def gravity_jacobian(self, q: ArrayLike) -> Array:
-        """``dN/dq`` [N m/rad] at one state, shape ``(2, 2)``.
+        """``dN/dq`` [N m/rad], shape ``(..., 2, 2)``, by Pinocchio's
+        ``computeGeneralizedGravityDerivatives``."""
+        q = _as_q(q)
+        out = [
+            self._ainv.T
+            @ np.asarray(
+                pin.computeGeneralizedGravityDerivatives(
+                    self.model, self.data, self.configuration(x)
+                )
+            )
+            @ self._ainv
+            for x in q.reshape(-1, 2)
+        ]
+        return np.array(out).reshape(q.shape[:-1] + (2, 2))
 
-        From Pinocchio's ``computeGeneralizedGravityDerivatives``, mapped to absolute angles.
-        """
-        q = _as_q(q).reshape(2)
-        dg = self._pin.computeGeneralizedGravityDerivatives(
-            self.model, self.data, JOINT_FROM_ABSOLUTE @ q
-        )
-        return JOINT_FROM_ABSOLUTE.T @ np.asarray(dg) @ JOINT_FROM_ABSOLUTE
+    def gravity_hessian(self, q: ArrayLike) -> Array:
+        """``d^2N/dq^2`` [N m/rad^2] of the verified compass (class Notes)."""
+        return self.twin.gravity_hessian(q)
 
     # -- kinematics and impact on the free-base model -----------------------------------------
-    def _floating_config(self, q: Array) -> Array:
-        return np.concatenate([[0.0, 0.0], JOINT_FROM_ABSOLUTE @ q])
-
     def swing_foot_position(self, q: ArrayLike) -> Array:
-        """Swing-foot position ``(x, z)`` [m] relative to the stance foot (fixed-base model)."""
-        pin = self._pin
-        qj = JOINT_FROM_ABSOLUTE @ _as_q(q).reshape(2)
-        pin.framesForwardKinematics(self.model, self.data, qj)
+        """Swing-foot position ``(x, z)`` [m] relative to the stance foot (frame placement)."""
+        pin.framesForwardKinematics(self.model, self.data, self.configuration(q))
         p = self.data.oMf[self.fixed_swing_foot_frame].translation
-        return np.array([p[0], p[2]])
+        return np.array([p[0], p[2]]) - self._stance_foot
 
     def plastic_impact_velocity(self, q: ArrayLike, dq: ArrayLike) -> Array:
         """Velocities ``dq^+`` [rad/s] just after a plastic, non-slipping swing-foot impact.
 
-        Solves the impulse balance of the free-base model (stance foot on prismatic x, z)
+        Solves the impulse balance of the free-base model (the root link on prismatic x, z)
         with Pinocchio's ``impulseDynamics``: ``M_f (v^+ - v^-) = J^T Lambda``,
-        ``J v^+ = 0`` with ``J`` the swing foot's translational (x, z) Jacobian and
+        ``J v^+ = 0`` with ``J`` the swing foot frame's translational (x, z) Jacobian and
         ``r_coeff = 0``. Returns the absolute-angle velocities *before* the leg swap,
         ``(dtheta_s, dtheta_ns)`` of the pre-impact labelling, and the velocity of the
         old stance foot is whatever the impulse gives it (it lifts off).
@@ -337,12 +595,9 @@ class PinocchioCompassModel:
         -------
         (4,) array: ``(dx_old_stance_foot, dz_old_stance_foot, dtheta_s, dtheta_ns)``.
         """
-        pin = self._pin
-        q = _as_q(q).reshape(2)
-        dq = _as_q(dq).reshape(2)
         fm, fd = self.floating_model, self.floating_data
-        qf = self._floating_config(q)
-        vf = np.concatenate([[0.0, 0.0], JOINT_FROM_ABSOLUTE @ dq])
+        qf = np.concatenate([[0.0, 0.0], self.configuration(q)])
+        vf = np.concatenate([[0.0, 0.0], self.joint_velocity(dq)])
         pin.computeJointJacobians(fm, fd, qf)
         pin.framesForwardKinematics(fm, fd, qf)
         jac = pin.getFrameJacobian(
@@ -350,4 +605,35 @@ class PinocchioCompassModel:
         )
         jxz = np.asarray(jac)[[0, 2], :]
         vplus = np.asarray(pin.impulseDynamics(fm, fd, qf, vf, jxz, 0.0, 0.0))
-        return np.concatenate([vplus[:2], ABSOLUTE_FROM_JOINT @ vplus[2:]])
+        return np.concatenate([vplus[:2], self._a @ vplus[2:]])
+
+
+def _twin_swing_foot(p: CompassParameters, q: Array) -> Array:
+    """``l (sin th_ns - sin th_s, cos th_s - cos th_ns)`` [m]: swing foot from the stance foot."""
+    return p.leg_length * np.array([np.sin(q[1]) - np.sin(q[0]), np.cos(q[0]) - np.cos(q[1])])
+
+
+def load_compass_urdf(
+    source: str | Path,
+    *,
+    ankle_joint: str | None = None,
+    hip_joint: str | None = None,
+    foot_frame: str | None = None,
+    gravity: float = 9.8,
+    slope: float = 0.0,
+) -> PinocchioCompassModel:
+    """Your compass walker: a URDF (path or XML text) as a :class:`PinocchioCompassModel`.
+
+    ``gravity`` [m/s^2] sets ``model.gravity = -g e_z``; ``slope`` [rad] is the ground's,
+    positive downhill toward +x. Raises :class:`~compass_dmoc.urdf_loader.URDFModelError`
+    (a ``ValueError``) with one line naming what does not fit (missing file, malformed XML,
+    joint types and count, axes, chain, foot frame, legs not identical, hip mass, ...).
+    """
+    return PinocchioCompassModel(
+        urdf=source,
+        ankle_joint=ankle_joint,
+        hip_joint=hip_joint,
+        foot_frame=foot_frame,
+        gravity=gravity,
+        slope=slope,
+    )

@@ -5,8 +5,10 @@ parameters (a test holds the two equal), so masses and lengths are changed by
 parameters, never by editing XML.
 
 Kinematic tree (fixed base): ``stance_foot`` (at the origin) --stance_ankle--> ``stance_leg``
-(point mass m at mid-leg, hip mass M at its top) --hip--> ``swing_leg`` (point mass m at
-mid-leg) --fixed--> ``swing_foot``. Both revolute joints turn about -y, so a positive
+(mass m at ``a`` above the foot, hip mass M at its top) --hip--> ``swing_leg`` (mass m at
+``b = l - a`` below the hip) --fixed--> ``swing_foot``. Each leg's inertia about its centre
+of mass is ``I_c`` about x and y (a rod along the leg) and :data:`POINT_MASS_INERTIA`
+about the leg (z). Both revolute joints turn about -y, so a positive
 angle is counter-clockwise in the x-z plane seen with +x to the right and +z up.
 With ``floating_base=True`` the stance foot rides on prismatic x and z joints (the model
 used for the plastic impact, where the foot is free until the impulse acts).
@@ -26,12 +28,13 @@ POINT_MASS_INERTIA: float = 1e-12
 DEFAULT_URDF_PATH: Path = Path(__file__).resolve().parent.parent / "urdf" / "compass_gait.urdf"
 
 
-def _inertial(mass: float, z: float) -> str:
+def _inertial(mass: float, z: float, inertia: float = 0.0) -> str:
     i = POINT_MASS_INERTIA
+    j = inertia if inertia > 0.0 else i
     return (
         f'    <inertial>\n      <origin xyz="0 0 {z:.17g}" rpy="0 0 0"/>\n'
         f'      <mass value="{mass:.17g}"/>\n'
-        f'      <inertia ixx="{i:.17g}" ixy="0" ixz="0" iyy="{i:.17g}" iyz="0" izz="{i:.17g}"/>\n'
+        f'      <inertia ixx="{j:.17g}" ixy="0" ixz="0" iyy="{j:.17g}" iyz="0" izz="{i:.17g}"/>\n'
         "    </inertial>\n"
     )
 
@@ -70,15 +73,16 @@ def compass_urdf(params: CompassParameters | None = None, *, floating_base: bool
     """URDF text of the compass biped for ``params`` (default: the paper's)."""
     p = params or CompassParameters()
     m, mh, length = p.mass_leg, p.mass_hip, p.leg_length
+    a, b, i_c = p.com_from_foot, p.com_from_hip, p.leg_inertia
     parts = ['<?xml version="1.0"?>\n<robot name="compass_gait">\n']
     if floating_base:
         parts.append('  <link name="ground"/>\n  <link name="foot_x"/>\n')
         parts.append(_prismatic("stance_foot_x", "ground", "foot_x", "1 0 0"))
         parts.append(_prismatic("stance_foot_z", "foot_x", "stance_foot", "0 0 1"))
     parts.append('  <link name="stance_foot"/>\n')
-    parts.append(f'  <link name="stance_leg">\n{_inertial(m, length / 2)}  </link>\n')
+    parts.append(f'  <link name="stance_leg">\n{_inertial(m, a, i_c)}  </link>\n')
     parts.append(f'  <link name="hip_mass">\n{_inertial(mh, 0.0)}  </link>\n')
-    parts.append(f'  <link name="swing_leg">\n{_inertial(m, -length / 2)}  </link>\n')
+    parts.append(f'  <link name="swing_leg">\n{_inertial(m, -b, i_c)}  </link>\n')
     parts.append('  <link name="swing_foot"/>\n')
     parts.append(_revolute("stance_ankle", "stance_foot", "stance_leg", 0.0))
     parts.append(_fixed("hip_mass_joint", "stance_leg", "hip_mass", length))

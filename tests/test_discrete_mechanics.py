@@ -108,9 +108,38 @@ def test_residuals_through_pinocchio_equal_the_analytic_model(pinocchio_model) -
         np.testing.assert_allclose(a, c, atol=1e-11)
 
 
-def test_second_derivatives_need_the_analytic_model(pinocchio_model) -> None:
-    with pytest.raises(TypeError, match="AnalyticCompassModel"):
-        dm.slot_derivative_hessians(pinocchio_model, np.zeros(2), np.ones(2), H)
+def test_second_derivatives_need_second_order_terms() -> None:
+    class FirstOrderOnly:
+        params = MODEL.params
+        mass_matrix = staticmethod(MODEL.mass_matrix)
+        gravity = staticmethod(MODEL.gravity)
+
+    with pytest.raises(TypeError, match="gravity_hessian|mass_matrix_derivatives"):
+        dm.slot_derivative_hessians(FirstOrderOnly(), np.zeros(2), np.ones(2), H)
+
+
+def test_pinocchio_slot_hessians_match_finite_differences_of_its_first_derivatives(
+    pinocchio_model,
+) -> None:
+    """The Pinocchio model's second-order terms (the verified compass structure) against
+    central differences of D1/D2 L_d evaluated through Pinocchio's own crba and gravity."""
+    q0, q1 = np.array([0.3, -0.2]), np.array([0.25, -0.1])
+    h1, h2 = dm.slot_derivative_hessians(pinocchio_model, q0, q1, H)
+    x = np.concatenate([q0, q1])
+    for fn, hess in ((dm.D1_discrete_lagrangian, h1), (dm.D2_discrete_lagrangian, h2)):
+        jac = np.empty((2, 4, 4))
+        for a in range(4):
+            e = np.zeros(4)
+            e[a] = 1e-4
+            for b_ in range(4):
+                f = np.zeros(4)
+                f[b_] = 1e-4
+
+                def g(y: np.ndarray, fn=fn) -> np.ndarray:
+                    return np.asarray(fn(pinocchio_model, y[:2], y[2:], H))
+
+                jac[:, a, b_] = (g(x + e + f) - g(x + e - f) - g(x - e + f) + g(x - e - f)) / (4e-8)
+        assert _rel_err(jac, hess) < 1e-5
 
 
 def test_fused_slot_terms_equal_the_general_formulas_and_finite_differences() -> None:
