@@ -306,9 +306,10 @@ def identify_compass(
     a_s, a_n = length - stance[1] / mass_leg, length - swing[1] / mass_leg
     if abs(a_s - a_n) > tol * length:
         raise URDFModelError(
-            f"legs are not identical: centre of mass along the leg {a_s:.9g} m (stance) vs "
-            f"{a_n:.9g} m (swing) from the foot, with the hip point mass "
-            f"{mass_hip:.6g} kg taken off the heavier leg"
+            f"legs are not identical: mass {stance[0]:.9g} vs {swing[0]:.9g} kg (stance vs "
+            f"swing, everything fixed to them) and, with the difference {mass_hip:.6g} kg "
+            f"taken as the hip point mass, centre of mass along the leg {a_s:.9g} vs "
+            f"{a_n:.9g} m from the foot"
         )
     b = stance[1] / mass_leg
     i_s, i_n = stance[3] - mass_leg * b * b, swing[3] - mass_leg * b * b

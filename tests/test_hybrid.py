@@ -34,7 +34,12 @@ PARAM_SETS = [
     CompassParameters(),
     CompassParameters(mass_leg=1.3, mass_hip=17.0, leg_length=0.7, gravity=3.7, slope=0.05),
     CompassParameters(mass_leg=9.0, mass_hip=2.5, leg_length=1.6, gravity=9.81, slope=-0.03),
+    # Goswami's general compass: centre of mass off mid-leg, rod-like inertia
+    CompassParameters(
+        mass_leg=4.0, mass_hip=8.0, leg_length=0.9, slope=0.02, leg_com=0.36, leg_inertia=0.27
+    ),
 ]
+PARAM_IDS = ["paper", "light", "heavy", "general"]
 
 RNG = np.random.default_rng(20070101)
 
@@ -54,12 +59,16 @@ def cross(a: np.ndarray, b: np.ndarray) -> float:
 
 def point_masses(
     params: CompassParameters, x: np.ndarray, foot: np.ndarray
-) -> dict[str, tuple[float, np.ndarray, np.ndarray]]:
-    """(mass, position, velocity) of each point mass, the stance foot at rest at ``foot``.
+) -> dict[str, tuple[float, np.ndarray, np.ndarray, float]]:
+    """(mass, centre of mass, its velocity, spin I_c omega) of each body, the stance foot
+    at rest at ``foot``.
 
-    Written out independently of the library: hip = foot + l e(th_s), e(th) = (-sin, cos).
+    Written out independently of the library: hip = foot + l e(th_s), e(th) = (-sin, cos),
+    each leg's centre of mass at ``a`` from its foot (``b = l - a`` from the hip).
     """
     m, mh, l = params.mass_leg, params.mass_hip, params.leg_length
+    a = 0.5 * l if params.leg_com is None else params.leg_com
+    i_c = params.leg_inertia
     ts, tns, dts, dtns = x
 
     def e(t: float) -> np.ndarray:
@@ -70,21 +79,22 @@ def point_masses(
 
     hip = foot + l * e(ts)
     v_hip = l * de(ts) * dts
+    b = l - a
     return {
-        "stance_leg": (m, foot + 0.5 * l * e(ts), 0.5 * l * de(ts) * dts),
-        "hip": (mh, hip, v_hip),
-        "swing_leg": (m, hip - 0.5 * l * e(tns), v_hip - 0.5 * l * de(tns) * dtns),
-        "swing_foot": (0.0, hip - l * e(tns), v_hip - l * de(tns) * dtns),
+        "stance_leg": (m, foot + a * e(ts), a * de(ts) * dts, i_c * dts),
+        "hip": (mh, hip, v_hip, 0.0),
+        "swing_leg": (m, hip - b * e(tns), v_hip - b * de(tns) * dtns, i_c * dtns),
+        "swing_foot": (0.0, hip - l * e(tns), v_hip - l * de(tns) * dtns, 0.0),
     }
 
 
 def angular_momentum(
-    bodies: list[tuple[float, np.ndarray, np.ndarray]], about: np.ndarray
+    bodies: list[tuple[float, np.ndarray, np.ndarray, float]], about: np.ndarray
 ) -> float:
-    return sum(mass * cross(r - about, v) for mass, r, v in bodies)
+    return sum(mass * cross(r - about, v) + spin for mass, r, v, spin in bodies)
 
 
-@pytest.fixture(scope="module", params=range(len(PARAM_SETS)), ids=["paper", "light", "heavy"])
+@pytest.fixture(scope="module", params=range(len(PARAM_SETS)), ids=PARAM_IDS)
 def models(request: pytest.FixtureRequest) -> tuple[AnalyticCompassModel, PinocchioCompassModel]:
     p = PARAM_SETS[request.param]
     return AnalyticCompassModel(p), PinocchioCompassModel(p)
@@ -133,7 +143,7 @@ def test_step_length_on_a_slope_is_the_distance_between_the_feet() -> None:
 # --------------------------------------------------------------------------------------------
 # guard
 # --------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("params", PARAM_SETS, ids=["paper", "light", "heavy"])
+@pytest.mark.parametrize("params", PARAM_SETS, ids=PARAM_IDS)
 def test_guard_is_heel_strike_not_mid_stance_scuffing(params: CompassParameters) -> None:
     system = compass_gait_system(params)
     for x in random_pre_impact(params, 30):
@@ -250,7 +260,7 @@ def test_old_stance_foot_lifts_off_at_the_paper_heel_strike() -> None:
     np.testing.assert_allclose(impact_map(pin_model, x)[2:], [-1.1235, -0.2830], atol=2e-3)
 
 
-@pytest.mark.parametrize("params", PARAM_SETS, ids=["paper", "light", "heavy"])
+@pytest.mark.parametrize("params", PARAM_SETS, ids=PARAM_IDS)
 def test_reset_jacobian_matches_finite_differences(params: CompassParameters) -> None:
     for x in np.vstack([random_pre_impact(params, 10), RNG.uniform(-1, 1, (5, 4)) * [1, 1, 3, 3]]):
         h = 1e-6
@@ -273,7 +283,7 @@ def test_reset_jacobian_matches_finite_differences(params: CompassParameters) ->
 # --------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("actuation", ["generalized", "full", "under"])
 def test_vector_field_jacobian_matches_finite_differences_and_pinocchio(actuation: str) -> None:
-    p = PARAM_SETS[1]
+    p = PARAM_SETS[3]
     sys_a = compass_gait_system(p, actuation=actuation)
     sys_p = compass_gait_system(model=PinocchioCompassModel(p), actuation=actuation)
     for _ in range(10):
@@ -305,7 +315,7 @@ def test_vector_field_jacobian_matches_finite_differences_and_pinocchio(actuatio
 
 @pytest.mark.parametrize("actuation", ["generalized", "full", "under"])
 def test_scalar_fast_path_equals_the_generic_model_path(actuation: str) -> None:
-    p = PARAM_SETS[2]
+    p = PARAM_SETS[3]
     b = input_map(actuation)
     fast_f, fast_j = table_one_vector_field(p, b)
     gen_f, gen_j = mechanical_vector_field(AnalyticCompassModel(p), b)

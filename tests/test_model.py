@@ -27,12 +27,25 @@ REL = 1e-10
 
 angles = st.floats(-np.pi, np.pi, allow_nan=False)
 rates = st.floats(-8.0, 8.0, allow_nan=False)
-params_st = st.builds(
-    CompassParameters,
-    mass_leg=st.floats(0.5, 20.0),
-    mass_hip=st.floats(0.5, 40.0),
-    leg_length=st.floats(0.3, 2.0),
-    gravity=st.floats(1.0, 20.0),
+
+
+@st.composite
+def params_st(draw: st.DrawFn) -> CompassParameters:
+    """Goswami's general compass: any masses, lengths, centre of mass and leg inertia."""
+    length = draw(st.floats(0.3, 2.0))
+    mass_leg = draw(st.floats(0.5, 20.0))
+    return CompassParameters(
+        mass_leg=mass_leg,
+        mass_hip=draw(st.floats(0.5, 40.0)),
+        leg_length=length,
+        gravity=draw(st.floats(1.0, 20.0)),
+        leg_com=draw(st.one_of(st.none(), st.floats(0.0, 0.9).map(lambda f: f * length))),
+        leg_inertia=draw(st.one_of(st.just(0.0), st.floats(0.0, 0.2))) * mass_leg * length**2,
+    )
+
+
+GENERAL = CompassParameters(
+    mass_leg=4.0, mass_hip=8.0, leg_length=0.9, leg_com=0.36, leg_inertia=0.27
 )
 
 _MODELS: dict[CompassParameters, tuple[AnalyticCompassModel, PinocchioCompassModel]] = {}
@@ -54,7 +67,7 @@ def close(a: np.ndarray, b: np.ndarray, scale: float) -> None:
     tns=angles,
     dts=rates,
     dtns=rates,
-    p=st.one_of(st.just(CompassParameters()), params_st),
+    p=st.one_of(st.just(CompassParameters()), params_st()),
 )
 def test_pinocchio_matches_table_one(
     ts: float, tns: float, dts: float, dtns: float, p: CompassParameters
@@ -120,6 +133,10 @@ def test_parameters_change_the_urdf_not_hand_edits() -> None:
         {"leg_length": float("nan")},
         {"gravity": 0},
         {"slope": 1.0},
+        {"leg_com": 1.5},
+        {"leg_com": -0.1},
+        {"leg_inertia": -1e-3},
+        {"leg_com": 1.0, "leg_inertia": 0.0},
     ],
 )
 def test_bad_parameters_are_rejected(kwargs: dict[str, float]) -> None:
@@ -137,9 +154,12 @@ def test_batched_evaluation_matches_single() -> None:
     np.testing.assert_allclose(ana.mass_matrix(q)[1, 2], ana.mass_matrix(q[1, 2]))
 
 
+@pytest.mark.parametrize("params", [CompassParameters(), GENERAL], ids=["paper", "general"])
 @pytest.mark.parametrize("order", [1, 2, 3])
-def test_mass_matrix_derivatives_match_finite_differences(order: int) -> None:
-    ana = AnalyticCompassModel()
+def test_mass_matrix_derivatives_match_finite_differences(
+    order: int, params: CompassParameters
+) -> None:
+    ana = AnalyticCompassModel(params)
     q = np.array([0.31, -0.47])
     eps = 1e-6
     lower = ana.mass_matrix(q) if order == 1 else ana.mass_matrix_derivatives(q, order - 1)
@@ -157,8 +177,9 @@ def test_mass_matrix_derivatives_match_finite_differences(order: int) -> None:
         np.testing.assert_allclose(exact[..., a], fd, rtol=1e-6, atol=1e-8 * np.max(np.abs(lower)))
 
 
-def test_gravity_derivatives_match_finite_differences() -> None:
-    ana = AnalyticCompassModel()
+@pytest.mark.parametrize("params", [CompassParameters(), GENERAL], ids=["paper", "general"])
+def test_gravity_derivatives_match_finite_differences(params: CompassParameters) -> None:
+    ana = AnalyticCompassModel(params)
     q = np.array([-0.2, 0.6])
     eps = 1e-6
     for a in range(2):
