@@ -56,7 +56,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import discrete_mechanics as dm
 from .conventions import STATE_FIELDS, Actuation, input_map
-from .gait_file import Gait
+from .gait_file import Gait, robot_record
 from .model import AnalyticCompassModel
 from .parameters import CompassParameters
 from .periodic import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
@@ -130,7 +130,8 @@ class DMOCProblem:
     actuation : "generalized" (B = I, the paper's), "full" (ankle, hip) or "under" (hip)
     objective : "effort-squared" or "effort" (see the module docstring)
     torque_limit : bound on ``|ubar_k,i|`` [N m] > 0, or None
-    model : AnalyticCompassModel (exact derivatives); built from ``params`` if omitted
+    model : AnalyticCompassModel or PinocchioCompassModel (exact derivatives); the analytic
+        compass of ``params`` if omitted
     effort_epsilon : smoothing ``eps`` of the "effort" objective [N m] > 0
 
     Attributes
@@ -155,7 +156,7 @@ class DMOCProblem:
         actuation: Actuation | str = Actuation.GENERALIZED,
         objective: str = "effort-squared",
         torque_limit: float | None = None,
-        model: AnalyticCompassModel | None = None,
+        model: Any = None,
         params: CompassParameters | None = None,
         effort_epsilon: float = EFFORT_EPSILON,
     ) -> None:
@@ -462,6 +463,8 @@ class DMOCSolution:
     objective: float
     params: CompassParameters
     sqp: SQPResult = field(repr=False)
+    #: the URDF robot's record (:func:`~compass_dmoc.gait_file.robot_record`), or None
+    robot: dict[str, Any] | None = None
 
     @property
     def converged(self) -> bool:
@@ -479,7 +482,9 @@ class DMOCSolution:
             "kkt_stationarity": self.sqp.stationarity,
             "constraint_violation": self.sqp.violation,
         }
-        return Gait(name, self.time, self.q, self.dq, self.u, self.actuation, self.params, meta)
+        return Gait(
+            name, self.time, self.q, self.dq, self.u, self.actuation, self.params, meta, self.robot
+        )
 
 
 def _solution(problem: DMOCProblem, result: SQPResult) -> DMOCSolution:
@@ -501,6 +506,7 @@ def _solution(problem: DMOCProblem, result: SQPResult) -> DMOCSolution:
         objective=result.objective,
         params=problem.params,
         sqp=result,
+        robot=robot_record(problem.model),
     )
 
 
@@ -581,16 +587,20 @@ def mesh_study(
     actuation: str = "generalized",
     guess: Any = None,
     printer: Any = None,
+    model: Any = None,
 ) -> MeshStudy:
     """Solve the DMOC problem on each grid and print the optimum and observed order.
 
     ``guess(problem) -> z0`` builds each initial guess (straight line by default);
-    ``printer`` (default: print to stderr) receives one line per grid.
+    ``printer`` (default: print to stderr) receives one line per grid; ``model`` is the
+    robot (default: the paper's analytic compass).
     """
     out = printer or (lambda s: print(s, file=sys.stderr))
     vals, norms, stats = [], [], []
     for n in intervals:
-        prob = DMOCProblem(start_state, end_state, step_time, int(n), actuation, objective)
+        prob = DMOCProblem(
+            start_state, end_state, step_time, int(n), actuation, objective, model=model
+        )
         z0 = guess(prob) if guess is not None else prob.initial_guess_linear()
         sol = solve_dmoc(prob, z0)
         vals.append(sol.objective)

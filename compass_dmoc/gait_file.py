@@ -21,7 +21,13 @@ File fields (NPZ)
 (N+1,), ``dtheta_s``, ``dtheta_ns`` [rad/s] (N+1,), ``u`` [N m] (N+1, n_u),
 ``input_names`` (n_u,), ``input_map`` (2, n_u), ``actuation`` (str), and JSON strings
 ``params`` (physical parameters, SI), ``meta`` (free summary: costs, solver status...),
-``conventions`` (angle convention, units, sampling rule).
+``conventions`` (angle convention, units, sampling rule), and for a robot loaded from a
+URDF ``robot`` (JSON: the URDF text and the model's identity, :func:`robot_record`).
+
+The robot travels with the gait: :meth:`Gait.load` rebuilds a URDF robot and refuses the
+file when the rebuilt model's identity or identified parameters differ from the recorded
+ones; :meth:`Gait.model` returns the model. A file without ``robot`` is a robot whose
+``params`` say everything (the generated compass; old files: the paper's robot).
 """
 
 from __future__ import annotations
@@ -38,7 +44,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from .conventions import LEG_SWAP, STATE_FIELDS, Actuation, input_map, input_names
 from .io import atomic_save_npz
+from .model import AnalyticCompassModel, PinocchioCompassModel
 from .parameters import CompassParameters
+from .urdf_loader import URDFModelError
 
 Array = NDArray[Any]
 
@@ -57,6 +65,51 @@ class GaitFileError(ValueError):
     """A gait file is missing, corrupt, or not a compass_dmoc gait."""
 
 
+def robot_record(model: Any) -> dict[str, Any] | None:
+    """What a gait file records of ``model``'s robot: for a URDF robot its text and the
+    model's identity (``{"urdf": ..., "identity": ...}``); None when the parameters say
+    everything (the analytic compass, the generated URDF)."""
+    identity = getattr(model, "identity", None)
+    if identity is None or identity.get("source") != "urdf":
+        return None
+    return {"urdf": str(model.urdf), "identity": dict(identity)}
+
+
+def model_from_record(params: CompassParameters, robot: dict[str, Any] | None) -> Any:
+    """The model of a gait's robot: :class:`PinocchioCompassModel` of the recorded URDF
+    (with the recorded names, ``params``' gravity and slope), else the analytic compass of
+    ``params``. Raises :class:`GaitFileError` when the rebuilt robot is not the recorded one."""
+    if robot is None:
+        return AnalyticCompassModel(params)
+    try:
+        ident = robot["identity"]
+        model = PinocchioCompassModel(
+            urdf=str(robot["urdf"]),
+            ankle_joint=ident["ankle_joint"],
+            hip_joint=ident["hip_joint"],
+            foot_frame=ident["foot_frame"],
+            gravity=params.gravity,
+            slope=params.slope,
+        )
+    except (KeyError, TypeError, URDFModelError) as exc:
+        raise GaitFileError(f"the gait's robot record cannot be rebuilt: {exc}") from exc
+    if model.identity != ident:
+        raise GaitFileError(
+            f"the gait's robot does not match its record: rebuilt {model.identity}, recorded "
+            f"{ident}"
+        )
+    got, want = model.params.to_dict(), params.to_dict()
+    gap = max(
+        abs(got.get(k, 0.0) - want.get(k, 0.0)) / max(1.0, abs(want.get(k, 0.0))) for k in want
+    )
+    if set(got) != set(want) or gap > 1e-12:
+        raise GaitFileError(
+            f"the gait's params {params} are not its robot's {model.params} (identified from "
+            "the recorded URDF)"
+        )
+    return model
+
+
 @dataclass(frozen=True)
 class Gait:
     """One step of a periodic gait on nodes ``t_0 = 0 < ... < t_N = T``.
@@ -71,6 +124,7 @@ class Gait:
     actuation : str, see :class:`~compass_dmoc.conventions.Actuation`
     params : CompassParameters
     meta : dict, JSON-serializable summary (costs, solver status, ...)
+    robot : dict or None, the URDF robot's record (:func:`robot_record`); None: ``params``
     """
 
     name: str
@@ -81,6 +135,7 @@ class Gait:
     actuation: str
     params: CompassParameters = field(default_factory=CompassParameters)
     meta: dict[str, Any] = field(default_factory=dict)
+    robot: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.time, dtype=float)
@@ -160,6 +215,10 @@ class Gait:
         """Nodal generalized forces ``B u_k`` [N m], shape (N+1, 2)."""
         return self.u @ self.input_map.T
 
+    def model(self) -> Any:
+        """The model of the gait's robot (:func:`model_from_record`)."""
+        return model_from_record(self.params, self.robot)
+
     def next_step_start(self) -> Array:
         """Configuration after the leg swap at the end of the step, ``S q_N``."""
         return LEG_SWAP @ self.q[-1]
@@ -179,6 +238,8 @@ class Gait:
             "meta": np.array(json.dumps(self.meta)),
             "conventions": np.array(CONVENTIONS_TEXT),
         }
+        if self.robot is not None:
+            arrays["robot"] = np.array(json.dumps(self.robot))
         x = np.hstack([self.q, self.dq])
         for i, fname in enumerate(STATE_FIELDS):
             arrays[fname] = x[:, i]
@@ -210,6 +271,14 @@ class Gait:
             meta = json.loads(str(data["meta"]))
         except (TypeError, ValueError) as exc:
             raise GaitFileError(f"gait file {str(p)!r} has invalid params/meta: {exc}") from exc
+        try:
+            robot = json.loads(str(data["robot"])) if "robot" in data else None
+        except ValueError as exc:
+            raise GaitFileError(f"gait file {str(p)!r} has an invalid robot record: {exc}") from exc
+        try:
+            model_from_record(params, robot)
+        except GaitFileError as exc:
+            raise GaitFileError(f"gait file {str(p)!r}: {exc}") from exc
         x = np.stack([data[f] for f in STATE_FIELDS], axis=1)
         return cls(
             name=str(data["name"]),
@@ -220,4 +289,5 @@ class Gait:
             actuation=str(data["actuation"]),
             params=params,
             meta=meta,
+            robot=robot,
         )

@@ -153,6 +153,11 @@ class AnalyticCompassModel:
         self._m_ss, self._m_nn, self._b = c.m_ss, c.m_nn, c.k  # M_sn = -b cos(Delta)
         self._vs, self._vn = c.v_s, c.v_n  # V = vs cos(ts) - vn cos(tns)
 
+    @property
+    def identity(self) -> dict[str, Any]:
+        """Names the robot for results to record: the analytic compass of ``params``."""
+        return {"source": "analytic", "params": self.params.to_dict()}
+
     # -- impact ------------------------------------------------------------------------------
     def impact_matrices(self, q: ArrayLike) -> tuple[Array, Array]:
         r"""``(Q^+, Q^-)`` (2, 2) [kg m^2] of the plastic impact ``Q^+ dtheta^+ = Q^- dtheta^-``.
@@ -320,6 +325,15 @@ class PinocchioCompassModel:
     ) -> None:
         if urdf is not None and params is not None:
             raise ValueError("give params (the generated URDF) or urdf (yours), not both")
+        self._arguments: dict[str, Any] = {
+            "params": params,
+            "urdf": None if urdf is None else read_urdf_text(urdf),
+            "ankle_joint": ankle_joint,
+            "hip_joint": hip_joint,
+            "foot_frame": foot_frame,
+            "gravity": gravity,
+            "slope": slope,
+        }
         if urdf is None:
             if (ankle_joint, hip_joint, foot_frame, gravity, slope) != (None,) * 5:
                 raise ValueError(
@@ -331,7 +345,7 @@ class PinocchioCompassModel:
             grav, slp = given.gravity, given.slope
         else:
             given = None
-            self.urdf = read_urdf_text(urdf)
+            self.urdf = self._arguments["urdf"]
             grav = 9.8 if gravity is None else float(gravity)
             slp = 0.0 if slope is None else float(slope)
         ident = identify_compass(
@@ -373,6 +387,11 @@ class PinocchioCompassModel:
         self._stance_foot = ident.stance_foot
         self.twin = AnalyticCompassModel(self.params)
         self._verify(identified, given)
+
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        # Pinocchio's models do not pickle: a copy (e.g. for a process pool) is rebuilt
+        # from the same URDF text and options, and verified again
+        return _rebuild_pinocchio_model, (self._arguments,)
 
     # -- load-time check ---------------------------------------------------------------------
     def _verify(self, identified: CompassParameters, given: CompassParameters | None) -> None:
@@ -606,6 +625,10 @@ class PinocchioCompassModel:
         jxz = np.asarray(jac)[[0, 2], :]
         vplus = np.asarray(pin.impulseDynamics(fm, fd, qf, vf, jxz, 0.0, 0.0))
         return np.concatenate([vplus[:2], self._a @ vplus[2:]])
+
+
+def _rebuild_pinocchio_model(arguments: dict[str, Any]) -> PinocchioCompassModel:
+    return PinocchioCompassModel(**arguments)
 
 
 def _twin_swing_foot(p: CompassParameters, q: Array) -> Array:

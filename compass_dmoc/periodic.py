@@ -55,7 +55,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .controllers import ControlledSymmetries, Controller, Passive
 from .conventions import STATE_FIELDS, state_to_dict
-from .gait_file import Gait
+from .gait_file import Gait, robot_record
 from .hybrid import SimpleHybridSystem, compass_gait_system, step_length
 from .parameters import PAPER_GAMMA, CompassParameters
 from .simulation import FlowInterval, integrate_interval
@@ -232,6 +232,7 @@ class LimitCycle:
             actuation=self.system.actuation,
             params=params,
             meta={"source": "compass_dmoc.periodic.find_limit_cycle", **self.to_dict()},
+            robot=robot_record(self.system.model),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -242,14 +243,18 @@ class LimitCycle:
             "mass_leg": pdict.get("mass_leg"),
             "mass_hip": pdict.get("mass_hip"),
             "leg_length": pdict.get("leg_length"),
+            "leg_com": params.com_from_foot if params is not None else None,
+            "leg_inertia": pdict.get("leg_inertia"),
             "gravity": pdict.get("gravity"),
             "gamma": self.gamma,
             "slope": pdict.get("slope"),
         }
+        robot = getattr(self.system.model, "identity", None)
         return {
             "controller": self.controller_name,
             "actuation": self.system.actuation,
             "params": pdict,
+            **({"robot": dict(robot)} if robot is not None else {}),
             "pre_impact": state_to_dict(self.pre_impact),
             "post_impact": state_to_dict(self.post_impact),
             "step_time": float(self.step_time),
@@ -321,11 +326,12 @@ def continuation_guess(
 ) -> Array:
     r"""Post-impact guess by continuation from the paper's gait, for a passive-equivalent loop.
 
-    The passive compass gait depends only on the mass ratio ``beta = m/M`` and the slope
-    ``sigma`` (masses scale out; ``l`` and ``g`` only set the time scale ``sqrt(l/g)``).
-    Starting from the paper's gait (``beta = 1/2``, ``sigma = pi/50``), the passive cycle of
-    a unit biped (``l = 1``, ``g = 9.8``) is followed along a straight path in
-    ``(log beta, sigma)`` with adaptive steps, then mapped to the target: angles
+    The passive compass gait depends only on the mass ratio ``beta = m/M``, the slope
+    ``sigma`` and the legs' shape ``a/l``, ``I_c/(m l^2)`` (masses scale out; ``l`` and ``g``
+    only set the time scale ``sqrt(l/g)``). Starting from the paper's gait (``beta = 1/2``,
+    ``sigma = pi/50``, ``a/l = 1/2``, ``I_c = 0``), the passive cycle of a unit biped
+    (``l = 1``, ``g = 9.8``) is followed along a straight path in
+    ``(log beta, sigma, a/l, I_c/(m l^2))`` with adaptive steps, then mapped to the target: angles
     ``+ gamma`` (controlled symmetries is the passive gait rotated by ``gamma``), rates
     ``* sqrt((g/l)/9.8)``.
 
@@ -338,11 +344,17 @@ def continuation_guess(
         )
     beta0, sigma0 = 0.5, PAPER_GAMMA
     beta1 = params.mass_leg / params.mass_hip
+    com1 = params.com_from_foot / params.leg_length
+    inertia1 = params.leg_inertia / (params.mass_leg * params.leg_length**2)
 
     def unit(s: float) -> CompassParameters:
         beta = math.exp((1 - s) * math.log(beta0) + s * math.log(beta1))
         return CompassParameters(
-            mass_leg=10.0 * beta, mass_hip=10.0, slope=(1 - s) * sigma0 + s * sigma
+            mass_leg=10.0 * beta,
+            mass_hip=10.0,
+            slope=(1 - s) * sigma0 + s * sigma,
+            leg_com=None if params.leg_com is None else (1 - s) * 0.5 + s * com1,
+            leg_inertia=s * inertia1 * 10.0 * beta,
         )
 
     x = PAPER_CS_POST_IMPACT - np.array([sigma0, sigma0, 0.0, 0.0])
@@ -598,12 +610,13 @@ def controlled_symmetries_limit_cycle(
 
 
 def passive_limit_cycle(
-    params: CompassParameters,
+    params: CompassParameters | None = None,
     *,
     model: Any = None,
     guess: ArrayLike | None = None,
 ) -> LimitCycle:
-    """The passive walker's gait on the downhill slope ``params.slope`` (no control)."""
+    """The passive walker's gait on the downhill slope ``params.slope`` (no control); with a
+    ``model`` (e.g. a loaded URDF) its parameters and slope."""
     system = compass_gait_system(params, model=model)
     return find_limit_cycle(system, Passive(system.actuation), guess)
 

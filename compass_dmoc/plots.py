@@ -114,7 +114,7 @@ def save_figure(
 
 
 # -- hybrid flow (Fig. 2) ------------------------------------------------------------------------
-def swing_foot_height(x: ArrayLike, leg_length: float = 1.0) -> tuple[Array, Array]:
+def swing_foot_height(x: ArrayLike, leg_length: float) -> tuple[Array, Array]:
     r"""``H = l(cos theta_s - cos theta_ns)`` [m] and its rate ``dH/dt`` [m/s].
 
     ``dH/dt = l(-sin(theta_s) dtheta_s + sin(theta_ns) dtheta_ns)``; ``x`` is ``(..., 4)``
@@ -131,7 +131,7 @@ def swing_foot_height(x: ArrayLike, leg_length: float = 1.0) -> tuple[Array, Arr
 def plot_hybrid_flow(
     ax: Axes,
     x: ArrayLike,
-    leg_length: float = 1.0,
+    leg_length: float,
     label: str = "integral curve c(t)",
     marker_every: int | None = None,
 ) -> Line2D:
@@ -338,7 +338,7 @@ def comparison_figure(
 
 # -- the biped to scale (Figs. 5, 7) -------------------------------------------------------------
 def biped_points(
-    q: ArrayLike, leg_length: float = 1.0, stance_foot: ArrayLike = (0.0, 0.0)
+    q: ArrayLike, leg_length: float, stance_foot: ArrayLike = (0.0, 0.0)
 ) -> dict[str, Array]:
     """World positions [m] of stance foot, hip, swing foot and the two leg masses.
 

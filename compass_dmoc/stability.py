@@ -428,9 +428,11 @@ def hip_impulse_velocity_change(
 
     ``P`` in world axes (x forward, z up); ``J_hip`` as in the module docstring.
     """
+    if system.params is None:
+        raise ValueError("a hip push needs a compass system (system.params gives the leg length)")
     q = np.asarray(q, dtype=float).reshape(2)
     p = np.asarray(impulse, dtype=float).reshape(2)
-    length = system.params.leg_length if system.params is not None else 1.0
+    length = system.params.leg_length
     jac = np.array([[-length * math.cos(q[0]), 0.0], [-length * math.sin(q[0]), 0.0]])
     mass = np.asarray(system.model.mass_matrix(q), dtype=float)
     return np.asarray(np.linalg.solve(mass, jac.T @ p))

@@ -82,8 +82,8 @@ def test_hybrid_flow_marks_domain_boundary_and_guard(tmp_path: Path) -> None:
     x = np.hstack([g.q, g.dq])
     fig = plots.new_figure(5, 4)
     ax = fig.add_subplot()
-    line = plots.plot_hybrid_flow(ax, x)
-    h, dh = plots.swing_foot_height(x)
+    line = plots.plot_hybrid_flow(ax, x, g.params.leg_length)
+    h, dh = plots.swing_foot_height(x, g.params.leg_length)
     np.testing.assert_allclose(line.get_xdata(), np.cos(g.q[:, 0]) - np.cos(g.q[:, 1]))
     np.testing.assert_allclose(line.get_ydata(), dh)
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
@@ -124,12 +124,12 @@ def test_walk_moves_the_stance_foot_forward_step_by_step() -> None:
     g = _gait()
     period = g.step_time
     q, foot, leg = plots.gait_world_states(g, [0.0, 0.5 * period, 1.2 * period, 2.5 * period])
-    step = plots.biped_points(g.q[-1])["swing_foot"]
+    step = plots.biped_points(g.q[-1], g.params.leg_length)["swing_foot"]
     assert step[0] == pytest.approx(2 * np.sin(ALPHA))  # flat ground: the step length
     np.testing.assert_allclose(foot, [[0, 0], [0, 0], step, 2 * step], atol=1e-12)
     assert leg.tolist() == [0, 0, 1, 0]
     # the new stance foot is where the previous swing foot struck
-    end = plots.biped_points(g.q[-1], stance_foot=foot[0])["swing_foot"]
+    end = plots.biped_points(g.q[-1], g.params.leg_length, stance_foot=foot[0])["swing_foot"]
     np.testing.assert_allclose(foot[2], end, atol=1e-12)
 
 

@@ -17,6 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import compass_dmoc.model as model_module
+from compass_dmoc.gait_file import Gait, GaitFileError, robot_record
 from compass_dmoc.hybrid import (
     closed_form_impact_map,
     compass_gait_system,
@@ -361,3 +362,51 @@ def test_a_model_that_fails_verification_is_refused(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(model_module, "identify_compass", off)
     with pytest.raises(URDFModelError, match="not a compass walker: mass matrix .crba. differs"):
         load_compass_urdf(PLUS_Y)
+
+
+# --------------------------------------------------------------------------------------------
+# the robot travels with its gaits
+# --------------------------------------------------------------------------------------------
+def _gait(model: object, params: CompassParameters) -> Gait:
+    t = np.linspace(0.0, 0.7, 5)
+    q = np.column_stack([np.linspace(0.2, -0.3, 5), np.linspace(-0.3, 0.2, 5)])
+    return Gait(
+        "g", t, q, -np.ones((5, 2)), np.zeros((5, 2)), "full", params, {}, robot_record(model)
+    )
+
+
+def test_a_gait_file_carries_its_urdf_robot(tmp_path: Path) -> None:
+    pin_model = load_compass_urdf(ROD, gravity=9.81, slope=0.03)
+    path = _gait(pin_model, pin_model.params).save(tmp_path / "g.npz")
+    back = Gait.load(path)
+    assert back.params == pin_model.params
+    assert back.robot is not None and back.robot["urdf"] == ROD.read_text()
+    rebuilt = back.model()
+    assert isinstance(rebuilt, PinocchioCompassModel)
+    assert rebuilt.identity == pin_model.identity
+    q = np.array([0.3, -0.1])
+    np.testing.assert_array_equal(rebuilt.mass_matrix(q), pin_model.mass_matrix(q))
+
+
+def test_a_gait_file_whose_robot_does_not_match_is_refused(tmp_path: Path) -> None:
+    pin_model = load_compass_urdf(ROD)
+    # parameters that are not the recorded URDF's
+    wrong = pin_model.params.with_(mass_hip=9.0)
+    path = _gait(pin_model, wrong).save(tmp_path / "wrong_params.npz")
+    with pytest.raises(GaitFileError, match="are not its robot's"):
+        Gait.load(path)
+    # a recorded URDF that is not the robot named by the record
+    record = robot_record(pin_model)
+    assert record is not None
+    edited = {**record, "urdf": record["urdf"].replace('value="4"', 'value="4.5"')}
+    g = dataclasses.replace(_gait(pin_model, pin_model.params), robot=edited)
+    with pytest.raises(GaitFileError, match="robot"):
+        Gait.load(g.save(tmp_path / "edited.npz"))
+
+
+def test_a_gait_file_without_a_robot_is_its_parameters(tmp_path: Path) -> None:
+    g = _gait(AnalyticCompassModel(), CompassParameters())
+    assert g.robot is None
+    back = Gait.load(g.save(tmp_path / "old.npz"))
+    assert back.robot is None and isinstance(back.model(), AnalyticCompassModel)
+    assert back.model().params == CompassParameters()

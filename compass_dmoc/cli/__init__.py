@@ -35,17 +35,41 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
         return super()._get_help_string(action)
 
 
-def add_parameter_arguments(parser: argparse.ArgumentParser, slope_help: str) -> None:
-    """Add ``--mass-leg --mass-hip --leg-length --gravity --slope`` (defaults: the paper's).
+#: The options of :func:`add_parameter_arguments` that describe the robot itself (refused
+#: together with ``--urdf``, which describes it too).
+ROBOT_PARAMETER_OPTIONS: dict[str, str] = {
+    "mass_leg": "--mass-leg",
+    "mass_hip": "--mass-hip",
+    "leg_length": "--leg-length",
+    "leg_com": "--leg-com",
+    "leg_inertia": "--leg-inertia",
+}
 
-    ``--slope`` defaults to None so that each command can choose its own (passive walkers
-    need a downhill slope); read the values back with :func:`parameters_from_args`.
+
+def add_parameter_arguments(parser: argparse.ArgumentParser, slope_help: str) -> None:
+    """Add ``--mass-leg --mass-hip --leg-length --leg-com --leg-inertia --gravity --slope``.
+
+    The robot's options default to None (shown as the paper's values) so that a command can
+    tell whether they were given; ``--slope`` defaults to None so that each command can
+    choose its own (passive walkers need a downhill slope); read the values back with
+    :func:`parameters_from_args`.
     """
     d = CompassParameters()
     group = parser.add_argument_group("physical parameters (the paper's by default)")
-    group.add_argument("--mass-leg", type=float, default=d.mass_leg, metavar="KG", help="m")
-    group.add_argument("--mass-hip", type=float, default=d.mass_hip, metavar="KG", help="M")
-    group.add_argument("--leg-length", type=float, default=d.leg_length, metavar="M", help="l")
+    for name, text, metavar in (
+        ("mass_leg", f"m [default {d.mass_leg:g}]", "KG"),
+        ("mass_hip", f"M [default {d.mass_hip:g}]", "KG"),
+        ("leg_length", f"l [default {d.leg_length:g}]", "M"),
+        ("leg_com", "a: each leg's centre of mass from its foot [default l/2]", "M"),
+        (
+            "leg_inertia",
+            f"I_c: each leg's inertia about its centre of mass [default {d.leg_inertia:g}]",
+            "KGM2",
+        ),
+    ):
+        group.add_argument(
+            ROBOT_PARAMETER_OPTIONS[name], type=float, default=None, metavar=metavar, help=text
+        )
     group.add_argument("--gravity", type=float, default=d.gravity, metavar="MPS2", help="g")
     group.add_argument("--slope", type=float, default=None, metavar="RAD", help=slope_help)
 
@@ -55,13 +79,9 @@ def parameters_from_args(args: argparse.Namespace, slope: float) -> CompassParam
 
     Raises :class:`~compass_dmoc.parameters.ParameterError` (exit code 2) for bad values.
     """
-    return CompassParameters(
-        mass_leg=args.mass_leg,
-        mass_hip=args.mass_hip,
-        leg_length=args.leg_length,
-        gravity=args.gravity,
-        slope=slope,
-    )
+    d = CompassParameters()
+    given = {k: getattr(args, k) for k in ROBOT_PARAMETER_OPTIONS if getattr(args, k) is not None}
+    return d.with_(**given, gravity=args.gravity, slope=slope)
 
 
 #: Sub-command modules, in the order ``--help`` lists them.

@@ -25,10 +25,12 @@ import numpy as np
 from ..conventions import Actuation, input_map
 from ..dmoc import OBJECTIVES, DMOCProblem, effort_integrals, mesh_study, solve_dmoc
 from ..io import atomic_write_json
+from ..parameters import CompassParameters
 from ..periodic import controlled_symmetries_limit_cycle
 from ..reproduce import PAPER
 from ..sqp import SQPOptions
 from . import HelpFormatter, UserError
+from .robot import add_robot_arguments, load_robot
 
 #: Default grid of the comparison: the mesh study (observed order 2.00) puts int ||u||
 #: at N = 100 within 7e-5 relative of N = 400 (N = 25: 1.1e-3).
@@ -67,6 +69,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--npz", type=str, default=None, metavar="PATH", help="write the optimum gait")
     p.add_argument("--mesh-study", action="store_true", help="solve N = 25, 50, 100, 200, 400")
     p.add_argument("--verbose", action="store_true", help="SQP iteration log on stderr")
+    add_robot_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -87,8 +90,9 @@ def run(args: argparse.Namespace) -> int:
         math.isfinite(args.torque_limit) and args.torque_limit > 0
     ):
         raise UserError(f"--torque-limit must be a finite value > 0 N m, got {args.torque_limit}")
+    model = None if args.urdf is None else load_robot(args, CompassParameters().gravity, 0.0)
     print("controlled-symmetries limit cycle ...", file=sys.stderr)
-    lc = controlled_symmetries_limit_cycle()
+    lc = controlled_symmetries_limit_cycle(model=model)
     if args.mesh_study:
         cs_fine = lc.to_gait(400)
         study = mesh_study(
@@ -102,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
                 cs_fine.time, cs_fine.q, cs_fine.u, generalized=True
             ),
             printer=print,
+            model=model,
         )
         if args.json:
             atomic_write_json(
@@ -126,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
             args.actuation,
             args.objective,
             torque_limit=args.torque_limit,
-            params=cs.params,
+            model=model,
+            params=cs.params if model is None else None,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
@@ -160,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
         "qp_time_s": sol.sqp.time_qp,
         "dmoc": _cost_dict((sol.int_norm_u, sol.int_norm_u_squared)),
         "controlled_symmetries": _cost_dict(cs_costs),
+        **({"robot": dict(model.identity)} if model is not None else {}),
         "paper": {
             "controlled_symmetries_int_norm_u": PAPER_CS_INT_NORM_U,
             "dmoc_int_norm_u": PAPER_DMOC_INT_NORM_U,

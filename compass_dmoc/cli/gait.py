@@ -34,7 +34,8 @@ from ..hybrid_dmoc import (
     sweep_step_length,
 )
 from ..io import atomic_write_json
-from . import HelpFormatter, UserError, add_parameter_arguments, parameters_from_args
+from . import HelpFormatter, UserError, add_parameter_arguments
+from .robot import add_robot_arguments, robot_from_args
 
 #: Default step-length floor per actuation [m]: the paper's optima (35% and 37% of l = 1 m).
 DEFAULT_MIN_STEP = {"full": 0.35, "under": 0.37}
@@ -127,6 +128,7 @@ def register(subparsers: Any) -> None:
         help="with --sweep-step-length: write the figure (PNG/SVG)",
     )
     add_parameter_arguments(p, slope_help="ground slope, positive downhill (default 0: flat)")
+    add_robot_arguments(p)
     p.add_argument("--json", default=None, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--npz", default=None, metavar="PATH", help="write the step as a gait file")
     sa = p.add_argument_group(
@@ -249,12 +251,13 @@ def run(args: argparse.Namespace) -> int:
             torque_limit=limit,
             scuff_depth=args.scuff_depth,
         )
-        params = parameters_from_args(args, 0.0 if args.slope is None else args.slope)
+        params, model = robot_from_args(args, 0.0 if args.slope is None else args.slope)
         settings = GaitSettings(
             actuation=args.actuation,
             intervals=args.intervals,
             bounds=bounds,
             params=params,
+            model=model,
             cost_quadrature=args.cost_quadrature,
             work_per_actuator=args.work_per_actuator,
         )

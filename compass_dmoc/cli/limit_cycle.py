@@ -23,7 +23,8 @@ from ..periodic import (
     controlled_symmetries_limit_cycle,
     passive_limit_cycle,
 )
-from . import HelpFormatter, UserError, add_parameter_arguments, parameters_from_args
+from . import HelpFormatter, UserError, add_parameter_arguments
+from .robot import add_robot_arguments, robot_from_args
 
 CONTROLLERS = ("controlled-symmetries", "passive")
 #: Range of gamma [rad] accepted for controlled symmetries: it must mimic a downhill slope,
@@ -45,6 +46,7 @@ def register(subparsers: Any) -> None:
         slope_help="ground slope, positive downhill (default 0 for controlled symmetries, "
         "pi/50 for the passive walker)",
     )
+    add_robot_arguments(p)
     p.add_argument(
         "--gamma",
         type=float,
@@ -66,7 +68,8 @@ def _summary(lc: LimitCycle) -> str:
         f"limit cycle: {d['controller']}"
         + (f" (gamma = {pr['gamma']:.6g} rad)" if pr["gamma"] is not None else ""),
         f"  params: m = {pr['mass_leg']:g} kg, M = {pr['mass_hip']:g} kg, "
-        f"l = {pr['leg_length']:g} m, g = {pr['gravity']:g} m/s^2, slope = {pr['slope']:.6g} rad",
+        f"l = {pr['leg_length']:g} m, a = {pr['leg_com']:g} m, I_c = {pr['leg_inertia']:g} "
+        f"kg m^2, g = {pr['gravity']:g} m/s^2, slope = {pr['slope']:.6g} rad",
         "  state        " + "  ".join(f"{n:>10s}" for n in STATE_FIELDS),
         "  pre-impact   " + "  ".join(f"{lc.pre_impact[i]:10.6f}" for i in range(4)),
         "  post-impact  " + "  ".join(f"{lc.post_impact[i]:10.6f}" for i in range(4)),
@@ -89,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     slope = args.slope
     if slope is None:
         slope = PAPER_GAMMA if args.controller == "passive" else 0.0
-    params = parameters_from_args(args, slope)
+    params, model = robot_from_args(args, slope)
     if args.controller == "controlled-symmetries":
         lo, hi = GAMMA_RANGE
         if not (math.isfinite(args.gamma) and lo < args.gamma < hi):
@@ -105,9 +108,9 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     try:
         if args.controller == "controlled-symmetries":
-            lc = controlled_symmetries_limit_cycle(params, args.gamma)
+            lc = controlled_symmetries_limit_cycle(params, args.gamma, model=model)
         else:
-            lc = passive_limit_cycle(params)
+            lc = passive_limit_cycle(params, model=model)
     except LimitCycleError as exc:
         raise UserError(f"no limit cycle found: {exc}") from exc
     print(

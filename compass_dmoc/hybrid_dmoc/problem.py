@@ -16,8 +16,8 @@ from numpy.typing import ArrayLike, NDArray
 from .. import discrete_mechanics as dm
 from ..conventions import LEG_SWAP, Actuation, input_map, input_names
 from ..cost_of_transport import endpoint_power_work
-from ..gait_file import Gait
-from ..hybrid import ground_distance, impact_matrices
+from ..gait_file import Gait, robot_record
+from ..hybrid import ground_distance
 from ..model import AnalyticCompassModel
 from ..parameters import CompassParameters
 from ..sparsity import SparsityPattern
@@ -30,7 +30,7 @@ Array = NDArray[Any]
 # Derivatives of the discrete Lagrangian's slot derivatives with respect to the time step
 # ============================================================================================
 def slot_time_step_derivatives(
-    model: AnalyticCompassModel, q0: ArrayLike, q1: ArrayLike, h: float
+    model: Any, q0: ArrayLike, q1: ArrayLike, h: float
 ) -> tuple[Array, Array, Array, Array, Array, Array]:
     r"""``d/dh`` of ``D1 L_d``, ``D2 L_d`` (midpoint rule) and their mixed second derivatives.
 
@@ -49,7 +49,8 @@ def slot_time_step_derivatives(
 
     Parameters
     ----------
-    model : AnalyticCompassModel
+    model : AnalyticCompassModel or PinocchioCompassModel (``mass_matrix_derivatives``,
+        ``gravity_jacobian``)
     q0, q1 : (..., 2) rad; h : s
 
     Returns
@@ -91,16 +92,15 @@ def impact_velocity_matrix_derivatives(
     r"""``P(c)``, ``dP/dc``, ``d^2P/dc^2`` (each (2, 2)) of ``dtheta^+ = P dtheta^-``,
     ``c = cos(theta_s - theta_ns)``.
 
-    ``Q^+ P = Q^-`` (:func:`compass_dmoc.hybrid.impact_matrices`) with ``Q^\pm`` affine in
-    ``c``: ``dQ^-/dc = [[(m + M) l^2, 0], [0, 0]]``, ``dQ^+/dc = -(m l^2/2) [[1, 1], [1, 0]]``,
-    so ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)`` and
+    ``Q^+ P = Q^-`` (:func:`compass_dmoc.hybrid.impact_matrices`, the general compass) with
+    ``Q^\pm`` affine in ``c``: ``dQ^-/dc = [[2 m a l + M l^2, 0], [0, 0]]``,
+    ``dQ^+/dc = -m l b [[1, 1], [1, 0]]``, so ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)`` and
     ``d^2P/dc^2 = -2 (Q^+)^{-1} dQ^+/dc dP/dc``.
     """
-    m, mh, l2 = params.mass_leg, params.mass_hip, params.leg_length**2
-    q_plus, q_minus = impact_matrices(params, q)
+    twin = AnalyticCompassModel(params)
+    q_plus, q_minus = twin.impact_matrices(q)
     pm = np.linalg.solve(q_plus, q_minus)
-    dq_minus = np.array([[(m + mh) * l2, 0.0], [0.0, 0.0]])
-    dq_plus = -0.5 * m * l2 * np.array([[1.0, 1.0], [1.0, 0.0]])
+    dq_plus, dq_minus = twin.impact_matrices_cos_derivatives()
     dp = np.linalg.solve(q_plus, dq_minus - dq_plus @ pm)
     d2p = np.linalg.solve(q_plus, -2.0 * dq_plus @ dp)
     return pm, dp, d2p
@@ -172,7 +172,11 @@ class PeriodicGaitProblem:
         settings.check()
         self.settings = settings
         self.params = settings.params
-        self.model = AnalyticCompassModel(self.params)
+        # the robot's model when the settings carry one (a loaded URDF), else the analytic
+        # general compass of the parameters
+        self.model: Any = (
+            settings.model if settings.model is not None else AnalyticCompassModel(self.params)
+        )
         self.actuation = Actuation(settings.actuation)
         self.B = input_map(self.actuation)
         self.N = n = int(settings.intervals)
@@ -898,6 +902,7 @@ class PeriodicGaitProblem:
             self.actuation.value,
             self.params,
             {**cost, **(meta or {})},
+            robot_record(self.model),
         )
 
 

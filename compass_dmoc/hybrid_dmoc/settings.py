@@ -115,6 +115,9 @@ class GaitSettings:
     intervals : N >= 4 [30]
     bounds : GaitBounds
     params : CompassParameters (the paper's)
+    model : the robot's model, e.g. a :class:`~compass_dmoc.model.PinocchioCompassModel` of
+        a loaded URDF (its ``params`` must equal ``params``); None: the analytic compass of
+        ``params``
     sqp : SQPOptions of the one-shot solve and of the nested outer solve
     cost_quadrature : how ``int |dtheta^T B u| dt`` is discretized (:data:`COST_QUADRATURES`,
         :mod:`compass_dmoc.hybrid_dmoc`): "endpoint-power" [default], the trapezoid of
@@ -139,6 +142,7 @@ class GaitSettings:
     )
     cost_quadrature: str = "endpoint-power"
     work_per_actuator: bool = False
+    model: Any = None
 
     def check(self) -> None:
         """Raise :class:`GaitRequestError` for an unusable request."""
@@ -162,6 +166,10 @@ class GaitSettings:
                 "work_per_actuator needs cost_quadrature='endpoint-power' (the per-actuator "
                 f"split is not implemented for {self.cost_quadrature!r})"
             )
+        if self.model is not None and self.model.params != self.params:
+            raise GaitRequestError(
+                f"params {self.params} differ from the model's {self.model.params}"
+            )
         self.bounds.check(self.params)
 
     def with_(self, **changes: Any) -> GaitSettings:
@@ -175,4 +183,5 @@ class GaitSettings:
             "params": self.params.to_dict(),
             "cost_quadrature": self.cost_quadrature,
             "work_per_actuator": bool(self.work_per_actuator),
+            **({"robot": dict(self.model.identity)} if self.model is not None else {}),
         }
