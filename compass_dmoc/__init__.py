@@ -5,13 +5,15 @@ Modules, one per concept:
 * :mod:`~compass_dmoc.conventions` -- angle order, signs, field names (the single source of truth)
 * :mod:`~compass_dmoc.parameters` -- physical parameters (the paper's by default)
 * :mod:`~compass_dmoc.urdf` -- the URDF generated from the parameters
-* :mod:`~compass_dmoc.model` -- the Lagrangian model, Pinocchio and analytic
+* :mod:`~compass_dmoc.model` -- the Lagrangian model, Pinocchio and analytic; your URDF
+  (:func:`~compass_dmoc.model.load_compass_urdf`, :mod:`~compass_dmoc.urdf_loader`)
 * :mod:`~compass_dmoc.gait_file` -- the gait file every producer writes and consumer reads
 """
 
 from .conventions import STATE_FIELDS, Actuation, input_map
-from .model import AnalyticCompassModel, PinocchioCompassModel
+from .model import AnalyticCompassModel, PinocchioCompassModel, load_compass_urdf
 from .parameters import PAPER_GAMMA, CompassParameters, ParameterError
+from .urdf_loader import URDFModelError
 
 __version__ = "0.1.0"
 
@@ -23,6 +25,8 @@ __all__ = [
     "CompassParameters",
     "ParameterError",
     "PinocchioCompassModel",
+    "URDFModelError",
     "input_map",
+    "load_compass_urdf",
     "__version__",
 ]

@@ -212,7 +212,7 @@ def test_plots_never_touch_pyplot(tmp_path: Path) -> None:
 
 def test_bad_input_is_rejected() -> None:
     with pytest.raises(ValueError, match="last axis of size 4"):
-        plots.swing_foot_height(np.zeros((3, 2)))
+        plots.swing_foot_height(np.zeros((3, 2)), 1.0)
     with pytest.raises(ValueError, match="at least one gait"):
         plots.comparison_figure([])
     fig = plots.new_figure()

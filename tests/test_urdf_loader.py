@@ -9,6 +9,7 @@ placement, aba); derivatives vs central differences to 1e-6 relative.
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import compass_dmoc.model as model_module
+from compass_dmoc.cli import main
 from compass_dmoc.gait_file import Gait, GaitFileError, robot_record
 from compass_dmoc.hybrid import (
     closed_form_impact_map,
@@ -24,6 +26,12 @@ from compass_dmoc.hybrid import (
     ground_distance,
     impact_map,
     swing_foot_height,
+)
+from compass_dmoc.hybrid_dmoc import (
+    GaitBounds,
+    GaitSettings,
+    PeriodicGaitProblem,
+    impact_velocity_matrix_derivatives,
 )
 from compass_dmoc.model import (
     AnalyticCompassModel,
@@ -410,3 +418,87 @@ def test_a_gait_file_without_a_robot_is_its_parameters(tmp_path: Path) -> None:
     back = Gait.load(g.save(tmp_path / "old.npz"))
     assert back.robot is None and isinstance(back.model(), AnalyticCompassModel)
     assert back.model().params == CompassParameters()
+
+
+# --------------------------------------------------------------------------------------------
+# the optimal-gait NLP on the loaded model
+# --------------------------------------------------------------------------------------------
+def test_impact_velocity_matrix_derivatives_of_the_general_compass() -> None:
+    p = HAND_WRITTEN["rod_legs_continuous"][1]
+
+    def at(c: float) -> tuple[np.ndarray, ...]:
+        return impact_velocity_matrix_derivatives(p, np.array([np.arccos(c), 0.0]))
+
+    c, h = 0.83, 1e-6
+    pm, dp, d2p = at(c)
+    np.testing.assert_allclose(dp, (at(c + h)[0] - at(c - h)[0]) / (2 * h), atol=1e-7)
+    np.testing.assert_allclose(d2p, (at(c + h)[1] - at(c - h)[1]) / (2 * h), atol=1e-6)
+    x = np.array([np.arccos(c), 0.0, -1.2, 0.4])
+    np.testing.assert_allclose(pm @ x[2:], closed_form_impact_map(p, x)[2:], atol=1e-14)
+
+
+def test_the_gait_nlp_on_a_loaded_urdf_is_the_nlp_of_its_compass() -> None:
+    """Rows, Jacobian and Hessian of the periodic-gait NLP with the Pinocchio model of the
+    rod URDF (M, N through crba / computeGeneralizedGravity) against the same NLP on the
+    analytic compass its header states; and the Jacobian against differences."""
+    pin_model, ana = loaded("rod_legs_continuous")
+    bounds = GaitBounds(min_step_length=0.3)
+    on_pin = PeriodicGaitProblem(
+        GaitSettings(intervals=6, bounds=bounds, params=pin_model.params, model=pin_model)
+    )
+    on_ana = PeriodicGaitProblem(GaitSettings(intervals=6, bounds=bounds, params=ana.params))
+    z = on_ana.default_point() + np.random.default_rng(2).normal(0, 0.01, on_ana.n_variables)
+    lam = np.random.default_rng(3).normal(size=on_ana.n_equalities)
+    np.testing.assert_allclose(on_pin.constraints(z), on_ana.constraints(z), atol=1e-9)
+    jac = on_pin.jacobian(z).toarray()
+    np.testing.assert_allclose(jac, on_ana.jacobian(z).toarray(), atol=1e-9)
+    np.testing.assert_allclose(
+        on_pin.lagrangian_hessian(z, lam).toarray(),
+        on_ana.lagrangian_hessian(z, lam).toarray(),
+        atol=1e-8,
+    )
+    h = 1e-6
+    for i in np.random.default_rng(4).choice(on_pin.n_variables, 8, replace=False):
+        e = np.zeros(on_pin.n_variables)
+        e[i] = h
+        fd = (on_pin.constraints(z + e) - on_pin.constraints(z - e)) / (2 * h)
+        np.testing.assert_allclose(jac[:, i], fd, atol=1e-6 * max(1.0, np.max(np.abs(fd))))
+    assert on_pin.weight == pytest.approx(pin_model.params.total_mass * 9.8, rel=1e-14)
+    assert pin_model.params.total_mass == pytest.approx(
+        sum(i.mass for i in pin_model.model.inertias), rel=1e-14
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# the command line
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (
+            ["limit-cycle", "--urdf", str(ROD), "--mass-leg", "3"],
+            "do not combine it with --mass-leg",
+        ),
+        (["gait", "--urdf", str(ROD), "--leg-inertia", "0.1"], "--leg-inertia"),
+        (["limit-cycle", "--hip-joint", "hip"], "give it with --urdf"),
+        (["dmoc", "--urdf", str(DATA / "nope.urdf")], "URDF file not found"),
+        (["limit-cycle", "--urdf", str(ROD), "--foot-frame", "contact"], "not on the swing leg"),
+    ],
+)
+def test_cli_robot_errors_are_one_line_exit_2(
+    argv: list[str], match: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"compass-dmoc {argv[0]}: error: ")
+    assert match in err[0]
+
+
+def test_cli_leg_shape_options_reach_the_parameters(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "c.json"
+    argv = ["limit-cycle", "--leg-com", "0.4", "--leg-inertia", "0.2", "--json", str(out)]
+    assert main(argv) == 0
+    d = json.loads(out.read_text())
+    assert d["params"]["leg_com"] == 0.4 and d["params"]["leg_inertia"] == 0.2
