@@ -441,7 +441,7 @@ class PinocchioCompassModel:
     # -- joint coordinates ---------------------------------------------------------------------
     def configuration(self, q: ArrayLike) -> Array:
         """Pinocchio configuration of the fixed-base model at ``theta = q`` (one state)."""
-        return self.joint_map.configuration(_as_q(q).reshape(2))
+        return self.joint_map.configuration(q)
 
     def joint_velocity(self, dq: ArrayLike) -> Array:
         """``dphi = A^{-1} dtheta`` [rad/s]."""
@@ -453,8 +453,8 @@ class PinocchioCompassModel:
 
     # -- single-state kernels ------------------------------------------------------------
     def _mass_one(self, q: Array) -> Array:
-        mj = pin.crba(self.model, self.data, self.configuration(q))
-        mj = np.triu(mj) + np.triu(mj, 1).T  # crba fills the upper triangle
+        mj = np.array(pin.crba(self.model, self.data, self.configuration(q)))
+        mj[1, 0] = mj[0, 1]  # crba fills the upper triangle
         return self._ainv.T @ mj @ self._ainv
 
     def _gravity_one(self, q: Array) -> Array:

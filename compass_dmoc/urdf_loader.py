@@ -117,8 +117,9 @@ class JointMap:
 
     @property
     def joint_from_absolute(self) -> Array:
-        """``A^{-1}``: ``dphi = A^{-1} dtheta``."""
-        return np.asarray(np.linalg.inv(self.absolute_from_joint), dtype=float)
+        """``A^{-1}``: ``dphi = A^{-1} dtheta`` (``A`` is lower triangular with entries +-1)."""
+        a = self.absolute_from_joint
+        return np.array([[1.0 / a[0, 0], 0.0], [-a[1, 0] / (a[0, 0] * a[1, 1]), 1.0 / a[1, 1]]])
 
     def joint_angles(self, theta: ArrayLike) -> Array:
         """``phi = A^{-1}(theta - theta_0)`` [rad]."""
@@ -126,10 +127,17 @@ class JointMap:
 
     def configuration(self, theta: ArrayLike) -> Array:
         """Pinocchio configuration (``nq``,) of the fixed-base model at ``theta``."""
-        phi = self.joint_angles(theta)
+        a, o = self.absolute_from_joint, self.offset
+        t = np.asarray(theta, dtype=float)
+        # A^{-1} of the lower-triangular A, written out: this runs once per model evaluation
+        p0 = (float(t[0]) - o[0]) / a[0, 0]
+        p1 = (float(t[1]) - o[1] - a[1, 0] * p0) / a[1, 1]
         out: list[float] = []
-        for angle, cont in zip(phi, self.continuous, strict=True):
-            out.extend((math.cos(angle), math.sin(angle)) if cont else (float(angle),))
+        for angle, cont in ((p0, self.continuous[0]), (p1, self.continuous[1])):
+            if cont:
+                out += (math.cos(angle), math.sin(angle))
+            else:
+                out.append(angle)
         return np.array(out)
 
 
