@@ -94,10 +94,12 @@ def model_from_record(params: CompassParameters, robot: dict[str, Any] | None) -
     except (KeyError, TypeError, URDFModelError) as exc:
         raise GaitFileError(f"the gait's robot record cannot be rebuilt: {exc}") from exc
     if model.identity != ident:
-        raise GaitFileError(
-            f"the gait's robot does not match its record: rebuilt {model.identity}, recorded "
-            f"{ident}"
+        diff = ", ".join(
+            f"{k} {model.identity.get(k)!r} (recorded {ident.get(k)!r})"
+            for k in sorted(set(model.identity) | set(ident))
+            if model.identity.get(k) != ident.get(k)
         )
+        raise GaitFileError(f"the gait's robot does not match its record: rebuilt {diff}")
     got, want = model.params.to_dict(), params.to_dict()
     gap = max(
         abs(got.get(k, 0.0) - want.get(k, 0.0)) / max(1.0, abs(want.get(k, 0.0))) for k in want

@@ -410,6 +410,11 @@ def test_a_gait_file_whose_robot_does_not_match_is_refused(tmp_path: Path) -> No
     g = dataclasses.replace(_gait(pin_model, pin_model.params), robot=edited)
     with pytest.raises(GaitFileError, match="robot"):
         Gait.load(g.save(tmp_path / "edited.npz"))
+    # the same robot in other words (a comment changed): not the recorded text
+    reworded = {**record, "urdf": record["urdf"].replace("hand-written", "handwritten")}
+    g = dataclasses.replace(_gait(pin_model, pin_model.params), robot=reworded)
+    with pytest.raises(GaitFileError, match="does not match its record: rebuilt urdf_sha256"):
+        Gait.load(g.save(tmp_path / "reworded.npz"))
 
 
 def test_a_gait_file_without_a_robot_is_its_parameters(tmp_path: Path) -> None:
