@@ -5,7 +5,8 @@ Modules, one per concept:
 * :mod:`~compass_dmoc.conventions` -- angle order, signs, field names (the single source of truth)
 * :mod:`~compass_dmoc.parameters` -- physical parameters (the paper's by default)
 * :mod:`~compass_dmoc.urdf` -- the URDF generated from the parameters
-* :mod:`~compass_dmoc.model` -- the Lagrangian model, Pinocchio and analytic; your URDF
+* :mod:`~compass_dmoc.model` -- the Lagrangian model, Pinocchio and analytic
+  (:mod:`~compass_dmoc.analytic`); your URDF
   (:func:`~compass_dmoc.model.load_compass_urdf`, :mod:`~compass_dmoc.urdf_loader`)
 * :mod:`~compass_dmoc.gait_file` -- the gait file every producer writes and consumer reads
 """

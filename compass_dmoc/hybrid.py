@@ -52,18 +52,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .analytic import CompassCoefficients
 from .conventions import (
     LEG_SWAP,
     STATE_FIELDS,
     Actuation,
     input_map,
 )
-from .model import (
-    AnalyticCompassModel,
-    CompassCoefficients,
-    CompassModel,
-    PinocchioCompassModel,
-)
+from .model import AnalyticCompassModel, CompassModel, PinocchioCompassModel
 from .parameters import CompassParameters
 
 Array = NDArray[np.float64]
