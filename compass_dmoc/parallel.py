@@ -33,6 +33,7 @@ class InlineExecutor(Executor):
     """Runs every submitted call at once, in the calling process (the serial executor)."""
 
     def submit(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> Future[T]:
+        """Call ``fn`` with the arguments now; a done future holds its result or exception."""
         future: Future[T] = Future()
         try:
             future.set_result(fn(*args, **kwargs))
