@@ -589,10 +589,6 @@ def test_console_script(argv: list[str], workdir: Path) -> None:
     check(run_subprocess(argv, workdir))
 
 
-SQP13 = "sqp13 (issue 14, 'Errors that never hang'): an infeasible request runs for minutes"
-
-
-@pytest.mark.xfail(reason=SQP13, strict=True)
 @pytest.mark.parametrize(
     "argv",
     [
