@@ -706,9 +706,11 @@ def run(argv: Sequence[str], signals: ShutdownSignals) -> int:
         finally:
             rclpy.logging.set_logger_level("rcl", rclpy.logging.LoggingSeverity.UNSET)
         node = GaitPublisher()
+        # From here a signal only sets the flag the loop polls: raised inside the executor's
+        # constructor it would leave a half-built executor whose finalizer fails.
+        signals.interrupt = False
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        signals.interrupt = False
         while not signals.requested and not node.finished:
             executor.spin_once(timeout_sec=SIGNAL_POLL)
         return 0
