@@ -149,6 +149,13 @@ def test_stability_controllers_on_a_cluster_equal_the_local_run(scheduler, tmp_p
     assert strip(out_local) == strip(out_dask)
 
 
-def test_stability_scheduler_needs_several_tasks(capsys):
-    assert main(["stability", "passive", "--scheduler", "tcp://127.0.0.1:1"]) == 2
-    assert "--controller all or the bounds of --rho-max" in capsys.readouterr().err
+def test_one_controller_walks_on_a_cluster_equal_the_local_run(scheduler, tmp_path, capsys):
+    # One analysis: its basin slices, pushes and model errors are the cluster's jobs.
+    args = ["--controller", "pd-time", "--steps", "2"]
+    local, out_local = _stability(args, tmp_path, "local", capsys)
+    dask, out_dask = _stability([*args, "--scheduler", scheduler], tmp_path, "dask", capsys)
+    assert dask["basin"] == local["basin"] and dask["push"] == local["push"]
+    assert len(local["model_errors"]) > 0
+    assert dask["model_errors"] == local["model_errors"]
+    strip = lambda text: re.sub(r"\(\d+\.\d s\)", "", text)  # noqa: E731
+    assert strip(out_local) == strip(out_dask)

@@ -22,6 +22,7 @@ import math
 import sys
 from collections.abc import Sequence
 from concurrent.futures import Executor
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -310,12 +311,7 @@ def run(args: argparse.Namespace) -> int:
     if args.rho_max is not None:
         return _stability_aware(args, gait)
     names = CONTROLLER_NAMES if args.controller == "all" else (args.controller,)
-    if args.scheduler is not None:
-        if len(names) == 1:
-            raise UserError(
-                "--scheduler runs the analyses of --controller all or the bounds of --rho-max "
-                "R,R,...; one analysis runs here"
-            )
+    if args.scheduler is not None and len(names) > 1:
         return _analyses_on_cluster(args, gait, names)
     if args.controller == "all" and (
         args.kp or args.kd or args.kv is not None or args.tune or args.lqr_q or args.lqr_r
@@ -326,9 +322,13 @@ def run(args: argparse.Namespace) -> int:
     if args.controller == "all" and args.figures:
         raise UserError("--figures needs a single --controller")
     reports = []
-    # one pool for every controller's walks (--quick has one walk per controller)
-    executor = InlineExecutor() if args.quick else default_executor()
-    try:
+    # One controller with --scheduler: its walks (basin slices, pushes, model errors) run on
+    # the cluster. Otherwise one local pool for every controller's walks (--quick has one
+    # walk per controller).
+    with ExitStack() as stack:
+        executor = stack.enter_context(scheduler_executor(args.scheduler))
+        if executor is None:
+            executor = stack.enter_context(InlineExecutor() if args.quick else default_executor())
         for name in names:
             args.controller = name
             try:
@@ -356,8 +356,6 @@ def run(args: argparse.Namespace) -> int:
                 )
             print(summary_table(report))
             reports.append(report)
-    finally:
-        executor.shutdown()
     if len(names) > 1:
         print()
         print(format_table([table_row(r) for r in reports]))
