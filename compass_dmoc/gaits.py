@@ -157,13 +157,13 @@ register_gait(
 register_gait(
     "optimal-under",
     _optimal_under,
-    "hip-only minimum cost-of-transport gait, step >= 0.37 m, 1 cm scuff allowed (DMOC, N = 40)",
+    "hip-only minimum cost-of-transport gait, step >= 0.37 m, 1 cm scuff allowed (DMOC, N = 60)",
 )
 register_gait(
     "optimal-under-strict",
     _optimal_under_strict,
     "hip-only minimum cost-of-transport gait, step >= 0.37 m, foot never below the "
-    "ground at a node (DMOC, N = 40)",
+    "ground at a node (DMOC, N = 60)",
 )
 
 __all__ = [

@@ -17,6 +17,7 @@ from compass_dmoc.gait_file import Gait, GaitFileError
 from compass_dmoc.gaits import (
     DATA_DIR,
     UnknownGaitError,
+    gait_descriptions,
     gait_names,
     load_gait,
     named_gait,
@@ -303,6 +304,8 @@ def test_every_shipped_gait_file_carries_its_registry_name():
         # ... and that registered name loads this very file.
         np.testing.assert_array_equal(named_gait(shipped.name).q, shipped.q)
         assert path.stem == shipped.name.replace("-", "_")
+        # the registry's one-line description states the file's grid
+        assert f"N = {shipped.intervals})" in gait_descriptions()[shipped.name]
 
 
 def test_regenerate_script_writes_the_registry_name(tmp_path, monkeypatch):
