@@ -20,7 +20,7 @@ import copy
 import dataclasses
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from contextlib import ExitStack
 from pathlib import Path
@@ -343,17 +343,7 @@ def run(args: argparse.Namespace) -> int:
             # One message each: Floquet, cost of tracking, basin, push, every model error.
             parts = 2 if args.quick else 4 + len(DEFAULT_MODEL_ERRORS)
             with Progress("", parts, unit="part") as bar:
-                report = analyze(
-                    system,
-                    controller,
-                    gait,
-                    basin=not args.quick,
-                    push=not args.quick,
-                    model_errors=not args.quick,
-                    n_steps=args.steps,
-                    progress=bar,
-                    executor=executor,
-                )
+                report = _analysis(args, system, controller, gait, executor, progress=bar)
             print(summary_table(report))
             reports.append(report)
     if len(names) > 1:
@@ -369,6 +359,30 @@ def run(args: argparse.Namespace) -> int:
         for path in _figures(reports[0], system, controller, Path(args.figures)):
             print(f"wrote {path}", file=sys.stderr)
     return 0
+
+
+def _analysis(
+    args: argparse.Namespace,
+    system: Any,
+    controller: Any,
+    gait: Gait,
+    executor: Executor,
+    progress: Callable[[str], None] | None = None,
+) -> StabilityReport:
+    """:func:`~compass_dmoc.stability.analyze` with the command's options (``--quick``:
+    Floquet multipliers and the cost of tracking only; ``--steps``), its walks on
+    ``executor``."""
+    return analyze(
+        system,
+        controller,
+        gait,
+        basin=not args.quick,
+        push=not args.quick,
+        model_errors=not args.quick,
+        n_steps=args.steps,
+        progress=progress,
+        executor=executor,
+    )
 
 
 def _own_arrays(gait: Gait) -> Gait:
@@ -391,16 +405,7 @@ def _remote_analysis(args: argparse.Namespace, gait: Gait) -> tuple[str, Any, An
     except UserError as exc:
         return str(exc)
     # a Dask worker is a daemonic process, which may not start a pool of its own
-    report = analyze(
-        system,
-        controller,
-        gait,
-        basin=not args.quick,
-        push=not args.quick,
-        model_errors=not args.quick,
-        n_steps=args.steps,
-        executor=InlineExecutor(),
-    )
+    report = _analysis(args, system, controller, gait, InlineExecutor())
     return summary_table(report), table_row(report), report.to_dict()
 
 
