@@ -140,6 +140,9 @@ class Gait:
     params: CompassParameters = field(default_factory=CompassParameters)
     meta: dict[str, Any] = field(default_factory=dict)
     robot: dict[str, Any] | None = None
+    #: The model of the robot, built once (by :meth:`load`, which verifies it, or by the
+    #: first :meth:`model` call); not part of the gait's value.
+    _model: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         t = np.asarray(self.time, dtype=float)
@@ -220,8 +223,11 @@ class Gait:
         return self.u @ self.input_map.T
 
     def model(self) -> Any:
-        """The model of the gait's robot (:func:`model_from_record`)."""
-        return model_from_record(self.params, self.robot)
+        """The model of the gait's robot (:func:`model_from_record`), built and verified once
+        per gait: every later call returns the same object."""
+        if self._model is None:
+            object.__setattr__(self, "_model", model_from_record(self.params, self.robot))
+        return self._model
 
     def next_step_start(self) -> Array:
         """Configuration after the leg swap at the end of the step, ``S q_N``."""
@@ -308,12 +314,12 @@ class Gait:
             raise invalid(f"'params' are not compass parameters: {exc}") from exc
         robot = _json_object(data, "robot", invalid) if "robot" in data else None
         try:
-            model_from_record(params, robot)
+            model = model_from_record(params, robot)
         except GaitFileError as exc:
             raise GaitFileError(f"gait file {str(p)!r}: {exc}") from exc
         x = np.stack([nodes[f] for f in STATE_FIELDS], axis=1)
         try:
-            return cls(
+            gait = cls(
                 name=name,
                 time=nodes["time"],
                 q=x[:, :2],
@@ -326,6 +332,8 @@ class Gait:
             )
         except GaitFileError as exc:
             raise invalid(str(exc)) from exc
+        object.__setattr__(gait, "_model", model)
+        return gait
 
 
 #: How a zip archive starts (an NPZ file is one).

@@ -523,9 +523,20 @@ def compass_gait_system(
 
     Notes
     -----
-    * ``H = l (cos(th_s + sigma) - cos(th_ns + sigma))``; guard: ``H = 0``, ``dH/dt < 0``,
-      and the swing foot ahead by more than ``SCUFF_TOLERANCE l`` (:func:`ground_distance`).
-    * Reset: :func:`impact_map`; its Jacobian: :func:`closed_form_impact_jacobian`.
+    Routes (the model decides; :class:`~compass_dmoc.model.PinocchioCompassModel` says which
+    of its quantities come from Pinocchio and which from its load-verified identified
+    compass ``model.params``):
+
+    * vector field and its Jacobian: the analytic model's scalar closed form
+      (:func:`table_one_vector_field`); for any other model ``aba`` /
+      ``computeABADerivatives`` or the model's ``M, C, N`` (:func:`mechanical_vector_field`);
+    * reset :func:`impact_map` (``impulseDynamics`` for a Pinocchio model); its Jacobian
+      :func:`closed_form_impact_jacobian` of ``model.params`` (for a loaded URDF: the
+      identified compass whose impact map the load verified against ``impulseDynamics``);
+    * ``H = l (cos(th_s + sigma) - cos(th_ns + sigma))`` with ``l = model.params.leg_length``
+      (for a loaded URDF the verified swing-foot frame placement); guard: ``H = 0``,
+      ``dH/dt < 0``, and the swing foot ahead by more than ``SCUFF_TOLERANCE l``
+      (:func:`ground_distance`).
     * Failure: the hip at or below the ground (``|th_s + sigma| >= pi/2``).
     * Section: post-impact states, ``th_s + th_ns = -2 sigma``.
     """

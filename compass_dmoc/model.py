@@ -126,19 +126,34 @@ class PinocchioCompassModel:
 
     Notes
     -----
-    M, C, N, the energies, ``aba`` and its derivatives (``computeABADerivatives``),
-    ``dM/dq`` (``computeRNEADerivatives``), ``dN/dq`` and the impact (``impulseDynamics``
-    on the free-base model) come from Pinocchio. Pinocchio's Python bindings have no
-    second- or third-order derivatives; those (:meth:`mass_matrix_derivatives` of order 2
-    and 3, :meth:`gravity_hessian`) come from the trigonometric structure of a planar
-    two-joint compass, the general compass identified from the loaded model and verified
-    against Pinocchio at load to 1e-10 (``crba``, ``computeGeneralizedGravity``, the foot
-    frame placement and ``impulseDynamics`` at random states), so they are exact for it.
+    Which route computes what:
+
+    * Pinocchio on the loaded URDF: ``M`` (``crba``), ``C`` (``computeCoriolisMatrix``),
+      ``N`` (``computeGeneralizedGravity``), the energies, ``ddq`` (``aba``) and its first
+      derivatives (``computeABADerivatives``), ``dM/dq`` (``computeRNEADerivatives``),
+      ``dN/dq`` (``computeGeneralizedGravityDerivatives``), the impact map
+      (``impulseDynamics`` on the free-base model), the swing-foot and hip placements
+      (frame and joint placements).
+    * The general compass identified from the loaded model (:attr:`twin`, and
+      :attr:`params` for whatever takes parameters): what Pinocchio's Python bindings do
+      not offer -- ``d^2M/dq^2``, ``d^3M/dq^3``, ``d^2N/dq^2`` (:meth:`mass_matrix_derivatives`,
+      :meth:`gravity_hessian`) and the impact map's Jacobian
+      (:func:`~compass_dmoc.hybrid.closed_form_impact_jacobian` of :attr:`params`) -- and
+      the geometry the guard, clearance rows and step length use
+      (``l (sin th_ns - sin th_s, cos th_s - cos th_ns)``), the weight ``W = (2m + M) g``.
+
+    These are exact for the loaded robot because the load verifies the identified compass
+    against Pinocchio (:meth:`_verify`): ``crba``, ``computeGeneralizedGravity``, the swing
+    foot frame placement, the hip joint placement and ``impulseDynamics`` at random
+    states, and ``computeTotalMass``, to :attr:`VERIFY_TOLERANCE` relative; a planar
+    two-joint chain's dynamics has that trigonometric structure, so agreement at a few
+    random states is agreement everywhere, and a URDF that fails is refused.
     Batched inputs are evaluated state by state.
     """
 
-    #: Relative tolerance of the load-time check of the identified compass.
-    VERIFY_TOLERANCE: float = 1e-10
+    #: Relative tolerance of the load-time check of the identified compass (round-off of
+    #: the identification is ~1e-15 on the URDFs of the tests).
+    VERIFY_TOLERANCE: float = 1e-12
 
     def __init__(
         self,
@@ -252,6 +267,11 @@ class PinocchioCompassModel:
                 "swing foot frame placement": _relative_gap(
                     self.swing_foot_position(q), _twin_swing_foot(p, q), p.leg_length
                 ),
+                "hip joint placement": _relative_gap(
+                    self.hip_position(q),
+                    p.leg_length * np.array([-np.sin(q[0]), np.cos(q[0])]),
+                    p.leg_length,
+                ),
                 # the balance's residual: well conditioned even where Q^+ is not
                 "impact map (impulseDynamics)": _relative_gap(
                     twin.impact_matrices(q)[0] @ LEG_SWAP @ self.plastic_impact_velocity(q, dq)[2:],
@@ -261,6 +281,9 @@ class PinocchioCompassModel:
             }
             for k, v in checks.items():
                 worst[k] = max(worst.get(k, 0.0), v)
+        # W = (2 m + M) g of the cost of transport: every moving body's mass
+        total = float(pin.computeTotalMass(self.model))
+        worst["total mass (computeTotalMass)"] = abs(total - p.total_mass) / p.total_mass
         bad = {k: v for k, v in worst.items() if not v <= self.VERIFY_TOLERANCE}
         if bad:
             what = ", ".join(f"{k} differs by {v:.2e} (relative)" for k, v in bad.items())
@@ -426,6 +449,13 @@ class PinocchioCompassModel:
         """Swing-foot position ``(x, z)`` [m] relative to the stance foot (frame placement)."""
         pin.framesForwardKinematics(self.model, self.data, self.configuration(q))
         p = self.data.oMf[self.fixed_swing_foot_frame].translation
+        return np.array([p[0], p[2]]) - self._stance_foot
+
+    def hip_position(self, q: ArrayLike) -> Array:
+        """Hip-axis position ``(x, z)`` [m] relative to the stance foot (the hip joint's
+        placement)."""
+        pin.forwardKinematics(self.model, self.data, self.configuration(q))
+        p = self.data.oMi[2].translation
         return np.array([p[0], p[2]]) - self._stance_foot
 
     def plastic_impact_velocity(self, q: ArrayLike, dq: ArrayLike) -> Array:

@@ -1487,6 +1487,7 @@ def _profile_gait(template: Gait, ubar: Array, knots: int) -> Gait:
         actuation=template.actuation,
         params=template.params,
         meta={"source": "compass_dmoc.stability.stability_aware_gait"},
+        robot=template.robot,
     )
 
 

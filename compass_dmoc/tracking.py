@@ -120,6 +120,7 @@ controllers (``|u_i| <= limit``; the Jacobian rows of saturated inputs are zero)
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -267,14 +268,10 @@ def with_actuation(gait: Gait, actuation: Actuation | str, tol: float = 1e-9) ->
             f"actuation {act.value!r} cannot produce (residual {err:.3g} N m; the hip alone "
             "cannot apply an ankle torque)"
         )
-    return Gait(
-        name=gait.name,
-        time=gait.time,
-        q=gait.q,
-        dq=gait.dq,
+    return dataclasses.replace(
+        gait,
         u=u_new.T,
         actuation=act.value,
-        params=gait.params,
         meta={**gait.meta, "converted_from_actuation": gait.actuation},
     )
 
@@ -919,8 +916,13 @@ def make_controller(
 
 
 def reference_system(gait: Gait, params: CompassParameters | None = None) -> SimpleHybridSystem:
-    """The compass biped a gait was made for (its params and actuation), or ``params``."""
-    return compass_gait_system(params or gait.params, actuation=gait.actuation)
+    """The compass biped a gait was made for, with the gait's actuation: its robot's model
+    (:meth:`~compass_dmoc.gait_file.Gait.model`: a recorded URDF through Pinocchio, see
+    :func:`~compass_dmoc.hybrid.compass_gait_system` for the routes; else the analytic
+    compass of ``gait.params``), or the analytic compass of ``params`` when given."""
+    if params is not None:
+        return compass_gait_system(params, actuation=gait.actuation)
+    return compass_gait_system(model=gait.model(), actuation=gait.actuation)
 
 
 # --------------------------------------------------------------------------------------------

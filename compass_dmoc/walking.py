@@ -53,6 +53,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -167,6 +168,76 @@ class TrajectoryPoints:
     velocity: Array
     effort: Array
     step: NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class RobotJoints:
+    r"""The ankle and hip joints of a gait's own URDF (a stance-foot-rooted compass walker,
+    :func:`compass_dmoc.model.load_compass_urdf`), for JointStates its robot_state_publisher
+    matches.
+
+    The URDF's root is the stance foot, so its first leg is always the stance leg: joint
+    angles ``phi = A^{-1}(theta - theta_0)`` of ``theta = (theta_s, theta_ns)`` (the
+    loaded model's joint map, :class:`~compass_dmoc.urdf_loader.JointMap`), velocities
+    ``A^{-1} dtheta``, efforts ``A^T tau`` (the joint torques doing the same work as the
+    generalized forces ``tau``); the left/right labelling of the walk does not enter.
+
+    Attributes
+    ----------
+    names : (ankle joint, hip joint), the URDF's names
+    absolute_from_joint : (2, 2) ``A``;  offset : (2,) rad, ``theta_0``
+    """
+
+    names: tuple[str, str]
+    absolute_from_joint: Array
+    offset: Array
+
+    @classmethod
+    def of(cls, model: Any) -> RobotJoints:
+        """The joints of a :class:`~compass_dmoc.model.PinocchioCompassModel`."""
+        ident = model.identification
+        jm = model.joint_map
+        return cls(
+            (str(ident.ankle_joint), str(ident.hip_joint)),
+            np.asarray(jm.absolute_from_joint, dtype=float),
+            np.asarray(jm.offset, dtype=float),
+        )
+
+    def joint_state(
+        self, s: WalkingSample
+    ) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        """``(position [rad], velocity [rad/s], effort [N m])`` of the two joints at ``s``."""
+        a = self.absolute_from_joint
+
+        def stance_swing(leg_values: tuple[float, ...]) -> Array:
+            left, right = leg_values[2], leg_values[3]
+            return np.array([left, right] if s.left_stance else [right, left])
+
+        ainv = np.linalg.inv(a)
+        phi = ainv @ (stance_swing(s.position) - self.offset)
+        dphi = ainv @ stance_swing(s.velocity)
+        tau = a.T @ stance_swing(s.effort)
+        return (
+            (float(phi[0]), float(phi[1])),
+            (float(dphi[0]), float(dphi[1])),
+            (float(tau[0]), float(tau[1])),
+        )
+
+    def trajectory(self, points: TrajectoryPoints, walk: Walk) -> TrajectoryPoints:
+        """``points`` (:meth:`Walk.trajectory`) in these joints' coordinates."""
+        left = walk.left_is_stance(points.step)[:, None]
+        ainv = np.linalg.inv(self.absolute_from_joint)
+
+        def stance_swing(legs: Array) -> Array:
+            return np.where(left, legs, legs[:, ::-1])
+
+        return TrajectoryPoints(
+            time_from_start=points.time_from_start,
+            position=(stance_swing(points.position) - self.offset) @ ainv.T,
+            velocity=stance_swing(points.velocity) @ ainv.T,
+            effort=stance_swing(points.effort) @ self.absolute_from_joint,
+            step=points.step,
+        )
 
 
 def periodicity_gap(gait: Gait) -> float:

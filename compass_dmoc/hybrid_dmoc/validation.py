@@ -131,7 +131,8 @@ def validate_gait(
     as DMOC defines it (held at the last interval's value after ``T``), integrated knot to
     knot.
 
-    ``model``: the simulation model (analytic by default; a PinocchioCompassModel works).
+    ``model``: the simulation model, by default the gait's robot (:meth:`Gait.model`: its
+    recorded URDF through Pinocchio, else the analytic compass of its params).
     """
     tol = tolerances or ValidationTolerances()
     reasons: list[str] = []
@@ -140,9 +141,7 @@ def validate_gait(
         reasons.append(f"premature guard crossing at node {node} of {gait.intervals}")
     from ..tracking import FeedForward
 
-    system = compass_gait_system(
-        None if model is not None else gait.params, model=model, actuation=gait.actuation
-    )
+    system = compass_gait_system(model=model or gait.model(), actuation=gait.actuation)
     controller = FeedForward(gait, "time", "piecewise-constant")
     flow = simulate_hybrid(
         system,

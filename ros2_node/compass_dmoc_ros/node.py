@@ -10,16 +10,21 @@ Published (topic names are parameters; defaults shown):
 
 * ``joint_states`` (sensor_msgs/JointState, at ``rate`` while walking): joints ``base_x,
   base_z, left_hip, right_hip`` of ``urdf/compass_gait_walking.urdf``, positions,
-  velocities, efforts (generalized forces), stamped with the clock time of the sample;
+  velocities, efforts (generalized forces), stamped with the clock time of the sample.
+  For a gait whose file records your URDF (``compass-dmoc gait --urdf``): that URDF's
+  ankle and hip joints, by their names, in its joint coordinates
+  (:class:`compass_dmoc.walking.RobotJoints`; its root, the stance foot, stays put);
 * ``joint_torques`` (std_msgs/Float64MultiArray, right after each JointState): actuator
   torques ``(left_ankle, right_ankle, hip)`` [N m], layout filled;
 * ``gait_trajectory`` (trajectory_msgs/JointTrajectory, once, transient local): the nodes of
   the first ``steps`` steps for the leg joints, positions, velocities, efforts,
   time_from_start, whatever ``loop`` (with ``loop`` false, exactly the walk streamed);
+  the joints those of ``joint_states`` without the base joints;
 * ``gait_step`` (std_msgs/UInt32) and ``stance_leg`` (std_msgs/String, ``left``/``right``),
   transient local, at the start of every step and at a reset;
-* ``robot_description`` (std_msgs/String, once, transient local): the walking URDF of the
-  gait's parameters (:func:`compass_dmoc.urdf.walking_urdf`), for robot_state_publisher;
+* ``robot_description`` (std_msgs/String, once, transient local), for
+  robot_state_publisher: the URDF text a gait file records (your robot, its names), else
+  the walking URDF of the gait's parameters (:func:`compass_dmoc.urdf.walking_urdf`);
 * ``walker_markers`` (visualization_msgs/MarkerArray, with ``markers`` true, at most
   :data:`MARKER_RATE`): legs, hip, feet and ground line, see :func:`walker_markers`.
 
@@ -65,6 +70,7 @@ from compass_dmoc.walking import (
     JOINT_NAMES,
     LEG_JOINT_NAMES,
     LEGS,
+    RobotJoints,
     TrajectoryPoints,
     Walk,
     WalkingSample,
@@ -164,7 +170,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "stance_leg_topic": (DEFAULT_TOPICS["stance_leg"], "std_msgs/String stance leg topic"),
     "robot_description_topic": (
         "robot_description",
-        "std_msgs/String topic of the walking URDF (transient local, published once)",
+        "std_msgs/String topic of the robot's URDF: the gait file's own, else the walking URDF "
+        "(transient local, published once)",
     ),
     "markers_topic": ("walker_markers", "visualization_msgs/MarkerArray topic of the walker"),
 }
@@ -293,16 +300,26 @@ def declare_parameters(node: Node) -> Config:
     )
 
 
+def robot_description(gait: Gait) -> str:
+    """The URDF a gait's JointStates name: the one its file records (your robot), else the
+    walking URDF of its parameters."""
+    if gait.robot is not None:
+        return str(gait.robot["urdf"])
+    return walking_urdf(gait.params)
+
+
 def _duration(seconds: float) -> Duration:
     ns = int(round(seconds * 1e9))
     return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def trajectory_message(points: TrajectoryPoints, frame_id: str) -> JointTrajectory:
+def trajectory_message(
+    points: TrajectoryPoints, frame_id: str, joint_names: Sequence[str] = LEG_JOINT_NAMES
+) -> JointTrajectory:
     """``JointTrajectory`` of the leg joints; ``header.stamp = 0`` means "start on receipt"."""
     msg = JointTrajectory()
     msg.header.frame_id = frame_id
-    msg.joint_names = list(LEG_JOINT_NAMES)
+    msg.joint_names = list(joint_names)
     for i in range(points.time_from_start.shape[0]):
         msg.points.append(
             JointTrajectoryPoint(
@@ -433,6 +450,11 @@ class GaitPublisher(Node):
         self.config = declare_parameters(self)
         self.gait = self._load_gait()
         self.walk = Walk(self.gait, self.config.first_stance_leg)
+        #: The joints of the gait's own URDF, when its file records one (else the walking
+        #: URDF's :data:`JOINT_NAMES`).
+        self.robot_joints = (
+            RobotJoints.of(self.gait.model()) if self.gait.robot is not None else None
+        )
         gap = periodicity_gap(self.gait)
         if gap > PERIODICITY_TOLERANCE:
             self.get_logger().warning(
@@ -479,8 +501,18 @@ class GaitPublisher(Node):
         #: False while stopped (``start_paused``, ``~/stop``): nothing is streamed.
         self.running = not cfg.start_paused
         # The robot whose joints the JointStates name, for robot_state_publisher and RViz.
-        robot_pub.publish(String(data=walking_urdf(self.gait.params)))
-        self._traj_pub.publish(trajectory_message(self.walk.trajectory(cfg.steps), cfg.frame_id))
+        robot_pub.publish(String(data=robot_description(self.gait)))
+        points = self.walk.trajectory(cfg.steps)
+        if self.robot_joints is None:
+            self._traj_pub.publish(trajectory_message(points, cfg.frame_id))
+        else:
+            self._traj_pub.publish(
+                trajectory_message(
+                    self.robot_joints.trajectory(points, self.walk),
+                    cfg.frame_id,
+                    self.robot_joints.names,
+                )
+            )
         if not self.running:
             self._announce_step(0)
         self._timer = self.create_timer(1.0 / self.rate, self._tick)
@@ -652,10 +684,19 @@ class GaitPublisher(Node):
         joint = JointState()
         joint.header.stamp = _stamp(stamp_ns)
         joint.header.frame_id = self.config.frame_id
-        joint.name = list(JOINT_NAMES)
-        joint.position = list(s.position)
-        joint.velocity = list(s.velocity)
-        joint.effort = list(s.effort)
+        if self.robot_joints is None:
+            joint.name = list(JOINT_NAMES)
+            joint.position = list(s.position)
+            joint.velocity = list(s.velocity)
+            joint.effort = list(s.effort)
+        else:
+            joint.name = list(self.robot_joints.names)
+            position, velocity, effort = self.robot_joints.joint_state(s)
+            joint.position, joint.velocity, joint.effort = (
+                list(position),
+                list(velocity),
+                list(effort),
+            )
         self._joint_pub.publish(joint)
         self._torque_pub.publish(
             Float64MultiArray(layout=self._layout, data=list(s.actuator_torques))
