@@ -7,6 +7,7 @@ and in this run's ROS_DOMAIN_ID, and is killed whatever happens.
 from __future__ import annotations
 
 import ast
+import dataclasses
 import json
 import os
 import re
@@ -45,7 +46,10 @@ from compass_dmoc_ros.node import (  # noqa: E402
     launch_text,
 )
 
+from compass_dmoc.gait_file import robot_record  # noqa: E402
 from compass_dmoc.gaits import named_gait  # noqa: E402
+from compass_dmoc.model import load_compass_urdf  # noqa: E402
+from compass_dmoc.periodic import controlled_symmetries_limit_cycle  # noqa: E402
 from compass_dmoc.urdf import walking_urdf  # noqa: E402
 from compass_dmoc.walking import ACTUATOR_TORQUE_NAMES, JOINT_NAMES, LEG_JOINT_NAMES  # noqa: E402
 
@@ -735,3 +739,59 @@ def test_workspace_package_streams_with_its_parameter_file(readme_workspace, tmp
     args = [str(exe), "--ros-args", "--params-file", str(params_file)]
     args += ["-p", f"gait_file:={gait_file}", "-p", "first_stance_leg:=right"]
     check_stream(run_stream(tmp_path, env, args), cs_gait, RATE, 2.5, first_left=False)
+
+
+def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Distance of each point (n, 2) to the polyline ``path`` (m, 2)."""
+    a, b = path[:-1], path[1:]
+    d = b - a
+    rel = points[:, None, :] - a[None]
+    s = np.clip(np.sum(rel * d, axis=2) / np.sum(d * d, axis=1), 0.0, 1.0)
+    return np.min(np.linalg.norm(rel - s[..., None] * d, axis=2), axis=1)
+
+
+def test_a_urdf_gait_publishes_its_urdf_and_joints(tmp_path, env):
+    """A gait file recording the user's URDF: robot_description is that text and the
+    JointStates and trajectory name its ankle and hip joints; Pinocchio's kinematics of the
+    text at each JointState puts the legs at a state of the gait. A record that does not
+    match its URDF text: exit 2, one line."""
+    rod = load_compass_urdf(REPO / "tests" / "data" / "compass_rod_legs_continuous.urdf")
+    cycle = controlled_symmetries_limit_cycle(model=rod.twin).to_gait(30)
+    gait = dataclasses.replace(cycle, robot=robot_record(rod))
+    gait_file = gait.save(tmp_path / "rod.npz")
+    data, _ = run_client(
+        tmp_path,
+        env,
+        node_args(f"gait_file:={gait_file}"),
+        [["wait_services"], ["spin", 1.5]],
+        "rod",
+    )
+    text = rod.urdf
+    assert data["robot_description"] == text
+    js = data["joint_states"]
+    assert len(js) > 50 and all(m["name"] == ["j_ankle", "j_hip"] for m in js)
+    assert data["trajectory"]["joint_names"] == ["j_ankle", "j_hip"]
+    model = pin.buildModelFromXML(text)
+    pin_data = model.createData()
+    ankle, hip = model.getJointId("j_ankle"), model.getJointId("j_hip")
+    foot = model.getFrameId("foot_r")
+    states = []
+    for m in js:
+        q = pin.neutral(model)
+        for j, angle in ((ankle, m["position"][0]), (hip, m["position"][1])):
+            iq = model.joints[j].idx_q
+            q[iq : iq + 2] = (np.cos(angle), np.sin(angle))  # continuous joints
+        pin.framesForwardKinematics(model, pin_data, q)
+        base = pin_data.oMi[ankle].translation
+        h = pin_data.oMi[hip].translation - base
+        f = pin_data.oMf[foot].translation - base
+        states.append([np.arctan2(-h[0], h[2]), np.arctan2(f[0] - h[0], h[2] - f[2])])
+    assert np.max(_distance_to_path(np.array(states), gait.q)) < 1e-7
+    # the same file with an edited URDF text beside its record
+    record = dict(gait.robot)
+    record["urdf"] = text.replace('izz="0.001"', 'izz="0.002"', 1)
+    bad = dataclasses.replace(gait, robot=record).save(tmp_path / "tampered.npz")
+    with Process(node_args(f"gait_file:={bad}"), env) as node:
+        assert node.wait(60.0) == 2
+    lines = (node.err + node.out).strip().splitlines()
+    assert len(lines) == 1 and "does not match its record" in lines[0], lines
