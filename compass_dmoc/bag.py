@@ -3,7 +3,8 @@
 The bag holds the messages the ``gait_publisher`` node publishes, sampled the same way
 (:class:`compass_dmoc.walking.Walk` at ``t_i = i / rate``, walking ``steps`` steps):
 
-* ``/joint_states`` sensor_msgs/msg/JointState at ``rate``;
+* ``/joint_states`` sensor_msgs/msg/JointState at ``rate`` (the walking URDF's joints, or
+  for a gait file recording the user's URDF its ankle and hip joints, as the node);
 * ``/joint_torques`` std_msgs/msg/Float64MultiArray at ``rate`` (actuator torques
   ``left_ankle, right_ankle, hip``, layout filled);
 * ``/gait_trajectory`` trajectory_msgs/msg/JointTrajectory once, at the start (offered
@@ -44,6 +45,7 @@ from .walking import (
     DEFAULT_TOPICS,
     JOINT_NAMES,
     LEG_JOINT_NAMES,
+    RobotJoints,
     Walk,
     WalkingError,
     sample_times,
@@ -245,6 +247,14 @@ def write_bag(
     s = walk.sample(times, steps)
     stamps = t0 + np.round(times * 1e9).astype(np.int64)
     traj = walk.trajectory(steps)
+    # a gait of the user's URDF: its ankle and hip joints, as the node publishes them
+    joint_names, leg_names = list(JOINT_NAMES), list(LEG_JOINT_NAMES)
+    position, velocity, effort = s.position, s.velocity, s.effort
+    if gait.robot is not None:
+        joints = RobotJoints.of(gait.model())
+        joint_names = leg_names = list(joints.names)
+        position, velocity, effort = joints.joint_states(s)
+        traj = joints.trajectory(traj, walk)
     layout = layout_t(
         dim=[
             dim_t(
@@ -309,7 +319,7 @@ def write_bag(
                 int(stamps[0]),
                 traj_t(
                     header=header_t(stamp=time_t(sec=0, nanosec=0), frame_id=frame_id),
-                    joint_names=list(LEG_JOINT_NAMES),
+                    joint_names=leg_names,
                     points=points,
                 ),
             )
@@ -325,10 +335,10 @@ def write_bag(
                     ns,
                     joint_state_t(
                         header=header_t(stamp=stamp(ns), frame_id=frame_id),
-                        name=list(JOINT_NAMES),
-                        position=s.position[i].copy(),
-                        velocity=s.velocity[i].copy(),
-                        effort=s.effort[i].copy(),
+                        name=joint_names,
+                        position=position[i].copy(),
+                        velocity=velocity[i].copy(),
+                        effort=effort[i].copy(),
                     ),
                 )
                 put("torques", ns, array_t(layout=layout, data=s.actuator_torques[i].copy()))

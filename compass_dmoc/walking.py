@@ -223,6 +223,20 @@ class RobotJoints:
             (float(tau[0]), float(tau[1])),
         )
 
+    def joint_states(self, s: WalkingSamples) -> tuple[Array, Array, Array]:
+        """:meth:`joint_state` of every sample: ``(position, velocity, effort)``, (n, 2) each."""
+        left = s.left_stance[:, None]
+        ainv = np.linalg.inv(self.absolute_from_joint)
+
+        def stance_swing(legs: Array) -> Array:
+            return np.where(left, legs, legs[:, ::-1])
+
+        return (
+            (stance_swing(s.position[:, 2:]) - self.offset) @ ainv.T,
+            stance_swing(s.velocity[:, 2:]) @ ainv.T,
+            stance_swing(s.effort[:, 2:]) @ self.absolute_from_joint,
+        )
+
     def trajectory(self, points: TrajectoryPoints, walk: Walk) -> TrajectoryPoints:
         """``points`` (:meth:`Walk.trajectory`) in these joints' coordinates."""
         left = walk.left_is_stance(points.step)[:, None]

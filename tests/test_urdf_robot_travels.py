@@ -265,3 +265,43 @@ def test_node_description_is_the_recorded_urdf(rod_gait: Gait) -> None:
         "left_hip",
         "right_hip",
     ]
+
+
+def test_the_bag_of_a_urdf_gait_names_its_joints(rod_file: Path, tmp_path: Path) -> None:
+    """``export-bag`` writes the JointStates the node publishes for a URDF gait: the URDF's
+    ankle and hip joints, at angles whose Pinocchio kinematics is a state of the gait."""
+    pytest.importorskip("rosbags")
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    out = tmp_path / "walk.mcap"
+    assert (
+        main(["export-bag", str(rod_file), "--out", str(out), "--steps", "2", "--rate", "50"]) == 0
+    )
+    gait = Gait.load(rod_file)
+    urdf = pin.buildModelFromXML(gait.robot["urdf"])  # type: ignore[index]
+    data = urdf.createData()
+    names = ("j_ankle", "j_hip")
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic in ("/joint_states", "/gait_trajectory")]
+        messages = [
+            (c.topic, reader.deserialize(raw, c.msgtype)) for c, _, raw in reader.messages(conns)
+        ]
+    states = [m for topic, m in messages if topic == "/joint_states"]
+    assert len(states) > 50 and all(tuple(m.name) == names for m in states)
+    assert [tuple(m.joint_names) for topic, m in messages if topic == "/gait_trajectory"] == [names]
+    foot = urdf.getFrameId("foot_r")
+    found = []
+    for m in states:
+        q = _pinocchio_configuration(urdf, names, tuple(m.position))
+        pin.framesForwardKinematics(urdf, data, q)
+        base = data.oMi[urdf.getJointId("j_ankle")].translation
+        h = data.oMi[urdf.getJointId("j_hip")].translation - base
+        f = data.oMf[foot].translation - base
+        found.append([np.arctan2(-h[0], h[2]), np.arctan2(f[0] - h[0], h[2] - f[2])])
+    # each sample's (theta_s, theta_ns) lies on the gait's path (positions linear in time
+    # between nodes: the polyline through the nodes)
+    a, d = gait.q[:-1], np.diff(gait.q, axis=0)
+    rel = np.array(found)[:, None, :] - a[None]
+    t = np.clip(np.sum(rel * d, axis=2) / np.sum(d * d, axis=1), 0.0, 1.0)
+    assert np.max(np.min(np.linalg.norm(rel - t[..., None] * d, axis=2), axis=1)) < 1e-9
