@@ -151,9 +151,10 @@ class PinocchioCompassModel:
     Batched inputs are evaluated state by state.
     """
 
-    #: Relative tolerance of the load-time check of the identified compass (round-off of
-    #: the identification is ~1e-15 on the URDFs of the tests).
-    VERIFY_TOLERANCE: float = 1e-12
+    #: Relative tolerance of the load-time check of the identified compass. The gaps are
+    #: round-off: ~1e-16 for M and N on the test URDFs, up to ~1e-12 for the impulse
+    #: balance (a linear solve of Pinocchio's) at random generator parameters.
+    VERIFY_TOLERANCE: float = 1e-10
 
     def __init__(
         self,
