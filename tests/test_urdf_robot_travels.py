@@ -33,8 +33,8 @@ from compass_dmoc.model import (
     load_compass_urdf,
 )
 from compass_dmoc.parameters import CompassParameters
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle
-from compass_dmoc.tracking import reference_system, with_actuation
+from compass_dmoc.periodic import controlled_symmetries_limit_cycle, poincare_map
+from compass_dmoc.tracking import make_controller, reference_system, with_actuation
 from compass_dmoc.walking import RobotJoints, Walk
 
 DATA = Path(__file__).parent / "data"
@@ -305,3 +305,29 @@ def test_the_bag_of_a_urdf_gait_names_its_joints(rod_file: Path, tmp_path: Path)
     rel = np.array(found)[:, None, :] - a[None]
     t = np.clip(np.sum(rel * d, axis=2) / np.sum(d * d, axis=1), 0.0, 1.0)
     assert np.max(np.min(np.linalg.norm(rel - t[..., None] * d, axis=2), axis=1)) < 1e-9
+
+
+def test_the_poincare_jacobian_of_a_urdf_gait_is_its_robots(rod_gait: Gait) -> None:
+    """``DP`` (flow derivatives from ``computeABADerivatives``, the saltation matrix with the
+    impact Jacobian): against central differences of the robot's own step map (Pinocchio's
+    ``aba`` and ``impulseDynamics``) -- what Floquet multipliers and the LQR are made of."""
+    system = reference_system(rod_gait)
+    controller = make_controller("feedforward-phase", rod_gait)
+    x = rod_gait.start_state
+    exact = poincare_map(system, controller, x).jacobian
+    assert exact is not None
+    h = 1e-5
+    fd = np.column_stack(
+        [
+            (
+                poincare_map(system, controller, x + h * e, jacobian=False).x_next
+                - poincare_map(system, controller, x - h * e, jacobian=False).x_next
+            )
+            / (2 * h)
+            for e in np.eye(4)
+        ]
+    )
+    np.testing.assert_allclose(
+        exact, fd, rtol=0, atol=2e-6 * np.max(np.abs(fd))
+    )  # 2e-7 found; 1.5 with the
+    # point-mass compass's impact Jacobian
