@@ -327,7 +327,5 @@ def test_the_poincare_jacobian_of_a_urdf_gait_is_its_robots(rod_gait: Gait) -> N
             for e in np.eye(4)
         ]
     )
-    np.testing.assert_allclose(
-        exact, fd, rtol=0, atol=2e-6 * np.max(np.abs(fd))
-    )  # 2e-7 found; 1.5 with the
-    # point-mass compass's impact Jacobian
+    # gap found 2e-7 (relative); with the point-mass compass's impact Jacobian it is 1.5
+    np.testing.assert_allclose(exact, fd, rtol=0, atol=2e-6 * np.max(np.abs(fd)))
