@@ -36,7 +36,7 @@ def test_gait_help_shows_the_bounds_defaults_from_code(capsys: pytest.CaptureFix
         "--max-step-time S step-time ceiling [s]; longer open-loop steps fail the replay "
         f"(default: {b.max_step_time})" in text
     )
-    assert f"(default: {b.torque_limit})" in text
+    assert f"(default {b.torque_limit:g} N m full," in text
     assert "(default: None)" not in text
 
 

@@ -24,6 +24,7 @@ from ..conventions import STATE_FIELDS
 from ..hybrid_dmoc import (
     COST_QUADRATURES,
     FORMULATIONS,
+    UNDER_SCUFF_BOUNDS,
     GaitBounds,
     GaitRequestError,
     GaitSettings,
@@ -31,6 +32,7 @@ from ..hybrid_dmoc import (
     multi_start,
     optimize_gait,
     plot_eta_sweep,
+    start_table,
     sweep_step_length,
 )
 from ..io import atomic_write_json
@@ -47,6 +49,20 @@ from .robot import add_robot_arguments, robot_from_args
 
 #: Default step-length floor per actuation [m]: the paper's optima (35% and 37% of l = 1 m).
 DEFAULT_MIN_STEP = {"full": 0.35, "under": 0.37}
+#: Default time intervals per actuation.
+DEFAULT_INTERVALS = {"full": GaitSettings().intervals, "under": 30}
+#: Default scuff allowance per actuation [m] (``GaitBounds.scuff_depth``): none fully actuated;
+#: hip only, the 1 cm of :data:`~compass_dmoc.hybrid_dmoc.UNDER_SCUFF_BOUNDS`. A rigid compass
+#: keeps ``H >= 0`` at every node only by passing both legs through the vertical together;
+#: the hip alone times that only at a high cost that grows with N (strict clearance, N = 30:
+#: eta 0.119 against an impact-loss bound of 0.027, not mesh-converged).
+DEFAULT_SCUFF_DEPTH = {"full": 0.0, "under": UNDER_SCUFF_BOUNDS.scuff_depth}
+#: Default bound on |interval-average torque| per actuation [N m]. Hip only, 30 N m: the
+#: optimum's hip torque then stays on the bound where it would spike, and its eta is
+#: mesh-converged at N = 30 (measured, 1 cm scuff, d >= 0.37 m: eta 0.0232, 0.0228 at 2N:
+#: 1.7 %, VALID; 20 N m: 0.0280, 0.2 %); with 100 N m (not reached, 50 N m gives the same
+#: optimum) eta is 0.0218 at N = 30, 0.0184 at 2N: 16 %, NOT VALID (N = 60 passes with 4.9 %).
+DEFAULT_TORQUE_LIMIT = {"full": float(GaitBounds().torque_limit or 100.0), "under": 30.0}
 #: Most initial guesses of one multi-start search, most trust-region iterations of the
 #: stability-aware search: a bound on how long one request may run.
 MAX_STARTS = 1000
@@ -66,9 +82,11 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--intervals",
         type=int,
-        default=GaitSettings().intervals,
+        default=None,
         metavar="N",
-        help="time intervals",
+        help="time intervals (default "
+        + ", ".join(f"{v} {k}" for k, v in DEFAULT_INTERVALS.items())
+        + ")",
     )
     p.add_argument(
         "--min-step-length",
@@ -93,17 +111,28 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--torque-limit",
         type=float,
-        default=b.torque_limit,
+        default=None,
         metavar="NM",
-        help="bound on |interval-average torque| [N m]",
+        help="bound on |interval-average torque| [N m] (default "
+        + ", ".join(f"{v:g} N m {k}" for k, v in DEFAULT_TORQUE_LIMIT.items())
+        + ")",
     )
     p.add_argument(
         "--scuff-depth",
         type=float,
-        default=b.scuff_depth,
+        default=None,
         metavar="M",
-        help="how far the swing foot may dip below the ground at a node [m]; hip-only gaits "
-        "need a few mm (see GaitBounds.scuff_depth)",
+        help="how far the swing foot may dip below the ground at a node [m] (default "
+        + ", ".join(f"{v:g} m {k}" for k, v in DEFAULT_SCUFF_DEPTH.items())
+        + "): the rigid compass keeps H >= 0 only by passing both legs through the vertical "
+        "together, which the hip alone cannot time cheaply (strict clearance, hip only, N = "
+        "30: eta 4.5x its impact-loss bound, not mesh-converged); 1 cm, the mid-stance scuff "
+        "every compass-gait study ignores, gives a validated hip-only gait",
+    )
+    p.add_argument(
+        "--strict-clearance",
+        action="store_true",
+        help="swing foot at or above the ground at every node (--scuff-depth 0)",
     )
     p.add_argument(
         "--starts",
@@ -266,11 +295,27 @@ def _sweep(args: argparse.Namespace, settings: GaitSettings) -> int:
     return 0
 
 
-def run(args: argparse.Namespace) -> int:
-    """Validate the request, optimize, print, write files; exit code 0 (1 if not valid)."""
-    lo = DEFAULT_MIN_STEP[args.actuation] if args.min_step_length is None else args.min_step_length
-    limit = args.torque_limit
-    if limit is not None and not (math.isfinite(limit) and limit > 0.0):
+def request_settings(args: argparse.Namespace) -> GaitSettings:
+    """The :class:`GaitSettings` of a parsed request, with the per-actuation defaults
+    (:data:`DEFAULT_INTERVALS`, :data:`DEFAULT_MIN_STEP`, :data:`DEFAULT_SCUFF_DEPTH`,
+    :data:`DEFAULT_TORQUE_LIMIT`) for the options not given; :class:`UserError` for a bad
+    one."""
+    act = args.actuation
+    lo = DEFAULT_MIN_STEP[act] if args.min_step_length is None else args.min_step_length
+    n = DEFAULT_INTERVALS[act] if args.intervals is None else args.intervals
+    if args.strict_clearance and args.scuff_depth not in (None, 0.0):
+        raise UserError(
+            "--strict-clearance is --scuff-depth 0; it contradicts --scuff-depth "
+            f"{args.scuff_depth}"
+        )
+    if args.strict_clearance:
+        depth = 0.0
+    elif args.scuff_depth is None:
+        depth = DEFAULT_SCUFF_DEPTH[act]
+    else:
+        depth = args.scuff_depth
+    limit = DEFAULT_TORQUE_LIMIT[act] if args.torque_limit is None else args.torque_limit
+    if not (math.isfinite(limit) and limit > 0.0):
         raise UserError(f"--torque-limit must be > 0 N m, got {limit}")
     try:
         bounds = GaitBounds(
@@ -279,12 +324,12 @@ def run(args: argparse.Namespace) -> int:
             min_step_time=args.min_step_time,
             max_step_time=args.max_step_time,
             torque_limit=limit,
-            scuff_depth=args.scuff_depth,
+            scuff_depth=depth,
         )
         params, model = robot_from_args(args, 0.0 if args.slope is None else args.slope)
         settings = GaitSettings(
-            actuation=args.actuation,
-            intervals=args.intervals,
+            actuation=act,
+            intervals=n,
             bounds=bounds,
             params=params,
             model=model,
@@ -294,7 +339,14 @@ def run(args: argparse.Namespace) -> int:
         settings.check()
     except GaitRequestError as exc:
         raise UserError(str(exc)) from exc
-    check_count("--intervals", args.intervals, 4, MAX_INTERVALS)
+    return settings
+
+
+def run(args: argparse.Namespace) -> int:
+    """Validate the request, optimize, print, write files; exit code 0 (1 if not valid)."""
+    settings = request_settings(args)
+    n = settings.intervals
+    check_count("--intervals", n, 4, MAX_INTERVALS)
     check_count("--starts", args.starts, 1, MAX_STARTS)
     if getattr(args, "max_spectral_radius", None) is not None:
         _check_stability_args(args)
@@ -303,8 +355,9 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler is not None and args.starts == 1:
         raise UserError("--scheduler runs the starts of --starts K > 1 or a --sweep-step-length")
     scheduler = scheduler_executor(args.scheduler)
+    print(_settings_line(settings, _defaults_used(args)))
     print(
-        f"compass-dmoc gait: optimizing ({args.actuation}, N = {args.intervals}), then "
+        f"compass-dmoc gait: optimizing ({args.actuation}, N = {n}), then "
         "validating (replay, 2N mesh check) ...",
         file=sys.stderr,
     )
@@ -312,15 +365,15 @@ def run(args: argparse.Namespace) -> int:
     if args.starts == 1:
         with Progress(PROGRESS_PREFIX, unit="gait"):
             result = optimize_gait(settings, formulation=args.formulation)
+        runs = [result]
         found = [result]
     else:
         with scheduler as executor, Progress(PROGRESS_PREFIX, args.starts, unit="start") as bar:
             ms = multi_start(settings, args.starts, args.seed, executor,
                              formulation=args.formulation, progress=bar)  # fmt: skip
-        found = list(ms.optima)
-        if not found:
-            found = list(ms.runs[:1])
-        result = ms.best_valid or found[0]
+        runs = list(ms.runs)
+        found = list(ms.optima) or runs[:1]
+        result = ms.returned
     print(f"compass-dmoc gait: done in {time.perf_counter() - start:.1f} s", file=sys.stderr)
     if len(found) > 1:
         print(f"{len(found)} distinct local optima (eta, valid): "
@@ -329,10 +382,53 @@ def run(args: argparse.Namespace) -> int:
     if getattr(args, "max_spectral_radius", None) is not None:
         return _stability_aware(args, settings, result)
     if args.json:
-        print(f"wrote {atomic_write_json(args.json, result.to_dict())}")
+        payload = result.to_dict()
+        payload["search"] = {
+            "defaults": _defaults_used(args),
+            "returned": result.start_label,
+            "starts": start_table(runs, result),
+        }
+        print(f"wrote {atomic_write_json(args.json, payload)}")
     if args.npz:
         print(f"wrote {result.gait.save(args.npz)}")
     return 0 if result.valid else 1
+
+
+def _defaults_used(args: argparse.Namespace) -> list[str]:
+    """The options of the request that took their per-actuation default."""
+    out = []
+    if args.intervals is None:
+        out.append("--intervals")
+    if args.min_step_length is None:
+        out.append("--min-step-length")
+    if args.scuff_depth is None and not args.strict_clearance:
+        out.append("--scuff-depth")
+    if args.torque_limit is None:
+        out.append("--torque-limit")
+    return out
+
+
+def _settings_line(settings: GaitSettings, defaults: list[str]) -> str:
+    """One line with what is optimized; ``(default)`` marks the per-actuation defaults."""
+    b = settings.bounds
+
+    def mark(option: str) -> str:
+        return " (default)" if option in defaults else ""
+
+    if b.scuff_depth > 0.0:
+        clearance = (
+            f"swing foot >= -{b.scuff_depth:g} m at the nodes{mark('--scuff-depth')}; "
+            "--strict-clearance for H >= 0"
+        )
+    else:
+        clearance = "swing foot at or above the ground at every node (strict clearance)"
+    limit = "none" if b.torque_limit is None else f"{b.torque_limit:g} N m"
+    return (
+        f"settings: {settings.actuation} actuation, N = {settings.intervals}"
+        f"{mark('--intervals')}, step length >= {b.min_step_length:g} m"
+        f"{mark('--min-step-length')}, T in [{b.min_step_time:g}, {b.max_step_time:g}] s, "
+        f"|torque| <= {limit}{mark('--torque-limit')}, {clearance}"
+    )
 
 
 def _check_stability_args(args: argparse.Namespace) -> None:

@@ -118,6 +118,7 @@ from .multistart import (
     multi_start,
     plot_eta_sweep,
     same_optimum,
+    start_table,
     sweep_step_length,
 )
 from .nested import (
@@ -220,6 +221,7 @@ __all__ = [
     "solve_nested",
     "solve_nlp",
     "solve_one_shot",
+    "start_table",
     "sweep_step_length",
     "total_violation",
     "underactuated_by_continuation",

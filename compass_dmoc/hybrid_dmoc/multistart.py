@@ -15,7 +15,7 @@ import numpy as np
 
 from ..gait_file import Gait
 from .optimize import OptimalGait, optimize_gait
-from .seeds import controlled_symmetries_guess, linear_guess
+from .seeds import controlled_symmetries_guess, linear_guess, passive_seed
 from .settings import GaitRequestError, GaitSettings
 
 
@@ -23,8 +23,11 @@ def initial_guesses(settings: GaitSettings, count: int, seed: int = 0) -> list[t
     """``count`` seeded initial guesses: the controlled-symmetries gait, the straight line
     between its boundary states, then in turn time-scaled (T x U(0.8, 1.6)), amplitude-scaled
     (angles, rates and torques x U(0.7, 1.1)) and perturbed (smooth noise of 0.02 rad on the
-    path, 0.1 rad/s on the boundary rates, 3 N m on the torques) copies. Reproducible from
-    ``seed`` (NumPy's default generator)."""
+    path, 0.1 rad/s on the boundary rates, 3 N m on the torques) copies. A hip-only request
+    also draws, every fourth guess, the passive walker of a downhill slope U(0.01, 0.035)
+    rad placed on the target ground (:func:`passive_seed`): an exact zero-torque periodic
+    orbit, in another basin of the hip-only NLP than the controlled-symmetries gait.
+    Reproducible from ``seed`` (NumPy's default generator)."""
     if count < 1:
         raise GaitRequestError(f"the number of starts must be >= 1, got {count}")
     cs = controlled_symmetries_guess(settings.params)
@@ -32,11 +35,19 @@ def initial_guesses(settings: GaitSettings, count: int, seed: int = 0) -> list[t
     out: list[tuple[str, Gait]] = [("controlled-symmetries", cs)]
     if count > 1:
         out.append(("linear", linear_guess(cs)))
+    kinds: tuple[str, ...] = ("time-scaled", "amplitude-scaled", "perturbed")
+    if settings.actuation == "under":
+        kinds = ("passive", *kinds)
     i = 0
     while len(out) < count:
-        kind = ("time-scaled", "amplitude-scaled", "perturbed")[i % 3]
+        kind = kinds[i % len(kinds)]
         i += 1
-        if kind == "time-scaled":
+        if kind == "passive":
+            slope = float(rng.uniform(0.01, 0.035))
+            g = passive_seed(settings.params, settings.params.slope + slope)
+            g = Gait(f"passive (slope {slope:.4f} rad)", g.time, g.q, g.dq, g.u, g.actuation,
+                     g.params, dict(g.meta))  # fmt: skip
+        elif kind == "time-scaled":
             f = float(rng.uniform(0.8, 1.6))
             g = Gait(f"{kind} x{f:.3f}", cs.time * f, cs.q, cs.dq / f, cs.u, cs.actuation,
                      cs.params)  # fmt: skip
@@ -62,9 +73,14 @@ def initial_guesses(settings: GaitSettings, count: int, seed: int = 0) -> list[t
     return out
 
 
-def _run_start(task: tuple[GaitSettings, str, Gait, str, bool]) -> OptimalGait:
-    settings, label, guess, formulation, validate = task
-    return optimize_gait(settings, guess, label, formulation, validate)
+#: Iteration cap of one start's N-interval solve: a start that has not converged by then is
+#: recorded as such (and not validated: no 2N re-solve), and the search goes on.
+START_ITERATIONS: int = 400
+
+
+def _run_start(task: tuple[GaitSettings, str, Gait, str, bool, int]) -> OptimalGait:
+    settings, label, guess, formulation, validate, cap = task
+    return optimize_gait(settings, guess, label, formulation, validate, max_iterations=cap)
 
 
 def same_optimum(a: OptimalGait, b: OptimalGait, tol: float = 1e-5) -> bool:
@@ -97,6 +113,12 @@ class MultiStartResult:
         """The validated optimum with the lowest eta, or None."""
         return next((o for o in self.optima if o.valid), None)
 
+    @property
+    def returned(self) -> OptimalGait:
+        """What a search answers with: :attr:`best_valid`, else the converged optimum with the
+        lowest eta, else the first start's result."""
+        return self.best_valid or (self.optima[0] if self.optima else self.runs[0])
+
     def to_dict(self) -> dict[str, Any]:
         best = self.best_valid
         return {
@@ -104,11 +126,25 @@ class MultiStartResult:
             "starts": self.starts,
             "best_valid": None if best is None else best.to_dict(),
             "optima": [o.to_dict() for o in self.optima],
-            "runs": [
-                {"start": r.start_label, "status": r.solver.status, "eta": r.eta, "valid": r.valid}
-                for r in self.runs
-            ],
+            "runs": start_table(self.runs, self.returned),
         }
+
+
+def start_table(runs: Sequence[OptimalGait], returned: OptimalGait) -> list[dict[str, Any]]:
+    """One row per start: its label, solver status, eta, whether it validated, its solver
+    iterations and whether it is the gait ``returned`` (the same object)."""
+    return [
+        {
+            "start": r.start_label,
+            "status": r.solver.status,
+            "eta": float(r.eta),
+            "impact_loss_bound": float(r.impact_loss_bound),
+            "valid": bool(r.valid),
+            "iterations": int(r.solver.iterations),
+            "returned": r is returned,
+        }
+        for r in runs
+    ]
 
 
 def multi_start(
@@ -119,14 +155,17 @@ def multi_start(
     formulation: str = "one-shot",
     validate: bool = True,
     progress: Callable[[str], None] | None = None,
+    max_iterations: int = START_ITERATIONS,
 ) -> MultiStartResult:
     """Optimize from :func:`initial_guesses` through ``executor`` (any
     ``concurrent.futures.Executor``: a process pool by default, or e.g. a Dask client's
-    ``get_executor()``), and return the distinct local optima sorted by eta. Results do not
-    depend on the executor or on the completion order."""
+    ``get_executor()``), each start's solves capped at ``max_iterations``, and return the
+    distinct local optima sorted by eta. Results do not depend on the executor or on the
+    completion order."""
     settings.check()
     guesses = initial_guesses(settings, starts, seed)
-    tasks = [(settings, label, g, formulation, validate) for label, g in guesses]
+    tasks = [(settings, label, g, formulation, validate, int(max_iterations))
+             for label, g in guesses]  # fmt: skip
     own = executor is None
     ex: Executor = (
         executor

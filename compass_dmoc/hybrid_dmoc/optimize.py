@@ -387,12 +387,14 @@ def optimize_gait(
     validate: bool = True,
     tolerances: ValidationTolerances | None = None,
     method: str = "auto",
+    max_iterations: int = 3000,
 ) -> OptimalGait:
     """Optimize one periodic gait from one initial guess, then validate it.
 
     ``formulation``: "one-shot" (default) or "nested" (:func:`solve_nested`); ``method``: the
-    one-shot solver (:func:`solve_nlp`: our SQP, or "trust-constr"). A hip-only request takes
-    a full-actuation guess's hip torque (least squares, see
+    one-shot solver (:func:`solve_nlp`: our SQP, or "trust-constr"); ``max_iterations`` caps
+    the N-interval solve (a bound on a costly start of a multi-start search). A hip-only
+    request takes a full-actuation guess's hip torque (least squares, see
     :meth:`PeriodicGaitProblem.initial_guess`). Validation re-solves the one-shot problem at 2N
     intervals (:func:`mesh_check_eta`) and replays the torques. Never raises for a failing
     solve: the result has ``valid = False``.
@@ -401,7 +403,9 @@ def optimize_gait(
     if formulation not in FORMULATIONS:
         raise GaitRequestError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
     if formulation == "one-shot":
-        problem, z, report = solve_one_shot(settings, guess, label, method=method)
+        problem, z, report = solve_one_shot(
+            settings, guess, label, max_iterations=max_iterations, method=method
+        )
     else:
         problem, z, report = solve_nested(settings, guess)
     validation = None
