@@ -5,6 +5,7 @@ written gait file."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -24,13 +25,15 @@ def _settings(*argv: str):  # type: ignore[no-untyped-def]
 
 
 def test_hip_only_default_allows_a_scuff_and_strict_clearance_is_one_flag_away() -> None:
+    full_limit = GaitBounds().torque_limit
     under = _settings("--actuation", "under")
     assert under.actuation == "under"
     assert under.bounds.scuff_depth > 0.0
     strict = _settings("--actuation", "under", "--strict-clearance")
     assert strict.bounds.scuff_depth == 0.0
-    # everything else of the strict request is the default hip-only request
+    # the strict request is the default hip-only request with the fully actuated torque bound
     assert strict.with_(bounds=under.bounds) == under
+    assert strict.bounds == replace(under.bounds, scuff_depth=0.0, torque_limit=full_limit)
     assert _settings("--actuation", "under", "--scuff-depth", "0").bounds == strict.bounds
     assert _settings("--actuation", "under", "--scuff-depth", "0.004").bounds.scuff_depth == 0.004
     # the fully actuated default keeps the foot at or above the ground at every node

@@ -115,7 +115,7 @@ def register(subparsers: Any) -> None:
         metavar="NM",
         help="bound on |interval-average torque| [N m] (default "
         + ", ".join(f"{v:g} N m {k}" for k, v in DEFAULT_TORQUE_LIMIT.items())
-        + ")",
+        + f"; {DEFAULT_TORQUE_LIMIT['full']:g} N m with --strict-clearance)",
     )
     p.add_argument(
         "--scuff-depth",
@@ -132,7 +132,8 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--strict-clearance",
         action="store_true",
-        help="swing foot at or above the ground at every node (--scuff-depth 0)",
+        help="swing foot at or above the ground at every node (--scuff-depth 0); hip only, "
+        "at a higher cost that is not mesh-converged at N = 30 (NOT VALID)",
     )
     p.add_argument(
         "--starts",
@@ -314,7 +315,14 @@ def request_settings(args: argparse.Namespace) -> GaitSettings:
         depth = DEFAULT_SCUFF_DEPTH[act]
     else:
         depth = args.scuff_depth
-    limit = DEFAULT_TORQUE_LIMIT[act] if args.torque_limit is None else args.torque_limit
+    if args.torque_limit is not None:
+        limit = args.torque_limit
+    elif depth > 0.0:
+        limit = DEFAULT_TORQUE_LIMIT[act]
+    else:
+        # the hip-only 30 N m belongs to the scuff allowance: with H >= 0 at every node the
+        # hip needs more (measured, N = 30: infeasible at 30 N m, eta 0.119 at 100 N m)
+        limit = DEFAULT_TORQUE_LIMIT["full"]
     if not (math.isfinite(limit) and limit > 0.0):
         raise UserError(f"--torque-limit must be > 0 N m, got {limit}")
     try:
