@@ -8,12 +8,15 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from compass_dmoc.cli import build_parser, main
 from compass_dmoc.cli.gait import request_settings
+from compass_dmoc.conventions import LEG_SWAP
 from compass_dmoc.cost_of_transport import gait_cost_of_transport, impact_loss_lower_bound
 from compass_dmoc.gait_file import Gait
+from compass_dmoc.hybrid import closed_form_impact_map, swing_foot_height
 from compass_dmoc.hybrid_dmoc import GaitBounds
 
 #: The smallest gait request that solves in a second or two (fully actuated, N = 8).
@@ -94,3 +97,33 @@ def test_multi_start_returns_the_best_validated_start(
         assert ret["eta"] == min(r["eta"] for r in valid)
     assert ret["eta"] == summary["eta"] and ret["start"] == summary["start"]
     assert [r["start"] for r in rows][:2] == ["controlled-symmetries", "linear"]
+
+
+@pytest.mark.slow  # ~35 s of CPU; test_json_search_table_names_the_returned_start covers the path
+@pytest.mark.timeout(900)
+def test_default_hip_only_command_returns_a_valid_periodic_gait(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, npz = tmp_path / "gait.json", tmp_path / "gait.npz"
+    assert main(["gait", "--actuation", "under", "--json", str(out), "--npz", str(npz)]) == 0
+    assert "VALID" in capsys.readouterr().out
+    summary = json.loads(out.read_text())
+    assert summary["valid"] and summary["solver"]["status"] == "converged"
+    settings = _settings("--actuation", "under")
+    gait = Gait.load(npz)
+    p = gait.params
+    # checked on the written step, against the physics rather than the optimizer: a
+    # period-one gait (leg swap and plastic impact map its end state to its start state),
+    # the heel strike at the last node with the step floor, the clearance allowance and the
+    # torque bound at every node / interval, hip torque only
+    np.testing.assert_allclose(gait.start_state[:2], LEG_SWAP @ gait.end_state[:2], atol=1e-8)
+    reset = closed_form_impact_map(p, gait.end_state)
+    np.testing.assert_allclose(gait.start_state, reset, atol=1e-7)
+    assert abs(float(swing_foot_height(p, gait.q[-1]))) <= 1e-8
+    assert summary["step_length_m"] >= settings.bounds.min_step_length - 1e-9
+    assert swing_foot_height(p, gait.q[1:-1]).min() >= -settings.bounds.scuff_depth - 1e-8
+    assert gait.u.shape[1] == 1
+    assert np.abs(gait.interval_inputs()).max() <= settings.bounds.torque_limit + 1e-6
+    assert summary["eta"] == pytest.approx(gait_cost_of_transport(gait).eta, rel=1e-9)
+    # a flat-ground periodic step pays at least its heel strike's kinetic-energy loss
+    assert summary["validation"]["eta_replay"] >= impact_loss_lower_bound(gait.end_state, p)

@@ -321,7 +321,8 @@ def request_settings(args: argparse.Namespace) -> GaitSettings:
         limit = DEFAULT_TORQUE_LIMIT[act]
     else:
         # the hip-only 30 N m belongs to the scuff allowance: with H >= 0 at every node the
-        # hip needs more (measured, N = 30: infeasible at 30 N m, eta 0.119 at 100 N m)
+        # hip needs more (measured, N = 30: the solve ends infeasible at 30 N m; eta 0.119 at
+        # 100 N m)
         limit = DEFAULT_TORQUE_LIMIT["full"]
     if not (math.isfinite(limit) and limit > 0.0):
         raise UserError(f"--torque-limit must be > 0 N m, got {limit}")
