@@ -24,6 +24,7 @@ from ..conventions import STATE_FIELDS
 from ..hybrid_dmoc import (
     COST_QUADRATURES,
     FORMULATIONS,
+    START_ITERATIONS,
     UNDER_SCUFF_BOUNDS,
     GaitBounds,
     GaitRequestError,
@@ -140,7 +141,10 @@ def register(subparsers: Any) -> None:
         type=int,
         default=1,
         metavar="K",
-        help="initial guesses of the multi-start search (1: the controlled-symmetries seed)",
+        help="initial guesses of the multi-start search (1: the controlled-symmetries seed; "
+        "hip only, passive walkers among them; K > 1: each solve capped at "
+        f"{START_ITERATIONS} iterations; the validated optimum of lowest eta is returned and "
+        "the JSON's search.starts lists every start (label, status, eta, valid, returned)",
     )
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the guesses")
     p.add_argument("--formulation", choices=FORMULATIONS, default="one-shot")

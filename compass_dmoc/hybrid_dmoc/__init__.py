@@ -112,6 +112,7 @@ Every public name of these modules is importable from :mod:`compass_dmoc.hybrid_
 """
 
 from .multistart import (
+    START_ITERATIONS,
     MultiStartResult,
     SweepPoint,
     initial_guesses,
@@ -194,6 +195,7 @@ __all__ = [
     "PASSIVE_SEED_SLOPE",
     "PeriodicGaitProblem",
     "SLOPE_SCHEDULE",
+    "START_ITERATIONS",
     "SolverReport",
     "SweepPoint",
     "UNDER_BOUNDS",
