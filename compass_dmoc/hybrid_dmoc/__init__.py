@@ -155,6 +155,8 @@ from .problem import (
 from .seeds import (
     PASSIVE_SEED_SLOPE,
     controlled_symmetries_guess,
+    crossing_fraction,
+    crossing_shifted,
     hip_only,
     inside_step_time,
     linear_guess,
@@ -202,7 +204,9 @@ __all__ = [
     "UNDER_SCUFF_BOUNDS",
     "ValidationTolerances",
     "controlled_symmetries_guess",
+    "crossing_fraction",
     "crossing_node",
+    "crossing_shifted",
     "guard_check",
     "hip_only",
     "impact_velocity_matrix_derivatives",

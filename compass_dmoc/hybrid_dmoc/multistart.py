@@ -15,7 +15,7 @@ import numpy as np
 
 from ..gait_file import Gait
 from .optimize import OptimalGait, optimize_gait
-from .seeds import controlled_symmetries_guess, linear_guess, passive_seed
+from .seeds import controlled_symmetries_guess, crossing_shifted, linear_guess, passive_seed
 from .settings import GaitRequestError, GaitSettings
 
 
@@ -26,7 +26,12 @@ def initial_guesses(settings: GaitSettings, count: int, seed: int = 0) -> list[t
     path, 0.1 rad/s on the boundary rates, 3 N m on the torques) copies. A hip-only request
     also draws, every fourth guess, the passive walker of a downhill slope U(0.01, 0.035)
     rad placed on the target ground (:func:`passive_seed`): an exact zero-torque periodic
-    orbit, in another basin of the hip-only NLP than the controlled-symmetries gait.
+    orbit, in another basin of the hip-only NLP than the controlled-symmetries gait. With
+    the strict clearance (``scuff_depth = 0``) a hip-only request also draws, every fifth
+    guess, the controlled-symmetries gait with its legs crossing at U(0.25, 0.45) of the step
+    (:func:`crossing_shifted`; its own crossing is at 0.40): the half-planes of the clearance
+    fix that node, and the optimum depends on it (measured, N = 30, 100 N m: eta 0.279 / 0.109 /
+    0.119 / 0.189 with the crossing after node 6 / 9 / 12 / 15).
     Reproducible from ``seed`` (NumPy's default generator)."""
     if count < 1:
         raise GaitRequestError(f"the number of starts must be >= 1, got {count}")
@@ -38,11 +43,15 @@ def initial_guesses(settings: GaitSettings, count: int, seed: int = 0) -> list[t
     kinds: tuple[str, ...] = ("time-scaled", "amplitude-scaled", "perturbed")
     if settings.actuation == "under":
         kinds = ("passive", *kinds)
+        if settings.bounds.foot_clearance and settings.bounds.scuff_depth == 0.0:
+            kinds = ("crossing-shifted", *kinds)
     i = 0
     while len(out) < count:
         kind = kinds[i % len(kinds)]
         i += 1
-        if kind == "passive":
+        if kind == "crossing-shifted":
+            g = crossing_shifted(cs, float(rng.uniform(0.25, 0.45)))
+        elif kind == "passive":
             slope = float(rng.uniform(0.01, 0.035))
             g = passive_seed(settings.params, settings.params.slope + slope)
             g = Gait(f"passive (slope {slope:.4f} rad)", g.time, g.q, g.dq, g.u, g.actuation,

@@ -115,3 +115,49 @@ def linear_guess(gait: Gait) -> Gait:
     dq = np.repeat(((gait.q[-1] - gait.q[0]) / gait.step_time)[None, :], gait.time.size, 0)
     dq[0], dq[-1] = gait.dq[0], gait.dq[-1]
     return Gait("linear", gait.time, q, dq, np.zeros_like(gait.u), gait.actuation, gait.params)
+
+
+def crossing_fraction(gait: Gait) -> float:
+    """Fraction of the step [0, 1] at which the swing leg passes the stance leg: the last
+    sign change of ``th_s - th_ns`` from > 0 to <= 0, linearly interpolated between samples
+    (0 if the legs never cross)."""
+    diff = gait.q[:, 0] - gait.q[:, 1]
+    s = gait.time / gait.step_time
+    ahead = np.flatnonzero((diff[:-1] > 0.0) & (diff[1:] <= 0.0))
+    if not ahead.size:
+        return 0.0
+    k = int(ahead[-1])
+    w = diff[k] / (diff[k] - diff[k + 1])
+    return float(s[k] + w * (s[k + 1] - s[k]))
+
+
+def crossing_shifted(gait: Gait, fraction: float) -> Gait:
+    r"""``gait`` re-timed so that its legs cross at ``fraction`` of the step.
+
+    With the strict foot clearance (``scuff_depth = 0``) the NLP's half-planes fix the node
+    after which the swing leg is ahead (:class:`PeriodicGaitProblem`'s ``crossing_node``,
+    taken from the guess), so where a guess crosses selects the problem: moving the crossing
+    is a search dimension that seeds of one timing never reach. The warp of normalized time
+    is piecewise linear, ``psi(0) = 0``, ``psi(fraction) = s_c`` (the gait's own crossing,
+    :func:`crossing_fraction`), ``psi(1) = 1``: ``q'(t) = q(T psi(t/T))``, ``dq'(t) = psi'
+    dq(T psi(t/T))``, ``u'(t) = u(T psi(t/T))``. Same step time, boundary configurations and
+    path; boundary velocities scaled by ``psi'`` at each end.
+    """
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"crossing fraction must be in (0, 1), got {fraction}")
+    sc = crossing_fraction(gait)
+    if not 0.0 < sc < 1.0:
+        raise ValueError(f"gait {gait.name!r} has no crossing of the legs to move")
+    t = gait.time
+    s = t / gait.step_time
+    before = s <= fraction
+    psi = np.where(before, s * sc / fraction, sc + (s - fraction) * (1 - sc) / (1 - fraction))
+    rate = np.where(before, sc / fraction, (1 - sc) / (1 - fraction))
+    tp = psi * gait.step_time
+
+    def at(values: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(tp, t, values[:, i]) for i in range(values.shape[1])], 1)
+
+    return Gait(f"{gait.name} (legs cross at {fraction:.3f} T)", t, at(gait.q),
+                at(gait.dq) * rate[:, None], at(gait.u), gait.actuation, gait.params,
+                dict(gait.meta))  # fmt: skip
