@@ -59,7 +59,7 @@ DEFAULT_INTERVALS = {"full": GaitSettings().intervals, "under": 30}
 #: eta 0.119 against an impact-loss bound of 0.027, not mesh-converged).
 DEFAULT_SCUFF_DEPTH = {"full": 0.0, "under": UNDER_SCUFF_BOUNDS.scuff_depth}
 #: Default bound on |interval-average torque| per actuation [N m]. Hip only, 30 N m: the
-#: optimum's hip torque then stays on the bound where it would spike, and its eta is
+#: optimum's hip torque rides the bound (peak and u(0) at 30 N m), and its eta is
 #: mesh-converged at N = 30 (measured, 1 cm scuff, d >= 0.37 m: eta 0.0232, 0.0228 at 2N:
 #: 1.7 %, VALID; 20 N m: 0.0280, 0.2 %); with 100 N m (not reached, 50 N m gives the same
 #: optimum) eta is 0.0218 at N = 30, 0.0184 at 2N: 16 %, NOT VALID (N = 60 passes with 4.9 %).
