@@ -31,7 +31,8 @@ def initial_guesses(settings: GaitSettings, count: int, seed: int = 0) -> list[t
     guess, the controlled-symmetries gait with its legs crossing at U(0.25, 0.45) of the step
     (:func:`crossing_shifted`; its own crossing is at 0.40): the half-planes of the clearance
     fix that node, and the optimum depends on it (measured, N = 30, 100 N m: eta 0.279 / 0.109 /
-    0.119 / 0.189 with the crossing after node 6 / 9 / 12 / 15).
+    0.119 / 0.189 with the crossing after node 6 / 9 / 12 / 15; none validated: at node 9
+    the replay ends 0.14 away and the 2N re-solve lands at 0.49).
     Reproducible from ``seed`` (NumPy's default generator)."""
     if count < 1:
         raise GaitRequestError(f"the number of starts must be >= 1, got {count}")
