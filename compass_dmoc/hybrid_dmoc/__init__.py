@@ -112,12 +112,14 @@ Every public name of these modules is importable from :mod:`compass_dmoc.hybrid_
 """
 
 from .multistart import (
+    START_ITERATIONS,
     MultiStartResult,
     SweepPoint,
     initial_guesses,
     multi_start,
     plot_eta_sweep,
     same_optimum,
+    start_table,
     sweep_step_length,
 )
 from .nested import (
@@ -153,6 +155,8 @@ from .problem import (
 from .seeds import (
     PASSIVE_SEED_SLOPE,
     controlled_symmetries_guess,
+    crossing_fraction,
+    crossing_shifted,
     hip_only,
     inside_step_time,
     linear_guess,
@@ -193,13 +197,16 @@ __all__ = [
     "PASSIVE_SEED_SLOPE",
     "PeriodicGaitProblem",
     "SLOPE_SCHEDULE",
+    "START_ITERATIONS",
     "SolverReport",
     "SweepPoint",
     "UNDER_BOUNDS",
     "UNDER_SCUFF_BOUNDS",
     "ValidationTolerances",
     "controlled_symmetries_guess",
+    "crossing_fraction",
     "crossing_node",
+    "crossing_shifted",
     "guard_check",
     "hip_only",
     "impact_velocity_matrix_derivatives",
@@ -220,6 +227,7 @@ __all__ = [
     "solve_nested",
     "solve_nlp",
     "solve_one_shot",
+    "start_table",
     "sweep_step_length",
     "total_violation",
     "underactuated_by_continuation",
