@@ -46,13 +46,17 @@ reproduce: $(STAMP)
 	$(VENV)/bin/compass-dmoc reproduce --out $(OUT)
 
 # Benchmarks compare with IPOPT: cyipopt builds against Debian's coinor-libipopt-dev.
+# bench/gait_solvers.py's default grid takes about 10-15 min on 2 cores (it depends on our
+# SQP); `make bench GAIT_BENCH=--quick` runs one N and one step-length floor (~1 min).
 BENCH_DEBS := coinor-libipopt-dev liblapack-dev libblas-dev pkg-config
+GAIT_BENCH ?=
 bench: $(STAMP)
 	@dpkg -s $(BENCH_DEBS) >/dev/null 2>&1 || \
 		( apt-get update -qq && apt-get install -y -qq $(BENCH_DEBS) >/dev/null )
 	$(PY) -m pip install --quiet -e ".[$(EXTRAS),bench]"
 	$(PY) bench/dmoc_solvers.py --out bench/results
 	$(PY) bench/node_sampling.py --out bench/results
+	$(PY) bench/gait_solvers.py --out bench/results $(GAIT_BENCH)
 
 clean:
 	rm -rf $(VENV) results docs/_build .mypy_cache .ruff_cache .pytest_cache

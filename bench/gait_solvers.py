@@ -1,0 +1,383 @@
+"""Benchmark: the one-shot periodic-gait NLP, from the same start, with three solvers.
+
+* ``sqp``: our SQP, ``solve_nlp(problem, z0, method="sqp")`` (scaled variables, the
+  options of :data:`compass_dmoc.hybrid_dmoc.GAIT_SQP_OPTIONS`, no trust-constr finish);
+* ``ipopt-cyipopt``: IPOPT through cyipopt with OUR callbacks (objective, gradient,
+  constraints, sparse Jacobian, the problem's exact Lagrangian Hessian), on the same
+  scaled variables and objective (:func:`compass_dmoc.hybrid_dmoc.variable_scales`,
+  :data:`~compass_dmoc.hybrid_dmoc.OBJECTIVE_SCALE`): the same derivatives, so this
+  compares algorithms;
+* ``ipopt-casadi``: IPOPT on the same NLP written once more in CasADi
+  (:mod:`casadi_gait`, built from the physics with CasADi's AD; same scaling), what a user
+  would write instead of our SQP.
+
+The problem is what ``compass-dmoc gait`` solves (:func:`compass_dmoc.hybrid_dmoc.solve_one_shot`'s
+building blocks: :class:`PeriodicGaitProblem` around the controlled-symmetries seed and its
+crossing node, ``problem.initial_guess(seed)`` as the start), fully actuated and hip only,
+default :class:`GaitBounds` with the step-length floor varied, at N intervals. Before
+anything is timed, the CasADi NLP is compared with ours at the start and at a random point
+(eta, every row group, linear rows and bounds, Jacobian, Lagrangian Hessian: relative
+difference <= 1e-10, else the run stops with exit 1); after the solves also at our SQP's
+answer.
+
+Per case and solver: wall time (median of the repeats, the solvers taking turns; CasADi:
+the IPOPT call, its symbolic build reported apart), iterations, status, converged (the
+solver's success and our re-checked violation of rows, bounds and linear rows <= 1e-8),
+eta, and the same-optimum check against our SQP (eta difference; T and the pre-impact
+state). Prints the time ratios ours / IPOPT-cyipopt and ours / IPOPT-CasADi. Writes
+``gait_solvers.json`` and ``gait_solvers.png``.
+
+Run: ``make bench`` (the default grid: N = 24, 48, 96, both actuations, floors 0.2, 0.35,
+0.5 m, 3 repeats; about 10-15 min on 2 cores, depending on our SQP) or
+``python bench/gait_solvers.py --quick`` (N = 24, floor 0.35 m, 1 repeat; about a minute).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from casadi_gait import CasadiIpopt, build_gait_nlp, compare_with  # noqa: E402
+from ipopt_adapter import Row, interleaved_medians, solve_cyipopt  # noqa: E402
+
+from compass_dmoc.hybrid_dmoc import (  # noqa: E402
+    OBJECTIVE_SCALE,
+    GaitBounds,
+    GaitSettings,
+    PeriodicGaitProblem,
+    controlled_symmetries_guess,
+    crossing_node,
+    resample_path,
+    solve_nlp,
+    total_violation,
+    variable_scales,
+)
+from compass_dmoc.io import atomic_write_json  # noqa: E402
+
+SOLVERS = ("sqp", "ipopt-cyipopt", "ipopt-casadi")
+#: Largest relative difference between the CasADi NLP and ours that counts as the same NLP.
+SAME_NLP_TOL = 1e-10
+#: Converged also needs this re-checked violation: IPOPT relaxes every bound by 1e-8
+#: relative (bound_relax_factor), 1e-6 on the 100 N m torque limits.
+FEASIBILITY_TOL = 1e-6
+#: Same optimum: eta within this relative tolerance, T and the pre-impact state within 10x
+#: it (the criterion of compass_dmoc.hybrid_dmoc.same_optimum).
+SAME_OPTIMUM_TOL = 1e-5
+
+
+def build_case(
+    actuation: str, intervals: int, min_step_length: float, scuff_depth: float
+) -> tuple[PeriodicGaitProblem, np.ndarray]:
+    """The CLI's problem and start (as :func:`solve_one_shot` builds them)."""
+    bounds = replace(GaitBounds(), min_step_length=min_step_length, scuff_depth=scuff_depth)
+    settings = GaitSettings(actuation=actuation, intervals=intervals, bounds=bounds)
+    seed = controlled_symmetries_guess(settings.params)
+    kc = crossing_node(resample_path(seed, intervals))
+    problem = PeriodicGaitProblem(settings, crossing_node=kc)
+    return problem, problem.initial_guess(seed)
+
+
+def _row(problem: PeriodicGaitProblem, z: np.ndarray, status: str, ok: bool, it: int) -> Row:
+    viol = total_violation(problem, z)
+    return {
+        "status": status,
+        "converged": bool(ok and viol <= FEASIBILITY_TOL),
+        "iterations": int(it),
+        "eta": float(problem.objective(z)),
+        "violation": float(viol),
+        "z": z,
+    }
+
+
+def run_sqp(problem: PeriodicGaitProblem, z0: np.ndarray, max_iterations: int) -> Row:
+    z, _, rep = solve_nlp(problem, z0, max_iterations=max_iterations, method="sqp")
+    row = _row(problem, z, rep.status, rep.status == "converged", rep.iterations)
+    row["message"] = rep.message
+    return row
+
+
+def run_cyipopt(problem: PeriodicGaitProblem, z0: np.ndarray, options: dict[str, Any]) -> Row:
+    r = solve_cyipopt(problem, z0, options, variable_scales(problem), OBJECTIVE_SCALE)
+    row = _row(problem, r.z, r.status, r.success, r.iterations)
+    row["solve_time_s"] = r.solve_time_s
+    return row
+
+
+def run_casadi(problem: PeriodicGaitProblem, z0: np.ndarray, solver: CasadiIpopt) -> Row:
+    r = solver.solve(z0)
+    row = _row(problem, r.z, r.status, r.success, r.iterations)
+    row["solve_time_s"] = r.solve_time_s
+    row["build_time_s"] = r.build_time_s
+    return row
+
+
+def _check_same_nlp(diffs: dict[str, float], what: str) -> None:
+    bad = {k: v for k, v in diffs.items() if not v <= SAME_NLP_TOL}
+    if bad:
+        raise SystemExit(
+            f"gait_solvers: the CasADi NLP differs from ours {what}: "
+            + ", ".join(f"{k} {v:.2e}" for k, v in bad.items())
+            + f" (relative, tolerance {SAME_NLP_TOL:g})"
+        )
+
+
+def _same_optimum(problem: PeriodicGaitProblem, za: np.ndarray, zb: np.ndarray) -> Row:
+    a, b = problem.unpack(za), problem.unpack(zb)
+    ea, eb = problem.objective(za), problem.objective(zb)
+    end = float(np.max(np.abs(np.r_[a["q"][-1], a["vT"]] - np.r_[b["q"][-1], b["vT"]])))
+    rel = abs(ea - eb) / max(abs(eb), 1e-12)
+    return {
+        "eta_diff_to_sqp": float(ea - eb),
+        "eta_rel_diff_to_sqp": float(rel),
+        "step_time_diff_to_sqp_s": float(a["T"] - b["T"]),
+        "end_state_diff_to_sqp": end,
+        "same_optimum_as_sqp": bool(
+            rel <= SAME_OPTIMUM_TOL
+            and abs(a["T"] - b["T"]) <= 10 * SAME_OPTIMUM_TOL
+            and end <= 10 * SAME_OPTIMUM_TOL
+        ),
+    }
+
+
+def run_case(
+    actuation: str,
+    n: int,
+    d_min: float,
+    args: argparse.Namespace,
+    chosen: list[str],
+    ipopt_options: dict[str, Any],
+) -> list[Row]:
+    problem, z0 = build_case(actuation, n, d_min, args.scuff_depth)
+    s = variable_scales(problem)
+    nlp = build_gait_nlp(problem.settings, problem.crossing_node, s, OBJECTIVE_SCALE)
+    rng = np.random.default_rng(n)
+    lb, ub = problem.bounds()
+    z_rand = np.clip(z0 + 0.05 * s * rng.standard_normal(z0.size), lb, ub)
+    diffs = compare_with(problem, nlp, [z0, z_rand])
+    _check_same_nlp(diffs, f"at the start or a random point ({actuation}, N = {n})")
+    fns = {
+        "sqp": lambda: run_sqp(problem, z0, args.max_iterations),
+        "ipopt-cyipopt": lambda: run_cyipopt(problem, z0, ipopt_options),
+    }
+    if "ipopt-casadi" in chosen:
+        casadi_solver = CasadiIpopt(nlp, ipopt_options)
+        fns["ipopt-casadi"] = lambda: run_casadi(problem, z0, casadi_solver)
+    timed = interleaved_medians({k: fns[k] for k in chosen}, args.repeats)
+    ref_z = timed["sqp"]["z"] if "sqp" in timed else None
+    if ref_z is not None:
+        at_sol = compare_with(problem, nlp, [ref_z])
+        _check_same_nlp(at_sol, f"at our SQP's answer ({actuation}, N = {n})")
+        diffs = {k: max(v, at_sol.get(k, 0.0)) for k, v in diffs.items()}
+    rows = []
+    for name, row in timed.items():
+        if ref_z is not None:
+            row.update(_same_optimum(problem, row["z"], ref_z))
+        row.pop("z")
+        row.update(
+            solver=name,
+            actuation=actuation,
+            intervals=n,
+            min_step_length_m=d_min,
+            n_variables=problem.n_variables,
+            n_equalities=problem.n_equalities,
+            casadi_vs_ours_max_rel_diff=max(diffs.values()),
+        )
+        rows.append(row)
+        print(
+            f"{actuation:5s} N = {n:3d} d >= {d_min:.2f}  {name:14s} "
+            f"{row['wall_time_s']:8.3f} s  it = {row['iterations']:4d}  "
+            f"eta = {row['eta']:.6f}  {'converged' if row['converged'] else 'NOT converged'}"
+            f" [{row['status']}]",
+            file=sys.stderr,
+            flush=True,
+        )
+    return rows
+
+
+def _ratios(rows: list[Row]) -> dict[str, dict[str, float]]:
+    """Per case: ours / each IPOPT's wall time."""
+    out: dict[str, dict[str, float]] = {}
+    keys = dict.fromkeys((r["actuation"], r["intervals"], r["min_step_length_m"]) for r in rows)
+    for act, n, d in keys:
+        by = {
+            r["solver"]: r
+            for r in rows
+            if (r["actuation"], r["intervals"], r["min_step_length_m"]) == (act, n, d)
+        }
+        if "sqp" not in by:
+            continue
+        case = f"{act} N={n} d>={d:g}"
+        out[case] = {
+            f"sqp/{k}": by["sqp"]["wall_time_s"] / by[k]["wall_time_s"] for k in by if k != "sqp"
+        }
+    return out
+
+
+def _versions() -> dict[str, str]:
+    import casadi
+    import cyipopt
+
+    return {
+        "python": platform.python_version(),
+        "casadi": str(casadi.__version__),
+        "cyipopt": str(cyipopt.__version__),
+        "ipopt_cyipopt": ".".join(map(str, cyipopt.IPOPT_VERSION)),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="bench/results", help="output folder [bench/results]")
+    ap.add_argument("--intervals", default="24,48,96", help="comma-separated N [24,48,96]")
+    ap.add_argument("--actuations", default="full,under", help="[full,under]")
+    ap.add_argument(
+        "--min-step-lengths", default="0.2,0.35,0.5", help="step-length floors, m [0.2,0.35,0.5]"
+    )
+    ap.add_argument("--scuff-depth", type=float, default=0.0, help="m [0: strict clearance]")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats per solve (median) [3]")
+    ap.add_argument("--max-iterations", type=int, default=3000, help="NLP iterations [3000]")
+    ap.add_argument("--tol", type=float, default=1e-8, help="IPOPT tol and constr_viol_tol")
+    ap.add_argument(
+        "--ipopt-max-cpu-time", type=float, default=300.0, help="IPOPT max_cpu_time, s [300]"
+    )
+    ap.add_argument("--solvers", default=",".join(SOLVERS), help=f"subset of {SOLVERS}")
+    ap.add_argument(
+        "--quick", action="store_true", help="N = 24, d >= 0.35 m, 1 repeat (overrides)"
+    )
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.intervals, args.min_step_lengths, args.repeats = "24", "0.35", 1
+    chosen = [s.strip() for s in args.solvers.split(",") if s.strip()]
+    if not chosen or set(chosen) - set(SOLVERS):
+        ap.error(f"--solvers must be a comma-separated subset of {SOLVERS}, got {args.solvers!r}")
+    chosen = [s for s in SOLVERS if s in chosen]
+    try:
+        ns = [int(s) for s in args.intervals.split(",")]
+        floors = [float(s) for s in args.min_step_lengths.split(",")]
+    except ValueError:
+        ap.error("--intervals and --min-step-lengths must be comma-separated numbers")
+    acts = [a.strip() for a in args.actuations.split(",") if a.strip()]
+    if not acts or set(acts) - {"full", "under"}:
+        ap.error(f"--actuations must be a subset of full,under, got {args.actuations!r}")
+    if args.repeats < 1:
+        ap.error("--repeats must be >= 1")
+    ipopt_options: dict[str, Any] = {
+        "tol": args.tol,
+        "constr_viol_tol": args.tol,
+        "max_iter": args.max_iterations,
+        "max_cpu_time": args.ipopt_max_cpu_time,
+    }
+    out = Path(args.out)
+    load_start = os.getloadavg()
+    t0 = time.perf_counter()
+    rows: list[Row] = []
+    for act in acts:
+        for n in ns:
+            for d in floors:
+                rows.extend(run_case(act, n, d, args, chosen, ipopt_options))
+    ratios = _ratios(rows)
+    for case, rat in ratios.items():
+        print(
+            f"{case:24s} " + "  ".join(f"{k} = {v:.2f}" for k, v in rat.items()),
+            file=sys.stderr,
+        )
+    counts = {
+        k: {
+            "converged": sum(r["converged"] for r in rows if r["solver"] == k),
+            "cases": sum(r["solver"] == k for r in rows),
+        }
+        for k in chosen
+    }
+    print(f"converged: {counts}", file=sys.stderr)
+    summary = {
+        "benchmark": "gait_solvers",
+        "problem": (
+            "one-shot periodic-gait NLP (PeriodicGaitProblem, endpoint-power eta), "
+            "controlled-symmetries start, default GaitBounds with min_step_length varied, "
+            f"scuff_depth {args.scuff_depth} m"
+        ),
+        "scaling": {
+            "objective_scale": OBJECTIVE_SCALE,
+            "variables": "compass_dmoc.hybrid_dmoc.variable_scales (as solve_nlp)",
+        },
+        "ipopt_options": ipopt_options,
+        "criteria": {
+            "converged": "solver success and re-checked violation (rows, bounds, linear rows) "
+            f"<= {FEASIBILITY_TOL:g}",
+            "same_optimum": f"eta relative difference <= {SAME_OPTIMUM_TOL:g}, T and "
+            f"pre-impact state within {10 * SAME_OPTIMUM_TOL:g}",
+            "same_nlp": "CasADi NLP vs ours at the start, a random point and our SQP's "
+            f"answer: eta, rows, linear rows, bounds, Jacobian, Hessian <= {SAME_NLP_TOL:g} "
+            "relative",
+        },
+        "machine": {
+            **_versions(),
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "load_average_start": list(load_start),
+            "load_average_end": list(os.getloadavg()),
+        },
+        "total_time_s": time.perf_counter() - t0,
+        "units": {"wall_time_s": "s (median of repeats)", "eta": "1"},
+        "rows": rows,
+        "time_ratio_sqp_over_ipopt": ratios,
+        "converged_counts": counts,
+    }
+    atomic_write_json(out / "gait_solvers.json", summary)
+    _plot(rows, out / "gait_solvers.png")
+    print(f"wrote {out / 'gait_solvers.json'} and {out / 'gait_solvers.png'}", file=sys.stderr)
+    return 0
+
+
+def _plot(rows: list[Row], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    acts = list(dict.fromkeys(r["actuation"] for r in rows))
+    floors = list(dict.fromkeys(r["min_step_length_m"] for r in rows))
+    solvers = list(dict.fromkeys(r["solver"] for r in rows))
+    fig, axes = plt.subplots(1, len(acts), figsize=(5.5 * len(acts), 4.2), squeeze=False)
+    colors = {"sqp": "C0", "ipopt-cyipopt": "C1", "ipopt-casadi": "C2"}
+    styles = ["o-", "s--", "^:", "d-."]
+    for ax, act in zip(axes[0], acts, strict=True):
+        for name in solvers:
+            for i, d in enumerate(floors):
+                pts = sorted(
+                    (r["intervals"], r["wall_time_s"], r["converged"])
+                    for r in rows
+                    if r["solver"] == name and r["actuation"] == act
+                    and r["min_step_length_m"] == d
+                )  # fmt: skip
+                if not pts:
+                    continue
+                x, y, ok = zip(*pts, strict=True)
+                ax.loglog(x, y, styles[i % len(styles)], color=colors.get(name, "k"),
+                          label=f"{name}, d >= {d:g} m", mfc="none")  # fmt: skip
+                bad = [(a, b) for a, b, c in pts if not c]
+                if bad:
+                    ax.loglog(*zip(*bad, strict=True), "x", color="r", ms=10)
+        ax.set_xlabel("intervals N")
+        ax.set_ylabel("wall time [s] (median)")
+        ax.set_title(f"one-shot gait NLP, {act} actuation (x: not converged)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
