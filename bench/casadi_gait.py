@@ -35,7 +35,7 @@ SQP. Benchmark peer only (``bench/gait_solvers.py``).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
@@ -158,6 +158,7 @@ class CasadiGaitNLP:
     scales: Array
     objective_scale: float
     build_time_s: float
+    _functions: dict[str, ca.Function] | None = field(default=None, init=False, repr=False)
 
     @property
     def g(self) -> Any:
@@ -171,7 +172,9 @@ class CasadiGaitNLP:
     def functions(self) -> dict[str, ca.Function]:
         """Numerical functions of ``z`` (not scaled): ``eta``, each equality group, the
         inequality rows, the equality Jacobian ``dc/dz`` and ``d^2/dz^2 [sigma eta + lam^T
-        c]``."""
+        c]``; built once."""
+        if self._functions is not None:
+            return self._functions
         c = ca.vertcat(*(self.equalities[k] for k in EQUALITY_GROUPS))
         zs = ca.SX.sym("z", self.z.numel())
         lam = ca.SX.sym("lam", c.numel())
@@ -195,6 +198,7 @@ class CasadiGaitNLP:
         }
         for k in EQUALITY_GROUPS:
             out[k] = ca.Function(k, [zs], [of_z(self.equalities[k])])
+        self._functions = out
         return out
 
 

@@ -20,8 +20,11 @@ anything is timed, the CasADi NLP is compared with ours at the start and at a ra
 difference <= 1e-10, else the run stops with exit 1); after the solves also at our SQP's
 answer.
 
-Per case and solver: wall time (median of the repeats, the solvers taking turns; CasADi:
-the IPOPT call, its symbolic build reported apart), iterations, status, converged (the
+Per case and solver: wall time and process CPU time (medians of the repeats, the solvers
+taking turns, each solve in a forked child process stopped after ``--max-solve-seconds``,
+our SQP having no time limit of its own: a timed-out solver is not repeated and its ratio
+is a lower bound; CasADi: the IPOPT call, its symbolic build reported apart; each SQP solve
+builds its QP patterns anew), iterations, status, converged (the
 solver's success and our re-checked violation of rows, bounds and linear rows <= 1e-8),
 eta, and the same-optimum check against our SQP (eta difference; T and the pre-impact
 state). Prints the time ratios ours / IPOPT-cyipopt and ours / IPOPT-CasADi. Writes
@@ -35,6 +38,7 @@ Run: ``make bench`` (the default grid: N = 24, 48, 96, both actuations, floors 0
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import sys
@@ -121,6 +125,17 @@ def run_casadi(problem: PeriodicGaitProblem, z0: np.ndarray, solver: CasadiIpopt
     return row
 
 
+def _timeout_row(seconds: float) -> Row:
+    return {
+        "status": f"timeout: stopped after {seconds:g} s wall time",
+        "converged": False,
+        "iterations": None,
+        "eta": None,
+        "violation": None,
+        "z": None,
+    }
+
+
 def _check_same_nlp(diffs: dict[str, float], what: str) -> None:
     bad = {k: v for k, v in diffs.items() if not v <= SAME_NLP_TOL}
     if bad:
@@ -172,7 +187,9 @@ def run_case(
     if "ipopt-casadi" in chosen:
         casadi_solver = CasadiIpopt(nlp, ipopt_options)
         fns["ipopt-casadi"] = lambda: run_casadi(problem, z0, casadi_solver)
-    timed = interleaved_medians({k: fns[k] for k in chosen}, args.repeats)
+    timed = interleaved_medians(
+        {k: fns[k] for k in chosen}, args.repeats, args.max_solve_seconds, _timeout_row
+    )
     ref_z = timed["sqp"]["z"] if "sqp" in timed else None
     if ref_z is not None:
         at_sol = compare_with(problem, nlp, [ref_z])
@@ -180,7 +197,7 @@ def run_case(
         diffs = {k: max(v, at_sol.get(k, 0.0)) for k, v in diffs.items()}
     rows = []
     for name, row in timed.items():
-        if ref_z is not None:
+        if ref_z is not None and row["z"] is not None:
             row.update(_same_optimum(problem, row["z"], ref_z))
         row.pop("z")
         row.update(
@@ -195,8 +212,10 @@ def run_case(
         rows.append(row)
         print(
             f"{actuation:5s} N = {n:3d} d >= {d_min:.2f}  {name:14s} "
-            f"{row['wall_time_s']:8.3f} s  it = {row['iterations']:4d}  "
-            f"eta = {row['eta']:.6f}  {'converged' if row['converged'] else 'NOT converged'}"
+            f"{row['wall_time_s']:8.3f} s (cpu {_fmt(row['cpu_time_s'], 3):>7} s)  "
+            f"it = {row['iterations'] if row['iterations'] is not None else '-':>4}  "
+            f"eta = {row['eta'] if row['eta'] is not None else math.nan:.6f}  "
+            f"{'converged' if row['converged'] else 'NOT converged'}"
             f" [{row['status']}]",
             file=sys.stderr,
             flush=True,
@@ -204,8 +223,9 @@ def run_case(
     return rows
 
 
-def _ratios(rows: list[Row]) -> dict[str, dict[str, float]]:
-    """Per case: ours / each IPOPT's wall time."""
+def _ratios(rows: list[Row], key: str = "wall_time_s") -> dict[str, dict[str, float]]:
+    """Per case: ours / each IPOPT's ``key`` (wall or CPU time; a timed-out solve counts
+    with its time limit, so its ratio is a lower bound)."""
     out: dict[str, dict[str, float]] = {}
     keys = dict.fromkeys((r["actuation"], r["intervals"], r["min_step_length_m"]) for r in rows)
     for act, n, d in keys:
@@ -218,9 +238,16 @@ def _ratios(rows: list[Row]) -> dict[str, dict[str, float]]:
             continue
         case = f"{act} N={n} d>={d:g}"
         out[case] = {
-            f"sqp/{k}": by["sqp"]["wall_time_s"] / by[k]["wall_time_s"] for k in by if k != "sqp"
-        }
+            f"sqp/{k}": None if by["sqp"][key] is None or by[k][key] is None
+            else by["sqp"][key] / by[k][key]
+            for k in by
+            if k != "sqp"
+        }  # fmt: skip
     return out
+
+
+def _fmt(x: float | None, digits: int = 2) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
 
 
 def _versions() -> dict[str, str]:
@@ -248,7 +275,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-iterations", type=int, default=3000, help="NLP iterations [3000]")
     ap.add_argument("--tol", type=float, default=1e-8, help="IPOPT tol and constr_viol_tol")
     ap.add_argument(
-        "--ipopt-max-cpu-time", type=float, default=300.0, help="IPOPT max_cpu_time, s [300]"
+        "--max-solve-seconds",
+        type=float,
+        default=120.0,
+        help="wall-time limit of one solve (a child process is stopped; IPOPT also gets it "
+        "as max_cpu_time) [120]",
     )
     ap.add_argument("--solvers", default=",".join(SOLVERS), help=f"subset of {SOLVERS}")
     ap.add_argument(
@@ -275,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
         "tol": args.tol,
         "constr_viol_tol": args.tol,
         "max_iter": args.max_iterations,
-        "max_cpu_time": args.ipopt_max_cpu_time,
+        "max_cpu_time": args.max_solve_seconds,
     }
     out = Path(args.out)
     load_start = os.getloadavg()
@@ -286,9 +317,12 @@ def main(argv: list[str] | None = None) -> int:
             for d in floors:
                 rows.extend(run_case(act, n, d, args, chosen, ipopt_options))
     ratios = _ratios(rows)
+    cpu_ratios = _ratios(rows, "cpu_time_s")
+    print("time ratios, ours / IPOPT (wall; cpu):", file=sys.stderr)
     for case, rat in ratios.items():
         print(
-            f"{case:24s} " + "  ".join(f"{k} = {v:.2f}" for k, v in rat.items()),
+            f"{case:24s} "
+            + "  ".join(f"{k} = {_fmt(v)}; {_fmt(cpu_ratios[case][k])}" for k, v in rat.items()),
             file=sys.stderr,
         )
     counts = {
@@ -328,9 +362,15 @@ def main(argv: list[str] | None = None) -> int:
             "load_average_end": list(os.getloadavg()),
         },
         "total_time_s": time.perf_counter() - t0,
-        "units": {"wall_time_s": "s (median of repeats)", "eta": "1"},
+        "max_solve_seconds": args.max_solve_seconds,
+        "units": {
+            "wall_time_s": "s, median of repeats (each solve in a child process)",
+            "cpu_time_s": "s, process CPU time of the child, median",
+            "eta": "1",
+        },
         "rows": rows,
         "time_ratio_sqp_over_ipopt": ratios,
+        "cpu_time_ratio_sqp_over_ipopt": cpu_ratios,
         "converged_counts": counts,
     }
     atomic_write_json(out / "gait_solvers.json", summary)
@@ -340,6 +380,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _plot(rows: list[Row], path: Path) -> None:
+    """Wall time (top) and iterations (bottom) against N, one column per actuation; a red
+    x marks a solve that did not converge (a timed-out one sits at the time limit)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -348,31 +390,37 @@ def _plot(rows: list[Row], path: Path) -> None:
     acts = list(dict.fromkeys(r["actuation"] for r in rows))
     floors = list(dict.fromkeys(r["min_step_length_m"] for r in rows))
     solvers = list(dict.fromkeys(r["solver"] for r in rows))
-    fig, axes = plt.subplots(1, len(acts), figsize=(5.5 * len(acts), 4.2), squeeze=False)
+    fig, axes = plt.subplots(
+        2, len(acts), figsize=(5.5 * len(acts), 7.5), squeeze=False, sharex=True
+    )
     colors = {"sqp": "C0", "ipopt-cyipopt": "C1", "ipopt-casadi": "C2"}
     styles = ["o-", "s--", "^:", "d-."]
-    for ax, act in zip(axes[0], acts, strict=True):
+    for col, act in enumerate(acts):
         for name in solvers:
             for i, d in enumerate(floors):
-                pts = sorted(
-                    (r["intervals"], r["wall_time_s"], r["converged"])
-                    for r in rows
-                    if r["solver"] == name and r["actuation"] == act
-                    and r["min_step_length_m"] == d
+                sel = sorted(
+                    (r for r in rows if r["solver"] == name and r["actuation"] == act
+                     and r["min_step_length_m"] == d),
+                    key=lambda r: r["intervals"],
                 )  # fmt: skip
-                if not pts:
-                    continue
-                x, y, ok = zip(*pts, strict=True)
-                ax.loglog(x, y, styles[i % len(styles)], color=colors.get(name, "k"),
-                          label=f"{name}, d >= {d:g} m", mfc="none")  # fmt: skip
-                bad = [(a, b) for a, b, c in pts if not c]
-                if bad:
-                    ax.loglog(*zip(*bad, strict=True), "x", color="r", ms=10)
-        ax.set_xlabel("intervals N")
-        ax.set_ylabel("wall time [s] (median)")
-        ax.set_title(f"one-shot gait NLP, {act} actuation (x: not converged)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
+                for ax, key in ((axes[0, col], "wall_time_s"), (axes[1, col], "iterations")):
+                    pts = [(r["intervals"], r[key], r["converged"]) for r in sel
+                           if r[key] is not None]  # fmt: skip
+                    if not pts:
+                        continue
+                    x, y, ok = zip(*pts, strict=True)
+                    ax.loglog(x, y, styles[i % len(styles)], color=colors.get(name, "k"),
+                              label=f"{name}, d >= {d:g} m", mfc="none")  # fmt: skip
+                    bad = [(a, b) for a, b, c in pts if not c]
+                    if bad:
+                        ax.loglog(*zip(*bad, strict=True), "x", color="r", ms=10)
+        axes[0, col].set_title(f"gait NLP, {act} actuation (red x: not converged)")
+        axes[0, col].set_ylabel("wall time [s] (median)")
+        axes[1, col].set_ylabel("iterations")
+        axes[1, col].set_xlabel("intervals N")
+        for ax in axes[:, col]:
+            ax.grid(True, which="both", alpha=0.3)
+        axes[0, col].legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

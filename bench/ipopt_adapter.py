@@ -12,6 +12,8 @@ problem's exact Lagrangian Hessian ``S W S`` (lower triangle, IPOPT's convention
 from __future__ import annotations
 
 import inspect
+import math
+import multiprocessing as mp
 import statistics
 import time
 from collections.abc import Callable
@@ -189,23 +191,72 @@ def solve_cyipopt(
     )
 
 
-def interleaved_medians(fns: dict[str, Callable[[], Row]], repeats: int) -> dict[str, Row]:
+def call_with_timeout(fn: Callable[[], Row], seconds: float) -> tuple[Row | None, float, float]:
+    """``fn()`` in a forked child process, abandoned after ``seconds`` of wall time (our
+    SQP has no time limit of its own). Returns ``(row, wall_s, cpu_s)``, the times measured
+    in the child around the call (``row["solve_time_s"]``, if ``fn`` reports one, replaces
+    the wall time); ``(None, seconds, nan)`` when the child was killed; an exception in
+    ``fn`` is raised here as RuntimeError with its text."""
+    ctx = mp.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+
+    def child() -> None:
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            row = fn()
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            send.send(("ok", row, float(row.pop("solve_time_s", wall)), cpu))
+        except Exception as exc:  # reported to the parent, which raises it
+            send.send(("error", f"{type(exc).__name__}: {exc}", 0.0, 0.0))
+        send.close()
+
+    proc = ctx.Process(target=child, daemon=True)
+    proc.start()
+    send.close()
+    msg = recv.recv() if recv.poll(seconds) else None
+    if proc.is_alive():
+        proc.kill()
+    proc.join()
+    recv.close()
+    if msg is None:
+        return None, float(seconds), math.nan
+    if msg[0] == "error":
+        raise RuntimeError(msg[1])
+    return msg[1], msg[2], msg[3]
+
+
+def interleaved_medians(
+    fns: dict[str, Callable[[], Row]],
+    repeats: int,
+    timeout_s: float,
+    timeout_row: Callable[[float], Row],
+) -> dict[str, Row]:
     """Run every solver ``repeats`` times, taking turns (repeat 1 of each, then repeat 2 of
-    each, ...), so that a load change on the machine hits all alike; each row gets
-    ``wall_time_s`` (median), ``wall_times_s`` (all) and ``repeats``. A row that reports
-    ``solve_time_s`` is timed by it (e.g. without a symbolic build), else by the call.
+    each, ...), so that a load change on the machine hits all alike; each solve in its own
+    child process (:func:`call_with_timeout`). Each row gets ``wall_time_s`` and
+    ``cpu_time_s`` (medians; CPU None if every solve timed out), ``wall_times_s``,
+    ``cpu_times_s`` (all) and ``repeats``. A
+    solver whose solve timed out gets ``timeout_row(timeout_s)`` and is not repeated.
     The last repeat's row is kept."""
-    times: dict[str, list[float]] = {k: [] for k in fns}
+    walls: dict[str, list[float]] = {k: [] for k in fns}
+    cpus: dict[str, list[float]] = {k: [] for k in fns}
     rows: dict[str, Row] = {}
     for _ in range(repeats):
         for name, fn in fns.items():
-            t0 = time.perf_counter()
-            row = fn()
-            wall = time.perf_counter() - t0
-            times[name].append(float(row.pop("solve_time_s", wall)))
+            if rows.get(name, {}).get("timed_out"):
+                continue
+            row, wall, cpu = call_with_timeout(fn, timeout_s)
+            if row is None:
+                row = {**timeout_row(timeout_s), "timed_out": True}
+            walls[name].append(wall)
+            if math.isfinite(cpu):
+                cpus[name].append(cpu)
             rows[name] = row
     for name, row in rows.items():
-        row["wall_time_s"] = statistics.median(times[name])
-        row["wall_times_s"] = times[name]
-        row["repeats"] = repeats
+        row["wall_time_s"] = statistics.median(walls[name])
+        row["wall_times_s"] = walls[name]
+        row["cpu_time_s"] = statistics.median(cpus[name]) if cpus[name] else None
+        row["cpu_times_s"] = cpus[name]
+        row["repeats"] = len(walls[name])
+        row.setdefault("timed_out", False)
     return rows

@@ -126,3 +126,19 @@ def test_ipopt_callbacks_are_the_scaled_nlp_of_solve_nlp() -> None:
     assert lo.size == cb.n_rows == problem.n_equalities + nlp.lbg_in.size
     np.testing.assert_array_equal(np.clip(nlp.lbg_in, -1e20, 1e20), lo[problem.n_equalities :])
     np.testing.assert_array_equal(np.clip(nlp.ubg_in, -1e20, 1e20), up[problem.n_equalities :])
+
+
+def test_call_with_timeout_returns_the_row_or_stops_the_child() -> None:
+    """A solve in a child process: its row and times come back; one past the limit is
+    stopped (None, the limit) within about the limit; an exception is re-raised."""
+    import time
+
+    from ipopt_adapter import call_with_timeout
+
+    row, wall, cpu = call_with_timeout(lambda: {"x": 1, "solve_time_s": 0.25}, 30.0)
+    assert row == {"x": 1} and wall == 0.25 and cpu >= 0.0
+    t0 = time.perf_counter()
+    row, wall, _ = call_with_timeout(lambda: {"x": time.sleep(30.0)}, 0.5)
+    assert row is None and wall == 0.5 and time.perf_counter() - t0 < 10.0
+    with pytest.raises(RuntimeError, match="ZeroDivisionError"):
+        call_with_timeout(lambda: {"x": 1 / 0}, 30.0)
