@@ -191,7 +191,7 @@ def run_case(
         {k: fns[k] for k in chosen}, args.repeats, args.max_solve_seconds, _timeout_row
     )
     ref_z = timed["sqp"]["z"] if "sqp" in timed else None
-    if ref_z is not None:
+    if ref_z is not None and np.all(np.isfinite(ref_z)):
         at_sol = compare_with(problem, nlp, [ref_z])
         _check_same_nlp(at_sol, f"at our SQP's answer ({actuation}, N = {n})")
         diffs = {k: max(v, at_sol.get(k, 0.0)) for k, v in diffs.items()}
