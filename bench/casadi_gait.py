@@ -62,8 +62,8 @@ EQUALITY_GROUPS: tuple[str, ...] = (
 
 
 def _rot(theta: Any) -> Any:
-    """Unit vector of a leg from its lower end, at angle ``theta`` from the vertical, leaning
-    back for ``theta > 0``: ``(-sin theta, cos theta)``."""
+    """Unit vector along a leg from its foot to the hip, at ``theta`` from the vertical
+    (``theta > 0``: the hip behind the foot): ``(-sin theta, cos theta)``."""
     return ca.vertcat(-ca.sin(theta), ca.cos(theta))
 
 
@@ -71,8 +71,9 @@ class _Compass:
     """Kinematics, Lagrangian and impact of the general compass, symbolic."""
 
     def __init__(self, settings: GaitSettings) -> None:
+        if settings.actuation not in ("full", "under"):
+            raise ValueError(f"actuation must be 'full' or 'under', got {settings.actuation!r}")
         p = settings.params
-        self.p = p
         m, mh, lg, g = p.mass_leg, p.mass_hip, p.leg_length, p.gravity
         a = p.com_from_foot
         b = lg - a
@@ -122,8 +123,6 @@ class _Compass:
         joints = ca.jacobian(ca.vertcat(q[0], q[1] - q[0]), q)
         b_full = np.asarray(ca.DM(ca.evalf(joints.T)))
         self.B = b_full if settings.actuation == "full" else b_full[:, 1:]
-        if settings.actuation not in ("full", "under"):
-            raise ValueError(f"actuation must be 'full' or 'under', got {settings.actuation!r}")
         self.weight = (mh + 2.0 * m) * g
         qa, qb, h = ca.SX.sym("qa", 2), ca.SX.sym("qb", 2), ca.SX.sym("h")
         ld = h * self.lagrangian((qa + qb) / 2, (qb - qa) / h)
