@@ -21,14 +21,15 @@ difference <= 1e-10, else the run stops with exit 1); after the solves also at o
 answer.
 
 Per case and solver: wall time and process CPU time (medians of the repeats, the solvers
-taking turns, each solve in a forked child process stopped after ``--max-solve-seconds``,
-our SQP having no time limit of its own: a timed-out solver is not repeated and its ratio
-is a lower bound; CasADi: the IPOPT call, its symbolic build reported apart; each SQP solve
-builds its QP patterns anew), iterations, status, converged (the
-solver's success and our re-checked violation of rows, bounds and linear rows <= 1e-8),
-eta, and the same-optimum check against our SQP (eta difference; T and the pre-impact
-state). Prints the time ratios ours / IPOPT-cyipopt and ours / IPOPT-CasADi. Writes
-``gait_solvers.json`` and ``gait_solvers.png``.
+taking turns, each solve in a forked child process stopped at ``--max-solve-cpu-seconds``
+of CPU time, our SQP having no time limit of its own: a stopped solver is not repeated and
+its time ratio is a lower bound; nor is a solve longer than ``--repeat-below-seconds``;
+CasADi: the IPOPT call, its symbolic build reported apart; each SQP solve builds its QP
+patterns anew), iterations, status, converged (the solver's success and our re-checked
+violation of rows, bounds and linear rows <= 1e-6: IPOPT relaxes its bounds by 1e-8
+relative), eta, and the same-optimum check against our SQP (eta difference; T and the
+pre-impact state). Prints the time ratios ours / IPOPT-cyipopt and ours / IPOPT-CasADi.
+Writes ``gait_solvers.json`` and ``gait_solvers.png``.
 
 Run: ``make bench`` (the default grid: N = 24, 48, 96, both actuations, floors 0.2, 0.35,
 0.5 m, 3 repeats; about 10-15 min on 2 cores, depending on our SQP) or
@@ -127,7 +128,7 @@ def run_casadi(problem: PeriodicGaitProblem, z0: np.ndarray, solver: CasadiIpopt
 
 def _timeout_row(seconds: float) -> Row:
     return {
-        "status": f"timeout: stopped after {seconds:g} s wall time",
+        "status": f"timeout: stopped at its CPU-time limit, {seconds:g} s",
         "converged": False,
         "iterations": None,
         "eta": None,
@@ -188,7 +189,11 @@ def run_case(
         casadi_solver = CasadiIpopt(nlp, ipopt_options)
         fns["ipopt-casadi"] = lambda: run_casadi(problem, z0, casadi_solver)
     timed = interleaved_medians(
-        {k: fns[k] for k in chosen}, args.repeats, args.max_solve_seconds, _timeout_row
+        {k: fns[k] for k in chosen},
+        args.repeats,
+        args.max_solve_cpu_seconds,
+        _timeout_row,
+        args.repeat_below_seconds,
     )
     ref_z = timed["sqp"]["z"] if "sqp" in timed else None
     if ref_z is not None and np.all(np.isfinite(ref_z)):
@@ -275,11 +280,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-iterations", type=int, default=3000, help="NLP iterations [3000]")
     ap.add_argument("--tol", type=float, default=1e-8, help="IPOPT tol and constr_viol_tol")
     ap.add_argument(
-        "--max-solve-seconds",
+        "--max-solve-cpu-seconds",
         type=float,
-        default=120.0,
-        help="wall-time limit of one solve (a child process is stopped; IPOPT also gets it "
-        "as max_cpu_time) [120]",
+        default=60.0,
+        help="CPU-time limit of one solve (its child process is stopped; IPOPT also gets it "
+        "as max_cpu_time) [60]",
+    )
+    ap.add_argument(
+        "--repeat-below-seconds",
+        type=float,
+        default=20.0,
+        help="a solver whose solve took longer (wall) is not repeated in that case [20]",
     )
     ap.add_argument("--solvers", default=",".join(SOLVERS), help=f"subset of {SOLVERS}")
     ap.add_argument(
@@ -306,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         "tol": args.tol,
         "constr_viol_tol": args.tol,
         "max_iter": args.max_iterations,
-        "max_cpu_time": args.max_solve_seconds,
+        "max_cpu_time": args.max_solve_cpu_seconds,
     }
     out = Path(args.out)
     load_start = os.getloadavg()
@@ -362,7 +373,8 @@ def main(argv: list[str] | None = None) -> int:
             "load_average_end": list(os.getloadavg()),
         },
         "total_time_s": time.perf_counter() - t0,
-        "max_solve_seconds": args.max_solve_seconds,
+        "max_solve_cpu_seconds": args.max_solve_cpu_seconds,
+        "repeat_below_seconds": args.repeat_below_seconds,
         "units": {
             "wall_time_s": "s, median of repeats (each solve in a child process)",
             "cpu_time_s": "s, process CPU time of the child, median",

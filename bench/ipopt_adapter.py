@@ -14,6 +14,8 @@ from __future__ import annotations
 import inspect
 import math
 import multiprocessing as mp
+import resource
+import signal
 import statistics
 import time
 from collections.abc import Callable
@@ -191,16 +193,23 @@ def solve_cyipopt(
     )
 
 
-def call_with_timeout(fn: Callable[[], Row], seconds: float) -> tuple[Row | None, float, float]:
-    """``fn()`` in a forked child process, abandoned after ``seconds`` of wall time (our
-    SQP has no time limit of its own). Returns ``(row, wall_s, cpu_s)``, the times measured
-    in the child around the call (``row["solve_time_s"]``, if ``fn`` reports one, replaces
-    the wall time); ``(None, seconds, nan)`` when the child was killed; an exception in
-    ``fn`` is raised here as RuntimeError with its text."""
+def call_with_timeout(
+    fn: Callable[[], Row], cpu_seconds: float, wall_factor: float = 5.0
+) -> tuple[Row | None, float, float]:
+    """``fn()`` in a forked child process limited to ``cpu_seconds`` of CPU time (our SQP
+    has no time limit of its own; a CPU limit stops the same solve on a loaded machine as
+    on a quiet one), and to ``wall_factor`` times that in wall time. Returns ``(row, wall_s,
+    cpu_s)``, the times measured in the child around the call (``row["solve_time_s"]``, if
+    ``fn`` reports one, replaces the wall time); ``(None, wall_s, cpu_seconds)`` when the
+    child was stopped at its CPU limit, ``(None, wall_s, nan)`` at the wall limit; an
+    exception in ``fn`` is raised here as RuntimeError with its text."""
     ctx = mp.get_context("fork")
     recv, send = ctx.Pipe(duplex=False)
 
     def child() -> None:
+        used = time.process_time()
+        limit = int(math.ceil(used + cpu_seconds))
+        resource.setrlimit(resource.RLIMIT_CPU, (limit, limit + 5))  # SIGXCPU, then KILL
         t0, c0 = time.perf_counter(), time.process_time()
         try:
             row = fn()
@@ -210,16 +219,30 @@ def call_with_timeout(fn: Callable[[], Row], seconds: float) -> tuple[Row | None
             send.send(("error", f"{type(exc).__name__}: {exc}", 0.0, 0.0))
         send.close()
 
+    t_start = time.perf_counter()
     proc = ctx.Process(target=child, daemon=True)
     proc.start()
     send.close()
-    msg = recv.recv() if recv.poll(seconds) else None
-    if proc.is_alive():
+    msg = None
+    deadline = t_start + wall_factor * cpu_seconds
+    while msg is None and time.perf_counter() < deadline:
+        if recv.poll(0.2):
+            try:
+                msg = recv.recv()
+            except EOFError:  # the child died (its CPU limit): no answer
+                break
+        elif not proc.is_alive() and not recv.poll(0):
+            break
+    proc.join(timeout=0.0 if msg is None and time.perf_counter() >= deadline else 2.0)
+    killed_here = proc.is_alive()
+    if killed_here:
         proc.kill()
     proc.join()
     recv.close()
     if msg is None:
-        return None, float(seconds), math.nan
+        # stopped by its CPU limit: it used that much; stopped here (wall): unknown
+        at_limit = not killed_here and proc.exitcode in (-signal.SIGXCPU, -signal.SIGKILL)
+        return None, time.perf_counter() - t_start, cpu_seconds if at_limit else math.nan
     if msg[0] == "error":
         raise RuntimeError(msg[1])
     return msg[1], msg[2], msg[3]
@@ -228,35 +251,42 @@ def call_with_timeout(fn: Callable[[], Row], seconds: float) -> tuple[Row | None
 def interleaved_medians(
     fns: dict[str, Callable[[], Row]],
     repeats: int,
-    timeout_s: float,
+    cpu_limit_s: float,
     timeout_row: Callable[[float], Row],
+    repeat_below_s: float = math.inf,
 ) -> dict[str, Row]:
     """Run every solver ``repeats`` times, taking turns (repeat 1 of each, then repeat 2 of
     each, ...), so that a load change on the machine hits all alike; each solve in its own
-    child process (:func:`call_with_timeout`). Each row gets ``wall_time_s`` and
-    ``cpu_time_s`` (medians; CPU None if every solve timed out), ``wall_times_s``,
-    ``cpu_times_s`` (all) and ``repeats``. A
-    solver whose solve timed out gets ``timeout_row(timeout_s)`` and is not repeated.
-    The last repeat's row is kept."""
+    child process (:func:`call_with_timeout`, ``cpu_limit_s``). Each row gets
+    ``wall_time_s`` and ``cpu_time_s`` (medians; CPU None if no solve finished),
+    ``wall_times_s``, ``cpu_times_s`` (all), ``repeats`` and ``timed_out`` (a solve was
+    stopped). A solver is not repeated after a stopped solve, nor after one longer than
+    ``repeat_below_s`` of wall time (a long solve's time varies less than a short one's).
+    The row is the last finished solve's (the solve is deterministic, its time is not), else
+    ``timeout_row(cpu_limit_s)``."""
     walls: dict[str, list[float]] = {k: [] for k in fns}
     cpus: dict[str, list[float]] = {k: [] for k in fns}
     rows: dict[str, Row] = {}
+    done: set[str] = set()
     for _ in range(repeats):
         for name, fn in fns.items():
-            if rows.get(name, {}).get("timed_out"):
+            if name in done:
                 continue
-            row, wall, cpu = call_with_timeout(fn, timeout_s)
-            if row is None:
-                row = {**timeout_row(timeout_s), "timed_out": True}
+            row, wall, cpu = call_with_timeout(fn, cpu_limit_s)
             walls[name].append(wall)
             if math.isfinite(cpu):
                 cpus[name].append(cpu)
-            rows[name] = row
+            if row is None:
+                done.add(name)
+                rows[name] = {**rows.get(name, timeout_row(cpu_limit_s)), "timed_out": True}
+                continue
+            rows[name] = {**row, "timed_out": False}
+            if wall > repeat_below_s:
+                done.add(name)
     for name, row in rows.items():
         row["wall_time_s"] = statistics.median(walls[name])
         row["wall_times_s"] = walls[name]
         row["cpu_time_s"] = statistics.median(cpus[name]) if cpus[name] else None
         row["cpu_times_s"] = cpus[name]
         row["repeats"] = len(walls[name])
-        row.setdefault("timed_out", False)
     return rows
