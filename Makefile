@@ -46,8 +46,9 @@ reproduce: $(STAMP)
 	$(VENV)/bin/compass-dmoc reproduce --out $(OUT)
 
 # Benchmarks compare with IPOPT: cyipopt builds against Debian's coinor-libipopt-dev.
-# bench/gait_solvers.py's default grid takes about 10-15 min on 2 cores (it depends on our
-# SQP); `make bench GAIT_BENCH=--quick` runs one N and one step-length floor (~1 min).
+# bench/gait_solvers.py's default grid (18 cases) took 32 min on 2 cores under a load of ~11,
+# most of it our SQP at its 60 s CPU limit per solve (less as the SQP gets faster);
+# `make bench GAIT_BENCH=--quick` runs N = 24 at one step-length floor (~1 min).
 BENCH_DEBS := coinor-libipopt-dev liblapack-dev libblas-dev pkg-config
 GAIT_BENCH ?=
 bench: $(STAMP)

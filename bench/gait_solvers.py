@@ -32,8 +32,9 @@ pre-impact state). Prints the time ratios ours / IPOPT-cyipopt and ours / IPOPT-
 Writes ``gait_solvers.json`` and ``gait_solvers.png``.
 
 Run: ``make bench`` (the default grid: N = 24, 48, 96, both actuations, floors 0.2, 0.35,
-0.5 m, 3 repeats; about 10-15 min on 2 cores, depending on our SQP) or
-``python bench/gait_solvers.py --quick`` (N = 24, floor 0.35 m, 1 repeat; about a minute).
+0.5 m, 3 repeats; 32 min on 2 cores under a load of ~11, most of it our SQP at its CPU
+limit, less as it gets faster) or ``python bench/gait_solvers.py --quick`` (N = 24, floor
+0.35 m, 1 repeat; about a minute).
 """
 
 from __future__ import annotations
