@@ -4,9 +4,14 @@ Issue "Simple Hybrid DMOC", beyond the paper's two points: for each floor d_min 
 0.1..0.6 m a multi-start search (:func:`compass_dmoc.hybrid_dmoc.sweep_step_length`), its
 lowest converged optimum's discrete eta (validated or not), the continuous-time eta of its
 replayed torques, T and speed, and the impact-loss lower bound beside it.
-Fully actuated on N = 24 intervals with the default bounds; hip only on N = 60 with the
-swing foot allowed 1 cm below the ground (``GaitBounds.scuff_depth``, why: its docstring).
+Fully actuated on N = 24 intervals with the default bounds; hip only as the gait
+command's hip-only default: N = 30, the swing foot allowed 1 cm below the ground
+(``GaitBounds.scuff_depth``, why: its docstring) and |interval torque| <= 30 N m.
 Both with the default endpoint-power cost (``GaitSettings.cost_quadrature``).
+Every (actuation, floor) point is one job on a process pool of one worker per core
+(:func:`compass_dmoc.parallel.default_executor`; ``--workers``), each point printed as it
+finishes with its wall time; the JSON records each point's wall time, the whole run's wall
+and CPU time and the machine's load.
 Writes ``bench/results/gait_sweep_{full,under}.json`` and ``bench/results/gait_sweep.png``.
 
     .venv/bin/python bench/gait_sweep.py [--starts 1] [--points 6] [--actuation full|under]
@@ -17,26 +22,83 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import sys
+import time
+from concurrent.futures import as_completed
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from compass_dmoc.hybrid_dmoc import (
     GaitBounds,
     GaitSettings,
+    SweepPoint,
     plot_eta_sweep,
     sweep_step_length,
 )
 from compass_dmoc.io import atomic_write_json
+from compass_dmoc.parallel import available_cores, default_executor, job_result, submit_jobs
 
 CASES: dict[str, GaitSettings] = {
     "full": GaitSettings(actuation="full", intervals=24),
     "under": GaitSettings(
-        actuation="under", intervals=60, bounds=replace(GaitBounds(), scuff_depth=0.01)
+        actuation="under",
+        intervals=30,
+        bounds=replace(GaitBounds(), scuff_depth=0.01, torque_limit=30.0),
     ),
 }
+
+
+def sweep_point(settings: GaitSettings, floor: float, starts: int) -> tuple[SweepPoint, float]:
+    """One floor of the sweep (a job): its :class:`SweepPoint` and its wall time [s]."""
+    t0 = time.perf_counter()
+    (point,) = sweep_step_length(settings, [floor], starts, 0)
+    return point, time.perf_counter() - t0
+
+
+def _cpu_s() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _line(key: str, point: SweepPoint, wall: float) -> str:
+    low = point.to_dict()["lowest_converged"] or {}
+    reasons = "; ".join(low.get("reasons") or [])
+    return (
+        f"  {key:5s} d >= {point.min_step_length:.2f} m ({wall:.0f} s): eta "
+        f"{low.get('eta', np.nan):.6f} (replayed {low.get('eta_replay', np.nan):.6f}, bound "
+        f"{low.get('impact_loss_lower_bound', np.nan):.6f}), T {low.get('step_time_s', np.nan):.3f}"
+        f" s, valid {low.get('valid')}" + (f" ({reasons})" if reasons else "")
+    )
+
+
+def run_sweeps(
+    cases: dict[str, GaitSettings], lengths: list[float], starts: int, workers: int | None
+) -> dict[str, list[tuple[SweepPoint, float]]]:
+    """Every (actuation, floor) point as one job on a pool; the points per actuation in
+    floor order, each with its wall time."""
+    tasks = [(key, d) for key in cases for d in lengths]
+    executor = default_executor(workers)
+    try:
+        jobs = [(sweep_point, (cases[key], d, starts)) for key, d in tasks]
+        futures = submit_jobs(executor, jobs)
+        index = {f: i for i, f in enumerate(futures)}
+        done: dict[int, tuple[SweepPoint, float]] = {}
+        for future in as_completed(futures):
+            i = index[future]
+            done[i] = job_result(executor, future)
+            print(f"[{len(done)}/{len(tasks)}]" + _line(tasks[i][0], *done[i]), file=sys.stderr)
+    finally:
+        executor.shutdown()
+    out: dict[str, list[tuple[SweepPoint, float]]] = {key: [] for key in cases}
+    for i, (key, _) in enumerate(tasks):
+        out[key].append(done[i])
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--replot", action="store_true", help="only redraw the figure from the JSON files"
     )
+    ap.add_argument("--workers", type=int, default=None, help="pool size (default: cores)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -57,24 +120,27 @@ def main(argv: list[str] | None = None) -> int:
     cases = {} if args.replot else {
         k: v for k, v in CASES.items() if args.actuation in (k, "both")
     }  # fmt: skip
-    for key, settings in cases.items():
-        pts = sweep_step_length(
-            settings, lengths, args.starts, 0, progress=lambda m: print(m, file=sys.stderr)
-        )
-        doc = {
-            "actuation": key,
-            "points": [p.to_dict() for p in pts],
-            "settings": settings.to_dict(),
+    if cases:
+        load0, wall0, cpu0 = os.getloadavg()[0], time.perf_counter(), _cpu_s()
+        results = run_sweeps(cases, lengths, args.starts, args.workers)
+        run: dict[str, Any] = {
+            "wall_time_s": time.perf_counter() - wall0,
+            "cpu_time_s": _cpu_s() - cpu0,
+            "workers": args.workers or available_cores(),
+            "load_average_1min_before_after": [load0, os.getloadavg()[0]],
+            "actuations": sorted(cases),
         }
-        print(f"wrote {atomic_write_json(out / f'gait_sweep_{key}.json', doc)}")
-        for p in pts:
-            low = p.to_dict()["lowest_converged"] or {}
-            print(
-                f"  {key:5s} d >= {p.min_step_length:.2f} m: eta {low.get('eta', np.nan):.6f} "
-                f"(replayed {low.get('eta_replay', np.nan):.6f}, bound "
-                f"{low.get('impact_loss_lower_bound', np.nan):.6f}), "
-                f"T {low.get('step_time_s', np.nan):.3f} s, valid {low.get('valid')}"
-            )
+        for key, settings in cases.items():
+            doc = {
+                "actuation": key,
+                "points": [{**p.to_dict(), "wall_time_s": wall} for p, wall in results[key]],
+                "settings": settings.to_dict(),
+                "run": run,
+            }
+            print(f"wrote {atomic_write_json(out / f'gait_sweep_{key}.json', doc)}")
+            for p, wall in results[key]:
+                print(_line(key, p, wall))
+        print(f"sweep: {run['wall_time_s']:.0f} s wall, {run['cpu_time_s']:.0f} s CPU")
     # the figure always comes from the files, so one actuation can be re-run alone
     sweeps = {}
     for key in CASES:

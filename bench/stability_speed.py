@@ -19,8 +19,9 @@ before and after, and the table's numbers (:func:`compass_dmoc.stability.table_r
 per controller the largest relative change of each number between the two settings and
 the speed-up. ``--settings default`` skips the slow reference runs.
 
-Run: ``python bench/stability_speed.py --out bench/results`` (about 10 minutes on 2
-cores with the reference runs).
+Run: ``python bench/stability_speed.py --out bench/results`` (every controller of
+:data:`compass_dmoc.tracking.CONTROLLER_NAMES`; ``--controllers phase,lqr-time`` for some;
+``--settings default`` without the slow reference runs).
 """
 
 from __future__ import annotations
@@ -40,7 +41,12 @@ from compass_dmoc.io import atomic_write_json
 from compass_dmoc.parallel import InlineExecutor, available_cores, default_executor
 from compass_dmoc.simulation import REFERENCE_RTOL
 from compass_dmoc.stability import WALK_RTOL, analyze, table_row
-from compass_dmoc.tracking import make_controller, reference_system, with_actuation
+from compass_dmoc.tracking import (
+    CONTROLLER_NAMES,
+    make_controller,
+    reference_system,
+    with_actuation,
+)
 
 SETTINGS = ("reference", "default")
 
@@ -95,7 +101,7 @@ def _relative_changes(ref: dict[str, Any], new: dict[str, Any]) -> dict[str, flo
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--gait", default="optimal-full")
-    ap.add_argument("--controllers", default="phase,lqr-time")
+    ap.add_argument("--controllers", default=",".join(CONTROLLER_NAMES))
     ap.add_argument("--settings", default=",".join(SETTINGS), help="reference,default")
     ap.add_argument("--out", default="bench/results")
     args = ap.parse_args(argv)

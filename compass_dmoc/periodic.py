@@ -110,16 +110,25 @@ def poincare_map(
     *,
     jacobian: bool = True,
     t_max: float = 10.0,
+    jacobian_error_control: bool = True,
 ) -> PoincareEvaluation:
     """``P(x)``: one step from the post-impact state ``x`` to the next post-impact state.
 
     Raises :class:`LimitCycleError` if the step does not end in an impact (it fell, or no
     impact within ``t_max`` seconds). With ``jacobian=True`` also returns the exact ``DP``,
     the saltation matrix and the monodromy matrix (module docstring).
+    ``jacobian_error_control=False``: the variational equations ride on the steps the
+    state needs (:func:`~compass_dmoc.simulation.integrate_interval`).
     """
     x = np.asarray(x, dtype=float).reshape(system.n_state)
     interval, status, message = integrate_interval(
-        system, controller, x, 0.0, t_max, variational=jacobian
+        system,
+        controller,
+        x,
+        0.0,
+        t_max,
+        variational=jacobian,
+        variational_error_control=jacobian_error_control,
     )
     if status != "impact" or interval.pre_impact is None:
         raise LimitCycleError(
@@ -464,6 +473,7 @@ def newton_limit_cycle(
     tol: float = 1e-11,
     max_iterations: int = 30,
     t_max: float = 10.0,
+    jacobian_error_control: bool = True,
 ) -> LimitCycle:
     r"""Newton's method for the fixed point of the Poincare map from ``guess``.
 
@@ -479,6 +489,10 @@ def newton_limit_cycle(
     max_iterations : int
     t_max : s
         Longest step accepted.
+    jacobian_error_control : bool
+        False: the variational equations ride on the state's steps (:func:`poincare_map`;
+        several times cheaper with stiff feedback, the map then carries its integration
+        error of ~1e-10, so ``tol`` should be ~1e-9).
 
     Returns
     -------
@@ -500,7 +514,13 @@ def newton_limit_cycle(
 
     def evaluate(z: Array) -> tuple[PoincareEvaluation, Array] | None:
         try:
-            ev = poincare_map(system, controller, section.chart(z), t_max=t_max)
+            ev = poincare_map(
+                system,
+                controller,
+                section.chart(z),
+                t_max=t_max,
+                jacobian_error_control=jacobian_error_control,
+            )
         except LimitCycleError:
             return None
         return ev, section.coordinates(ev.x_next) - z

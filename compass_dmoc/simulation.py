@@ -57,6 +57,22 @@ COST_FIELDS: tuple[str, str, str] = ("int_norm_u", "int_norm_u_squared", "work")
 _N_COST = len(COST_FIELDS)
 #: Sub-points per solver step at which the guard function is sampled.
 _GUARD_SAMPLES = 8
+#: Without dense output (``dense_output=False``) the guard is first sampled on the cubic
+#: Hermite interpolant of the step's ends (states and rates, error ~h^4 |x^(4)| / 384, below
+#: 1e-7 on the walks' steps); the step's own dense output and the exact search follow only
+#: where a sample comes within this margin [units of H: m for the compass] of the guard.
+_GUARD_MARGIN = 1e-3
+_HERMITE_S = np.linspace(0.0, 1.0, _GUARD_SAMPLES + 1)
+#: Cubic Hermite basis at the sub-points: columns weigh (y0, h f0, y1, h f1).
+_HERMITE = np.stack(
+    [
+        2 * _HERMITE_S**3 - 3 * _HERMITE_S**2 + 1,
+        _HERMITE_S**3 - 2 * _HERMITE_S**2 + _HERMITE_S,
+        -2 * _HERMITE_S**3 + 3 * _HERMITE_S**2,
+        _HERMITE_S**3 - _HERMITE_S**2,
+    ],
+    axis=1,
+)
 #: A guard crossing needs the interval to have lasted this long [s] (not the reset point).
 _MIN_INTERVAL = 1e-9
 #: Default ODE tolerances: the reference accuracy (Poincare maps, Floquet multipliers).
@@ -83,8 +99,9 @@ class FlowInterval:
     cost : dict
         ``int_norm_u`` [N m s], ``int_norm_u_squared`` [N^2 m^2 s], ``work`` [J] over
         the interval (see the module docstring).
-    dense : scipy.integrate.OdeSolution
-        Dense output of the augmented state (state, then the three quadratures).
+    dense : scipy.integrate.OdeSolution or None
+        Dense output of the augmented state (state, then the three quadratures); None for
+        an interval integrated with ``dense_output=False``.
     state_transition : (n_x, n_x) or None
         ``Phi(t1) = dx(t1^-)/dx(t0)`` at fixed final time, if computed.
     impact_energy_loss : J or None
@@ -114,14 +131,19 @@ class FlowInterval:
         if np.any(tt < self.t0 - 1e-12) or np.any(tt > self.t1 + 1e-12):
             raise ValueError(f"times must lie in [{self.t0}, {self.t1}] s")
         n = self.x.shape[1]
-        y = np.asarray(self.dense(np.clip(tt, self.t0, self.t1)))
+        y = np.asarray(self._dense()(np.clip(tt, self.t0, self.t1)))
         return np.moveaxis(y[:n], 0, -1)
+
+    def _dense(self) -> Any:
+        if self.dense is None:
+            raise ValueError("this interval was integrated without dense output")
+        return self.dense
 
     def quadratures(self, t: ArrayLike) -> Array:
         """Running cost quadratures (``COST_FIELDS``) at times ``t``, shape ``t.shape + (3,)``."""
         tt = np.clip(np.asarray(t, dtype=float), self.t0, self.t1)
         n = self.x.shape[1]
-        y = np.asarray(self.dense(tt))
+        y = np.asarray(self._dense()(tt))
         return np.moveaxis(y[n : n + _N_COST], 0, -1)
 
 
@@ -223,12 +245,21 @@ def integrate_interval(
     rtol: float = REFERENCE_RTOL,
     atol: float = REFERENCE_ATOL,
     method: str = "DOP853",
+    dense_output: bool = True,
+    variational_error_control: bool = True,
 ) -> tuple[FlowInterval, str, str]:
     """Integrate one hybrid interval from ``(t0, x0)`` to the first guard crossing.
 
     Returns ``(interval, status, message)`` with status ``"impact"``, ``"fell"``,
     ``"no_impact"`` (reached ``t_end``) or ``"solver_failed"``. The reset is *not*
     applied to ``interval`` here; :func:`simulate_hybrid` does that.
+    ``dense_output=False``: the interval keeps no dense output (``dense`` is None; for a
+    walk judged by its impacts), and a step's dense output is only built where the guard
+    comes near (``_GUARD_MARGIN``); the impacts found are the same.
+    ``variational_error_control=False``: the step size is chosen on the state and the
+    quadratures alone and ``Phi`` is integrated on those steps (with stiff feedback the
+    error control of ``Phi`` takes up to 5x the steps the state needs; the state is then
+    accurate to its tolerance, not far beyond it).
     """
     x0 = np.asarray(x0, dtype=float).reshape(system.n_state)
     n, b = system.n_state, np.asarray(system.input_map, dtype=float)
@@ -259,13 +290,17 @@ def integrate_interval(
     if variational:
         y0[n + _N_COST :] = np.eye(n).ravel()
     solver_class = _solver_class(method)
+    tolerance = np.full(n_y, float(atol))
+    if not variational_error_control:
+        # the step size follows the state and the quadratures; Phi rides on those steps
+        tolerance[n + _N_COST :] = np.inf
 
     def start_segment(i: int, t_start: float, y_start: Array) -> Any:
         # clamp the clock with the breakpoints themselves (t0 + b - t0 may round below b)
         seg[0] = -np.inf if i == 0 else breaks[i - 1]
         seg[1] = np.inf if i == len(breaks) else float(np.nextafter(breaks[i], -np.inf))
         bound = t_end if i == len(breaks) else t0 + breaks[i]
-        return solver_class(rhs, t_start, y_start, t_bound=bound, rtol=rtol, atol=atol)
+        return solver_class(rhs, t_start, y_start, t_bound=bound, rtol=rtol, atol=tolerance)
 
     segment = 0
     solver = start_segment(segment, t0, y0)
@@ -283,10 +318,23 @@ def integrate_interval(
         if solver.status != "running":
             break
         t_prev = solver.t
+        y_prev, f_prev = solver.y[:n].copy(), solver.f[:n].copy()
         msg = solver.step()
         if solver.status == "failed":
             status, message = "solver_failed", f"ODE solver failed at t = {t_prev:.6g} s: {msg}"
             break
+        if not dense_output:
+            h = solver.t - t_prev
+            ends = np.stack([y_prev, h * f_prev, solver.y[:n], h * solver.f[:n]])
+            near = min(float(system.unilateral_constraint(xk)) for xk in _HERMITE @ ends)
+            if near > _GUARD_MARGIN:
+                ts.append(solver.t)
+                ys.append(solver.y.copy())
+                reason = system.failure(solver.y[:n])
+                if reason is not None:
+                    status, message = "fell", f"{reason} (t = {solver.t:.6g} s)"
+                    break
+                continue
         dense = solver.dense_output()
         sub = np.linspace(t_prev, solver.t, _GUARD_SAMPLES + 1)
         x_sub = np.asarray(dense(sub))[:n]  # one call for all sub-points
@@ -308,7 +356,8 @@ def integrate_interval(
             ys.append(np.asarray(dense(t_hit)))
             status, message = "impact", f"impact at t = {t_hit:.10g} s"
             break
-        interps.append(dense)
+        if dense_output:
+            interps.append(dense)
         ts.append(solver.t)
         ys.append(solver.y.copy())
         reason = system.failure(solver.y[:n])
@@ -324,9 +373,9 @@ def integrate_interval(
     )
     u_arr = u_arr.reshape(t_arr.size, system.n_input)
     cost = {k: float(y_arr[-1, n + i]) for i, k in enumerate(COST_FIELDS)}
-    if len(interps) == 0:
+    if len(ts) < 2:
         raise RuntimeError("the ODE solver took no step")  # pragma: no cover
-    dense_sol = sint.OdeSolution(t_arr, interps)
+    dense_sol = sint.OdeSolution(t_arr, interps) if dense_output else None
     phi = y_arr[-1, n + _N_COST :].reshape(n, n).copy() if variational else None
     interval = FlowInterval(
         t0=float(t0),
@@ -355,6 +404,7 @@ def simulate_hybrid(
     rtol: float = REFERENCE_RTOL,
     atol: float = REFERENCE_ATOL,
     method: str = "DOP853",
+    dense_output: bool = True,
 ) -> HybridFlow:
     """Simulate the closed-loop hybrid flow from ``x0`` for ``n_steps`` impacts.
 
@@ -374,6 +424,9 @@ def simulate_hybrid(
         Also integrate the state-transition matrix of each interval.
     rtol, atol, method
         ODE solver settings (see the module docstring).
+    dense_output : bool
+        Keep each interval's dense output (False: a walk judged by its impacts, see
+        :func:`integrate_interval`).
 
     Returns
     -------
@@ -404,6 +457,7 @@ def simulate_hybrid(
             rtol=rtol,
             atol=atol,
             method=method,
+            dense_output=dense_output,
         )
         intervals.append(interval)
         if st != "impact":

@@ -142,6 +142,11 @@ WALK_RTOL: float = 1e-8
 #: measured on the shipped gaits).
 SETTLED_TOL: float = 1e-7
 
+#: Newton tolerance of :func:`floquet_analysis` [rad, rad/s]: the Poincare map at the
+#: reference ODE tolerance carries ~1e-10 of integration error (measured, phase-tracking
+#: loop of the optimal gait), so Newton stops at 1e-9; the walks judge convergence at 1e-6.
+FLOQUET_TOL: float = 1e-9
+
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(6)
 
 
@@ -193,15 +198,26 @@ def floquet_analysis(
     controller: Controller,
     guess: ArrayLike,
     *,
-    tol: float = 1e-10,
+    tol: float = FLOQUET_TOL,
     max_iterations: int = 25,
 ) -> FloquetResult:
     """Newton fixed point of the Poincare map from ``guess`` (a post-impact state) and its
-    Floquet multipliers. Never raises for a missing fixed point: ``status`` says so."""
+    Floquet multipliers. Never raises for a missing fixed point: ``status`` says so.
+
+    The variational equations ride on the state's steps (``jacobian_error_control=False``
+    of :func:`compass_dmoc.periodic.newton_limit_cycle`): on the shipped gaits the moduli
+    agree with the fully error-controlled ones to 2e-7 (measured) at up to 5x fewer steps;
+    ``tol`` (:data:`FLOQUET_TOL`) sits above the map's integration error."""
     x0 = np.asarray(guess, dtype=float).reshape(4)
     try:
         lc = newton_limit_cycle(
-            system, controller, x0, tol=tol, max_iterations=max_iterations, t_max=5.0
+            system,
+            controller,
+            x0,
+            tol=tol,
+            max_iterations=max_iterations,
+            t_max=5.0,
+            jacobian_error_control=False,
         )
     except LimitCycleError as exc:
         best = exc.best_guess if exc.best_guess is not None else x0
@@ -297,8 +313,9 @@ def run_steps(
         if devs[-1] < tol:
             return ConvergenceRun(True, "converged", k, np.array(devs), f"within {tol:g}")
         flow = simulate_hybrid(
-            system, controller, x, n_steps=1, t_max=5.0, rtol=rtol, atol=0.1 * rtol
-        )
+            system, controller, x, n_steps=1, t_max=5.0, rtol=rtol, atol=0.1 * rtol,
+            dense_output=False,
+        )  # fmt: skip
         if not flow.success:
             return ConvergenceRun(False, flow.status, k, np.array(devs), flow.message)
         x = flow.final_state
@@ -517,7 +534,7 @@ def push_response(
     t_push = push_fraction * cycle.step_time
     atol = 0.1 * rtol
     first, status, message = integrate_interval(
-        system, controller, x_star, 0.0, t_push, rtol=rtol, atol=atol
+        system, controller, x_star, 0.0, t_push, rtol=rtol, atol=atol, dense_output=False
     )
     if status != "no_impact":
         return ConvergenceRun(False, status, 0, np.zeros(1), f"before the push: {message}")
@@ -525,8 +542,9 @@ def push_response(
     dv = hip_impulse_velocity_change(system, x[:2], (impulse, 0.0))
     x[2:] += dv
     second, status, message = integrate_interval(
-        system, _ClockShift(controller, t_push), x, 0.0, 5.0, rtol=rtol, atol=atol
-    )
+        system, _ClockShift(controller, t_push), x, 0.0, 5.0, rtol=rtol, atol=atol,
+        dense_output=False,
+    )  # fmt: skip
     dev0 = float(np.max(np.abs(dv)))
     if status != "impact" or second.pre_impact is None:
         return ConvergenceRun(False, status, 0, np.array([dev0]), message)

@@ -222,6 +222,21 @@ class _ScalarPPoly:
         return tuple(out)
 
 
+def _stacked(*polys: PPoly) -> PPoly | None:
+    """One vector-valued ``PPoly`` whose components are those of ``polys`` side by side (the
+    lower degrees padded with zero leading coefficients, which leave every value as it
+    is), or None if their breakpoints differ: one :class:`_ScalarPPoly` lookup then serves
+    all of them."""
+    if any(not np.array_equal(p.x, polys[0].x) for p in polys[1:]):
+        return None
+    k = max(int(p.c.shape[0]) for p in polys)
+    parts = []
+    for p in polys:
+        c = np.asarray(p.c, dtype=float).reshape(p.c.shape[0], p.c.shape[1], -1)
+        parts.append(np.concatenate([np.zeros((k - c.shape[0],) + c.shape[1:]), c]))
+    return PPoly(np.concatenate(parts, axis=2), polys[0].x)
+
+
 def _quintic(x: Array, y: Array, natural: bool = False) -> PPoly:
     """C4 quintic interpolating spline of ``y`` (n, ...) at increasing ``x`` (n,), as PPoly.
 
@@ -319,11 +334,20 @@ class GaitReference:
             raise GaitReferenceError(
                 f"gait {gait.name!r} has {gait.intervals} intervals; a reference needs >= 3"
             )
-        self._u = _ScalarPPoly(_quintic(t, impulse).derivative())
+        u_pp, q_pp, dq_pp = (
+            _quintic(t, impulse).derivative(),
+            _quintic(t, gait.q),
+            _quintic(t, gait.dq),
+        )
+        self._u = _ScalarPPoly(u_pp)
         self._knots = [float(v) for v in t]
         self._ubar = np.asarray(ubar, dtype=float)
-        self._q = _ScalarPPoly(_quintic(t, gait.q))
-        self._dq = _ScalarPPoly(_quintic(t, gait.dq))
+        self._q = _ScalarPPoly(q_pp)
+        self._dq = _ScalarPPoly(dq_pp)
+        # a controller's signals at one time in one lookup: (u, q, dq) in time, (u_phase, q,
+        # dq) in phase below (None where the breakpoints differ)
+        signals = _stacked(u_pp, q_pp, dq_pp)
+        self._time_signals = _ScalarPPoly(signals) if signals is not None else None
         self.phase_slope = 0.0
         self.phase_margin = math.nan
         self.phase_error = ""
@@ -374,8 +398,12 @@ class GaitReference:
         # phase-indexed feed-forward (module docstring): the stance phase replays the
         # time signal; the linear phase the natural area-preserving spline
         self._u_phase = self._u
+        u_phase_pp = u_pp
         if self.phase_variable == "linear":
-            self._u_phase = _ScalarPPoly(_quintic(t, impulse, natural=True).derivative())
+            u_phase_pp = _quintic(t, impulse, natural=True).derivative()
+            self._u_phase = _ScalarPPoly(u_phase_pp)
+        signals = _stacked(u_phase_pp, q_pp, dq_pp)
+        self._phase_signals = _ScalarPPoly(signals) if signals is not None else None
         self._phi_range = (float(phi[-1]), float(phi[0]))
 
     def phase(self, q: ArrayLike) -> float:
@@ -415,7 +443,18 @@ class GaitReference:
 
     def state(self, t: float) -> tuple[Array, Array]:
         """``(q_ref(t), dq_ref(t))`` (2,), (2,) rad, rad/s."""
+        if self._time_signals is not None:
+            v = self._time_signals.eval(t)[0]
+            return v[self.n_u : self.n_u + 2], v[self.n_u + 2 :]
         return self._q.eval(t)[0], self._dq.eval(t)[0]
+
+    def input_and_state(self, t: float) -> tuple[Array, Array, Array]:
+        """``(u_ff(t), q_ref(t), dq_ref(t))``: :meth:`input` and :meth:`state` in one lookup."""
+        if self._time_signals is None:
+            return (self.input(t), *self.state(t))
+        v = self._time_signals.eval(t)[0]
+        n = self.n_u
+        return v[:n], v[n : n + 2], v[n + 2 :]
 
     # -- phase-indexed ---------------------------------------------------------------------
     def _require_phase(self) -> _ScalarPPoly:
@@ -479,13 +518,20 @@ class GaitReference:
         (``kappa = 0``) ``phi = theta_s`` and ``v`` is the reference ``dtheta_s``.
         """
         tau, ts, tss = self.phase_time(phi)
-        u, du = self._u_phase.eval(tau, 1)
+        if self._phase_signals is not None:
+            n = self.n_u
+            s0, s1, s2 = self._phase_signals.eval(tau, 2)
+            u, du = s0[:n], s1[:n]
+            q0, q1, q2 = s0[n : n + 2], s1[n : n + 2], s2[n : n + 2]
+            dq0, dq1 = s0[n + 2 :], s1[n + 2 :]
+        else:
+            u, du = self._u_phase.eval(tau, 1)
+            q0, q1, q2 = self._q.eval(tau, 2)
+            dq0, dq1 = self._dq.eval(tau, 1)
         du = du * ts
         if self.phase_variable == "linear":
             w, dw = self._feedforward_fade(float(phi))
             u, du = u * w, du * w + u * dw
-        q0, q1, q2 = self._q.eval(tau, 2)
-        dq0, dq1 = self._dq.eval(tau, 1)
         c = self.phase_direction
         return {
             "tau": tau,
@@ -748,8 +794,11 @@ class TimePD:
         return {**self.pd_gains.to_dict(), "torque_limit_N_m": self.torque_limit}
 
     def _unsaturated(self, t: float, x: Array) -> Array:
-        q_ref, dq_ref = self.reference.state(t)
-        u_ff = self.reference.interval_input(t) if self._piecewise else self.reference.input(t)
+        if self._piecewise:
+            q_ref, dq_ref = self.reference.state(t)
+            u_ff = self.reference.interval_input(t)
+        else:
+            u_ff, q_ref, dq_ref = self.reference.input_and_state(t)
         return np.asarray(u_ff + self._kp_sa @ (q_ref - x[:2]) + self._kd_sa @ (dq_ref - x[2:]))
 
     def __call__(self, t: float, x: ArrayLike) -> Array:
