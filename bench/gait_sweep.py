@@ -41,7 +41,13 @@ from compass_dmoc.hybrid_dmoc import (
     sweep_step_length,
 )
 from compass_dmoc.io import atomic_write_json
-from compass_dmoc.parallel import available_cores, default_executor, job_result, submit_jobs
+from compass_dmoc.parallel import (
+    InlineExecutor,
+    available_cores,
+    default_executor,
+    job_result,
+    submit_jobs,
+)
 
 CASES: dict[str, GaitSettings] = {
     "full": GaitSettings(actuation="full", intervals=24),
@@ -56,7 +62,8 @@ CASES: dict[str, GaitSettings] = {
 def sweep_point(settings: GaitSettings, floor: float, starts: int) -> tuple[SweepPoint, float]:
     """One floor of the sweep (a job): its :class:`SweepPoint` and its wall time [s]."""
     t0 = time.perf_counter()
-    (point,) = sweep_step_length(settings, [floor], starts, 0)
+    # the starts of one floor run in this worker: no pool inside a pool's job
+    (point,) = sweep_step_length(settings, [floor], starts, 0, InlineExecutor())
     return point, time.perf_counter() - t0
 
 
@@ -66,38 +73,68 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def _line(key: str, point: SweepPoint, wall: float) -> str:
-    low = point.to_dict()["lowest_converged"] or {}
+def _line(key: str, point: SweepPoint | dict[str, Any], wall: float | None) -> str:
+    row = point.to_dict() if isinstance(point, SweepPoint) else point
+    if str(row.get("status", "")).startswith("not finished"):
+        return f"  {key:5s} d >= {row['min_step_length_m']:.2f} m: {row['status']}"
+    low = row["lowest_converged"] or {}
     reasons = "; ".join(low.get("reasons") or [])
     return (
-        f"  {key:5s} d >= {point.min_step_length:.2f} m ({wall:.0f} s): eta "
+        f"  {key:5s} d >= {row['min_step_length_m']:.2f} m ({wall or 0.0:.0f} s): eta "
         f"{low.get('eta', np.nan):.6f} (replayed {low.get('eta_replay', np.nan):.6f}, bound "
         f"{low.get('impact_loss_lower_bound', np.nan):.6f}), T {low.get('step_time_s', np.nan):.3f}"
         f" s, valid {low.get('valid')}" + (f" ({reasons})" if reasons else "")
     )
 
 
+def _unfinished(floor: float, deadline: float) -> dict[str, Any]:
+    return {
+        "min_step_length_m": floor,
+        "lowest_converged": None,
+        "status": f"not finished within the deadline of {deadline:g} s",
+        "wall_time_s": None,
+    }
+
+
 def run_sweeps(
-    cases: dict[str, GaitSettings], lengths: list[float], starts: int, workers: int | None
-) -> dict[str, list[tuple[SweepPoint, float]]]:
-    """Every (actuation, floor) point as one job on a pool; the points per actuation in
-    floor order, each with its wall time."""
+    cases: dict[str, GaitSettings],
+    lengths: list[float],
+    starts: int,
+    workers: int | None,
+    deadline: float | None = None,
+) -> dict[str, list[dict[str, Any]]]:
+    """Every (actuation, floor) point as one job on a pool: per actuation the points in
+    floor order (:meth:`SweepPoint.to_dict` with its wall time). With ``deadline`` [s] the
+    points still running then are recorded as unfinished and their workers stopped."""
     tasks = [(key, d) for key in cases for d in lengths]
     executor = default_executor(workers)
+    done: dict[int, dict[str, Any]] = {}
     try:
         jobs = [(sweep_point, (cases[key], d, starts)) for key, d in tasks]
         futures = submit_jobs(executor, jobs)
         index = {f: i for i, f in enumerate(futures)}
-        done: dict[int, tuple[SweepPoint, float]] = {}
-        for future in as_completed(futures):
-            i = index[future]
-            done[i] = job_result(executor, future)
-            print(f"[{len(done)}/{len(tasks)}]" + _line(tasks[i][0], *done[i]), file=sys.stderr)
+        try:
+            for future in as_completed(futures, timeout=deadline):
+                i = index[future]
+                point, wall = job_result(executor, future)
+                done[i] = {**point.to_dict(), "wall_time_s": wall}
+                print(f"[{len(done)}/{len(tasks)}]" + _line(tasks[i][0], point, wall),
+                      file=sys.stderr)  # fmt: skip
+        except TimeoutError:
+            print(f"deadline of {deadline:g} s reached: {len(tasks) - len(done)} point(s) "
+                  "unfinished", file=sys.stderr)  # fmt: skip
+            # a pool cannot cancel a running job: stop its workers (ProcessPoolExecutor's
+            # own process table), so that nothing keeps computing after the run
+            workers_left = list(getattr(executor, "_processes", {}).values())
+            executor.shutdown(wait=False, cancel_futures=True)
+            for proc in workers_left:
+                proc.terminate()
+                proc.join()
     finally:
-        executor.shutdown()
-    out: dict[str, list[tuple[SweepPoint, float]]] = {key: [] for key in cases}
-    for i, (key, _) in enumerate(tasks):
-        out[key].append(done[i])
+        executor.shutdown(wait=True, cancel_futures=True)
+    out: dict[str, list[dict[str, Any]]] = {key: [] for key in cases}
+    for i, (key, d) in enumerate(tasks):
+        out[key].append(done.get(i) or _unfinished(d, deadline or 0.0))
     return out
 
 
@@ -113,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         "--replot", action="store_true", help="only redraw the figure from the JSON files"
     )
     ap.add_argument("--workers", type=int, default=None, help="pool size (default: cores)")
+    ap.add_argument("--deadline", type=float, default=None, help="stop after this many seconds [s]")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -122,24 +160,25 @@ def main(argv: list[str] | None = None) -> int:
     }  # fmt: skip
     if cases:
         load0, wall0, cpu0 = os.getloadavg()[0], time.perf_counter(), _cpu_s()
-        results = run_sweeps(cases, lengths, args.starts, args.workers)
+        results = run_sweeps(cases, lengths, args.starts, args.workers, args.deadline)
         run: dict[str, Any] = {
             "wall_time_s": time.perf_counter() - wall0,
             "cpu_time_s": _cpu_s() - cpu0,
             "workers": args.workers or available_cores(),
             "load_average_1min_before_after": [load0, os.getloadavg()[0]],
             "actuations": sorted(cases),
+            "deadline_s": args.deadline,
         }
         for key, settings in cases.items():
             doc = {
                 "actuation": key,
-                "points": [{**p.to_dict(), "wall_time_s": wall} for p, wall in results[key]],
+                "points": results[key],
                 "settings": settings.to_dict(),
                 "run": run,
             }
             print(f"wrote {atomic_write_json(out / f'gait_sweep_{key}.json', doc)}")
-            for p, wall in results[key]:
-                print(_line(key, p, wall))
+            for row in results[key]:
+                print(_line(key, row, row["wall_time_s"]))
         print(f"sweep: {run['wall_time_s']:.0f} s wall, {run['cpu_time_s']:.0f} s CPU")
     # the figure always comes from the files, so one actuation can be re-run alone
     sweeps = {}
