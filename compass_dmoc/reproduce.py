@@ -1506,15 +1506,18 @@ _OPTIMAL_GAITS: tuple[tuple[str, str, str, tuple[int, int]], ...] = (
     ("full", "full", "opt_full", (4, 5)),
     ("under", "under", "opt_under", (6, 7)),
 )
-#: Per gait: intervals (full run, --quick) and the swing foot's scuff allowance [m]. Hip-only
-#: actuation cannot keep H >= 0 at every node cheaply (a rigid compass must then pass both
-#: legs through the vertical together): with H >= 0 its optimum is not mesh-converged, with
-#: 1 cm allowed (the mid-stance scuff compass-gait studies ignore) it is
-#: (``GaitBounds.scuff_depth``). N = 60 for hip only: its eta at N = 40 is still 12 % off
-#: the 2N value (endpoint-power cost, measured), at 60 it is within 5 %.
-_OPTIMAL_GRID: dict[str, tuple[int, int, float]] = {
-    "full": (24, 12, 0.0),
-    "under": (60, 20, 0.01),
+#: Per gait: intervals (full run, --quick), the swing foot's scuff allowance [m] and the
+#: bound on |interval torque| [N m]. Hip-only actuation cannot keep H >= 0 at every node
+#: cheaply (a rigid compass must then pass both legs through the vertical together): with
+#: H >= 0 its optimum is not mesh-converged, with 1 cm allowed (the mid-stance scuff
+#: compass-gait studies ignore) it is (``GaitBounds.scuff_depth``). Hip only as the gait
+#: command's default, N = 30 with |u| <= 30 N m: the hip torque then stays on the bound
+#: where it would spike and eta is mesh-converged at N = 30 (without the bound it needs
+#: N = 60, ten minutes of solving and validation on 2 cores; the shipped optimal-under
+#: gait is that one).
+_OPTIMAL_GRID: dict[str, tuple[int, int, float, float]] = {
+    "full": (24, 12, 0.0, 100.0),
+    "under": (30, 20, 0.01, 30.0),
 }
 
 
@@ -1533,6 +1536,7 @@ def _opt_settings(quick: bool) -> dict[str, Any]:
             "snapshot_spacing": PAPER[f"{paper}.snapshot_spacing"].value,
             "intervals": _OPTIMAL_GRID[key][1 if quick else 0],
             "scuff_depth": _OPTIMAL_GRID[key][2],
+            "torque_limit": _OPTIMAL_GRID[key][3],
         }
     return {
         "params": CompassParameters().to_dict(),
@@ -1540,7 +1544,11 @@ def _opt_settings(quick: bool) -> dict[str, Any]:
         "solver": "auto",
         "cost_quadrature": GaitSettings().cost_quadrature,
         "initial_guess": "controlled-symmetries limit cycle (full actuation, 200 intervals)",
-        "bounds": {k: v for k, v in bounds.items() if k not in ("min_step_length", "scuff_depth")},
+        "bounds": {
+            k: v
+            for k, v in bounds.items()
+            if k not in ("min_step_length", "scuff_depth", "torque_limit")
+        },
         "gaits": gaits,
         "validation": asdict(ValidationTolerances()),
     }
@@ -1576,14 +1584,17 @@ def _opt_run(ctx: StageContext) -> None:
             actuation=g["actuation"],
             intervals=n,
             bounds=GaitBounds(
-                min_step_length=g["min_step_length"], scuff_depth=g["scuff_depth"], **st["bounds"]
+                min_step_length=g["min_step_length"],
+                scuff_depth=g["scuff_depth"],
+                torque_limit=g["torque_limit"],
+                **st["bounds"],
             ),
             params=params,
             cost_quadrature=st["cost_quadrature"],
         )
         ctx.log(
             f"optimal gait, {label}: N = {n}, step length >= {g['min_step_length']} m, "
-            f"scuff allowance {g['scuff_depth']} m"
+            f"scuff allowance {g['scuff_depth']} m, |u| <= {g['torque_limit']} N m"
         )
         r = optimize_gait(
             settings,
