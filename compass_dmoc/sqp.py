@@ -84,14 +84,7 @@ multipliers.
   Gauss-Newton restoration minimizes ``1/2 ||c||^2`` under the linear inequalities; if
   it reaches a stationary point (``||J^T c + C^T z||`` small relative to ``||J|| ||c||``)
   with ``||c||_inf`` above the tolerance, the status is ``"infeasible"``; if it
-  reaches a feasible point the SQP continues from there (with least-squares multipliers
-  when ``multipliers_least_squares`` is set). Its QPs are solved to
-  :data:`QP_VIOLATION_FRACTION` of ``tol_violation``: a QP step meets ``J d = -c`` only to
-  the QP's tolerance, and with both at 1e-10 the restoration stalled at ``||c|| = 1.3e-10``
-  and ``3.5e-10`` (gait NLP at N = 60, rod-leg URDF gait at N = 30).
-* **Simple bounds exactly**: every trial point is clipped into ``lb <= x <= ub``; a QP
-  meets them only to its tolerance, and such 1e-10 violations kept the violation measure
-  above ``tol_violation``.
+  reaches a feasible point the SQP continues from there.
 * **Regularized steps** (options, off by default; :data:`compass_dmoc.hybrid_dmoc.
   GAIT_SQP_OPTIONS` turns them on). Made for NLPs that are nearly LPs with a nearly
   singular reduced Hessian (the periodic-gait NLP: an l1 cost of interval works, bilinear
@@ -674,27 +667,14 @@ def _linear_rows_feasible(
 
 
 class _Evaluator:
-    """Caches f, grad f, c, J at the current iterate. Every point is clipped into the simple
-    bounds ``lb <= x <= ub`` first: a QP step meets them only to the QP's tolerance, and
-    violations of ~1e-10 left behind by inexact QPs kept the violation measure above
-    ``tol_violation`` (the bounds are exact, the clip moves a point by that much)."""
+    """Caches f, grad f, c, J at the current iterate."""
 
-    def __init__(
-        self,
-        problem: Any,
-        c_in: sp.csc_matrix | None,
-        lo: Array,
-        up: Array,
-        bounds: tuple[Array, Array] | None = None,
-    ):
+    def __init__(self, problem: Any, c_in: sp.csc_matrix | None, lo: Array, up: Array):
         self.p = problem
         self.c_in, self.lo, self.up = c_in, lo, up
-        self.bounds = bounds
 
     def point(self, x: Array) -> dict[str, Any]:
         p = self.p
-        if self.bounds is not None:
-            x = np.clip(x, self.bounds[0], self.bounds[1])
         f = float(p.objective(x))
         c = np.asarray(p.constraints(x), dtype=float)
         return {"x": x, "f": f, "c": c, "ineq": self._ineq_violation(x)}
@@ -817,7 +797,7 @@ def solve_sqp(
     m_in = lo_in.size
     zin = np.zeros(m_in)
 
-    ev = _Evaluator(problem, c_in, lo_in, up_in, (lb, ub))
+    ev = _Evaluator(problem, c_in, lo_in, up_in)
     dense = n < opts.dense_below
     qp = _QP(n, m, m_in, dense, opts)
     history: list[dict[str, float]] = []
@@ -1015,13 +995,7 @@ def solve_sqp(
                 qp_time += rest[3]
                 if rest[0] == "feasible":
                     pt = rest[1]
-                    # fresh multipliers at the new point, as at the start (lam = 0 makes the
-                    # next QP's Hessian the objective's alone)
-                    lam = (
-                        _least_squares_multipliers(pt["J"], pt["g"])
-                        if opts.multipliers_least_squares
-                        else np.zeros(m)
-                    )
+                    lam = np.zeros(m)
                     viol, stat = measures(pt, lam, zin)
                     it += 1
                     continue
@@ -1254,10 +1228,6 @@ def _least_norm_correction(jac: sp.csc_matrix, c: Array) -> Array | None:
     return p if np.all(np.isfinite(p)) else None
 
 
-#: The QPs that must reach ``||c||_inf <= tol_violation`` (the restoration's) are solved to
-#: this fraction of it: their steps meet the linearized rows only to the QP tolerance.
-QP_VIOLATION_FRACTION = 0.1
-
 #: Below this multiple of ``tol_violation`` a stalled restoration certifies nothing.
 RESTORATION_ROUNDOFF = 1000.0
 
@@ -1340,13 +1310,9 @@ def _restoration(
     # the restoration QPs (diagonal Hessian, a fresh QP per step) take ProxQP's own mu_eq
     # schedule and its usual budget: the small one some NLPs give the SQP's QPs (to
     # abandon nonconvex ones early) left these convex QPs unfinished
-    # and a tolerance below tol_violation: a QP step meets its linearization J d = -c only
-    # to the QP's tolerance, so QPs solved to tol_violation itself left the restoration
-    # stalled just above it (measured: ||c|| = 1.3e-10 and 3.5e-10 with both at 1e-10)
     rest_opts = replace(
         opts, qp_lift_hessian=False, qp_mu_eq=1e-8, qp_mu_decrease=True, qp_eps_primal_inf=0.0,
         qp_max_iter=max(opts.qp_max_iter, RESTORATION_QP_MAX_ITER), qp_settings=(),
-        qp_eps_abs=min(opts.qp_eps_abs, QP_VIOLATION_FRACTION * opts.tol_violation),
     )  # fmt: skip
     newton_opts = replace(rest_opts, qp_max_iter=RESTORATION_NEWTON_QP_MAX_ITER)
     n = pt["x"].size

@@ -393,34 +393,3 @@ def test_a_start_at_the_optimum_is_recognized_with_the_qp_multipliers() -> None:
     np.testing.assert_allclose(res.multipliers_eq, [-1.2], atol=1e-8)
     np.testing.assert_allclose(res.multipliers_bounds, [0.0, 0.4], atol=1e-8)
     assert _kkt_residual(prob, res) <= 1e-8
-
-
-@pytest.mark.parametrize(
-    "options",
-    [SQPOptions(), SQPOptions(dense_below=0, qp_lift_hessian=False, qp_eps_abs=1e-8)],
-)
-def test_iterates_stay_exactly_inside_active_simple_bounds(options: SQPOptions) -> None:
-    """``min (x0 - 2)^2 + (x1 - 1)^2  s.t.  x0 + x1^2 = 1,  x0 <= 1/2``: the bound is active
-    (without it x0 = 0.91), so by hand x = (1/2, sqrt(1/2)), ``lam = (1 - x1)/x1`` from the
-    x1 row of grad L = 0 and the bound multiplier ``z = 3 - lam`` from the x0 row. The
-    returned point must meet the bound exactly, not to the QP's tolerance, also with QPs
-    solved only to 1e-8."""
-    prob = SmallProblem(
-        2,
-        lambda x: (x[0] - 2.0) ** 2 + (x[1] - 1.0) ** 2,
-        lambda x: np.array([2.0 * (x[0] - 2.0), 2.0 * (x[1] - 1.0)]),
-        lambda x: 2.0 * np.eye(2),
-        lambda x: np.array([x[0] + x[1] ** 2 - 1.0]),
-        lambda x: np.array([[1.0, 2.0 * x[1]]]),
-        lambda x, lam: np.diag([0.0, 2.0 * lam[0]]),
-        lb=[-10.0, -10.0],
-        ub=[0.5, 10.0],
-    )
-    res = solve_sqp(prob, np.array([0.0, 0.5]), options=options)
-    x1 = np.sqrt(0.5)
-    lam = (1.0 - x1) / x1
-    assert res.converged
-    assert res.x[0] <= 0.5
-    np.testing.assert_allclose(res.x, [0.5, x1], atol=1e-7)
-    np.testing.assert_allclose(res.multipliers_eq, [lam], atol=1e-6)
-    np.testing.assert_allclose(res.multipliers_bounds, [3.0 - lam, 0.0], atol=1e-6)
