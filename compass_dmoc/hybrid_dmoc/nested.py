@@ -158,7 +158,6 @@ class OuterGaitProblem:
         self.core = core
         z = np.asarray(z0, dtype=float)
         self.inner = InnerGaitProblem(core, z)
-        c2 = np.arange(2)
         self.ecols = np.concatenate(
             [self.inner.pcols, core.col("sd", np.arange(1)), core.col("sr", np.arange(1))]
         )
@@ -167,7 +166,6 @@ class OuterGaitProblem:
             [np.arange(core.n_equalities)[rs[k]]
              for k in ("guard", "reset_q", "reset_dq", "length", "rate")]
         )  # fmt: skip
-        del c2
         self.n_variables = int(self.ecols.size)
         self.n_equalities = int(self.rows.size)
         self.inner_iterations = inner_iterations
@@ -365,6 +363,30 @@ def outer_kkt_residual(outer: OuterGaitProblem, y: ArrayLike, active_tol: float 
     return float(np.max(np.abs(g + a @ fit.x), initial=0.0))
 
 
+#: Options of the outer :func:`solve_sqp`: the proximal, regularized steps of the one-shot
+#: solve (``delta_initial``, ``delta_kkt``, ``step_regularizations``, Powell penalty
+#: weights, a nonmonotone merit). ``J*(p)`` is nearly piecewise linear (the inner cost is an
+#: l1 norm of the interval works, whose active pattern changes with ``p``), so the plain
+#: quasi-Newton QP step is far too long. Measured (full, N = 8, controlled-symmetries start,
+#: same central-difference Hessian start): with the plain options every step was cut to
+#: alpha = 1/16 and the cost after 6 outer iterations was 0.0350 (one-shot optimum 0.01040);
+#: with these, full steps (alpha = 1) and 0.0106 after 9 iterations.
+NESTED_OUTER_OPTIONS = SQPOptions(
+    max_iterations=100,
+    tol_stationarity=1e-6,
+    tol_violation=1e-10,
+    qp_eps_abs=1e-10,
+    delta_initial=1.0,
+    delta_kkt=1.0,
+    delta_raise=4.0,
+    step_regularizations=8,
+    penalty="powell",
+    soc_qp=True,
+    nonmonotone=3,
+    multipliers_least_squares=True,
+)
+
+
 def solve_nested(
     settings: GaitSettings,
     guess: Gait | None = None,
@@ -375,6 +397,7 @@ def solve_nested(
     boundary data with the envelope-theorem gradient, inner DMOC solves by our SQP
     (:meth:`OuterGaitProblem.solve_inner`; trust-constr only as its fallback).
 
+    ``sqp_options``: the outer SQP's (default :data:`NESTED_OUTER_OPTIONS`).
     ``hessian_init``: "fd" (central differences of the envelope gradient, 18 inner solves)
     or "identity" for the BFGS model's start.
 
@@ -387,9 +410,7 @@ def solve_nested(
     kc = crossing_node(resample_path(g, settings.intervals))
     core = PeriodicGaitProblem(settings, crossing_node=kc)
     outer = OuterGaitProblem(core, core.initial_guess(g), hessian_init=hessian_init)
-    opts = sqp_options or SQPOptions(
-        max_iterations=100, tol_stationarity=1e-6, tol_violation=1e-10, qp_eps_abs=1e-10
-    )
+    opts = sqp_options or NESTED_OUTER_OPTIONS
     res = solve_sqp(outer, outer.initial_point(), options=opts)
     y = res.x
     sol = outer.solve_inner(y[:9])
