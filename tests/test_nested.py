@@ -1,0 +1,22 @@
+"""The nested (two-layer) formulation with its default outer options."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compass_dmoc.hybrid_dmoc import GaitBounds, GaitSettings, solve_nested, solve_one_shot
+
+
+def test_nested_default_options_started_at_the_one_shot_optimum_stay_there() -> None:
+    # the proximal outer steps (NESTED_OUTER_OPTIONS) must not leave the one-shot optimum,
+    # the independent reference; trust-constr's interior-point optimum keeps the inner
+    # clearance rows off their bounds (no kink of J*(p) there)
+    settings = GaitSettings(actuation="full", intervals=10, bounds=GaitBounds(max_step_time=1.0))
+    prob, z, rep = solve_one_shot(settings, method="trust-constr")
+    assert rep.status == "converged", rep.message
+    core, zn, nrep = solve_nested(prob.settings, prob.to_gait(z), hessian_init="identity")
+    assert nrep.status == "converged", nrep.message
+    assert core.objective(zn) == pytest.approx(prob.objective(z), rel=1e-6)
+    np.testing.assert_allclose(core.unpack(zn)["vT"], prob.unpack(z)["vT"], atol=1e-5)
+    assert core.unpack(zn)["T"] == pytest.approx(prob.unpack(z)["T"], abs=1e-6)
