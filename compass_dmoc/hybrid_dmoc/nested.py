@@ -411,7 +411,28 @@ def solve_nested(
     core = PeriodicGaitProblem(settings, crossing_node=kc)
     outer = OuterGaitProblem(core, core.initial_guess(g), hessian_init=hessian_init)
     opts = sqp_options or NESTED_OUTER_OPTIONS
-    res = solve_sqp(outer, outer.initial_point(), options=opts)
+    method = "nested: outer solve_sqp + inner sqp"
+    y0 = outer.initial_point()
+    start = outer.solve_inner(y0[:9])
+    if start.report.status != "converged":
+        # J*(p) is undefined at the start, so the outer SQP has no value, gradient or
+        # Hessian to begin with. Measured (hip only, N = 8, controlled-symmetries start,
+        # which needs ankle impulse): the inner SQP certifies infeasibility in ~1.5 s, and
+        # the outer SQP then spent minutes on infeasible inner solves to end qp_failed.
+        z = outer.full(y0)
+        z[outer.inner.fcols] = start.x
+        message = (
+            f"inner DMOC {start.report.status} at the starting boundary data "
+            f"({start.report.message}): no {settings.actuation}-actuated path joins them; "
+            "start the nested method from a gait feasible under this actuation (e.g. a "
+            "one-shot optimum)"
+        )
+        report = SolverReport(
+            method, "failed", message, 0, time.perf_counter() - t0,
+            total_violation(core, z), math.nan, outer.inner_solves,
+        )  # fmt: skip
+        return core, z, report
+    res = solve_sqp(outer, y0, options=opts)
     y = res.x
     sol = outer.solve_inner(y[:9])
     z = outer.full(y)
@@ -428,7 +449,6 @@ def solve_nested(
     status = "converged" if ok else ("infeasible" if res.status == "infeasible" else res.status)
     if status == "converged" and not ok:  # pragma: no cover
         status = "failed"
-    method = "nested: outer solve_sqp + inner sqp"
     if outer.inner_fallbacks:
         method += f" (trust-constr fallback in {outer.inner_fallbacks}/{outer.inner_solves})"
     message += f"; inner solves not converged: {outer.inner_failures}/{outer.inner_solves}"
