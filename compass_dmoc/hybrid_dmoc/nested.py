@@ -187,7 +187,11 @@ class OuterGaitProblem:
     #: spent 78 s of the 121 s run (trust-constr then converged in 0.4-0.7 s) and the outer
     #: SQP converged; with 150 the run took 43 s but the outer line search failed (428 inner
     #: solves, 15 by trust-constr, whose ``J*`` is ~1e-9 less accurate).
-    inner_sqp_iterations: int = 500
+    #: With the proximal outer steps of :data:`NESTED_OUTER_OPTIONS` (same run, outer cap
+    #: 40): with 500, one inner SQP solve at a far trial point (T at its lower bound) took
+    #: 500 iterations / 41 s, trust-constr then 70 / 1.5 s; with 100, 87 inner solves (4 by
+    #: trust-constr) in 22 s CPU, ending at the one-shot eta to 2.4e-7 (relative).
+    inner_sqp_iterations: int = 100
 
     # -- inner solves ----------------------------------------------------------------------
     def solve_inner(self, p: ArrayLike, start: ArrayLike | None = None) -> InnerSolution:
@@ -370,7 +374,9 @@ def outer_kkt_residual(outer: OuterGaitProblem, y: ArrayLike, active_tol: float 
 #: quasi-Newton QP step is far too long. Measured (full, N = 8, controlled-symmetries start,
 #: same central-difference Hessian start): with the plain options every step was cut to
 #: alpha = 1/16 and the cost after 6 outer iterations was 0.0350 (one-shot optimum 0.01040);
-#: with these, full steps (alpha = 1) and 0.0106 after 9 iterations.
+#: with these, full steps (alpha = 1) and 0.0106 after 9 iterations; ``delta_decrease`` 2
+#: (not the one-shot's 4) keeps the proximal weight from collapsing to 1e-6 by iteration 12,
+#: where the step then crossed the whole step-time box (T from 0.8 to 0.3 s).
 NESTED_OUTER_OPTIONS = SQPOptions(
     max_iterations=100,
     tol_stationarity=1e-6,
@@ -378,6 +384,7 @@ NESTED_OUTER_OPTIONS = SQPOptions(
     qp_eps_abs=1e-10,
     delta_initial=1.0,
     delta_kkt=1.0,
+    delta_decrease=2.0,
     delta_raise=4.0,
     step_regularizations=8,
     penalty="powell",
