@@ -158,7 +158,6 @@ class OuterGaitProblem:
         self.core = core
         z = np.asarray(z0, dtype=float)
         self.inner = InnerGaitProblem(core, z)
-        c2 = np.arange(2)
         self.ecols = np.concatenate(
             [self.inner.pcols, core.col("sd", np.arange(1)), core.col("sr", np.arange(1))]
         )
@@ -167,7 +166,6 @@ class OuterGaitProblem:
             [np.arange(core.n_equalities)[rs[k]]
              for k in ("guard", "reset_q", "reset_dq", "length", "rate")]
         )  # fmt: skip
-        del c2
         self.n_variables = int(self.ecols.size)
         self.n_equalities = int(self.rows.size)
         self.inner_iterations = inner_iterations
@@ -189,7 +187,11 @@ class OuterGaitProblem:
     #: spent 78 s of the 121 s run (trust-constr then converged in 0.4-0.7 s) and the outer
     #: SQP converged; with 150 the run took 43 s but the outer line search failed (428 inner
     #: solves, 15 by trust-constr, whose ``J*`` is ~1e-9 less accurate).
-    inner_sqp_iterations: int = 500
+    #: With the proximal outer steps of :data:`NESTED_OUTER_OPTIONS` (same run, outer cap
+    #: 40): with 500, one inner SQP solve at a far trial point (T at its lower bound) took
+    #: 500 iterations / 41 s, trust-constr then 70 / 1.5 s; with 100, 87 inner solves (4 by
+    #: trust-constr) in 22 s CPU, ending at the one-shot eta to 2.4e-7 (relative).
+    inner_sqp_iterations: int = 100
 
     # -- inner solves ----------------------------------------------------------------------
     def solve_inner(self, p: ArrayLike, start: ArrayLike | None = None) -> InnerSolution:
@@ -365,6 +367,33 @@ def outer_kkt_residual(outer: OuterGaitProblem, y: ArrayLike, active_tol: float 
     return float(np.max(np.abs(g + a @ fit.x), initial=0.0))
 
 
+#: Options of the outer :func:`solve_sqp`: the proximal, regularized steps of the one-shot
+#: solve (``delta_initial``, ``delta_kkt``, ``step_regularizations``, Powell penalty
+#: weights, a nonmonotone merit). ``J*(p)`` is nearly piecewise linear (the inner cost is an
+#: l1 norm of the interval works, whose active pattern changes with ``p``), so the plain
+#: quasi-Newton QP step is far too long. Measured (full, N = 8, controlled-symmetries start,
+#: same central-difference Hessian start): with the plain options every step was cut to
+#: alpha = 1/16 and the cost after 6 outer iterations was 0.0350 (one-shot optimum 0.01040);
+#: with these, full steps (alpha = 1) and 0.0106 after 9 iterations; ``delta_decrease`` 2
+#: (not the one-shot's 4) keeps the proximal weight from collapsing to 1e-6 by iteration 12,
+#: where the step then crossed the whole step-time box (T from 0.8 to 0.3 s).
+NESTED_OUTER_OPTIONS = SQPOptions(
+    max_iterations=100,
+    tol_stationarity=1e-6,
+    tol_violation=1e-10,
+    qp_eps_abs=1e-10,
+    delta_initial=1.0,
+    delta_kkt=1.0,
+    delta_decrease=2.0,
+    delta_raise=4.0,
+    step_regularizations=8,
+    penalty="powell",
+    soc_qp=True,
+    nonmonotone=3,
+    multipliers_least_squares=True,
+)
+
+
 def solve_nested(
     settings: GaitSettings,
     guess: Gait | None = None,
@@ -375,6 +404,7 @@ def solve_nested(
     boundary data with the envelope-theorem gradient, inner DMOC solves by our SQP
     (:meth:`OuterGaitProblem.solve_inner`; trust-constr only as its fallback).
 
+    ``sqp_options``: the outer SQP's (default :data:`NESTED_OUTER_OPTIONS`).
     ``hessian_init``: "fd" (central differences of the envelope gradient, 18 inner solves)
     or "identity" for the BFGS model's start.
 
@@ -387,10 +417,29 @@ def solve_nested(
     kc = crossing_node(resample_path(g, settings.intervals))
     core = PeriodicGaitProblem(settings, crossing_node=kc)
     outer = OuterGaitProblem(core, core.initial_guess(g), hessian_init=hessian_init)
-    opts = sqp_options or SQPOptions(
-        max_iterations=100, tol_stationarity=1e-6, tol_violation=1e-10, qp_eps_abs=1e-10
-    )
-    res = solve_sqp(outer, outer.initial_point(), options=opts)
+    opts = sqp_options or NESTED_OUTER_OPTIONS
+    method = "nested: outer solve_sqp + inner sqp"
+    y0 = outer.initial_point()
+    start = outer.solve_inner(y0[:9])
+    if start.report.status != "converged":
+        # J*(p) is undefined at the start, so the outer SQP has no value, gradient or
+        # Hessian to begin with. Measured (hip only, N = 8, controlled-symmetries start,
+        # which needs ankle impulse): the inner SQP certifies infeasibility in ~1.5 s, and
+        # the outer SQP then spent minutes on infeasible inner solves to end qp_failed.
+        z = outer.full(y0)
+        z[outer.inner.fcols] = start.x
+        message = (
+            f"inner DMOC {start.report.status} at the starting boundary data "
+            f"({start.report.message}): no {settings.actuation}-actuated path joins them; "
+            "start the nested method from a gait feasible under this actuation (e.g. a "
+            "one-shot optimum)"
+        )
+        report = SolverReport(
+            method, "failed", message, 0, time.perf_counter() - t0,
+            total_violation(core, z), math.nan, outer.inner_solves,
+        )  # fmt: skip
+        return core, z, report
+    res = solve_sqp(outer, y0, options=opts)
     y = res.x
     sol = outer.solve_inner(y[:9])
     z = outer.full(y)
@@ -407,7 +456,6 @@ def solve_nested(
     status = "converged" if ok else ("infeasible" if res.status == "infeasible" else res.status)
     if status == "converged" and not ok:  # pragma: no cover
         status = "failed"
-    method = "nested: outer solve_sqp + inner sqp"
     if outer.inner_fallbacks:
         method += f" (trust-constr fallback in {outer.inner_fallbacks}/{outer.inner_solves})"
     message += f"; inner solves not converged: {outer.inner_failures}/{outer.inner_solves}"
