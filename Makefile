@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 EXTRAS ?= ros,colcon,dask,test,docs
 OUT    ?= results
 DOCS   ?= docs/_build/html
-LINT   := $(wildcard compass_dmoc tests bench examples ros2_node)
+LINT   := $(wildcard compass_dmoc tests bench examples ros2_node scripts)
 
 .PHONY: all test docs reproduce bench lint install clean
 
