@@ -73,6 +73,19 @@ _HERMITE = np.stack(
     ],
     axis=1,
 )
+
+
+def _may_cross_guard(
+    system: Any, solver: Any, t_prev: float, y_prev: Array, f_prev: Array, n: int
+) -> bool:
+    """Whether the Hermite interpolant of the last solver step comes within
+    ``_GUARD_MARGIN`` of the guard (then the exact search runs on the step's dense output)."""
+    h = solver.t - t_prev
+    ends = np.stack([y_prev, h * f_prev, solver.y[:n], h * solver.f[:n]])
+    near = min(float(system.unilateral_constraint(xk)) for xk in _HERMITE @ ends)
+    return near <= _GUARD_MARGIN
+
+
 #: A guard crossing needs the interval to have lasted this long [s] (not the reset point).
 _MIN_INTERVAL = 1e-9
 #: Default ODE tolerances: the reference accuracy (Poincare maps, Floquet multipliers).
@@ -323,41 +336,30 @@ def integrate_interval(
         if solver.status == "failed":
             status, message = "solver_failed", f"ODE solver failed at t = {t_prev:.6g} s: {msg}"
             break
-        if not dense_output:
-            h = solver.t - t_prev
-            ends = np.stack([y_prev, h * f_prev, solver.y[:n], h * solver.f[:n]])
-            near = min(float(system.unilateral_constraint(xk)) for xk in _HERMITE @ ends)
-            if near > _GUARD_MARGIN:
-                ts.append(solver.t)
-                ys.append(solver.y.copy())
-                reason = system.failure(solver.y[:n])
-                if reason is not None:
-                    status, message = "fell", f"{reason} (t = {solver.t:.6g} s)"
+        if dense_output or _may_cross_guard(system, solver, t_prev, y_prev, f_prev, n):
+            dense = solver.dense_output()
+            sub = np.linspace(t_prev, solver.t, _GUARD_SAMPLES + 1)
+            x_sub = np.asarray(dense(sub))[:n]  # one call for all sub-points
+            hs = [float(system.unilateral_constraint(x_sub[:, k])) for k in range(sub.size)]
+            for i in range(_GUARD_SAMPLES):
+                if not (hs[i] > 0.0 >= hs[i + 1]):
+                    continue
+                root = brentq(
+                    lambda s, d=dense: guard_fn(d, s), sub[i], sub[i + 1], xtol=1e-15, rtol=1e-15
+                )
+                if root - t0 < _MIN_INTERVAL:
+                    continue
+                if system.guard_condition(np.asarray(dense(root))[:n]):
+                    t_hit = float(root)
                     break
-                continue
-        dense = solver.dense_output()
-        sub = np.linspace(t_prev, solver.t, _GUARD_SAMPLES + 1)
-        x_sub = np.asarray(dense(sub))[:n]  # one call for all sub-points
-        hs = [float(system.unilateral_constraint(x_sub[:, k])) for k in range(sub.size)]
-        for i in range(_GUARD_SAMPLES):
-            if not (hs[i] > 0.0 >= hs[i + 1]):
-                continue
-            root = brentq(
-                lambda s, d=dense: guard_fn(d, s), sub[i], sub[i + 1], xtol=1e-15, rtol=1e-15
-            )
-            if root - t0 < _MIN_INTERVAL:
-                continue
-            if system.guard_condition(np.asarray(dense(root))[:n]):
-                t_hit = float(root)
+            if t_hit is not None:
+                interps.append(dense)
+                ts.append(t_hit)
+                ys.append(np.asarray(dense(t_hit)))
+                status, message = "impact", f"impact at t = {t_hit:.10g} s"
                 break
-        if t_hit is not None:
-            interps.append(dense)
-            ts.append(t_hit)
-            ys.append(np.asarray(dense(t_hit)))
-            status, message = "impact", f"impact at t = {t_hit:.10g} s"
-            break
-        if dense_output:
-            interps.append(dense)
+            if dense_output:
+                interps.append(dense)
         ts.append(solver.t)
         ys.append(solver.y.copy())
         reason = system.failure(solver.y[:n])
