@@ -38,6 +38,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from ipopt_adapter import solve_cyipopt  # noqa: E402
+
 from compass_dmoc.dmoc import DMOCProblem  # noqa: E402
 from compass_dmoc.io import atomic_write_json  # noqa: E402
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle  # noqa: E402
@@ -85,78 +87,14 @@ def run_sqp(problem: DMOCProblem, z0: np.ndarray) -> Row:
     }
 
 
-class _IpoptCallbacks:
-    """cyipopt's problem interface over a :class:`DMOCProblem` (our derivatives)."""
-
-    def __init__(self, problem: DMOCProblem, z0: np.ndarray) -> None:
-        self.p = problem
-        jac = problem.jacobian(z0).tocoo()
-        self._jrows, self._jcols = jac.row.copy(), jac.col.copy()
-        hess = problem.lagrangian_hessian(z0, np.ones(problem.n_equalities)).tocoo()
-        lower = hess.row >= hess.col
-        self._hrows, self._hcols, self._hlower = hess.row[lower], hess.col[lower], lower
-
-        self.iterations = 0
-
-    def intermediate(self, alg_mod: int, iter_count: int, *rest: float) -> bool:
-        self.iterations = int(iter_count)
-        return True
-
-    def objective(self, x: np.ndarray) -> float:
-        return float(self.p.objective(x))
-
-    def gradient(self, x: np.ndarray) -> np.ndarray:
-        return np.asarray(self.p.gradient(x))
-
-    def constraints(self, x: np.ndarray) -> np.ndarray:
-        return np.asarray(self.p.constraints(x))
-
-    def jacobianstructure(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._jrows, self._jcols
-
-    def jacobian(self, x: np.ndarray) -> np.ndarray:
-        jac = self.p.jacobian(x).tocoo()
-        assert np.array_equal(jac.row, self._jrows) and np.array_equal(jac.col, self._jcols)
-        return jac.data
-
-    def hessianstructure(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._hrows, self._hcols
-
-    def hessian(self, x: np.ndarray, lam: np.ndarray, sigma: float) -> np.ndarray:
-        # IPOPT's Lagrangian is sigma f + lam^T c; ours is f + lam^T c.
-        with_f = self.p.lagrangian_hessian(x, lam).tocoo().data
-        if sigma == 1.0:
-            return with_f[self._hlower]
-        f_only = self.p.lagrangian_hessian(x, np.zeros_like(lam)).tocoo().data
-        return (with_f + (sigma - 1.0) * f_only)[self._hlower]
-
-
 def run_ipopt_callbacks(problem: DMOCProblem, z0: np.ndarray, tol: float) -> Row:
-    import cyipopt
-
-    lb, ub = problem.bounds()
-    m = problem.n_equalities
-    callbacks = _IpoptCallbacks(problem, z0)
-    nlp = cyipopt.Problem(
-        n=problem.n_variables,
-        m=m,
-        problem_obj=callbacks,
-        lb=np.where(np.isfinite(lb), lb, -1e20),
-        ub=np.where(np.isfinite(ub), ub, 1e20),
-        cl=np.zeros(m),
-        cu=np.zeros(m),
-    )
-    for key, val in (("print_level", 0), ("tol", tol), ("constr_viol_tol", tol), ("sb", "yes")):
-        nlp.add_option(key, val)
-    x, info = nlp.solve(z0)
+    r = solve_cyipopt(problem, z0, {"tol": tol, "constr_viol_tol": tol})
     return {
-        "status": info["status_msg"].decode()
-        if isinstance(info["status_msg"], bytes)
-        else str(info["status_msg"]),
-        "iterations": callbacks.iterations,
-        "objective": float(info["obj_val"]),
-        "violation": float(np.max(np.abs(problem.constraints(x)))),
-        "x": x,
+        "status": r.status,
+        "iterations": r.iterations,
+        "objective": float(problem.objective(r.z)),
+        "violation": float(np.max(np.abs(problem.constraints(r.z)))),
+        "x": r.z,
     }
 
 

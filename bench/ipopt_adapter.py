@@ -44,7 +44,8 @@ class IpoptCallbacks:
         self.s = np.ones(n) if scales is None else np.asarray(scales, dtype=float)
         self.scale = float(objective_scale)
         self.m_eq = int(problem.n_equalities)
-        lin = problem.linear_inequalities()
+        # optional, as in solve_sqp's protocol (the DMOC NLP has none)
+        lin = problem.linear_inequalities() if hasattr(problem, "linear_inequalities") else None
         if lin is None:
             self.lin = None
         else:
