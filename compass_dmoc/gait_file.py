@@ -360,8 +360,11 @@ def _read_npz(p: Path) -> dict[str, Array]:
             damaged = archive.testzip()
     except (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error) as exc:
         raise unreadable(f"damaged or truncated zip archive: {exc}") from exc
-    except NotImplementedError as exc:  # a compression method zipfile cannot read
-        raise unreadable(str(exc)) from exc
+    except NotImplementedError as exc:  # zipfile's "compression method not supported"
+        raise unreadable(
+            f"its members use a compression that Python's zipfile cannot read ({exc}); "
+            "gait files are written by numpy.savez_compressed (deflate)"
+        ) from exc
     if damaged is not None:
         raise unreadable(f"member {damaged!r} is damaged (CRC mismatch)")
     data: dict[str, Array] = {}

@@ -89,6 +89,7 @@ def _rewrite(src: Path, dst: Path, **fields: object) -> Path:
         ("npy", "not a readable NPZ file (no zip archive"),
         ("truncated", "not a readable NPZ file (damaged or truncated zip archive"),
         ("flipped", "damaged"),
+        ("imploded", "compression that Python's zipfile cannot read"),
         ("pickled", "field 'meta' holds Python objects, which gait files never do"),
         ("no_format", "no 'format' field, expected format 'compass_dmoc.gait/1'"),
         ("no_theta_s", "it lacks the fields ['theta_s']"),
@@ -127,6 +128,17 @@ def test_corrupt_gait_file_says_it_is_not_a_gait_file_and_why(
         # One byte inside the data of a member: its CRC no longer matches.
         mid = raw.index(b"theta_s.npy") + 200
         bad.write_bytes(raw[:mid] + bytes([raw[mid] ^ 0xFF]) + raw[mid + 1 :])
+    elif corrupt == "imploded":
+        # PKWARE's "implode" (method 6) in every header: a zip that zipfile cannot decode.
+        stored = tmp_path / "stored.npz"
+        np.savez(stored, theta_s=np.zeros(3))
+        data = bytearray(stored.read_bytes())
+        for magic, offset in ((b"PK\x03\x04", 8), (b"PK\x01\x02", 10)):
+            start = data.find(magic)
+            while start >= 0:
+                data[start + offset : start + offset + 2] = (6).to_bytes(2, "little")
+                start = data.find(magic, start + 4)
+        bad.write_bytes(bytes(data))
     elif corrupt == "pickled":
         _rewrite(good, bad, meta=np.array([{"eta": 1}], dtype=object))
     else:
