@@ -156,7 +156,10 @@ class SQPOptions:
     or that hits its iteration limit, is declared infeasible only if an LP on its linearized
     rows agrees (then no retries: the restoration phase follows); 0 turns ProxQP's test
     off [1e-4], qp_probe_iter: ProxQP iterations of a step's first QP before that LP test;
-    a feasible QP then continues with the whole ``qp_max_iter`` budget [50].
+    a feasible QP then continues with the whole ``qp_max_iter`` budget [50],
+    qp_resumes: how many times a QP that hit ``qp_max_iter`` at an iterate meeting its
+    linearized rows with positive curvature continues for another ``qp_max_iter``
+    iterations at the same ``delta`` before ``delta`` is raised [0].
 
     Globalization for degenerate, nearly LP-like problems (module docstring,
     "Regularized steps"; the defaults keep the plain method):
@@ -232,6 +235,7 @@ class SQPOptions:
     nonmonotone_below: float = 1e-4
     qp_eps_primal_inf: float = 1e-4
     qp_probe_iter: int = 50
+    qp_resumes: int = 0
 
 
 @dataclass(frozen=True)
@@ -957,6 +961,30 @@ def solve_sqp(
                         continue
                     if probe:  # feasible, only unfinished: the whole budget
                         ok, qst, d, y, zq = qp.resume()
+                resumes, moved = 0, math.inf
+                while (
+                    not ok
+                    and "MAX_ITER" in qst
+                    and retries > 0
+                    and resumes < opts.qp_resumes
+                    and _qp_iterate_converging(d, h_qp, pt["J"], theta * pt["c"], c_max, opts)
+                ):
+                    # ProxQP stopped on its budget at an iterate that meets the linearized
+                    # rows and has positive curvature: a QP converging slowly, not the
+                    # divergent iterate of one that is not convex for this delta. A larger
+                    # delta would only shorten the step (measured on the rod-leg gait NLP:
+                    # delta raised 0.2 -> 3e6 over such QPs, steps of 5e-5, a stall). Only
+                    # after a raise of delta did not help (the first QP of a step that
+                    # stops on its budget is often one that is not convex for this delta,
+                    # and raising delta is the cheaper cure), and only while its iterates
+                    # contract (such a QP drifts away instead).
+                    resumes += 1
+                    d_prev = d
+                    ok, qst, d, y, zq = qp.resume()
+                    change = _abs_max(d - d_prev)
+                    if not ok and change >= moved:
+                        break
+                    moved = change
                 t_qp += time.perf_counter() - t0
                 if ok and opts.qp_step_check > 0.0:
                     # a QP "solution" must satisfy its own linearization: ProxQP stopped
@@ -1144,6 +1172,22 @@ def solve_sqp(
     )
 
 
+def _qp_iterate_converging(
+    d: Array, h_qp: sp.csc_matrix, jac: sp.csc_matrix, c: Array, c_max: float, opts: SQPOptions
+) -> bool:
+    """Whether an unfinished QP iterate ``d`` is worth more ProxQP iterations: finite, of
+    curvature ``d^T H d >= kappa d^T d`` and meeting ``J d = -c`` to the step check
+    (``qp_step_check * max(||c||_inf, tol_violation)``, or ``||c||_inf`` if it is off)."""
+    if not _finite(d):
+        return False
+    if float(d @ (h_qp @ d)) < opts.kappa * float(d @ d):
+        return False
+    allowed = (opts.qp_step_check if opts.qp_step_check > 0.0 else 1.0) * max(
+        c_max, opts.tol_violation
+    )
+    return _abs_max(jac @ d + c) <= allowed
+
+
 def _result(
     status: str,
     x: Array,
@@ -1267,10 +1311,27 @@ def _restoration_step(
     cq = (
         None if c_in is None else sp.hstack([c_in, sp.csc_matrix((c_in.shape[0], m))], format="csc")
     )
+    # solved in units of ||c||_inf (the step is linear in c): ProxQP's tolerances are
+    # absolute, and near a feasible point d = 0 would already meet them
+    s = _restoration_unit(c)
+    lo_s = None if lo_d is None else lo_d / s
+    up_s = None if up_d is None else up_d / s
     qp = _QP(n + m, m, 0 if c_in is None else c_in.shape[0], dense, opts)
-    ok, _, x, _, zq = qp.solve(hq, np.zeros(n + m), aq, -c, cq, lo_d, up_d,
-                               (np.zeros(n + m), c.copy(), z))  # fmt: skip
-    return (x[:n], zq) if ok else None
+    ok, _, x, _, zq = qp.solve(hq, np.zeros(n + m), aq, -c / s, cq, lo_s, up_s,
+                               (np.zeros(n + m), c / s, z / s))  # fmt: skip
+    return (s * x[:n], s * zq) if ok else None
+
+
+def _restoration_unit(c: Array) -> float:
+    """``||c||_inf`` (1 if zero): the unit in which the restoration QPs are posed. Their
+    solutions are proportional to ``c`` while ProxQP's stopping test is absolute (1e-10):
+    posed in absolute units, ``d = 0`` met it once ``||J^T c|| < 1e-10`` and the
+    restoration stalled there (measured: ``||c||_inf = 3.5e-10`` on the rod-leg gait NLP,
+    ``1.3e-10`` on the paper's at N = 60, against ``tol_violation`` = 1e-10); in units of
+    ``||c||`` the step is found to the QP's relative accuracy and Newton's method goes on
+    to the round-off floor of ``c``."""
+    cmax = _abs_max(c)
+    return cmax if cmax > 0.0 and math.isfinite(cmax) else 1.0
 
 
 def _restoration(
@@ -1363,8 +1424,13 @@ def _restoration(
         h_exact = jac.T @ jac + sp.csc_matrix(problem.lagrangian_hessian(cur["x"], c)) - w0
         t0 = time.perf_counter()
         qp = _QP(n, 0, m_in, dense, newton_opts)
-        ok, _, dd, _, zq = qp.solve(h_exact.tocsc(), jac.T @ c, None, None, c_in, lo_d, up_d,
-                                    (np.zeros(n), np.zeros(0), z))  # fmt: skip
+        unit = _restoration_unit(c)  # the step in units of ||c|| (see _restoration_unit)
+        ok, _, dd, _, zq = qp.solve(
+            h_exact.tocsc(), grad / unit, None, None, c_in,
+            None if lo_d is None else lo_d / unit, None if up_d is None else up_d / unit,
+            (np.zeros(n), np.zeros(0), z / unit),
+        )  # fmt: skip
+        dd, zq = unit * dd, unit * zq
         t_qp += time.perf_counter() - t0
         delta = 0.0
         if ok and float(dd @ (h_exact @ dd)) >= opts.kappa * float(dd @ dd):

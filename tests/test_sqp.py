@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 from scipy.optimize import minimize
 
-from compass_dmoc.sqp import SQPOptions, solve_sqp
+from compass_dmoc.sqp import SQPOptions, _Evaluator, _restoration, solve_sqp
 
 
 class SmallProblem:
@@ -393,3 +395,89 @@ def test_a_start_at_the_optimum_is_recognized_with_the_qp_multipliers() -> None:
     np.testing.assert_allclose(res.multipliers_eq, [-1.2], atol=1e-8)
     np.testing.assert_allclose(res.multipliers_bounds, [0.0, 0.4], atol=1e-8)
     assert _kkt_residual(prob, res) <= 1e-8
+
+
+def _qp_with_active_bounds() -> tuple[SmallProblem, np.ndarray, np.ndarray, np.ndarray]:
+    """A strictly convex QP ``min 1/2 x^T Q x + c^T x s.t. E x = b, x >= 0`` built around a
+    chosen KKT point: ``x*`` with two components on their bound, ``lam*`` and bound
+    multipliers ``z* = (1, 2, 0, ...)``; ``c = z* - Q x* - E^T lam*`` and ``b = E x*`` make
+    ``Q x* + c + E^T lam* - z* = 0`` hold, with strict complementarity, so ``x*`` is the
+    unique minimizer. Returns ``(problem, x*, lam*, -z*)`` (the SQP's sign: negative on an
+    active lower bound)."""
+    rng = np.random.default_rng(3)
+    n = 8
+    a = rng.normal(size=(n, n))
+    q = a @ a.T + np.eye(n)
+    e = rng.normal(size=(2, n))
+    x_star = np.concatenate([[0.0, 0.0], rng.uniform(0.5, 1.5, size=n - 2)])
+    lam_star = rng.normal(size=2)
+    z_star = np.concatenate([[1.0, 2.0], np.zeros(n - 2)])
+    c0 = z_star - q @ x_star - e.T @ lam_star
+    b = e @ x_star
+    prob = SmallProblem(
+        n,
+        lambda x: 0.5 * x @ q @ x + c0 @ x,
+        lambda x: q @ x + c0,
+        lambda x: q,
+        lambda x: e @ x - b,
+        lambda x: e,
+        lambda x, lam: np.zeros((n, n)),
+        lb=np.zeros(n),
+    )
+    return prob, x_star, lam_star, -z_star
+
+
+@pytest.mark.parametrize("dense_below", [0, 60])
+def test_a_qp_stopped_by_its_budget_is_resumed_not_regularized(dense_below: int) -> None:
+    """ProxQP limited to 2 iterations per call: a convex QP that is merely unfinished is
+    continued (``qp_resumes``) at the same ``delta`` and the SQP reaches the KKT point of
+    the linear solve; without resumes every QP ends on its budget and the SQP never
+    converges (so the first half of the test can fail)."""
+    prob, x_ref, lam_ref, z_ref = _qp_with_active_bounds()
+    base = SQPOptions(
+        dense_below=dense_below,
+        qp_lift_hessian=False,
+        qp_max_iter=2,
+        qp_retries=3,
+        qp_probe_iter=1000,
+        qp_step_check=0.5,
+        max_iterations=30,
+    )
+    x0 = np.ones(8)
+    res = solve_sqp(prob, x0, options=replace(base, qp_resumes=20))
+    assert res.converged
+    np.testing.assert_allclose(res.x, x_ref, atol=1e-8)
+    np.testing.assert_allclose(res.multipliers_eq, lam_ref, atol=1e-7)
+    np.testing.assert_allclose(res.multipliers_bounds, z_ref, atol=1e-7)
+    assert max(h["delta"] for h in res.history) <= 1e-6  # never raised beyond delta_min x 10^2
+    assert not solve_sqp(prob, x0, options=base).converged
+
+
+def test_restoration_goes_below_the_tolerance_from_the_round_off_floor() -> None:
+    """``c(x) = 0.05 (x0 + x1^2 - 1)`` from a point with ``c = 5e-10`` (5x tol_violation),
+    where ``||J^T c|| = 3e-11`` is below ProxQP's absolute tolerance 1e-10: the restoration
+    QPs are posed in units of ``||c||``, so Newton's step is not the ``d = 0`` that meets that
+    tolerance, and one step reaches ``||c|| <= 1e-10`` (by hand: the Newton step of a
+    function linear in x0 zeroes it up to the x1^2 term, ~1e-19)."""
+    s = 0.05
+    prob = SmallProblem(
+        2,
+        lambda x: x[0] ** 2 + x[1] ** 2,
+        lambda x: 2.0 * x,
+        lambda x: 2.0 * np.eye(2),
+        lambda x: np.array([s * (x[0] + x[1] ** 2 - 1.0)]),
+        lambda x: np.array([[s, 2.0 * s * x[1]]]),
+        lambda x, lam: np.diag([0.0, 2.0 * s * lam[0]]),
+    )
+    x1 = 0.5
+    x = np.array([1.0 - x1**2 + 5e-10 / s, x1])
+    opts = SQPOptions()
+    ev = _Evaluator(prob, None, np.zeros(0), np.zeros(0))
+    pt = ev.point(x)
+    ev.derivatives(pt)
+    assert 1e-10 < abs(pt["c"][0]) < 1e-9
+    assert np.max(np.abs(pt["J"].T @ pt["c"])) < 1e-10
+    state, new, message, _ = _restoration(prob, ev, pt, None, np.zeros(0), np.zeros(0), opts, True)
+    assert state == "feasible", message
+    assert abs(prob.constraints(new["x"])[0]) <= opts.tol_violation
+    np.testing.assert_allclose(new["x"], x, atol=1e-8)  # a step of the size of c / J

@@ -222,6 +222,7 @@ GAIT_SQP_OPTIONS = SQPOptions(
     qp_max_iter=10,
     qp_settings=(("max_iter_in", 30),),
     qp_retries=15,
+    qp_resumes=4,
     qp_relax=(0.5, 0.1, 0.01),
     multipliers_least_squares=True,
     qp_step_check=0.5,
