@@ -27,6 +27,12 @@ multipliers.
 :mod:`compass_dmoc.dmoc`, 4 SQP iterations, N = 25 / 100 / 400 intervals, n = 98 / 398 /
 1598 variables):
 
+* *No inequality rows: a direct KKT solve* (``qp_direct``). Such a QP (the DMOC NLP
+  without torque limits) is one linear system; :class:`_BandedKKT` factorizes it by a
+  banded LU in reverse Cuthill-McKee order (half-width 9 at every N here): 0.06 / 0.23 /
+  0.8 ms per QP at N = 25 / 100 / 400 against 0.33 / 1.1 / 4.3 ms for ProxQP's lifted QP
+  below, the same SQP iterates (objective equal to 4e-13). ProxQP takes the QPs with
+  inequality rows, and those whose KKT system is singular or too wide a band.
 * *Lifted QP* (``qp_lift_hessian``). ProxQP 0.8's sparse LDL^T of its KKT matrix
   ``[[H + rho I, A^T], [A, -mu I]]`` fills in as if every primal variable were
   eliminated before any multiplier (a single dense column of ``A``, or a tridiagonal
@@ -118,10 +124,12 @@ from typing import Any
 
 import numpy as np
 import proxsuite
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linprog
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 Array = NDArray[np.float64]
 
@@ -148,6 +156,9 @@ class SQPOptions:
     qp_lift_hessian: give sparse ProxQP the lifted QP with a block-diagonal Hessian
     (module docstring, "QP subproblems") [True],
     qp_lift_block: largest block of variables whose Hessian couplings are kept [8],
+    qp_direct: solve a QP without inequality rows (and no variable bounds) by a banded
+    LU of its KKT system (:class:`_BandedKKT`), ProxQP only where that system is singular
+    or its band too wide [True],
     qp_inexact: inexact SQP, QP tolerance ``clip(qp_inexact_factor * min(violation,
     stationarity), qp_eps_abs, qp_eps_max)`` [True, 1e-2, 1e-6],
     qp_mu_decrease: let ProxQP decrease ``mu_eq`` below ``qp_mu_eq`` [False],
@@ -208,6 +219,7 @@ class SQPOptions:
     verbose: bool = False
     qp_lift_hessian: bool = True
     qp_lift_block: int = 8
+    qp_direct: bool = True
     qp_inexact: bool = True
     qp_inexact_factor: float = 1e-2
     qp_eps_max: float = 1e-6
@@ -308,8 +320,6 @@ class _Lifting:
     def __init__(
         self, h: sp.csc_matrix, a: sp.csc_matrix | None, n: int, max_block: int = 4
     ) -> None:
-        from scipy.sparse.csgraph import reverse_cuthill_mckee
-
         h = sp.csc_matrix(h)
         h.sort_indices()
         self.n = n
@@ -465,6 +475,149 @@ def _lifting_for(h: sp.csc_matrix, a: sp.csc_matrix | None, n: int, max_block: i
     return lifting
 
 
+class _BandedKKT:
+    r"""Direct solve of a QP without inequality rows: its KKT system
+
+    .. math::
+
+        \begin{bmatrix} H & A^T \\ A & 0 \end{bmatrix}
+        \begin{bmatrix} d \\ y \end{bmatrix} = \begin{bmatrix} -g \\ b \end{bmatrix}
+
+    (``H`` read from its upper triangle, as ProxQP does; ``y`` in ProxQP's sign
+    convention), permuted once per pattern by reverse Cuthill-McKee into a band and
+    factorized by LAPACK's banded LU with partial pivoting (``gbtrf``/``gbtrs``), then one
+    step of iterative refinement. Such a QP needs no iterative QP solver: on the DMOC NLP
+    (band half-width 9 at every N) one solve takes 0.06 / 0.23 / 0.8 ms at N = 25 / 100 /
+    400, against 0.33 / 1.1 / 4.3 ms for ProxQP's lifted sparse QP (same data, measured
+    in one run). :meth:`solve` returns None when the system is singular to working
+    accuracy (rank-deficient ``A``, or ``H`` singular on its null space): then ProxQP's
+    regularized iteration takes the QP.
+    """
+
+    def __init__(self, h: sp.csc_matrix, a: sp.csc_matrix | None, n: int) -> None:
+        self.n = n
+        self.m = m = 0 if a is None else a.shape[0]
+        self.h_key = (h.indptr.tobytes(), h.indices.tobytes())
+        h_cols = np.repeat(np.arange(n), np.diff(h.indptr))
+        self.h_upper = np.flatnonzero(h.indices <= h_cols)
+        hi, hj = h.indices[self.h_upper].astype(np.int64), h_cols[self.h_upper]
+        off = np.flatnonzero(hi != hj)
+        if a is not None:
+            self.a_key = (a.indptr.tobytes(), a.indices.tobytes())
+            a_rows = a.indices.astype(np.int64)
+            a_cols = np.repeat(np.arange(n), np.diff(a.indptr))
+        else:
+            self.a_key = (b"", b"")
+            a_rows = a_cols = np.zeros(0, dtype=np.int64)
+        nh, na = self.h_upper.size, a_rows.size
+        rows = np.concatenate([hi, hj[off], n + a_rows, a_cols])
+        cols = np.concatenate([hj, hi[off], a_cols, n + a_rows])
+        # entry k of K takes values[src[k]], values = [H's upper triangle, A's data]
+        src = np.concatenate([np.arange(nh), off, nh + np.arange(na), nh + np.arange(na)])
+        self.size = nk = n + m
+        pattern = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(nk, nk))
+        self.order = np.asarray(reverse_cuthill_mckee(pattern, symmetric_mode=True), np.int64)
+        inverse = np.empty_like(self.order)
+        inverse[self.order] = np.arange(nk)
+        self.y_rows = inverse[n:]  # where the multipliers sit in the permuted solution
+        pr, pc = inverse[rows], inverse[cols]
+        self.bandwidth = bw = int(np.max(np.abs(pr - pc), initial=0))
+        # LAPACK's band storage for gbtrf with kl = ku = bw: K[i, j] at ab[2 bw + i - j, j]
+        # (the top bw rows hold the fill of the pivoting); ab is the transpose of a
+        # C-ordered buffer, i.e. column-major as LAPACK wants it, filled by flat indices
+        self.ldab = 3 * bw + 1
+        self._band_t = np.zeros((nk, self.ldab))
+        self.band_pos = pc * self.ldab + (2 * bw + pr - pc)
+        self.src = src
+        perm = np.lexsort((pr, pc))  # COO -> CSC order of the permuted K
+        self.k_src = src[perm]
+        self._k = sp.csc_matrix(
+            (
+                np.zeros(perm.size),
+                pr[perm],
+                np.concatenate([[0], np.cumsum(np.bincount(pc, minlength=nk))]),
+            ),
+            shape=(nk, nk),
+        )
+        self._gbtrf, self._gbtrs = sla.get_lapack_funcs(("gbtrf", "gbtrs"), (self._band_t,))
+
+    def matches(self, h: sp.csc_matrix, a: sp.csc_matrix | None) -> bool:
+        """Whether ``h`` and ``a`` have the patterns this system was built for (byte
+        comparisons: ``np.array_equal`` costs ~10 us per call at these sizes)."""
+        if h.indices.tobytes() != self.h_key[1] or h.indptr.tobytes() != self.h_key[0]:
+            return False
+        if a is None:
+            return self.m == 0
+        return a.indices.tobytes() == self.a_key[1] and a.indptr.tobytes() == self.a_key[0]
+
+    def solve(
+        self, h: sp.csc_matrix, g: Array, a: sp.csc_matrix | None, b: Array | None, eps: float
+    ) -> tuple[Array, Array] | None:
+        """``(d, y)``, or None when the factorization is singular or the residual exceeds
+        ``10 eps + 1e-13 (1 + max|A| max|y|)`` (as :meth:`_QP._outcome` accepts an
+        unfinished ProxQP solve, with a bound of ``||A^T y||_inf`` that costs no product)."""
+        values = h.data[self.h_upper]
+        if a is not None:
+            values = np.concatenate([values, a.data])
+        band = self._band_t
+        band.fill(0.0)
+        band.reshape(-1)[self.band_pos] = values[self.src]
+        bw = self.bandwidth
+        lu, piv, info = self._gbtrf(band.T, bw, bw, overwrite_ab=True)
+        if info != 0:
+            return None
+        rhs = (np.concatenate([-g, b]) if b is not None else -g)[self.order]
+        sol, info = self._gbtrs(lu, bw, bw, rhs, piv)
+        if info != 0 or not np.isfinite(sol).all():
+            return None
+        k = self._k
+        k.data = values[self.k_src]
+        y_max = float(np.abs(sol[self.y_rows]).max(initial=0.0))
+        a_max = float(np.abs(a.data).max(initial=0.0)) if a is not None else 0.0
+        tol = 10.0 * eps + 1e-13 * (1.0 + a_max * y_max)
+        res = rhs - k @ sol
+        if float(np.abs(res).max(initial=0.0)) > 0.1 * tol:
+            # one step of iterative refinement (the LU is at hand)
+            corr, info = self._gbtrs(lu, bw, bw, res, piv)
+            if info != 0 or not np.isfinite(corr).all():
+                return None
+            sol = sol + corr
+            if float(np.abs(rhs - k @ sol).max(initial=0.0)) > tol:
+                return None
+        full = np.empty(self.size)
+        full[self.order] = sol
+        return full[: self.n], full[self.n :]
+
+
+#: QP status of :meth:`_QP.solve` for a QP solved by its KKT system (:class:`_BandedKKT`).
+DIRECT_SOLVED = "SOLVED (KKT system, banded LU)"
+
+_KKT_CACHE: dict[tuple[Any, ...], _BandedKKT | None] = {}
+
+#: Largest ``size * bandwidth^2`` (about the flops of the banded LU) of a KKT system that
+#: :class:`_QP` solves directly; wider ones go to ProxQP (e.g. 1e7: ~10 ms of LU, more
+#: than a sparse ProxQP solve of such a system).
+BAND_WORK_MAX = 4e6
+
+
+def _kkt_for(h: sp.csc_matrix, a: sp.csc_matrix | None, n: int) -> _BandedKKT | None:
+    """The banded KKT system of these patterns (built once per pattern, at most 8 kept), or
+    None when its band is too wide (:data:`BAND_WORK_MAX`)."""
+    key: tuple[Any, ...] = (n, h.indptr.tobytes(), h.indices.tobytes())
+    if a is not None:
+        key += (a.shape, a.indptr.tobytes(), a.indices.tobytes())
+    if key in _KKT_CACHE:
+        return _KKT_CACHE[key]
+    canonical = h.has_canonical_format and (a is None or a.has_canonical_format)
+    kkt = _BandedKKT(h, a, n) if canonical else None  # the band is filled by assignment
+    if kkt is not None and kkt.size * kkt.bandwidth**2 > BAND_WORK_MAX:
+        kkt = None
+    if len(_KKT_CACHE) >= 8:
+        _KKT_CACHE.pop(next(iter(_KKT_CACHE)))
+    _KKT_CACHE[key] = kkt
+    return kkt
+
+
 class _QP:
     """One ProxQP instance kept across iterations: ``init`` once, ``update`` afterwards."""
 
@@ -474,6 +627,8 @@ class _QP:
         self.opts = opts
         self.lift_wanted = (not dense) and opts.qp_lift_hessian
         self.lifting: _Lifting | None = None
+        self.direct_wanted = opts.qp_direct and m_in == 0
+        self.kkt: _BandedKKT | None = None
         self.qp: Any = None
         self.ready = False
         self.eps = opts.qp_eps_abs
@@ -532,6 +687,10 @@ class _QP:
         """Solve the QP with at most ``max_iter`` ProxQP iterations (default: the options'
         ``qp_max_iter``); ``(accepted, ProxQP status, x, y, z)``."""
         n = g.size
+        if self.direct_wanted and c is None:
+            direct = self._direct(h, g, a, b)
+            if direct is not None:
+                return direct
         try:
             if self.lift_wanted and (self.lifting is None or not self.lifting.matches(h, a)):
                 self.lifting = _lifting_for(h, a, n, self.opts.qp_lift_block)
@@ -562,6 +721,23 @@ class _QP:
             return False, f"ProxQP error: {exc}", np.zeros(n), warm[1], warm[2]
         self._last_data = (h, g, a, b, c, lo, up)
         return self._outcome()
+
+    def _direct(
+        self, h: sp.csc_matrix, g: Array, a: sp.csc_matrix | None, b: Array | None
+    ) -> tuple[bool, str, Array, Array, Array] | None:
+        """The QP solved by its banded KKT system, or None (then ProxQP solves it)."""
+        if not sp.isspmatrix_csc(h) or (a is not None and not sp.isspmatrix_csc(a)):
+            return None
+        if self.kkt is None or not self.kkt.matches(h, a):
+            self.kkt = _kkt_for(h, a, g.size)
+            if self.kkt is None:
+                self.direct_wanted = False  # this pattern's band is too wide: ProxQP
+                return None
+        sol = self.kkt.solve(h, g, a, b, self.eps)
+        if sol is None:
+            return None
+        self.last_info = {"qp_iterations": 0.0, "qp_mu_updates": 0.0, "qp_direct": 1.0}
+        return True, DIRECT_SOLVED, sol[0], sol[1], np.zeros(0)
 
     def resume(self) -> tuple[bool, str, Array, Array, Array]:
         """Continue the last solve (same data) from where it stopped, with the whole
