@@ -1,6 +1,9 @@
 """Benchmark: the same DMOC NLP, from the same initial guess, with four solvers.
 
-* ``sqp``: our hand-written SQP on ProxSuite (:func:`compass_dmoc.sqp.solve_sqp`);
+* ``sqp``: our hand-written SQP on ProxSuite (:func:`compass_dmoc.sqp.solve_sqp`); this
+  NLP has no inequality rows, so its QPs are solved by their banded KKT system;
+* ``sqp-proxqp``: the same SQP with every QP given to ProxQP (``qp_direct=False``, the
+  lifted sparse QP), to show what the direct KKT solve saves, in the same run;
 * ``ipopt-callbacks``: IPOPT through cyipopt with OUR derivative callbacks (same
   derivatives: this compares algorithms);
 * ``ipopt-casadi``: IPOPT through CasADi with its compiled AD (what a user would pick
@@ -46,7 +49,7 @@ from compass_dmoc.periodic import controlled_symmetries_limit_cycle  # noqa: E40
 from compass_dmoc.sqp import SQPOptions, solve_sqp  # noqa: E402
 
 Row = dict[str, Any]
-SOLVERS = ("sqp", "ipopt-callbacks", "ipopt-casadi", "slsqp")
+SOLVERS = ("sqp", "sqp-proxqp", "ipopt-callbacks", "ipopt-casadi", "slsqp")
 
 
 def _timed(fns: dict[str, Callable[[], Row]], repeats: int) -> dict[str, Row]:
@@ -75,8 +78,8 @@ def _timed(fns: dict[str, Callable[[], Row]], repeats: int) -> dict[str, Row]:
     return rows
 
 
-def run_sqp(problem: DMOCProblem, z0: np.ndarray) -> Row:
-    r = solve_sqp(problem, z0, options=SQPOptions())
+def run_sqp(problem: DMOCProblem, z0: np.ndarray, options: SQPOptions | None = None) -> Row:
+    r = solve_sqp(problem, z0, options=options or SQPOptions())
     return {
         "status": r.status,
         "iterations": r.iterations,
@@ -186,6 +189,10 @@ def main(argv: list[str] | None = None) -> int:
         z0 = initial_guess(problem, gait)
         runners: dict[str, tuple[Callable[[], Row], int]] = {
             "sqp": (lambda p=problem, z=z0: run_sqp(p, z), args.repeats),
+            "sqp-proxqp": (
+                lambda p=problem, z=z0: run_sqp(p, z, SQPOptions(qp_direct=False)),
+                args.repeats,
+            ),
             "ipopt-callbacks": (
                 lambda p=problem, z=z0: run_ipopt_callbacks(p, z, args.tol),
                 args.repeats,

@@ -575,15 +575,16 @@ class _BandedKKT:
         y_max = float(np.abs(sol[self.y_rows]).max(initial=0.0))
         a_max = float(np.abs(a.data).max(initial=0.0)) if a is not None else 0.0
         tol = 10.0 * eps + 1e-13 * (1.0 + a_max * y_max)
-        res = rhs - k @ sol
-        if float(np.abs(res).max(initial=0.0)) > 0.1 * tol:
-            # one step of iterative refinement (the LU is at hand)
-            corr, info = self._gbtrs(lu, bw, bw, res, piv)
-            if info != 0 or not np.isfinite(corr).all():
-                return None
-            sol = sol + corr
-            if float(np.abs(rhs - k @ sol).max(initial=0.0)) > tol:
-                return None
+        # one step of iterative refinement, always (the LU is at hand): the QP solution to
+        # round-off whatever the inexact SQP's tolerance; measured on DMOC at N = 400, the
+        # final violation 5e-11 without it (residuals accepted up to that tolerance),
+        # 5e-13 with it, as with ProxQP
+        corr, info = self._gbtrs(lu, bw, bw, rhs - k @ sol, piv)
+        if info != 0 or not np.isfinite(corr).all():
+            return None
+        sol = sol + corr
+        if float(np.abs(rhs - k @ sol).max(initial=0.0)) > tol:
+            return None
         full = np.empty(self.size)
         full[self.order] = sol
         return full[: self.n], full[self.n :]
