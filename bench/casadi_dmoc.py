@@ -42,6 +42,7 @@ class CasadiResult:
     iterations: int
     build_time_s: float
     solve_time_s: float
+    solve_cpu_s: float
     x: np.ndarray
 
 
@@ -93,9 +94,9 @@ def build_and_solve(
     solver = ca.nlpsol("dmoc", "ipopt", {"x": x, "f": cost, "g": g}, opts)
     x0 = np.concatenate([q_guess[1:-1].ravel(), u_guess.ravel()])
     build = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     sol = solver(x0=x0, lbg=0, ubg=0)
-    solve = time.perf_counter() - t1
+    solve, solve_cpu = time.perf_counter() - t1, time.process_time() - c1
     stats = solver.stats()
     gval = np.asarray(sol["g"]).ravel()
     return CasadiResult(
@@ -105,5 +106,6 @@ def build_and_solve(
         iterations=int(stats["iter_count"]),
         build_time_s=build,
         solve_time_s=solve,
+        solve_cpu_s=solve_cpu,
         x=np.asarray(sol["x"]).ravel(),
     )

@@ -1,9 +1,9 @@
 """Benchmark: the same DMOC NLP, from the same initial guess, with four solvers.
 
-* ``sqp``: our hand-written SQP on ProxSuite (:func:`compass_dmoc.sqp.solve_sqp`); this
-  NLP has no inequality rows, so its QPs are solved by their banded KKT system;
-* ``sqp-proxqp``: the same SQP with every QP given to ProxQP (``qp_direct=False``, the
-  lifted sparse QP), to show what the direct KKT solve saves, in the same run;
+* ``sqp``: our hand-written SQP on ProxSuite (:func:`compass_dmoc.sqp.solve_sqp`);
+* ``sqp-direct``: the same SQP with each QP (this NLP has no inequality rows) solved by a
+  banded LU of its KKT system instead of ProxQP (``qp_direct=True``, a reference: what
+  ProxQP costs on top of one factorization), in the same run;
 * ``ipopt-callbacks``: IPOPT through cyipopt with OUR derivative callbacks (same
   derivatives: this compares algorithms);
 * ``ipopt-casadi``: IPOPT through CasADi with its compiled AD (what a user would pick
@@ -12,9 +12,11 @@
 
 The problem is the paper's comparison (controlled-symmetries boundary states and step
 time, minimize int ||u||^2, B = I) at N = 25, 100, 400, from the controlled-symmetries
-trajectory and torques resampled on the grid. Reported per solver and N: wall time
-(median of the repeats), iterations, final objective, constraint violation, relative
-difference of the objective to our SQP's. Writes JSON and a log-log plot.
+trajectory and torques resampled on the grid. Reported per solver and N: wall time and
+CPU time of this process (medians of the repeats; on a loaded machine the CPU time is the
+steadier one), iterations, final objective, constraint violation, relative difference of
+the objective to our SQP's, and both times' ratios to our SQP's. Writes JSON and a log-log
+plot.
 
 SLSQP is dense (O(n^3) per iteration): it runs the full repeats at N = 25 only, once at
 N = 100 (more than 3 minutes per solve here), and not beyond ``--slsqp-max-intervals``
@@ -49,7 +51,7 @@ from compass_dmoc.periodic import controlled_symmetries_limit_cycle  # noqa: E40
 from compass_dmoc.sqp import SQPOptions, solve_sqp  # noqa: E402
 
 Row = dict[str, Any]
-SOLVERS = ("sqp", "sqp-proxqp", "ipopt-callbacks", "ipopt-casadi", "slsqp")
+SOLVERS = ("sqp", "sqp-direct", "ipopt-callbacks", "ipopt-casadi", "slsqp")
 
 
 def _timed(fns: dict[str, Callable[[], Row]], repeats: int) -> dict[str, Row]:
@@ -57,23 +59,31 @@ def _timed(fns: dict[str, Callable[[], Row]], repeats: int) -> dict[str, Row]:
     of each, then repeat 2 of each, ...): a load change on the machine then hits every
     solver alike instead of the one whose block it falls in."""
     times: dict[str, list[float]] = {k: [] for k in fns}
+    cpu_times: dict[str, list[float]] = {k: [] for k in fns}
     solve_times: dict[str, list[float]] = {k: [] for k in fns}
+    solve_cpu_times: dict[str, list[float]] = {k: [] for k in fns}
     rows: dict[str, Row] = {}
     for _ in range(repeats):
         for name, fn in fns.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             row = fn()
             times[name].append(time.perf_counter() - t0)
+            cpu_times[name].append(time.process_time() - c0)
             if "solve_time_s" in row:
                 solve_times[name].append(row.pop("solve_time_s"))
+                solve_cpu_times[name].append(row.pop("solve_cpu_s"))
             rows[name] = row
     for name, row in rows.items():
-        t = times[name]
+        t, c = times[name], cpu_times[name]
         if solve_times[name]:  # time the solve alone (CasADi: not its symbolic build)
             row["total_times_s"] = t
-            t = solve_times[name]
+            t, c = solve_times[name], solve_cpu_times[name]
         row["wall_time_s"] = statistics.median(t)
         row["wall_times_s"] = t
+        # CPU time of this process (time.process_time): on a loaded machine the wall
+        # time also counts the time other processes held the core
+        row["cpu_time_s"] = statistics.median(c)
+        row["cpu_times_s"] = c
         row["repeats"] = repeats
     return rows
 
@@ -122,6 +132,7 @@ def run_casadi(problem: DMOCProblem, z0: np.ndarray, tol: float) -> Row:
         "violation": r.violation,
         "build_time_s": r.build_time_s,
         "solve_time_s": r.solve_time_s,
+        "solve_cpu_s": r.solve_cpu_s,
     }
 
 
@@ -189,8 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         z0 = initial_guess(problem, gait)
         runners: dict[str, tuple[Callable[[], Row], int]] = {
             "sqp": (lambda p=problem, z=z0: run_sqp(p, z), args.repeats),
-            "sqp-proxqp": (
-                lambda p=problem, z=z0: run_sqp(p, z, SQPOptions(qp_direct=False)),
+            "sqp-direct": (
+                lambda p=problem, z=z0: run_sqp(p, z, SQPOptions(qp_direct=True)),
                 args.repeats,
             ),
             "ipopt-callbacks": (
@@ -220,15 +231,17 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             print(
                 f"N = {n:4d}  {name:16s} {row['wall_time_s'] * 1e3:9.2f} ms"
+                f" (cpu {row['cpu_time_s'] * 1e3:8.2f} ms)"
                 f"  it = {row['iterations']:4d}"
                 f"  J = {row['objective']:.12f}  viol = {row['violation']:.1e}  [{row['status']}]",
                 file=sys.stderr,
             )
-    ratios = {}
+    ratios, cpu_ratios = {}, {}
     for n in ns:
         by = {r["solver"]: r for r in rows if r["intervals"] == n}
         if "sqp" in by:
             ratios[str(n)] = {k: by[k]["wall_time_s"] / by["sqp"]["wall_time_s"] for k in by}
+            cpu_ratios[str(n)] = {k: by[k]["cpu_time_s"] / by["sqp"]["cpu_time_s"] for k in by}
     summary = {
         "benchmark": "dmoc_solvers",
         "problem": (
@@ -239,9 +252,14 @@ def main(argv: list[str] | None = None) -> int:
             "platform": platform.platform(),
             "processor": platform.processor(),
         },
-        "units": {"wall_time_s": "s (median of repeats)", "objective": "N^2 m^2 s"},
+        "units": {
+            "wall_time_s": "s (median of repeats)",
+            "cpu_time_s": "s (median of repeats, process CPU time)",
+            "objective": "N^2 m^2 s",
+        },
         "rows": rows,
         "time_ratio_to_sqp": ratios,
+        "cpu_time_ratio_to_sqp": cpu_ratios,
         "slsqp_skipped_intervals": skipped,
         "slsqp_max_intervals": args.slsqp_max_intervals,
     }

@@ -27,12 +27,13 @@ multipliers.
 :mod:`compass_dmoc.dmoc`, 4 SQP iterations, N = 25 / 100 / 400 intervals, n = 98 / 398 /
 1598 variables):
 
-* *No inequality rows: a direct KKT solve* (``qp_direct``). Such a QP (the DMOC NLP
-  without torque limits) is one linear system; :class:`_BandedKKT` factorizes it by a
-  banded LU in reverse Cuthill-McKee order (half-width 9 at every N here): 0.06 / 0.23 /
-  0.8 ms per QP at N = 25 / 100 / 400 against 0.33 / 1.1 / 4.3 ms for ProxQP's lifted QP
-  below, the same SQP iterates (objective equal to 4e-13). ProxQP takes the QPs with
-  inequality rows, and those whose KKT system is singular or too wide a band.
+* *Reference without ProxQP* (``qp_direct``, off: the QPs go to ProxQP). A QP without
+  inequality rows (the DMOC NLP without torque limits) is one linear system;
+  :class:`_BandedKKT` factorizes it by a banded LU in reverse Cuthill-McKee order
+  (half-width 9 at every N here): 0.06 / 0.23 / 0.8 ms per QP at N = 25 / 100 / 400
+  against 0.33 / 1.1 / 4.3 ms for ProxQP's lifted QP below, the same SQP iterates
+  (objective equal to 4e-13). It measures what ProxQP's set-up and iteration cost on
+  top of one factorization (``bench/dmoc_solvers.py``, solver ``sqp-direct``).
 * *Lifted QP* (``qp_lift_hessian``). ProxQP 0.8's sparse LDL^T of its KKT matrix
   ``[[H + rho I, A^T], [A, -mu I]]`` fills in as if every primal variable were
   eliminated before any multiplier (a single dense column of ``A``, or a tridiagonal
@@ -156,9 +157,10 @@ class SQPOptions:
     qp_lift_hessian: give sparse ProxQP the lifted QP with a block-diagonal Hessian
     (module docstring, "QP subproblems") [True],
     qp_lift_block: largest block of variables whose Hessian couplings are kept [8],
-    qp_direct: solve a QP without inequality rows (and no variable bounds) by a banded
-    LU of its KKT system (:class:`_BandedKKT`), ProxQP only where that system is singular
-    or its band too wide [True],
+    qp_direct: for comparison only (the QPs of this SQP go to ProxQP): solve a QP without
+    inequality rows (and no variable bounds) by a banded LU of its KKT system
+    (:class:`_BandedKKT`) instead, ProxQP only where that system is singular or its band
+    too wide [False],
     qp_inexact: inexact SQP, QP tolerance ``clip(qp_inexact_factor * min(violation,
     stationarity), qp_eps_abs, qp_eps_max)`` [True, 1e-2, 1e-6],
     qp_mu_decrease: let ProxQP decrease ``mu_eq`` below ``qp_mu_eq`` [False],
@@ -219,7 +221,7 @@ class SQPOptions:
     verbose: bool = False
     qp_lift_hessian: bool = True
     qp_lift_block: int = 8
-    qp_direct: bool = True
+    qp_direct: bool = False
     qp_inexact: bool = True
     qp_inexact_factor: float = 1e-2
     qp_eps_max: float = 1e-6
@@ -476,7 +478,8 @@ def _lifting_for(h: sp.csc_matrix, a: sp.csc_matrix | None, n: int, max_block: i
 
 
 class _BandedKKT:
-    r"""Direct solve of a QP without inequality rows: its KKT system
+    r"""Direct solve of a QP without inequality rows (off by default, a reference for
+    comparison: :attr:`SQPOptions.qp_direct`): its KKT system
 
     .. math::
 

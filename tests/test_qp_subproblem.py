@@ -14,7 +14,7 @@ from compass_dmoc.sqp import _QP, DIRECT_SOLVED, SQPOptions, _BandedKKT, _kkt_fo
 # duality-gap check (without it the QP below ends 3.5e-6 off its KKT point, reported SOLVED)
 GAP = (("check_duality_gap", True), ("eps_duality_gap_abs", 1e-10))
 ROUTES = {
-    "direct": (False, SQPOptions()),
+    "direct": (False, SQPOptions(qp_direct=True)),
     "sparse": (False, SQPOptions(qp_direct=False, qp_lift_hessian=False, qp_settings=GAP)),
     "lifted": (False, SQPOptions(qp_direct=False, qp_lift_hessian=True, qp_settings=GAP)),
     "dense": (True, SQPOptions(qp_direct=False, qp_settings=GAP)),
