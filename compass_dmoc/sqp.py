@@ -325,7 +325,7 @@ class _Lifting:
         h = sp.csc_matrix(h)
         h.sort_indices()
         self.n = n
-        self.h_indptr, self.h_indices = h.indptr.copy(), h.indices.copy()
+        self.h_key = (h.indptr.tobytes(), h.indices.tobytes())
         h_cols = np.repeat(np.arange(n), np.diff(h.indptr))
         off_idx = np.flatnonzero(h.indices < h_cols)  # strict upper triangle in h.data
         ei, ej = h.indices[off_idx].astype(np.int64), h_cols[off_idx].astype(np.int64)
@@ -358,11 +358,11 @@ class _Lifting:
         # pattern of the Schur complement (rows coupled through a shared block)
         if a is not None:
             a = sp.csc_matrix(a)
-            self.a_indptr, self.a_indices = a.indptr.copy(), a.indices.copy()
+            self.a_key = (a.indptr.tobytes(), a.indices.tobytes())
             a_rows = a.indices.astype(np.int64)
             a_cols = np.repeat(np.arange(n), np.diff(a.indptr))
         else:
-            self.a_indptr = self.a_indices = np.zeros(0, dtype=np.int32)
+            self.a_key = (b"", b"")
             a_rows = a_cols = np.zeros(0, dtype=np.int64)
         rows = np.concatenate([a_rows, m + ar, m + ar, m + ar])
         cols = np.concatenate([a_cols, self.rows, self.cols, n + ar])
@@ -407,19 +407,20 @@ class _Lifting:
 
     def matches(self, h: sp.csc_matrix, a: sp.csc_matrix | None) -> bool:
         """Whether ``h`` and ``a`` have the patterns this lifting was built for."""
+        # byte comparisons: np.array_equal costs ~10 us per call at these sizes
         same_h = (
             sp.isspmatrix_csc(h)
             and h.has_sorted_indices
-            and np.array_equal(h.indptr, self.h_indptr)
-            and np.array_equal(h.indices, self.h_indices)
+            and h.indices.tobytes() == self.h_key[1]
+            and h.indptr.tobytes() == self.h_key[0]
         )
         if a is None:
             return bool(same_h and self.m == 0)
         return bool(
             same_h
             and sp.isspmatrix_csc(a)
-            and np.array_equal(a.indptr, self.a_indptr)
-            and np.array_equal(a.indices, self.a_indices)
+            and a.indices.tobytes() == self.a_key[1]
+            and a.indptr.tobytes() == self.a_key[0]
         )
 
     def transform(
@@ -458,15 +459,23 @@ class _Lifting:
 _LIFTING_CACHE: dict[tuple[Any, ...], _Lifting] = {}
 
 
+def _csc_sorted(mat: Any) -> sp.csc_matrix:
+    """``mat`` as CSC with sorted indices; no copy when it already is one."""
+    if sp.isspmatrix_csc(mat) and mat.has_sorted_indices:
+        return mat
+    out = sp.csc_matrix(mat, copy=True)
+    out.sort_indices()
+    return out
+
+
 def _lifting_for(h: sp.csc_matrix, a: sp.csc_matrix | None, n: int, max_block: int) -> _Lifting:
     """The lifting of these patterns, built once per pattern (a symbolic analysis: a
     problem solved again, e.g. in a continuation, a mesh study or a benchmark repeat,
     reuses it). At most 8 patterns are kept."""
-    h = sp.csc_matrix(h)
-    h.sort_indices()
+    h = _csc_sorted(h)
     key: tuple[Any, ...] = (n, max_block, h.indptr.tobytes(), h.indices.tobytes())
     if a is not None:
-        a = sp.csc_matrix(a)
+        a = _csc_sorted(a)
         key += (a.shape, a.indptr.tobytes(), a.indices.tobytes())
     lifting = _LIFTING_CACHE.get(key)
     if lifting is None:
@@ -666,6 +675,11 @@ class _QP:
             # lifted DMOC QPs, the same ProxQP iterations and multipliers (to 1e-10) for
             # 20-25 % less ProxQP time (N = 25 and 400)
             s.nb_iterative_refinement = 1
+            # two Ruiz equilibration passes at init rather than 10 (update keeps the
+            # scaling): measured on the DMOC QPs, N = 25 / 50 / 100 / 400, 25 / 10 / 20 /
+            # 28 % less ProxQP time for the same iteration counts; one pass is not enough
+            # (N = 400: ProxQP fails)
+            s.preconditioner_max_iter = 2
         for name, value in opts.qp_settings:
             setattr(s, name, value)
         return qp
