@@ -63,18 +63,39 @@ multipliers.
   and the lifted QP's constraint rows in reverse Cuthill-McKee order of the true Schur
   complement pattern (ProxQP's factorization time depends on the row order, a random one is
   30x slower): one factorization at N = 400 2.1 -> 0.8 ms.
+* *Two Ruiz equilibration passes* at ``init`` of a lifted QP (ProxQP's default is 10;
+  ``update`` keeps the scaling): the same SQP iterations, objective equal to 1e-13,
+  10 / 17 / 23 % less SQP CPU time at N = 25 / 100 / 400 (one pass: ProxQP fails at
+  N = 400).
 * *Kept as they were, measured*: Ruiz preconditioning on (off: up to 2x slower),
   ``rho`` = 1e-6 (1e-5, 1e-7, 1e-8: no gain or more iterations); dense ProxQP below
-  60 variables (at N = 25, n = 98: dense 7 ms per solve in QPs, lifted sparse 1.7 ms).
-* Result (``bench/dmoc_solvers.py``, one run, solvers taking turns, median of 15, quiet
-  machine): 2.28 / 3.58 / 10.3 ms at N = 25 / 100 / 400 (first version: ~10 / 35 /
-  1600 ms), IPOPT with our callbacks 5.70 / 8.72 / 20.7 ms, IPOPT through CasADi 2.42 /
-  4.57 / 13.3 ms; all in 4 iterations to the same optimum. With the problem's callbacks
-  fused (:class:`~compass_dmoc.discrete_mechanics.SlotTerms`, 1.2 ms at N = 400), about
-  three quarters of what is left at N = 400 is ProxQP's fixed cost per QP (init 1.5 ms,
-  then ``update`` ~0.7 ms and a factorization ~0.9 ms per QP). The lifted QP is also the more
+  60 variables (at N = 25, n = 98: dense 2.6-3.0 ms for the 4 QPs, lifted sparse
+  1.4 ms; N = 100: 58 vs 4.9 ms); plain sparse ProxQP (N = 25: the same time as lifted,
+  N = 100: 5x slower); the PDAL merit, ``frequence_infeasibility_check`` 1000, 2
+  refinement steps, lifting blocks of 4 or 16: within the noise.
+* Result (``bench/dmoc_solvers.py``, one run, solvers taking turns, median of 21, CPU
+  time on a loaded 2-core machine): 4.2 / 6.7 / 19.7 ms at N = 25 / 100 / 400, IPOPT
+  through CasADi 4.2 / 8.2 / 25.9 ms, IPOPT with our callbacks 27 / 39 / 82 ms; all in 4
+  iterations (IPOPT with our callbacks: 7-8) to the same optimum. At N = 25 each SQP solve
+  spends about 1.0 ms in ProxQP (``init`` once, then per QP ``update`` ~0.1 ms and
+  ``solve`` ~0.2 ms, of which ProxQP's own timers see 0.06 and 0.08 ms), 0.3 ms in this
+  layer's Python and 1.3 ms in the problem's callbacks. The lifted QP is also the more
   robust one: on a hanging chain (``tests/test_sqp.py``) the plain sparse QP ends in
   ``line_search_failed`` where the lifted one and dense ProxQP converge.
+* *The periodic-gait QPs* (:data:`compass_dmoc.hybrid_dmoc.GAIT_SQP_OPTIONS`, plain sparse
+  QP; measured on the QPs of ``compass-dmoc gait --actuation under``): one ProxQP
+  iteration costs about as much as the whole solve of a converged QP (25-40 ms at N = 30,
+  200-500 ms at N = 60, nearly all in ``solve``'s factorization: ``update`` 0.5 ms), and
+  grows 10-13x from N to 2N. Three variables couple every node (step time, the boundary
+  angles: dense Hessian rows and a dense Jacobian column); even SuperLU's ordering leaves
+  a factor 9-16x the KKT's nonzeros. Tried on the same QPs and rejected: dense ProxQP
+  (slower, more iterations), its ``box_constraints`` mode for the bounds (diverges to NaN
+  on these QPs and then aborts the process), the lifted QP, splitting the three coupling
+  variables into chained copies (SuperLU fill 4x worse), the multipliers' active set as
+  equality rows (singular: 233 active rows + 427 equalities on 607 variables at N = 60, a
+  degenerate vertex). ProxQP stops on primal and dual residuals only: without its
+  duality-gap check a QP whose answer is ``x3 = 0`` ends at 3.5e-6, reported solved
+  (``tests/test_qp_subproblem.py``).
 
 * **Inertia correction** (inertia-free test of Chiang & Zavala, 2016): the step is
   accepted when its curvature ``d^T (W + delta I) d >= kappa d^T d``; otherwise ``delta`` grows
