@@ -86,9 +86,10 @@ multipliers.
   QP; measured on the QPs of ``compass-dmoc gait --actuation under``): one ProxQP
   iteration costs about as much as the whole solve of a converged QP (25-40 ms at N = 30,
   200-500 ms at N = 60, nearly all in ``solve``'s factorization: ``update`` 0.5 ms), and
-  grows 10-13x from N to 2N. Three variables couple every node (step time, the boundary
-  angles: dense Hessian rows and a dense Jacobian column); even SuperLU's ordering leaves
-  a factor 9-16x the KKT's nonzeros. Tried on the same QPs and rejected: dense ProxQP
+  grows 10-13x from N to 2N. Three variables couple every node: the step time (a dense
+  Jacobian column and Hessian row) and the two end angles (dense Hessian rows: eta
+  divides by the step length); even SuperLU's ordering leaves a factor 9-16x the KKT's
+  nonzeros. Tried on the same QPs and rejected: dense ProxQP
   (slower, more iterations), its ``box_constraints`` mode for the bounds (diverges to NaN
   on these QPs and then aborts the process), the lifted QP, splitting the three coupling
   variables into chained copies (SuperLU fill 4x worse), the multipliers' active set as
