@@ -630,8 +630,8 @@ DIRECT_SOLVED = "SOLVED (KKT system, banded LU)"
 _KKT_CACHE: dict[tuple[Any, ...], _BandedKKT | None] = {}
 
 #: Largest ``size * bandwidth^2`` (about the flops of the banded LU) of a KKT system that
-#: :class:`_QP` solves directly; wider ones go to ProxQP (e.g. 1e7: ~10 ms of LU, more
-#: than a sparse ProxQP solve of such a system).
+#: :class:`_QP` solves directly with ``qp_direct``; wider ones go to ProxQP (DMOC at N = 400,
+#: 2e5: 0.8 ms per LU, so 4e6 is of the order of 15 ms).
 BAND_WORK_MAX = 4e6
 
 
