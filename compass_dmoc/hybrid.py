@@ -435,10 +435,16 @@ def table_one_vector_field(
     co = CompassCoefficients.of(params)
     a_s, a_n, k, v_s, v_n = co.m_ss, co.m_nn, co.k, co.v_s, co.v_n
     n_u = b.shape[1]
+    # the state and input as Python floats: the ODE solver calls these at every stage
+    b0, b1 = np.asarray(b, dtype=float).tolist()
 
     def parts(x: Array, u: Array) -> tuple[float, ...]:
-        ts, tns, ws, wns = (float(v) for v in x)
-        tau = b @ u
+        ts, tns, ws, wns = np.asarray(x, dtype=float).tolist()
+        ul = np.asarray(u, dtype=float).reshape(-1).tolist()
+        tau = (
+            sum(bj * uj for bj, uj in zip(b0, ul, strict=True)),
+            sum(bj * uj for bj, uj in zip(b1, ul, strict=True)),
+        )
         d = ts - tns
         c, sn = math.cos(d), math.sin(d)
         det = a_s * a_n - (k * c) ** 2

@@ -216,16 +216,19 @@ def closed_loop_jacobian(
     t: float,
     x: Array,
     u: Array | None = None,
+    du: Array | None = None,
 ) -> Array:
     """``A = F_x + F_u du/dx`` (n_x, n_x) of the closed loop at step-clock time ``t``.
 
     Uses the controller's exact ``jacobian``; if it returns ``None``, central differences
-    with step ``1e-6`` (relative) replace it. ``u = controller(t, x)`` may be passed in.
+    with step ``1e-6`` (relative) replace it. ``u = controller(t, x)`` and ``du/dx`` may be
+    passed in.
     """
     if u is None:
         u = np.asarray(controller(t, x), dtype=float)
     fx, fu = system.vector_field_jacobian(x, u)
-    du = controller.jacobian(t, x)
+    if du is None:
+        du = controller.jacobian(t, x)
     if du is None:
         du = np.empty((u.size, x.size))
         for j in range(x.size):
@@ -282,10 +285,18 @@ def integrate_interval(
     seg = [-np.inf, np.inf]
     breaks = _segment_breaks(controller, t0, t_end)
 
+    # a controller that gives u and du/dx from one evaluation saves one per stage
+    both = getattr(controller, "value_and_jacobian", None) if variational else None
+
     def rhs(t: float, y: Array) -> Array:
         x = y[:n]
         s = min(max(t - t0, seg[0]), seg[1])
-        u = np.asarray(controller(s, x), dtype=float)
+        du = None
+        if both is not None:
+            u, du = both(s, x)
+            u = np.asarray(u, dtype=float)
+        else:
+            u = np.asarray(controller(s, x), dtype=float)
         tau = b @ u
         tau_sq = float(tau @ tau)
         dy = np.empty(n_y)
@@ -294,7 +305,7 @@ def integrate_interval(
         dy[n + 1] = tau_sq
         dy[n + 2] = float(x[n // 2 :] @ tau)
         if variational:
-            a = closed_loop_jacobian(system, controller, s, x, u)
+            a = closed_loop_jacobian(system, controller, s, x, u, du)
             dy[n + _N_COST :] = (a @ y[n + _N_COST :].reshape(n, n)).ravel()
         return dy
 

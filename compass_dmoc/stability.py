@@ -27,7 +27,12 @@ Convergence (:func:`run_steps`)
     walked and the deviation shrank geometrically over the last five steps
     (``(dev_K / dev_{K-5})^{1/5} < 0.95`` and ``dev_K < dev_0 / 10``; a walk settling on
     another cycle has a ratio tending to 1). A fall, a missing impact or a deviation
-    above ``1`` is a failure.
+    above ``1`` is a failure. Given the fixed point's Poincare Jacobian ``DP_z`` (as
+    :func:`analyze` does), a walk stops early once it is in the linear regime of the
+    cycle (its last step within 5 % of what ``DP_z`` predicted, deviation <= 1e-2) and
+    the remaining steps predicted by ``DP_z`` pass either test with a margin (below
+    ``tol / 4``, or a ratio below 0.90 and ``dev_K < dev_0 / 20``); otherwise it walks
+    on. Only a success is predicted, never a failure.
 
 Push recovery (:func:`push_response`, :func:`max_push`)
     A horizontal impulse ``P`` [N s] on the hip at ``push_fraction`` (0.5) of the
@@ -141,6 +146,19 @@ WALK_RTOL: float = 1e-8
 #: steps as copies of the last one (not simulated; eta then moves by < 1e-6 relative,
 #: measured on the shipped gaits).
 SETTLED_TOL: float = 1e-7
+
+#: Early verdict of a walk from the Floquet linearization (:func:`run_steps` with
+#: ``linearization``): trusted once the walk's last step landed within this fraction of its
+#: deviation from where the linearized map ``z_k - z* = DP_z (z_{k-1} - z*)`` put it...
+LINEAR_REGIME_ERROR: float = 0.05
+#: ... and that deviation [rad, rad/s] is at most this.
+LINEAR_REGIME_DEVIATION: float = 1e-2
+#: Margins of the predicted verdict: the predicted deviation falls below ``tol`` divided by
+#: this, or the predicted geometric shrink factor stays below ``GEOMETRIC_RATIO`` minus
+#: :data:`LINEAR_RATIO_MARGIN` (and the last deviation below half the ``dev_0 / 10`` of the
+#: geometric test).
+LINEAR_VERDICT_MARGIN: float = 4.0
+LINEAR_RATIO_MARGIN: float = 0.05
 
 #: Newton tolerance of :func:`floquet_analysis` [rad, rad/s]: the Poincare map at the
 #: reference ODE tolerance carries ~1e-10 of integration error (measured, phase-tracking
@@ -301,17 +319,31 @@ def run_steps(
     tol: float = 1e-6,
     first_deviation: float | None = None,
     rtol: float = WALK_RTOL,
+    linearization: ArrayLike | None = None,
 ) -> ConvergenceRun:
     """Walk up to ``n_steps`` steps from the post-impact state ``x0`` and judge convergence
     to ``x*`` (module docstring). ``first_deviation`` overrides ``dev_0`` (for a push, whose
     perturbation happens inside the first step). ``rtol``: ODE tolerance (``atol = rtol /
-    10``), :data:`WALK_RTOL` by default."""
+    10``), :data:`WALK_RTOL` by default. ``linearization``: ``DP_z`` (3, 3) at ``x*`` in
+    the section coordinates (:attr:`~compass_dmoc.periodic.LimitCycle.poincare_jacobian`):
+    a walk that it shows converging stops early (module docstring); None: every step is
+    walked."""
     xs = np.asarray(x_star, dtype=float)
     x = np.asarray(x0, dtype=float)
     devs = [first_deviation if first_deviation is not None else _deviation(x, xs)]
+    x_prev: Array | None = None
+    jz = None if linearization is None else np.asarray(linearization, dtype=float)
     for k in range(n_steps):
         if devs[-1] < tol:
             return ConvergenceRun(True, "converged", k, np.array(devs), f"within {tol:g}")
+        if jz is not None and x_prev is not None:
+            verdict = _linear_verdict(system, jz, x_prev, x, xs, devs, n_steps, tol)
+            if verdict is not None:
+                return ConvergenceRun(
+                    True, verdict, k, np.array(devs),
+                    f"{verdict}, predicted by the linearized Poincare map after {k} steps",
+                )  # fmt: skip
+        x_prev = x
         flow = simulate_hybrid(
             system, controller, x, n_steps=1, t_max=5.0, rtol=rtol, atol=0.1 * rtol,
             dense_output=False,
@@ -336,6 +368,47 @@ def run_steps(
     return ConvergenceRun(
         False, "not_converging", n_steps, d, f"deviation {d[-1]:.3g} after {n_steps} steps"
     )
+
+
+def _linear_verdict(
+    system: SimpleHybridSystem,
+    jz: Array,
+    x_prev: Array,
+    x: Array,
+    x_star: Array,
+    devs: Sequence[float],
+    n_steps: int,
+    tol: float,
+) -> str | None:
+    """``"converged"`` or ``"geometric"`` if the rest of the walk, predicted by the linearized
+    map ``e_{j+1} = DP_z e_j`` (``e = z - z*``, deviations ``||T e||_inf``, ``T`` the
+    chart's Jacobian), passes that test of :func:`run_steps` with the margins of the
+    module docstring and the last step agreed with the prediction; None otherwise."""
+    section = system.section
+    assert section is not None
+    zs = section.coordinates(x_star)
+    tmat = section.chart_jacobian()
+    dev = devs[-1]
+    e = section.coordinates(x) - zs
+    one_step = jz @ (section.coordinates(x_prev) - zs)
+    if not (
+        dev <= LINEAR_REGIME_DEVIATION
+        and float(np.max(np.abs(tmat @ (one_step - e)))) <= LINEAR_REGIME_ERROR * dev
+    ):
+        return None
+    predicted = list(devs)
+    while len(predicted) <= n_steps:
+        e = jz @ e
+        predicted.append(float(np.max(np.abs(tmat @ e))))
+        if predicted[-1] < tol / LINEAR_VERDICT_MARGIN:
+            return "converged"
+    d = np.array(predicted)
+    if d.size < 6 or not d[-6] > 0.0:
+        return None
+    ratio = (d[-1] / d[-6]) ** 0.2
+    if ratio < GEOMETRIC_RATIO - LINEAR_RATIO_MARGIN and d[-1] < 0.05 * d[0]:
+        return "geometric"
+    return None
 
 
 # ============================================================================================
@@ -405,15 +478,19 @@ def basin_radii(
     n_steps: int = 25,
     rtol: float = WALK_RTOL,
     executor: Executor | None = None,
+    linearization: ArrayLike | None = None,
 ) -> list[BasinSlice]:
     """Basin slices along ``coordinates`` (default all three section coordinates), both signs.
 
     ``r_max`` [rad or rad/s]: the largest perturbation tried (default 0.6 rad for
     ``theta_s``, 4 rad/s for the rates); bisection with ``iterations`` halvings gives the
-    radius to ``r_max / 2^iterations``. ``rtol``: ODE tolerance of the walks. Each slice is
-    one job on ``executor`` (:mod:`compass_dmoc.parallel`; None: in this process).
+    radius to ``r_max / 2^iterations``. ``rtol``: ODE tolerance of the walks;
+    ``linearization``: ``DP_z`` at ``x*`` for the early verdicts of :func:`run_steps`. Each
+    slice is one job on ``executor`` (:mod:`compass_dmoc.parallel`; None: in this process).
     """
-    jobs = _basin_jobs(system, controller, x_star, coordinates, r_max, iterations, n_steps, rtol)
+    jobs = _basin_jobs(
+        system, controller, x_star, coordinates, r_max, iterations, n_steps, rtol, linearization
+    )
     return list(run_jobs(executor, jobs))
 
 
@@ -426,6 +503,7 @@ def _basin_jobs(
     iterations: int,
     n_steps: int,
     rtol: float,
+    linearization: ArrayLike | None = None,
 ) -> list[Job]:
     """One :func:`basin_slice` job per coordinate and sign (the order of the slices)."""
     section = system.section
@@ -443,7 +521,8 @@ def _basin_jobs(
         if name not in names:
             raise ValueError(f"unknown section coordinate {name!r}; valid: {names}")
         for sign in (1, -1):
-            args = (system, controller, xs, name, sign, defaults[name], iterations, n_steps, rtol)
+            args = (system, controller, xs, name, sign, defaults[name], iterations, n_steps, rtol,
+                    linearization)  # fmt: skip
             jobs.append((basin_slice, args))
     return jobs
 
@@ -458,6 +537,7 @@ def basin_slice(
     iterations: int = 8,
     n_steps: int = 25,
     rtol: float = WALK_RTOL,
+    linearization: ArrayLike | None = None,
 ) -> BasinSlice:
     """The basin slice along ``sign`` times the section coordinate ``coordinate``
     (bisection on ``[0, r_max]``, see :func:`basin_radii`)."""
@@ -470,7 +550,10 @@ def basin_slice(
     def converges(r: float) -> tuple[bool, str]:
         z = zs.copy()
         z[j] += sign * r
-        run = run_steps(system, controller, section.chart(z), xs, n_steps=n_steps, rtol=rtol)
+        run = run_steps(
+            system, controller, section.chart(z), xs, n_steps=n_steps, rtol=rtol,
+            linearization=linearization,
+        )  # fmt: skip
         return run.converged, run.status
 
     radius, fail, at_limit, status = _bisect(converges, r_max, iterations)
@@ -526,10 +609,12 @@ def push_response(
     push_fraction: float = 0.5,
     n_steps: int = 25,
     rtol: float = WALK_RTOL,
+    linearization: ArrayLike | None = None,
 ) -> ConvergenceRun:
     """Walk on after a horizontal hip impulse ``impulse`` [N s] at ``push_fraction`` of the
     fixed-point step (module docstring). ``deviations[0]`` is the size of the velocity
-    jump [rad/s]; the run counts the pushed step. ``rtol``: ODE tolerance of the walk."""
+    jump [rad/s]; the run counts the pushed step. ``rtol``: ODE tolerance of the walk;
+    ``linearization``: ``DP_z`` at ``x*`` for the early verdicts of :func:`run_steps`."""
     x_star = cycle.post_impact
     t_push = push_fraction * cycle.step_time
     atol = 0.1 * rtol
@@ -551,7 +636,10 @@ def push_response(
     x1 = np.asarray(system.reset(second.pre_impact), dtype=float)
     if not _deviation(x1, x_star) < DIVERGENCE_LIMIT:
         return ConvergenceRun(False, "diverged", 1, np.array([dev0]), "after the pushed step")
-    rest = run_steps(system, controller, x1, x_star, n_steps=n_steps - 1, rtol=rtol)
+    rest = run_steps(
+        system, controller, x1, x_star, n_steps=n_steps - 1, rtol=rtol,
+        linearization=linearization,
+    )  # fmt: skip
     return ConvergenceRun(
         rest.converged,
         rest.status,
@@ -609,10 +697,14 @@ def max_push(
     n_steps: int = 25,
     rtol: float = WALK_RTOL,
     executor: Executor | None = None,
+    linearization: ArrayLike | None = None,
 ) -> PushRecovery:
     """Bisection for the largest forward and backward hip impulse [N s] still recovered
-    (one job per direction on ``executor``; None: in this process)."""
-    jobs = _push_jobs(system, controller, cycle, p_max, iterations, push_fraction, n_steps, rtol)
+    (one job per direction on ``executor``; None: in this process; ``linearization``:
+    ``DP_z`` at ``x*`` for the early verdicts of :func:`run_steps`)."""
+    jobs = _push_jobs(
+        system, controller, cycle, p_max, iterations, push_fraction, n_steps, rtol, linearization
+    )
     return _push_recovery(run_jobs(executor, jobs), push_fraction)
 
 
@@ -625,11 +717,12 @@ def _push_jobs(
     push_fraction: float,
     n_steps: int,
     rtol: float,
+    linearization: ArrayLike | None = None,
 ) -> list[Job]:
     """The forward and the backward :func:`push_bisection` jobs."""
     return [
         (push_bisection, (system, controller, cycle, sign, p_max, iterations, push_fraction,
-                          n_steps, rtol))
+                          n_steps, rtol, linearization))
         for sign in (1.0, -1.0)
     ]  # fmt: skip
 
@@ -644,6 +737,7 @@ def push_bisection(
     push_fraction: float = 0.5,
     n_steps: int = 25,
     rtol: float = WALK_RTOL,
+    linearization: ArrayLike | None = None,
 ) -> tuple[float, float, bool, str]:
     """Bisection on the impulse ``sign * p``, ``0 <= p <= p_max`` [N s]: ``(largest
     recovered p, smallest failing p, recovered at p_max, status of the failure)``."""
@@ -657,6 +751,7 @@ def push_bisection(
             push_fraction=push_fraction,
             n_steps=n_steps,
             rtol=rtol,
+            linearization=linearization,
         )
         return run.converged, run.status
 
@@ -1117,6 +1212,7 @@ def analyze(
     progress: Callable[[str], None] | None = None,
     rtol: float = WALK_RTOL,
     executor: Executor | None = None,
+    early_verdicts: bool = True,
 ) -> StabilityReport:
     """Floquet multipliers, basin slices, push recovery, model errors and the cost of
     tracking of ``gait`` under ``controller`` on ``system`` (module docstring).
@@ -1128,7 +1224,9 @@ def analyze(
     :func:`compass_dmoc.parallel.default_executor` (one worker per core) for this call;
     :class:`compass_dmoc.parallel.InlineExecutor` runs them in this process; any other
     ``concurrent.futures.Executor`` (e.g. a Dask client's ``get_executor()``) works too.
-    The report is the same whichever executor runs the jobs.
+    The report is the same whichever executor runs the jobs. ``early_verdicts``: the basin
+    and push walks stop once the fixed point's linearized Poincare map shows them
+    converging (:func:`run_steps`; False: every walk takes all its steps).
     """
     import time
 
@@ -1150,6 +1248,7 @@ def analyze(
         return report
     xs = fl.fixed_point
     ref = REFERENCE_RTOL  # the cost of tracking's walks (WALK_RTOL comment)
+    linear = fl.cycle.poincare_jacobian if early_verdicts else None
     # the longest jobs first, so that the last ones to start are short
     groups: dict[str, list[Job]] = {
         "model_errors": (
@@ -1158,10 +1257,12 @@ def analyze(
             else []
         ),
         "nominal": [(tracking_cost, (system, controller, xs, n_steps, ref, SETTLED_TOL))],
-        "push": _push_jobs(system, controller, fl.cycle, 60.0, basin_iterations, 0.5, 25, rtol)
+        "push": _push_jobs(
+            system, controller, fl.cycle, 60.0, basin_iterations, 0.5, 25, rtol, linear
+        )
         if push
         else [],
-        "basin": _basin_jobs(system, controller, xs, None, None, basin_iterations, 25, rtol)
+        "basin": _basin_jobs(system, controller, xs, None, None, basin_iterations, 25, rtol, linear)
         if basin
         else [],
     }

@@ -374,6 +374,7 @@ class GaitReference:
                     )
             self.phase_slope = float(phase_slope) if math.isfinite(phase_slope) else 0.0
         self.phase_direction = np.array([1.0, -self.phase_slope])
+        self._c = (1.0, -self.phase_slope)
         phi = gait.q @ self.phase_direction
         if not self.phase_error and not np.all(np.diff(phi) < 0.0):
             self.phase_error = (
@@ -514,32 +515,42 @@ class GaitReference:
         kappa dtheta_ns`` [rad/s] and its derivative [1/s]). For the stance phase
         (``kappa = 0``) ``phi = theta_s`` and ``v`` is the reference ``dtheta_s``.
         """
+        keys = ("tau", "u", "du", "h", "dh", "ddh", "v", "dv")
+        return dict(zip(keys, self.phase_values(phi), strict=True))
+
+    def phase_values(
+        self, phi: float
+    ) -> tuple[float, Array, Array, float, float, float, float, float]:
+        """:meth:`phase_signals` as the tuple ``(tau, u, du, h, dh, ddh, v, dv)`` (the
+        controllers' form: one lookup per signal group, no dict)."""
         tau, ts, tss = self.phase_time(phi)
         if self._phase_signals is not None:
             n = self.n_u
             s0, s1, s2 = self._phase_signals.eval(tau, 2)
             u, du = s0[:n], s1[:n]
-            q0, q1, q2 = s0[n : n + 2], s1[n : n + 2], s2[n : n + 2]
-            dq0, dq1 = s0[n + 2 :], s1[n + 2 :]
+            q1, q2 = s1[n : n + 2], s2[n : n + 2]
+            h, dq0, dq1 = float(s0[n + 1]), s0[n + 2 :], s1[n + 2 :]
         else:
             u, du = self._u_phase.eval(tau, 1)
             q0, q1, q2 = self._q.eval(tau, 2)
+            h = float(q0[1])
             dq0, dq1 = self._dq.eval(tau, 1)
         du = du * ts
         if self.phase_variable == "linear":
             w, dw = self._feedforward_fade(float(phi))
             u, du = u * w, du * w + u * dw
-        c = self.phase_direction
-        return {
-            "tau": tau,
-            "u": u,
-            "du": du,
-            "h": float(q0[1]),
-            "dh": float(q1[1] * ts),
-            "ddh": float(q2[1] * ts * ts + q1[1] * tss),
-            "v": float(dq0 @ c),
-            "dv": float(dq1 @ c * ts),
-        }
+        c0, c1 = self._c
+        q1_ns, q2_ns = float(q1[1]), float(q2[1])
+        return (
+            tau,
+            u,
+            du,
+            h,
+            q1_ns * ts,
+            q2_ns * ts * ts + q1_ns * tss,
+            float(dq0[0]) * c0 + float(dq0[1]) * c1,
+            (float(dq1[0]) * c0 + float(dq1[1]) * c1) * ts,
+        )
 
 
 def max_margin_phase_slope(reference: GaitReference) -> tuple[float, float]:
@@ -730,15 +741,20 @@ class FeedForward:
             return self.reference.interval_input(t)
         if self.index == "time":
             return self.reference.input(t)
-        return self.reference.phase_signals(self.reference.phase(np.asarray(x)[:2]))["u"]
+        return self.reference.phase_values(self.reference.phase(np.asarray(x)[:2]))[1]
 
     def jacobian(self, t: float, x: ArrayLike) -> Array:
+        return self.value_and_jacobian(t, x)[1]
+
+    def value_and_jacobian(self, t: float, x: ArrayLike) -> tuple[Array, Array]:
+        """``(u, du/dx)`` in one reference lookup (the variational equations need both)."""
         out = np.zeros((self.reference.n_u, 4))
-        if self.index == "phase":
-            ref = self.reference
-            du = ref.phase_signals(ref.phase(np.asarray(x)[:2]))["du"]
-            out[:, :2] = np.outer(du, ref.phase_direction)
-        return out
+        if self.index == "time":
+            return self(t, x), out
+        ref = self.reference
+        _, u, du, *_ = ref.phase_values(ref.phase(np.asarray(x)[:2]))
+        out[:, :2] = np.outer(du, ref.phase_direction)
+        return u, out
 
     def __repr__(self) -> str:
         return (
@@ -868,37 +884,50 @@ class PhaseTracking:
         return float(x[1] - s["h"]), float(x[3] - s["dh"] * float(x[2:] @ self._c))
 
     def __call__(self, t: float, x: ArrayLike) -> Array:
-        return _saturate(self._unsaturated(np.asarray(x, dtype=float)), self.torque_limit)
+        return _saturate(self._unsaturated(np.asarray(x, dtype=float))[0], self.torque_limit)
 
-    def _unsaturated(self, x: Array) -> Array:
+    def _unsaturated(self, x: Array) -> tuple[Array, tuple[Any, ...], float]:
+        """``(u, the reference's phase values, dphi/dt)`` before saturation (scalar
+        arithmetic on the 2-vectors: the controller runs at every stage of the ODE solver)."""
         g = self.phase_gains
-        s = self.reference.phase_signals(float(x[:2] @ self._c))
-        dphi = float(x[2:] @ self._c)
-        u = np.array(s["u"], dtype=float)
-        y = x[1] - s["h"]
-        dy = x[3] - s["dh"] * dphi
-        u[self._hip] -= g.kp * y + g.kd * dy
+        th_s, th_ns, w_s, w_ns = x.tolist()
+        c0, c1 = self._c.tolist()
+        values = self.reference.phase_values(th_s * c0 + th_ns * c1)
+        _, u_ff, _, h, dh, _, v, _ = values
+        dphi = w_s * c0 + w_ns * c1
+        u = np.array(u_ff, dtype=float)
+        u[self._hip] -= g.kp * (th_ns - h) + g.kd * (w_ns - dh * dphi)
         if self._full:
-            u[0] -= g.kv * (dphi - s["v"])
-        return u
+            u[0] -= g.kv * (dphi - v)
+        return u, values, dphi
 
     def jacobian(self, t: float, x: ArrayLike) -> Array:
-        x = np.asarray(x, dtype=float)
-        g, c = self.phase_gains, self._c
-        s = self.reference.phase_signals(float(x[:2] @ c))
-        dphi = float(x[2:] @ c)
-        out = np.zeros((self.reference.n_u, 4))
-        out[:, :2] = np.outer(s["du"], c)
-        out[self._hip, :2] += (g.kp * s["dh"] + g.kd * s["ddh"] * dphi) * c
-        out[self._hip, 1] -= g.kp
-        out[self._hip, 2:] += g.kd * s["dh"] * c
-        out[self._hip, 3] -= g.kd
+        return self.value_and_jacobian(t, x)[1]
+
+    def value_and_jacobian(self, t: float, x: ArrayLike) -> tuple[Array, Array]:
+        """``(u, du/dx)`` in one reference lookup (the variational equations need both)."""
+        u, values, dphi = self._unsaturated(np.asarray(x, dtype=float))
+        g = self.phase_gains
+        c0, c1 = self._c.tolist()
+        _, _, du, _, dh, ddh, _, dv = values
+        du_l = du.tolist()
+        a = g.kp * dh + g.kd * ddh * dphi
+        b = g.kd * dh
+        rows = [[0.0, 0.0, 0.0, 0.0] for _ in du_l]
+        du_h = du_l[self._hip]
+        rows[self._hip] = [
+            du_h * c0 + a * c0,
+            du_h * c1 + a * c1 - g.kp,
+            b * c0,
+            b * c1 - g.kd,
+        ]
         if self._full:
-            out[0, :2] += g.kv * s["dv"] * c
-            out[0, 2:] -= g.kv * c
+            k = g.kv * dv
+            rows[0] = [du_l[0] * c0 + k * c0, du_l[0] * c1 + k * c1, -g.kv * c0, -g.kv * c1]
+        out = np.array(rows)
         if self.torque_limit is not None:
-            out[np.abs(self._unsaturated(x)) > self.torque_limit] = 0.0
-        return out
+            out[np.abs(u) > self.torque_limit] = 0.0
+        return _saturate(u, self.torque_limit), out
 
     def __repr__(self) -> str:
         return f"PhaseTracking({self.reference.gait.name!r}, {self.phase_gains})"
