@@ -63,9 +63,10 @@ def test_walk_without_dense_output_finds_the_same_impacts(cs_gait, kick):
         lean.intervals[0].state(lean.intervals[0].t0)
 
 
-def test_jacobian_on_the_state_steps_matches_finite_differences(cs_gait):
+@pytest.mark.parametrize("name", ["pd-time", "phase"])  # phase: u and du/dx in one lookup
+def test_jacobian_on_the_state_steps_matches_finite_differences(cs_gait, name):
     system = reference_system(cs_gait)
-    ctrl = make_controller("pd-time", cs_gait)
+    ctrl = make_controller(name, cs_gait)
     fl = floquet_analysis(system, ctrl, cs_gait.start_state)
     assert fl.status == "ok" and fl.cycle is not None
     x = fl.fixed_point
