@@ -2,26 +2,28 @@
 
 ``compass-dmoc stability GAIT --controller C`` is :func:`compass_dmoc.stability.analyze`
 (Floquet multipliers, 6 basin slices, 2 push directions, 6 perturbed plants, the cost of
-tracking over 20 steps). Two settings of the same code, taking turns per controller:
+tracking over 20 steps). Three settings of the same code, taking turns per controller:
 
 * ``reference``: the basin and push walks at the reference ODE accuracy (rtol 1e-11), all
   jobs in this process, one after the other;
-* ``default``: the basin and push walks at :data:`compass_dmoc.stability.WALK_RTOL` and
-  every job on a process pool with one worker per core
-  (:func:`compass_dmoc.parallel.default_executor`).
+* ``full-walks``: as ``default`` but every basin and push walk takes all its steps
+  (``analyze(..., early_verdicts=False)``);
+* ``default``: the basin and push walks at :data:`compass_dmoc.stability.WALK_RTOL`, each
+  stopped once the Floquet linearization shows it converging, and every job on a process
+  pool with one worker per core (:func:`compass_dmoc.parallel.default_executor`).
 
-Both share the rest of the code (the cost of tracking at 1e-11, stopped once settled; the
-Floquet analysis): the ratio measures the walk tolerance and the pool only, not the
-commit-to-commit change (for that, time ``compass-dmoc stability`` on both commits).
+All share the rest of the code (the cost of tracking at 1e-11, stopped once settled; the
+Floquet analysis): the ratios measure the walk tolerance, the pool and the early verdicts
+only, not the commit-to-commit change (for that, time ``compass-dmoc stability`` on both commits).
 
-Per run: wall time, CPU time (this process and its workers), the machine's load average
-before and after, and the table's numbers (:func:`compass_dmoc.stability.table_row`);
-per controller the largest relative change of each number between the two settings and
-the speed-up. ``--settings default`` skips the slow reference runs.
+Per run: wall time, CPU time (this process and its workers, and each apart), the machine's
+load average before and after, and the table's numbers (:func:`compass_dmoc.stability.table_row`);
+per controller the largest relative change of each number of ``default`` against each other
+setting run, and the speed-ups. ``--settings default`` skips the slow reference runs.
 
 Run: ``python bench/stability_speed.py --out bench/results`` (every controller of
 :data:`compass_dmoc.tracking.CONTROLLER_NAMES`; ``--controllers phase,lqr-time`` for some;
-``--settings default`` without the slow reference runs).
+``--settings full-walks,default`` without the slow reference runs).
 """
 
 from __future__ import annotations
@@ -48,20 +50,22 @@ from compass_dmoc.tracking import (
     with_actuation,
 )
 
-SETTINGS = ("reference", "default")
+SETTINGS = ("reference", "full-walks", "default")
 
 
-def _cpu_s() -> float:
+def _cpu_s() -> tuple[float, float]:
+    """CPU seconds of this process and of its reaped children (the pool's workers, counted
+    once the pool has shut down)."""
     own = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+    return own.ru_utime + own.ru_stime, kids.ru_utime + kids.ru_stime
 
 
 def run_once(gait_name: str, controller: str, setting: str) -> dict[str, Any]:
     """One full analysis (the CLI's defaults) with ``setting``; times include building the
     controller (the LQR design of lqr-time) as the command does."""
-    load0 = os.getloadavg()[0]
-    wall0, cpu0 = time.perf_counter(), _cpu_s()
+    load0 = os.getloadavg()
+    wall0, (own0, kids0) = time.perf_counter(), _cpu_s()
     gait = load_gait(gait_name)
     if gait.actuation == "generalized":
         gait = with_actuation(gait, "full")
@@ -70,16 +74,23 @@ def run_once(gait_name: str, controller: str, setting: str) -> dict[str, Any]:
     executor = InlineExecutor() if setting == "reference" else default_executor()
     rtol = REFERENCE_RTOL if setting == "reference" else WALK_RTOL
     try:
-        report = analyze(system, ctrl, gait, rtol=rtol, executor=executor)
+        report = analyze(
+            system, ctrl, gait, rtol=rtol, executor=executor, early_verdicts=setting == "default"
+        )
     finally:
         executor.shutdown()
+    wall = time.perf_counter() - wall0
+    own, kids = _cpu_s()
     return {
         "setting": setting,
         "walk_rtol": rtol,
         "workers": 1 if setting == "reference" else available_cores(),
-        "wall_time_s": time.perf_counter() - wall0,
-        "cpu_time_s": _cpu_s() - cpu0,
-        "load_average_1min_before_after": [load0, os.getloadavg()[0]],
+        "wall_time_s": wall,
+        "cpu_time_s": (own - own0) + (kids - kids0),
+        "cpu_time_main_process_s": own - own0,
+        "cpu_time_workers_s": kids - kids0,
+        "load_average_1min_before_after": [load0[0], os.getloadavg()[0]],
+        "load_average_1_5_15min_before": list(load0),
         "table_row": table_row(report),
     }
 
@@ -122,13 +133,14 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
         row: dict[str, Any] = {"gait": args.gait, "controller": controller, "runs": runs}
-        if len(runs) == 2:
-            ref, new = runs["reference"], runs["default"]
-            row["speedup_wall"] = ref["wall_time_s"] / new["wall_time_s"]
-            row["speedup_cpu"] = ref["cpu_time_s"] / new["cpu_time_s"]
-            row["relative_change_of_table_numbers"] = _relative_changes(
-                ref["table_row"], new["table_row"]
-            )
+        for base in ("reference", "full-walks"):
+            if base in runs and "default" in runs:
+                ref, new = runs[base], runs["default"]
+                row[f"speedup_wall_vs_{base}"] = ref["wall_time_s"] / new["wall_time_s"]
+                row[f"speedup_cpu_vs_{base}"] = ref["cpu_time_s"] / new["cpu_time_s"]
+                row[f"relative_change_of_table_numbers_vs_{base}"] = _relative_changes(
+                    ref["table_row"], new["table_row"]
+                )
         rows.append(row)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

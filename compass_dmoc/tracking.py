@@ -1474,19 +1474,25 @@ class TimeVaryingLQR:
         """``x_ref(t)`` (4,) rad, rad/s."""
         return self._x.eval(t)[0]
 
-    def _unsaturated(self, t: float, x: Array) -> Array:
+    def _unsaturated(self, t: float, x: Array, gain: Array | None = None) -> Array:
         u_ff = self.reference.interval_input(t) if self._piecewise else self.reference.input(t)
-        return np.asarray(u_ff + self.gain(t) @ (self.orbit(t) - x))
+        k = self.gain(t) if gain is None else gain
+        return np.asarray(u_ff + k @ (self.orbit(t) - x))
 
     def __call__(self, t: float, x: ArrayLike) -> Array:
         return _saturate(self._unsaturated(t, np.asarray(x, dtype=float)), self.torque_limit)
 
     def jacobian(self, t: float, x: ArrayLike) -> Array:
-        jac = -self.gain(t)
+        return self.value_and_jacobian(t, x)[1]
+
+    def value_and_jacobian(self, t: float, x: ArrayLike) -> tuple[Array, Array]:
+        """``(u, du/dx)`` with one lookup of ``K(t)`` (the variational equations need both)."""
+        k = self.gain(t)
+        u = self._unsaturated(t, np.asarray(x, dtype=float), k)
+        jac = -k
         if self.torque_limit is not None:
-            u = self._unsaturated(t, np.asarray(x, dtype=float))
             jac[np.abs(u) > self.torque_limit] = 0.0
-        return np.asarray(jac)
+        return _saturate(u, self.torque_limit), np.asarray(jac)
 
     def __repr__(self) -> str:
         return f"TimeVaryingLQR({self.reference.gait.name!r}, {self.design.weights})"
