@@ -174,7 +174,9 @@ class SQPOptions:
     violation not) is replaced by the QP step at ``delta_raise * delta`` before
     backtracking [0], delta_reject_min: smallest ``delta`` of such a re-solve [1e-8],
     delta_keep: after a re-solved or backtracked step the next iteration starts from
-    ``delta_keep * delta / (alpha * delta_decrease)`` [2],
+    ``delta_keep * delta / (alpha * delta_decrease)`` [2], delta_hold: after a step
+    whose first QP needed a larger ``delta`` than the decreased (or KKT-capped) one, this
+    many iterations start from the ``delta`` that worked, neither decreased nor capped [0],
     soc_qp: second-order correction by re-solving the QP with ``c(x + d) - J d`` (bounds
     kept) rather than the least-norm equality correction [False],
     penalty: "scalar" (one ``nu``) or "powell" (one weight per row) [scalar],
@@ -236,6 +238,7 @@ class SQPOptions:
     qp_eps_primal_inf: float = 1e-4
     qp_probe_iter: int = 50
     qp_resumes: int = 0
+    delta_hold: int = 0
 
 
 @dataclass(frozen=True)
@@ -808,6 +811,7 @@ def solve_sqp(
     qp_time = 0.0
     nu = 1.0
     delta_last = opts.delta_initial
+    hold = 0
     nu_vec: tuple[Array, Array] | None = None
     recent: list[dict[str, Any]] = []
     best: tuple[tuple[int, float], Array, Array, Array, float, float, float] | None = None
@@ -905,7 +909,12 @@ def solve_sqp(
         lo_d = lo_in - cx if cx is not None else None
         up_d = up_in - cx if cx is not None else None
         delta = 0.0 if delta_last == 0.0 else max(opts.delta_min, delta_last / opts.delta_decrease)
-        if opts.delta_kkt > 0.0 and it > 0:
+        if hold > 0:
+            # the last decrease of delta gave a QP that had to be regularized again: start
+            # from the delta that worked (each failed QP costs its whole ProxQP budget)
+            hold -= 1
+            delta = delta_last
+        elif opts.delta_kkt > 0.0 and it > 0:
             # proximal (stabilized) SQP: the regularization falls with the KKT error, so
             # the steps become Newton steps near a solution even where the reduced Hessian
             # is nearly singular
@@ -1007,6 +1016,8 @@ def solve_sqp(
 
         delta0 = delta
         step, qst, delta, h_qp = qp_step(delta)
+        if step is not None and delta > delta0:
+            hold = opts.delta_hold
         theta = 1.0
         for relax in opts.qp_relax if step is None else ():
             # relaxed linearization J d = -theta c: with theta -> 0 the QP is feasible

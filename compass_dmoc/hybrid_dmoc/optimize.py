@@ -17,6 +17,7 @@ from ..cost_of_transport import cost_of_transport
 from ..gait_file import Gait
 from ..hybrid import ground_distance
 from ..parameters import CompassParameters
+from ..sqp import SQPOptions
 from .nested import solve_nested
 from .problem import PeriodicGaitProblem, crossing_node, resample_path
 from .seeds import (
@@ -28,7 +29,7 @@ from .seeds import (
     passive_seed,
 )
 from .settings import FORMULATIONS, GaitBounds, GaitRequestError, GaitSettings
-from .solver import SolverReport, solve_nlp
+from .solver import GAIT_SQP_CONTINUATION_OPTIONS, SolverReport, solve_nlp
 from .validation import GaitValidation, ValidationTolerances, validate_gait
 
 Array = NDArray[Any]
@@ -178,16 +179,19 @@ def solve_one_shot(
     label: str = "controlled-symmetries",
     max_iterations: int = 3000,
     method: str = "auto",
+    sqp_options: SQPOptions | None = None,
 ) -> tuple[PeriodicGaitProblem, Array, SolverReport]:
     """Build :class:`PeriodicGaitProblem` around ``guess`` (its crossing node, its values) and
-    solve it with :func:`solve_nlp` (``method``: "sqp", our SQP, or "trust-constr");
-    returns ``(problem, z, report)``."""
+    solve it with :func:`solve_nlp` (``method``: "sqp", our SQP, or "trust-constr";
+    ``sqp_options``: the SQP's, default :data:`GAIT_SQP_OPTIONS`); returns ``(problem, z,
+    report)``."""
     g = guess if guess is not None else controlled_symmetries_guess(settings.params)
     kc = crossing_node(resample_path(g, settings.intervals))
     problem = PeriodicGaitProblem(settings, crossing_node=kc)
     z, _, report = solve_nlp(
-        problem, problem.initial_guess(g), max_iterations=max_iterations, method=method
-    )
+        problem, problem.initial_guess(g), max_iterations=max_iterations, method=method,
+        sqp_options=sqp_options,
+    )  # fmt: skip
     return problem, z, report
 
 
@@ -365,15 +369,18 @@ def mesh_check_eta(
     """eta of the same gait re-optimized on 2N intervals (validation item 3), or None.
 
     Warm-started from the N-interval optimum (its local minimum, continued to the finer
-    grid), else from ``guess``: a fresh start may land in another local minimum, whose eta
-    says nothing about the discretization error of this one.
+    grid, with :data:`GAIT_SQP_CONTINUATION_OPTIONS`), else from ``guess``: a fresh start
+    may land in another local minimum, whose eta says nothing about the discretization
+    error of this one.
     """
     fine = settings.with_(intervals=2 * settings.intervals)
-    starts = [inside_step_time(optimum, settings.bounds)]
+    starts: list[tuple[Gait, SQPOptions | None]] = [
+        (inside_step_time(optimum, settings.bounds), GAIT_SQP_CONTINUATION_OPTIONS)
+    ]
     if guess is not None:
-        starts.append(guess)
-    for start in starts:
-        pf, zf, rf = solve_one_shot(fine, start, "mesh check", method=method)
+        starts.append((guess, None))
+    for start, options in starts:
+        pf, zf, rf = solve_one_shot(fine, start, "mesh check", method=method, sqp_options=options)
         if rf.status == "converged":
             return float(pf.objective(zf))
     return None

@@ -238,6 +238,18 @@ GAIT_SQP_OPTIONS = SQPOptions(
     nonmonotone=3,
 )
 
+#: :data:`GAIT_SQP_OPTIONS` for a solve started at an optimum of the same NLP on a coarser
+#: grid (the 2N mesh check, :func:`~compass_dmoc.hybrid_dmoc.mesh_check_eta`): after a step
+#: whose first QP needed a larger ``delta``, three iterations keep that ``delta``
+#: (``delta_hold``). Measured, fully actuated default (N = 30 -> 60): at 2N nearly every
+#: step's first QP, at the decreased or KKT-capped ``delta``, was not convex and cost its
+#: whole ProxQP budget (3-10 s, against 0.5-1 s for the QP that then worked); with the
+#: hold 37 iterations, 70 s CPU instead of 39, 150 s, the same optimum (eta 0.0088998).
+#: (Holding 1 iteration: 31, 83 s; least-squares multipliers of the active inequality rows
+#: at the interpolated start: 70 iterations, worse.) Not on the N solve, whose path from
+#: the controlled-symmetries seed it would change.
+GAIT_SQP_CONTINUATION_OPTIONS = replace(GAIT_SQP_OPTIONS, delta_hold=3)
+
 #: Solvers of :func:`solve_nlp`.
 #: ``solve_nlp`` methods: "auto" (our SQP, then trust-constr if the SQP did not converge),
 #: "sqp" (ours only), "trust-constr" (SciPy's only).
