@@ -120,6 +120,126 @@ class InnerGaitProblem:
         jac = self.core.jacobian(z).tocsr()[self.rows][:, self.pcols]
         return np.asarray(self.core.gradient(z)[self.pcols] + jac.T @ np.asarray(lam))
 
+    def active_rows(self, x: ArrayLike, tol: float = 1e-8) -> tuple[Array, sp.csr_matrix]:
+        """The inner bounds and linear inequality rows active at ``x`` (within ``tol``):
+        ``(columns of fcols at a bound, rows of C restricted to fcols at a bound)``."""
+        xa = np.asarray(x, dtype=float)
+        lb, ub = self.bounds()
+        at_bound = np.flatnonzero((xa - lb <= tol) | (ub - xa <= tol))
+        if self._lin is None:
+            return at_bound, sp.csr_matrix((0, self.n_variables))
+        cmat, lo, up = self._lin
+        cx = cmat @ xa
+        act = np.flatnonzero((cx - lo <= tol) | (up - cx <= tol))
+        return at_bound, sp.csr_matrix(cmat.tocsr()[act])
+
+    def value_hessian(self, x: ArrayLike, lam: ArrayLike, tol: float = 1e-8) -> Array:
+        r"""``d^2 J*/dp^2`` (9, 9) at an inner optimum ``x`` with multipliers ``lam``: the
+        derivative of :meth:`envelope_gradient` along the optimum, with the inner active set
+        (bounds and inequality rows within ``tol``, :meth:`active_rows`) held.
+
+        With ``L = f + lam^T c`` on the full variables, ``F`` the inner variables off their
+        bounds and ``A = [c_x; C_act]`` (the active inequality rows do not involve ``p``),
+        the inner KKT conditions differentiated in ``p`` give
+
+        .. math::
+
+            \begin{pmatrix} L_{FF} & A_F^T \\ A_F & 0 \end{pmatrix}
+            \begin{pmatrix} dx_F/dp \\ d\mu/dp \end{pmatrix}
+            = -\begin{pmatrix} L_{Fp} \\ A_p \end{pmatrix}, \qquad
+            \frac{d^2 J^*}{dp^2} = L_{pp} + L_{pF} \frac{dx_F}{dp} + c_p^T \frac{d\lambda}{dp},
+
+        exact where the active set does not change (strict complementarity); across a change
+        of it ``J*`` stays C^1 and its Hessian jumps.
+        """
+        xa = np.asarray(x, dtype=float)
+        z = self.full(xa)
+        lf = np.zeros(self.core.n_equalities)
+        lf[self.rows] = np.asarray(lam, dtype=float)
+        w = self.core.lagrangian_hessian(z, lf).tocsr()
+        jac = self.core.jacobian(z).tocsr()[self.rows]
+        at_bound, c_act = self.active_rows(xa, tol)
+        free = np.setdiff1d(np.arange(self.n_variables), at_bound)
+        fc = self.fcols[free]
+        a_f = sp.vstack([jac[:, fc], c_act[:, free]]).tocsc()
+        a_p = sp.vstack([jac[:, self.pcols], sp.csr_matrix((c_act.shape[0], self.pcols.size))])
+        kkt = sp.bmat([[w[fc][:, fc], a_f.T], [a_f, None]], format="csc")
+        rhs = -sp.vstack([w[fc][:, self.pcols], a_p]).toarray()
+        sol = np.linalg.lstsq(kkt.toarray(), rhs, rcond=None)[0]
+        dx, dmu = sol[: fc.size], sol[fc.size : fc.size + jac.shape[0]]
+        h = w[self.pcols][:, self.pcols].toarray() + w[self.pcols][:, fc] @ dx
+        h += jac[:, self.pcols].T @ dmu
+        return np.asarray(0.5 * (h + h.T))
+
+
+class BoundaryFeasibilityProblem:
+    r"""Phase 1 of the nested method: the point of the one-shot feasible set nearest to a
+    seed ``z0`` in its path, boundary data and torques,
+
+    .. math::
+
+        \min_z \tfrac12 \sum_{i \in P} \left(\frac{z_i - z_{0,i}}{s_i}\right)^2
+        \quad \text{s.t. every row, bound and inequality of the one-shot NLP,}
+
+    ``P`` the columns of ``q``, ``dq(0)``, ``dq(T)``, ``T`` and ``u``, ``s_i`` = 1 (rad,
+    rad/s, s) and the torque limit (N m) for the torques. Its solution is an outer point at
+    which the inner problem is feasible (``J*`` is defined, with the solution's path as the
+    inner start) and the outer rows hold; it is not an optimum of ``eta``. Needed where the
+    seed's boundary data admit no path of the actuation (hip only from the
+    controlled-symmetries gait, whose step needs ankle torque). Measured (hip only, N = 24,
+    controlled-symmetries seed): our SQP converges in 8 iterations, 0.3 s; projecting the
+    boundary data alone (``P`` = ``p``) needed trust-constr (323 iterations, 7 s) and gave
+    a path whose inner optimum costs eta 2.6 (0.32 from this one).
+    Protocol of :func:`~compass_dmoc.hybrid_dmoc.solver.solve_nlp`.
+    """
+
+    def __init__(self, core: PeriodicGaitProblem, z0: ArrayLike) -> None:
+        self.core = core
+        n_q, n_u = 2 * (core.N + 1), core.n_u * (core.N + 1)
+        self.cols = np.concatenate(
+            [core.col("q", np.arange(n_q)), core.col("v0", np.arange(2)),
+             core.col("vT", np.arange(2)), core.col("T", np.arange(1)),
+             core.col("u", np.arange(n_u))]
+        )  # fmt: skip
+        self.scale = np.ones(self.cols.size)
+        self.scale[-n_u:] = float(np.max(core.torque_limits(), initial=1.0))
+        if not np.isfinite(self.scale[-1]):
+            self.scale[-n_u:] = 100.0
+        self.z0 = np.asarray(z0, dtype=float)[self.cols].copy()
+        self.n_variables = core.n_variables
+        self.n_equalities = core.n_equalities
+        self.positive_columns = core.positive_columns
+        self.flat_columns = core.flat_columns
+
+    def objective(self, z: ArrayLike) -> float:
+        r = (np.asarray(z, dtype=float)[self.cols] - self.z0) / self.scale
+        return 0.5 * float(r @ r)
+
+    def gradient(self, z: ArrayLike) -> Array:
+        g = np.zeros(self.n_variables)
+        g[self.cols] = (np.asarray(z, dtype=float)[self.cols] - self.z0) / self.scale**2
+        return g
+
+    def constraints(self, z: ArrayLike) -> Array:
+        return self.core.constraints(z)
+
+    def jacobian(self, z: ArrayLike) -> sp.csc_matrix:
+        return self.core.jacobian(z)
+
+    def lagrangian_hessian(
+        self, z: ArrayLike, lam: ArrayLike, obj_factor: float = 1.0, convex_objective: bool = False
+    ) -> sp.csc_matrix:
+        diag = np.zeros(self.n_variables)
+        diag[self.cols] = obj_factor / self.scale**2
+        h = self.core.lagrangian_hessian(z, lam, obj_factor=0.0) + sp.diags(diag)
+        return sp.csc_matrix(h)
+
+    def bounds(self) -> tuple[Array, Array]:
+        return self.core.bounds()
+
+    def linear_inequalities(self) -> tuple[sp.csc_matrix, Array, Array] | None:
+        return self.core.linear_inequalities()
+
 
 @dataclass
 class InnerSolution:
@@ -148,12 +268,14 @@ class OuterGaitProblem:
         self,
         core: PeriodicGaitProblem,
         z0: ArrayLike,
-        inner_iterations: int = 3000,
+        inner_iterations: int = 500,
         inner_tolerance: float = 1e-10,
         hessian_init: str = "fd",
     ) -> None:
-        if hessian_init not in ("fd", "identity"):
-            raise ValueError(f"hessian_init must be 'fd' or 'identity', got {hessian_init!r}")
+        if hessian_init not in ("fd", "exact", "identity"):
+            raise ValueError(
+                f"hessian_init must be 'fd', 'exact' or 'identity', got {hessian_init!r}"
+            )
         self.hessian_init = hessian_init
         self.core = core
         z = np.asarray(z0, dtype=float)
@@ -219,9 +341,12 @@ class OuterGaitProblem:
             method="sqp",
         )
         self.inner_time += rep.wall_time
-        if rep.status not in ("converged", "infeasible"):
+        if rep.status not in ("converged", "infeasible") and rep.violation <= 1e-4:
             # the SQP stalled near the feasible set (line search / QP failure, iteration
-            # cap): trust-constr from the same warm start
+            # cap): trust-constr from the same warm start. Far from it the trial boundary
+            # data likely have no inner path: measured (hip only, N = 24, outer trial steps
+            # from the phase-1 point) trust-constr then ended infeasible after 500
+            # iterations, 19 s; the outer line search only needs the failure to backtrack
             self.inner_fallbacks += 1
             xt, lt, rt = solve_nlp(
                 self.inner,
@@ -285,12 +410,19 @@ class OuterGaitProblem:
             or float(np.max(np.abs(ya[:9] - self._model[0]))) > self.model_radius
         ):
             self._model = (ya[:9].copy(), float(sol.value), g[:9].copy())
-        self._update_bfgs(ya[:9], g[:9])
+        self._update_bfgs(ya[:9], g[:9], sol)
         return g
 
-    def _update_bfgs(self, p: Array, g: Array) -> None:
+    def _update_bfgs(self, p: Array, g: Array, sol: InnerSolution) -> None:
         if self._bfgs is None:
-            self._bfgs = self._fd_hessian(p) if self.hessian_init == "fd" else np.eye(9)
+            self._bfgs = np.eye(9)
+            if self.hessian_init == "exact":
+                self.inner.set_parameters(p)
+                h = self.inner.value_hessian(sol.x, sol.lam)
+            elif self.hessian_init == "fd":
+                h = self._fd_hessian(p)
+            if self.hessian_init != "identity" and np.all(np.isfinite(h)):
+                self._bfgs = h
         elif self._last is not None:
             s = p - self._last[0]
             yv = g - self._last[1]
@@ -305,18 +437,17 @@ class OuterGaitProblem:
         self._last = (p.copy(), g.copy())
 
     def _fd_hessian(self, p: Array, eps: float = 1e-5) -> Array:
+        """Central differences of :meth:`envelope_gradient` (18 inner solves), symmetrized:
+        on a kink of ``J*`` (an inner bound weakly active, as at the controlled-symmetries
+        start) they average the Hessians of both sides, where :meth:`InnerGaitProblem.
+        value_hessian` takes one."""
         cols = []
         for i in range(9):
             e = np.zeros(9)
             e[i] = eps
-            gp = self.envelope_gradient(p + e)
-            gm = self.envelope_gradient(p - e)
-            cols.append((gp - gm) / (2 * eps))
+            cols.append((self.envelope_gradient(p + e) - self.envelope_gradient(p - e)) / (2 * eps))
         h = np.array(cols)
-        h = 0.5 * (h + h.T)
-        if not np.all(np.isfinite(h)):
-            return np.eye(9)
-        return h
+        return np.asarray(0.5 * (h + h.T))
 
     def constraints(self, y: ArrayLike) -> Array:
         return self.core.constraints(self.full(y))[self.rows]
@@ -405,8 +536,12 @@ def solve_nested(
     (:meth:`OuterGaitProblem.solve_inner`; trust-constr only as its fallback).
 
     ``sqp_options``: the outer SQP's (default :data:`NESTED_OUTER_OPTIONS`).
-    ``hessian_init``: "fd" (central differences of the envelope gradient, 18 inner solves)
-    or "identity" for the BFGS model's start.
+    ``hessian_init``: the BFGS model's start, "fd" (:meth:`OuterGaitProblem._fd_hessian`),
+    "exact" (:meth:`InnerGaitProblem.value_hessian`) or "identity". Measured (full, N = 24,
+    controlled-symmetries start): "fd" 31 outer iterations, 53 inner solves, eta at the
+    one-shot's to 7e-7; "exact" 25 / 31 but another local optimum (eta 0.9 % higher). A
+    start whose boundary data no inner path joins goes through phase 1
+    (:class:`BoundaryFeasibilityProblem`) first.
 
     Returns ``(core problem, z, report)`` with ``z`` the full one-shot variable vector
     (outer optimum + inner optimum), ``report.inner_solves`` the number of inner solves and
@@ -416,20 +551,33 @@ def solve_nested(
     g = guess if guess is not None else controlled_symmetries_guess(settings.params)
     kc = crossing_node(resample_path(g, settings.intervals))
     core = PeriodicGaitProblem(settings, crossing_node=kc)
-    outer = OuterGaitProblem(core, core.initial_guess(g), hessian_init=hessian_init)
+    z0 = core.initial_guess(g)
+    outer = OuterGaitProblem(core, z0, hessian_init=hessian_init)
     opts = sqp_options or NESTED_OUTER_OPTIONS
     method = "nested: outer solve_sqp + inner sqp"
     y0 = outer.initial_point()
     start = outer.solve_inner(y0[:9])
+    phase1 = ""
     if start.report.status != "converged":
-        # J*(p) is undefined at the start, so the outer SQP has no value, gradient or
-        # Hessian to begin with. Measured (hip only, N = 8, controlled-symmetries start,
-        # which needs ankle impulse): the inner SQP certifies infeasibility in ~1.5 s, and
-        # the outer SQP then spent minutes on infeasible inner solves to end qp_failed.
+        # J*(p) is undefined at the start (no inner path joins the seed's boundary data):
+        # phase 1 moves the seed onto the one-shot feasible set, the nearest point in its
+        # path and boundary data, and the outer layer starts there
+        z1, _, rep1 = solve_nlp(BoundaryFeasibilityProblem(core, z0), z0, method="sqp")
+        phase1 = f"phase 1 {rep1.status} in {rep1.iterations} iterations; "
+        if rep1.status == "converged":
+            counts = (outer.inner_solves, outer.inner_failures, outer.inner_fallbacks)
+            outer = OuterGaitProblem(core, z1, hessian_init=hessian_init)
+            outer.inner_solves, outer.inner_failures, outer.inner_fallbacks = counts
+            y0 = outer.initial_point()
+            start = outer.solve_inner(y0[:9])
+            method += " after phase 1"
+    if start.report.status != "converged":
+        # measured (hip only, N = 8, controlled-symmetries start without phase 1): the
+        # outer SQP spent minutes on infeasible inner solves to end qp_failed
         z = outer.full(y0)
         z[outer.inner.fcols] = start.x
         message = (
-            f"inner DMOC {start.report.status} at the starting boundary data "
+            f"{phase1}inner DMOC {start.report.status} at the starting boundary data "
             f"({start.report.message}): no {settings.actuation}-actuated path joins them; "
             "start the nested method from a gait feasible under this actuation (e.g. a "
             "one-shot optimum)"
@@ -446,7 +594,7 @@ def solve_nested(
     z[outer.inner.fcols] = sol.x
     viol = total_violation(core, z)
     kkt = outer_kkt_residual(outer, y)
-    message = f"outer: {res.message}"
+    message = f"{phase1}outer: {res.message}"
     if res.status != "converged" and viol <= 1e-8 and kkt <= opts.tol_stationarity:
         # the outer line search stalls on the inner solver's noise once the steps are
         # ~1e-12; the KKT conditions, checked independently, hold there
