@@ -2,22 +2,27 @@
 
 For each actuation, the same problem (N intervals, the default bounds with T <= 0.8 s) is
 solved from the controlled-symmetries guess by the one-shot NLP and by the paper's nested
-two-layer method (outer: our SQP; inner DMOC solves: our SQP, trust-constr only as the
-fallback of :meth:`OuterGaitProblem.solve_inner`), and by the nested method started at the
-one-shot optimum; wall time, NLP / outer SQP iterations, inner solves (and how many needed
-the fallback or did not converge), the solvers used and the optimum are written to
-``bench/results/hybrid_dmoc_formulations.json``.
+two-layer method (:func:`solve_nested` with its default outer options, outer: our SQP;
+inner DMOC solves: our SQP, trust-constr only as the fallback of
+:meth:`OuterGaitProblem.solve_inner`; hip only through phase 1, since no hip-only path
+joins the seed's boundary data); wall and CPU time, NLP / outer SQP iterations, inner
+solves (and how many needed the fallback or did not converge), the solvers used, the
+optimum, and per actuation the nested/one-shot CPU-time ratio and the relative eta
+difference are written to ``bench/results/hybrid_dmoc_formulations.json``.
 
-    .venv/bin/python bench/hybrid_dmoc_formulations.py [--intervals 8]
+    .venv/bin/python bench/hybrid_dmoc_formulations.py [--intervals 24] \
+        [--actuations full,under] [--hessian-init fd,exact] [--append]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import platform
 import re
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -29,12 +34,24 @@ from compass_dmoc.hybrid_dmoc import (
     solve_nested,
     solve_one_shot,
 )
+from compass_dmoc.hybrid_dmoc.nested import NESTED_OUTER_OPTIONS
 from compass_dmoc.io import atomic_write_json
-from compass_dmoc.sqp import SQPOptions
 
 
-def run(intervals: int, out: str, outer_iterations: int) -> dict[str, object]:
+def run(
+    intervals: int,
+    out: str,
+    outer_iterations: int,
+    actuations: list[str],
+    hessian_inits: list[str],
+    append: bool,
+) -> dict[str, object]:
     rows: list[dict[str, object]] = []
+    ratios: list[dict[str, object]] = []
+    if append and Path(out).exists():
+        old = json.loads(Path(out).read_text())
+        rows.extend(old["results"])
+        ratios.extend(old["comparison"])
     doc: dict[str, object] = {
         "benchmark": "hybrid_dmoc_formulations",
         "intervals": intervals,
@@ -42,42 +59,55 @@ def run(intervals: int, out: str, outer_iterations: int) -> dict[str, object]:
         "python": platform.python_version(),
         "machine": platform.machine(),
         "results": rows,
+        "comparison": ratios,
     }
-    for actuation, d_min in (("full", 0.35), ("under", 0.37)):
+    for actuation in actuations:
+        d_min = {"full": 0.35, "under": 0.37}[actuation]
         settings = GaitSettings(
             actuation=actuation,
             intervals=intervals,
             bounds=GaitBounds(min_step_length=d_min, max_step_time=0.8),
         )
-        opts = SQPOptions(max_iterations=outer_iterations, tol_stationarity=1e-6, qp_eps_abs=1e-10)
-        for name in ("one-shot", "nested"):
+        opts = replace(NESTED_OUTER_OPTIONS, max_iterations=outer_iterations)
+        cpu_s: dict[str, float] = {}
+        eta: dict[str, float] = {}
+        converged: dict[str, bool] = {}
+        for name in ["one-shot"] + [f"nested ({h} Hessian start)" for h in hessian_inits]:
             print(f"{actuation:5s} {name:8s} ...", file=sys.stderr, flush=True)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             if name == "one-shot":
                 prob, z, rep = solve_one_shot(settings)
             else:
-                prob, z, rep = solve_nested(settings, sqp_options=opts)
-            wall = time.perf_counter() - t0
-            rows.append(_row(actuation, name, prob, z, rep, wall))
+                h = name.split("(")[1].split()[0]
+                prob, z, rep = solve_nested(settings, sqp_options=opts, hessian_init=h)
+            wall, cpu_s[name] = time.perf_counter() - t0, time.process_time() - c0
+            eta[name], converged[name] = prob.objective(z), rep.status == "converged"
+            rows.append(_row(actuation, name, prob, z, rep, wall, cpu_s[name]))
             print(f"      {rows[-1]}", file=sys.stderr, flush=True)
             atomic_write_json(out, doc)  # after every row: a long nested run keeps the rest
-            if name == "one-shot":
-                one_shot = (prob, z, rep)
-        prob, z, rep = one_shot
-        if rep.status == "converged":
-            # the nested method started at the one-shot optimum (a feasible inner problem)
-            name = "nested from one-shot optimum"
-            print(f"{actuation:5s} {name} ...", file=sys.stderr, flush=True)
-            t0 = time.perf_counter()
-            prob, z, rep = solve_nested(settings, prob.to_gait(z), sqp_options=opts)
-            rows.append(_row(actuation, name, prob, z, rep, time.perf_counter() - t0))
-            print(f"      {rows[-1]}", file=sys.stderr, flush=True)
-            atomic_write_json(out, doc)
+        for name in cpu_s:
+            if name != "one-shot":
+                ratios.append(
+                    {
+                        "actuation": actuation,
+                        "formulation": name,
+                        "cpu_time_ratio_nested_over_one_shot": cpu_s[name] / cpu_s["one-shot"],
+                        "eta_relative_difference": abs(eta[name] / eta["one-shot"] - 1.0),
+                        "both_converged": converged["one-shot"] and converged[name],
+                    }
+                )
+        atomic_write_json(out, doc)
     return doc
 
 
 def _row(
-    actuation: str, name: str, prob: PeriodicGaitProblem, z: Any, rep: SolverReport, wall: float
+    actuation: str,
+    name: str,
+    prob: PeriodicGaitProblem,
+    z: Any,
+    rep: SolverReport,
+    wall: float,
+    cpu: float,
 ) -> dict[str, object]:
     v = prob.unpack(z)
     nested = name.startswith("nested")
@@ -88,6 +118,7 @@ def _row(
         "formulation": name,
         "status": rep.status,
         "wall_time_s": wall,
+        "cpu_time_s": cpu,
         "iterations": rep.iterations,
         "inner_solves": rep.inner_solves,
         "eta": prob.objective(z),
@@ -110,13 +141,19 @@ def _row(
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--intervals", type=int, default=8)
+    ap.add_argument("--intervals", type=int, default=24)
     ap.add_argument("--outer-iterations", type=int, default=40, help="outer SQP iteration cap")
     ap.add_argument(
         "--out", default=str(Path(__file__).parent / "results" / "hybrid_dmoc_formulations.json")
     )
+    ap.add_argument("--actuations", default="full,under", help="comma-separated")
+    ap.add_argument(
+        "--hessian-init", default="fd", help="comma-separated starts of the outer BFGS model"
+    )
+    ap.add_argument("--append", action="store_true", help="add to the rows already in --out")
     args = ap.parse_args()
-    run(args.intervals, args.out, args.outer_iterations)
+    run(args.intervals, args.out, args.outer_iterations, args.actuations.split(","),
+        args.hessian_init.split(","), args.append)  # fmt: skip
     print(f"wrote {args.out}")
     return 0
 

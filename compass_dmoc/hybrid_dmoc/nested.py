@@ -12,9 +12,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import lsq_linear
 
 from ..gait_file import Gait
-from ..sqp import SQPOptions, solve_sqp
+from ..sqp import SQPOptions, SQPResult, solve_sqp
 from .problem import PeriodicGaitProblem, crossing_node, resample_path
 from .seeds import controlled_symmetries_guess
 from .settings import GaitSettings
@@ -302,6 +303,7 @@ class OuterGaitProblem:
         self._last: tuple[Array, Array] | None = None
         self._model: tuple[Array, float, Array] | None = None
         self._z = z.copy()
+        self.last_gradient_point = self.initial_point()
 
     #: Iteration cap of the inner SQP before the trust-constr fallback. Measured (full, N =
     #: 8, nested from the controlled-symmetries gait, outer cap 40): with 500, 130 of 137
@@ -400,6 +402,7 @@ class OuterGaitProblem:
 
     def gradient(self, y: ArrayLike) -> Array:
         ya = np.asarray(y, dtype=float)
+        self.last_gradient_point = ya.copy()
         sol = self.solve_inner(ya[:9])
         if sol.report.status == "converged":
             self._anchor = sol.x.copy()
@@ -478,8 +481,6 @@ def outer_kkt_residual(outer: OuterGaitProblem, y: ArrayLike, active_tol: float 
     r"""``min ||grad J* + J^T lam + z||_inf`` over the equality multipliers ``lam`` and the
     multipliers ``z`` of the active bounds (``z >= 0`` at an upper, ``z <= 0`` at a lower
     bound): the outer KKT residual at ``y``, independent of the SQP's multiplier estimates."""
-    from scipy.optimize import lsq_linear
-
     ya = np.asarray(y, dtype=float)
     g = outer.gradient(ya)
     jac = outer.jacobian(ya).toarray()
@@ -495,6 +496,50 @@ def outer_kkt_residual(outer: OuterGaitProblem, y: ArrayLike, active_tol: float 
         [np.full(jac.shape[0], np.inf), np.full(up.size, np.inf), np.zeros(lo.size)]
     )
     fit = lsq_linear(a, -g, bounds=(lo_b, up_b), method="bvls", tol=1e-14)
+    return float(np.max(np.abs(g + a @ fit.x), initial=0.0))
+
+
+def one_shot_kkt_residual(
+    core: PeriodicGaitProblem, z: ArrayLike, active_tol: float = 1e-8
+) -> float:
+    r"""``min ||grad f + J^T lam + C_A^T mu + nu||_inf`` over the multipliers of every row
+    (``lam``), of the active linear inequality rows (``mu``) and of the active bounds
+    (``nu``), each of the sign of its active side (>= 0 at an upper, <= 0 at a lower one):
+    the KKT residual of the one-shot NLP at ``z``, by a bounded least-squares fit.
+
+    A nested end point (outer optimum with its inner optimum) is a KKT point of the
+    one-shot NLP; this test needs no multiplier of either layer. Where ``J*`` has a kink
+    (an inner bound weakly active at the optimum) the inner multipliers of one side and
+    :func:`outer_kkt_residual` cannot certify the outer optimum; the joint fit can.
+    """
+    za = np.asarray(z, dtype=float)
+    g = core.gradient(za)
+    jac = core.jacobian(za).toarray()
+    lb, ub = core.bounds()
+    blocks = [jac.T]
+    lows = [np.full(jac.shape[0], -np.inf)]
+    ups = [np.full(jac.shape[0], np.inf)]
+    eye = np.eye(za.size)
+    up = np.flatnonzero(ub - za <= active_tol)
+    lo = np.flatnonzero(za - lb <= active_tol)
+    blocks += [eye[:, up], eye[:, lo]]
+    lows += [np.zeros(up.size), np.full(lo.size, -np.inf)]
+    ups += [np.full(up.size, np.inf), np.zeros(lo.size)]
+    lin = core.linear_inequalities()
+    if lin is not None:
+        cmat = sp.csr_matrix(lin[0])
+        cz = cmat @ za
+        for rows, low, upp in (
+            (np.flatnonzero(lin[2] - cz <= active_tol), 0.0, np.inf),
+            (np.flatnonzero(cz - lin[1] <= active_tol), -np.inf, 0.0),
+        ):
+            blocks.append(cmat[rows].toarray().T)
+            lows.append(np.full(rows.size, low))
+            ups.append(np.full(rows.size, upp))
+    a = np.hstack(blocks)
+    fit = lsq_linear(
+        a, -g, bounds=(np.concatenate(lows), np.concatenate(ups)), method="bvls", tol=1e-14
+    )
     return float(np.max(np.abs(g + a @ fit.x), initial=0.0))
 
 
@@ -525,6 +570,22 @@ NESTED_OUTER_OPTIONS = SQPOptions(
 )
 
 
+#: Violation and KKT residual (:func:`one_shot_kkt_residual`, unscaled ``eta`` gradient,
+#: entries 0.03-0.5) of the one-shot NLP at which :func:`solve_nested` stops. Measured (N =
+#: 24, both actuations): 4e-10 / 5e-13 at the one-shot optimum re-solved as inner problem,
+#: 2e-4 / 4e-4 with ``T`` 1 ms off it.
+ONE_SHOT_KKT_TOLERANCE: float = 1e-8
+
+
+class _OneShotKKT(Exception):
+    """Raised from the outer SQP's callback at an iterate where the one-shot KKT conditions
+    hold (the outer SQP's own test cannot see them across a kink of ``J*``)."""
+
+    def __init__(self, y: Array, iteration: int, violation: float, residual: float) -> None:
+        super().__init__("one-shot KKT conditions hold")
+        self.y, self.iteration, self.violation, self.residual = y, iteration, violation, residual
+
+
 def solve_nested(
     settings: GaitSettings,
     guess: Gait | None = None,
@@ -537,9 +598,11 @@ def solve_nested(
 
     ``sqp_options``: the outer SQP's (default :data:`NESTED_OUTER_OPTIONS`).
     ``hessian_init``: the BFGS model's start, "fd" (:meth:`OuterGaitProblem._fd_hessian`),
-    "exact" (:meth:`InnerGaitProblem.value_hessian`) or "identity". Measured (full, N = 24,
-    controlled-symmetries start): "fd" 31 outer iterations, 53 inner solves, eta at the
-    one-shot's to 7e-7; "exact" 25 / 31 but another local optimum (eta 0.9 % higher). A
+    "exact" (:meth:`InnerGaitProblem.value_hessian`) or "identity". Which local optimum the
+    outer SQP reaches from a far seed depends on it (bench/hybrid_dmoc_formulations.py, N =
+    24, controlled-symmetries seed): full "fd" at the one-shot's eta to 7e-7, "exact" 0.9 %
+    above; hip only "fd" within 1.4e-6 (outer cap 40 reached) and "exact" 0.23 % above, in
+    another run "exact" at it to 3e-8. A
     start whose boundary data no inner path joins goes through phase 1
     (:class:`BoundaryFeasibilityProblem`) first.
 
@@ -587,7 +650,33 @@ def solve_nested(
             total_violation(core, z), math.nan, outer.inner_solves,
         )  # fmt: skip
         return core, z, report
-    res = solve_sqp(outer, y0, options=opts)
+
+    def stop_at_one_shot_kkt(rec: dict[str, float]) -> None:
+        # the SQP evaluated the gradient at its new iterate just before this record
+        y = outer.last_gradient_point
+        sol = outer.solve_inner(y[:9])
+        if sol.report.status != "converged":
+            return
+        z = outer.full(y)
+        z[outer.inner.fcols] = sol.x
+        viol = total_violation(core, z)
+        if viol <= ONE_SHOT_KKT_TOLERANCE:
+            kkt = one_shot_kkt_residual(core, z)
+            if kkt <= ONE_SHOT_KKT_TOLERANCE:
+                raise _OneShotKKT(y.copy(), int(rec["iteration"]), viol, kkt)
+
+    try:
+        res = solve_sqp(outer, y0, options=opts, callback=stop_at_one_shot_kkt)
+    except _OneShotKKT as stop:
+        res = SQPResult(
+            "converged", stop.y, np.zeros(outer.n_equalities), np.zeros(0),
+            np.zeros(outer.n_variables), outer.objective(stop.y), stop.violation, stop.residual,
+            stop.iteration,
+            0.0, 0.0, message=(
+                f"KKT conditions of the one-shot NLP hold at the outer iterate {stop.iteration}"
+                f" (residual {stop.residual:.1e})"
+            ),
+        )  # fmt: skip
     y = res.x
     sol = outer.solve_inner(y[:9])
     z = outer.full(y)
