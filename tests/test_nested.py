@@ -6,9 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compass_dmoc.hybrid_dmoc import GaitBounds, GaitSettings, solve_one_shot
-from compass_dmoc.hybrid_dmoc.nested import OuterGaitProblem
-from compass_dmoc.hybrid_dmoc.problem import PeriodicGaitProblem
+from compass_dmoc.hybrid_dmoc import GaitBounds, GaitSettings, solve_nested, solve_one_shot
+from compass_dmoc.hybrid_dmoc.nested import (
+    BoundaryFeasibilityProblem,
+    OuterGaitProblem,
+    one_shot_kkt_residual,
+)
+from compass_dmoc.hybrid_dmoc.problem import PeriodicGaitProblem, crossing_node, resample_path
+from compass_dmoc.hybrid_dmoc.seeds import controlled_symmetries_guess
+from compass_dmoc.hybrid_dmoc.solver import solve_nlp, total_violation
 
 
 @pytest.fixture(scope="module")
@@ -51,3 +57,62 @@ def test_envelope_gradient_and_value_hessian_match_finite_differences(
         g_minus = inner.envelope_gradient(minus.x, minus.lam)
         fd_grad = (g_plus - g_minus) / (2 * eps)
         np.testing.assert_allclose(hess @ d, fd_grad, rtol=1e-3, atol=1e-3 * np.abs(fd_grad).max())
+
+
+@pytest.fixture(scope="module")
+def under_optimum() -> tuple[PeriodicGaitProblem, np.ndarray]:
+    settings = GaitSettings(actuation="under", intervals=8, bounds=GaitBounds(max_step_time=0.8))
+    prob, z, rep = solve_one_shot(settings)
+    assert rep.status == "converged" and rep.method == "sqp", rep.message
+    return prob, z
+
+
+def test_one_shot_kkt_residual_vanishes_at_the_optimum_only(
+    under_optimum: tuple[PeriodicGaitProblem, np.ndarray],
+) -> None:
+    # our SQP's own KKT test passed at z (another route to the same conditions); 1 ms off
+    # in T with the inner path re-optimized the conditions fail by orders of magnitude
+    prob, z = under_optimum
+    assert one_shot_kkt_residual(prob, z) < 1e-8
+    outer = OuterGaitProblem(prob, z)
+    y = outer.initial_point()
+    y[8] -= 1e-3
+    sol = outer.solve_inner(y[:9])
+    assert sol.report.status == "converged", sol.report.message
+    zo = outer.full(y)
+    zo[outer.inner.fcols] = sol.x
+    assert total_violation(prob, zo) < 1e-8
+    assert one_shot_kkt_residual(prob, zo) > 1e-5
+
+
+def test_phase_1_finds_boundary_data_with_a_hip_only_path() -> None:
+    # the controlled-symmetries step needs ankle torque: no hip-only DMOC path joins its
+    # boundary data (the inner solve fails); phase 1 moves them to where one does, with the
+    # outer rows (guard, reset, step length) holding
+    settings = GaitSettings(actuation="under", intervals=8)
+    guess = controlled_symmetries_guess(settings.params)
+    core = PeriodicGaitProblem(settings, crossing_node=crossing_node(resample_path(guess, 8)))
+    z0 = core.initial_guess(guess)
+    seed = OuterGaitProblem(core, z0)
+    assert seed.solve_inner(seed.initial_point()[:9]).report.status != "converged"
+    z1, _, rep = solve_nlp(BoundaryFeasibilityProblem(core, z0), z0, method="sqp")
+    assert rep.status == "converged", rep.message
+    assert total_violation(core, z1) < 1e-8
+    moved = OuterGaitProblem(core, z1)
+    sol = moved.solve_inner(moved.initial_point()[:9])
+    assert sol.report.status == "converged", sol.report.message
+    assert np.isfinite(sol.value) and sol.value > 0.0
+
+
+def test_nested_started_at_the_one_shot_optimum_stays_there() -> None:
+    # the one-shot optimum, the independent reference, is a nested optimum; trust-constr's
+    # interior-point optimum keeps the inner clearance rows off their bounds (no kink of
+    # J*(p) there)
+    settings = GaitSettings(actuation="full", intervals=10, bounds=GaitBounds(max_step_time=1.0))
+    prob, z, rep = solve_one_shot(settings, method="trust-constr")
+    assert rep.status == "converged", rep.message
+    core, zn, nrep = solve_nested(prob.settings, prob.to_gait(z), hessian_init="identity")
+    assert nrep.status == "converged", nrep.message
+    assert core.objective(zn) == pytest.approx(prob.objective(z), rel=1e-6)
+    np.testing.assert_allclose(core.unpack(zn)["vT"], prob.unpack(z)["vT"], atol=1e-5)
+    assert core.unpack(zn)["T"] == pytest.approx(prob.unpack(z)["T"], abs=1e-6)
