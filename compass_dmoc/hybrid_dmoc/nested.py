@@ -12,9 +12,10 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import lsq_linear
 
 from ..gait_file import Gait
-from ..sqp import SQPOptions, solve_sqp
+from ..sqp import SQPOptions, SQPResult, solve_sqp
 from .problem import PeriodicGaitProblem, crossing_node, resample_path
 from .seeds import controlled_symmetries_guess
 from .settings import GaitSettings
@@ -120,6 +121,126 @@ class InnerGaitProblem:
         jac = self.core.jacobian(z).tocsr()[self.rows][:, self.pcols]
         return np.asarray(self.core.gradient(z)[self.pcols] + jac.T @ np.asarray(lam))
 
+    def active_rows(self, x: ArrayLike, tol: float = 1e-8) -> tuple[Array, sp.csr_matrix]:
+        """The inner bounds and linear inequality rows active at ``x`` (within ``tol``):
+        ``(columns of fcols at a bound, rows of C restricted to fcols at a bound)``."""
+        xa = np.asarray(x, dtype=float)
+        lb, ub = self.bounds()
+        at_bound = np.flatnonzero((xa - lb <= tol) | (ub - xa <= tol))
+        if self._lin is None:
+            return at_bound, sp.csr_matrix((0, self.n_variables))
+        cmat, lo, up = self._lin
+        cx = cmat @ xa
+        act = np.flatnonzero((cx - lo <= tol) | (up - cx <= tol))
+        return at_bound, sp.csr_matrix(cmat.tocsr()[act])
+
+    def value_hessian(self, x: ArrayLike, lam: ArrayLike, tol: float = 1e-8) -> Array:
+        r"""``d^2 J*/dp^2`` (9, 9) at an inner optimum ``x`` with multipliers ``lam``: the
+        derivative of :meth:`envelope_gradient` along the optimum, with the inner active set
+        (bounds and inequality rows within ``tol``, :meth:`active_rows`) held.
+
+        With ``L = f + lam^T c`` on the full variables, ``F`` the inner variables off their
+        bounds and ``A = [c_x; C_act]`` (the active inequality rows do not involve ``p``),
+        the inner KKT conditions differentiated in ``p`` give
+
+        .. math::
+
+            \begin{pmatrix} L_{FF} & A_F^T \\ A_F & 0 \end{pmatrix}
+            \begin{pmatrix} dx_F/dp \\ d\mu/dp \end{pmatrix}
+            = -\begin{pmatrix} L_{Fp} \\ A_p \end{pmatrix}, \qquad
+            \frac{d^2 J^*}{dp^2} = L_{pp} + L_{pF} \frac{dx_F}{dp} + c_p^T \frac{d\lambda}{dp},
+
+        exact where the active set does not change (strict complementarity); across a change
+        of it ``J*`` stays C^1 and its Hessian jumps.
+        """
+        xa = np.asarray(x, dtype=float)
+        z = self.full(xa)
+        lf = np.zeros(self.core.n_equalities)
+        lf[self.rows] = np.asarray(lam, dtype=float)
+        w = self.core.lagrangian_hessian(z, lf).tocsr()
+        jac = self.core.jacobian(z).tocsr()[self.rows]
+        at_bound, c_act = self.active_rows(xa, tol)
+        free = np.setdiff1d(np.arange(self.n_variables), at_bound)
+        fc = self.fcols[free]
+        a_f = sp.vstack([jac[:, fc], c_act[:, free]]).tocsc()
+        a_p = sp.vstack([jac[:, self.pcols], sp.csr_matrix((c_act.shape[0], self.pcols.size))])
+        kkt = sp.bmat([[w[fc][:, fc], a_f.T], [a_f, None]], format="csc")
+        rhs = -sp.vstack([w[fc][:, self.pcols], a_p]).toarray()
+        sol = np.linalg.lstsq(kkt.toarray(), rhs, rcond=None)[0]
+        dx, dmu = sol[: fc.size], sol[fc.size : fc.size + jac.shape[0]]
+        h = w[self.pcols][:, self.pcols].toarray() + w[self.pcols][:, fc] @ dx
+        h += jac[:, self.pcols].T @ dmu
+        return np.asarray(0.5 * (h + h.T))
+
+
+class BoundaryFeasibilityProblem:
+    r"""Phase 1 of the nested method: the point of the one-shot feasible set nearest to a
+    seed ``z0`` in its path, boundary data and torques,
+
+    .. math::
+
+        \min_z \tfrac12 \sum_{i \in P} \left(\frac{z_i - z_{0,i}}{s_i}\right)^2
+        \quad \text{s.t. every row, bound and inequality of the one-shot NLP,}
+
+    ``P`` the columns of ``q``, ``dq(0)``, ``dq(T)``, ``T`` and ``u``, ``s_i`` = 1 (rad,
+    rad/s, s) and the torque limit (N m) for the torques. Its solution is an outer point at
+    which the inner problem is feasible (``J*`` is defined, with the solution's path as the
+    inner start) and the outer rows hold; it is not an optimum of ``eta``. Needed where the
+    seed's boundary data admit no path of the actuation (hip only from the
+    controlled-symmetries gait, whose step needs ankle torque). Measured (hip only, N = 24,
+    controlled-symmetries seed): our SQP converges in 8 iterations, 0.3 s; projecting the
+    boundary data alone (``P`` = ``p``) needed trust-constr (323 iterations, 7 s) and gave
+    a path whose inner optimum costs eta 2.6 (0.32 from this one).
+    Protocol of :func:`~compass_dmoc.hybrid_dmoc.solver.solve_nlp`.
+    """
+
+    def __init__(self, core: PeriodicGaitProblem, z0: ArrayLike) -> None:
+        self.core = core
+        n_q, n_u = 2 * (core.N + 1), core.n_u * (core.N + 1)
+        self.cols = np.concatenate(
+            [core.col("q", np.arange(n_q)), core.col("v0", np.arange(2)),
+             core.col("vT", np.arange(2)), core.col("T", np.arange(1)),
+             core.col("u", np.arange(n_u))]
+        )  # fmt: skip
+        self.scale = np.ones(self.cols.size)
+        self.scale[-n_u:] = float(np.max(core.torque_limits(), initial=1.0))
+        if not np.isfinite(self.scale[-1]):
+            self.scale[-n_u:] = 100.0
+        self.z0 = np.asarray(z0, dtype=float)[self.cols].copy()
+        self.n_variables = core.n_variables
+        self.n_equalities = core.n_equalities
+        self.positive_columns = core.positive_columns
+        self.flat_columns = core.flat_columns
+
+    def objective(self, z: ArrayLike) -> float:
+        r = (np.asarray(z, dtype=float)[self.cols] - self.z0) / self.scale
+        return 0.5 * float(r @ r)
+
+    def gradient(self, z: ArrayLike) -> Array:
+        g = np.zeros(self.n_variables)
+        g[self.cols] = (np.asarray(z, dtype=float)[self.cols] - self.z0) / self.scale**2
+        return g
+
+    def constraints(self, z: ArrayLike) -> Array:
+        return self.core.constraints(z)
+
+    def jacobian(self, z: ArrayLike) -> sp.csc_matrix:
+        return self.core.jacobian(z)
+
+    def lagrangian_hessian(
+        self, z: ArrayLike, lam: ArrayLike, obj_factor: float = 1.0, convex_objective: bool = False
+    ) -> sp.csc_matrix:
+        diag = np.zeros(self.n_variables)
+        diag[self.cols] = obj_factor / self.scale**2
+        h = self.core.lagrangian_hessian(z, lam, obj_factor=0.0) + sp.diags(diag)
+        return sp.csc_matrix(h)
+
+    def bounds(self) -> tuple[Array, Array]:
+        return self.core.bounds()
+
+    def linear_inequalities(self) -> tuple[sp.csc_matrix, Array, Array] | None:
+        return self.core.linear_inequalities()
+
 
 @dataclass
 class InnerSolution:
@@ -148,12 +269,14 @@ class OuterGaitProblem:
         self,
         core: PeriodicGaitProblem,
         z0: ArrayLike,
-        inner_iterations: int = 3000,
+        inner_iterations: int = 500,
         inner_tolerance: float = 1e-10,
         hessian_init: str = "fd",
     ) -> None:
-        if hessian_init not in ("fd", "identity"):
-            raise ValueError(f"hessian_init must be 'fd' or 'identity', got {hessian_init!r}")
+        if hessian_init not in ("fd", "exact", "identity"):
+            raise ValueError(
+                f"hessian_init must be 'fd', 'exact' or 'identity', got {hessian_init!r}"
+            )
         self.hessian_init = hessian_init
         self.core = core
         z = np.asarray(z0, dtype=float)
@@ -180,6 +303,7 @@ class OuterGaitProblem:
         self._last: tuple[Array, Array] | None = None
         self._model: tuple[Array, float, Array] | None = None
         self._z = z.copy()
+        self.last_gradient_point = self.initial_point()
 
     #: Iteration cap of the inner SQP before the trust-constr fallback. Measured (full, N =
     #: 8, nested from the controlled-symmetries gait, outer cap 40): with 500, 130 of 137
@@ -219,9 +343,12 @@ class OuterGaitProblem:
             method="sqp",
         )
         self.inner_time += rep.wall_time
-        if rep.status not in ("converged", "infeasible"):
+        if rep.status not in ("converged", "infeasible") and rep.violation <= 1e-4:
             # the SQP stalled near the feasible set (line search / QP failure, iteration
-            # cap): trust-constr from the same warm start
+            # cap): trust-constr from the same warm start. Far from it the trial boundary
+            # data likely have no inner path: measured (hip only, N = 24, outer trial steps
+            # from the phase-1 point) trust-constr then ended infeasible after 500
+            # iterations, 19 s; the outer line search only needs the failure to backtrack
             self.inner_fallbacks += 1
             xt, lt, rt = solve_nlp(
                 self.inner,
@@ -275,6 +402,7 @@ class OuterGaitProblem:
 
     def gradient(self, y: ArrayLike) -> Array:
         ya = np.asarray(y, dtype=float)
+        self.last_gradient_point = ya.copy()
         sol = self.solve_inner(ya[:9])
         if sol.report.status == "converged":
             self._anchor = sol.x.copy()
@@ -285,12 +413,19 @@ class OuterGaitProblem:
             or float(np.max(np.abs(ya[:9] - self._model[0]))) > self.model_radius
         ):
             self._model = (ya[:9].copy(), float(sol.value), g[:9].copy())
-        self._update_bfgs(ya[:9], g[:9])
+        self._update_bfgs(ya[:9], g[:9], sol)
         return g
 
-    def _update_bfgs(self, p: Array, g: Array) -> None:
+    def _update_bfgs(self, p: Array, g: Array, sol: InnerSolution) -> None:
         if self._bfgs is None:
-            self._bfgs = self._fd_hessian(p) if self.hessian_init == "fd" else np.eye(9)
+            self._bfgs = np.eye(9)
+            if self.hessian_init == "exact":
+                self.inner.set_parameters(p)
+                h = self.inner.value_hessian(sol.x, sol.lam)
+            elif self.hessian_init == "fd":
+                h = self._fd_hessian(p)
+            if self.hessian_init != "identity" and np.all(np.isfinite(h)):
+                self._bfgs = h
         elif self._last is not None:
             s = p - self._last[0]
             yv = g - self._last[1]
@@ -305,18 +440,17 @@ class OuterGaitProblem:
         self._last = (p.copy(), g.copy())
 
     def _fd_hessian(self, p: Array, eps: float = 1e-5) -> Array:
+        """Central differences of :meth:`envelope_gradient` (18 inner solves), symmetrized:
+        on a kink of ``J*`` (an inner bound weakly active, as at the controlled-symmetries
+        start) they average the Hessians of both sides, where :meth:`InnerGaitProblem.
+        value_hessian` takes one."""
         cols = []
         for i in range(9):
             e = np.zeros(9)
             e[i] = eps
-            gp = self.envelope_gradient(p + e)
-            gm = self.envelope_gradient(p - e)
-            cols.append((gp - gm) / (2 * eps))
+            cols.append((self.envelope_gradient(p + e) - self.envelope_gradient(p - e)) / (2 * eps))
         h = np.array(cols)
-        h = 0.5 * (h + h.T)
-        if not np.all(np.isfinite(h)):
-            return np.eye(9)
-        return h
+        return np.asarray(0.5 * (h + h.T))
 
     def constraints(self, y: ArrayLike) -> Array:
         return self.core.constraints(self.full(y))[self.rows]
@@ -347,8 +481,6 @@ def outer_kkt_residual(outer: OuterGaitProblem, y: ArrayLike, active_tol: float 
     r"""``min ||grad J* + J^T lam + z||_inf`` over the equality multipliers ``lam`` and the
     multipliers ``z`` of the active bounds (``z >= 0`` at an upper, ``z <= 0`` at a lower
     bound): the outer KKT residual at ``y``, independent of the SQP's multiplier estimates."""
-    from scipy.optimize import lsq_linear
-
     ya = np.asarray(y, dtype=float)
     g = outer.gradient(ya)
     jac = outer.jacobian(ya).toarray()
@@ -364,6 +496,50 @@ def outer_kkt_residual(outer: OuterGaitProblem, y: ArrayLike, active_tol: float 
         [np.full(jac.shape[0], np.inf), np.full(up.size, np.inf), np.zeros(lo.size)]
     )
     fit = lsq_linear(a, -g, bounds=(lo_b, up_b), method="bvls", tol=1e-14)
+    return float(np.max(np.abs(g + a @ fit.x), initial=0.0))
+
+
+def one_shot_kkt_residual(
+    core: PeriodicGaitProblem, z: ArrayLike, active_tol: float = 1e-8
+) -> float:
+    r"""``min ||grad f + J^T lam + C_A^T mu + nu||_inf`` over the multipliers of every row
+    (``lam``), of the active linear inequality rows (``mu``) and of the active bounds
+    (``nu``), each of the sign of its active side (>= 0 at an upper, <= 0 at a lower one):
+    the KKT residual of the one-shot NLP at ``z``, by a bounded least-squares fit.
+
+    A nested end point (outer optimum with its inner optimum) is a KKT point of the
+    one-shot NLP; this test needs no multiplier of either layer. Where ``J*`` has a kink
+    (an inner bound weakly active at the optimum) the inner multipliers of one side and
+    :func:`outer_kkt_residual` cannot certify the outer optimum; the joint fit can.
+    """
+    za = np.asarray(z, dtype=float)
+    g = core.gradient(za)
+    jac = core.jacobian(za).toarray()
+    lb, ub = core.bounds()
+    blocks = [jac.T]
+    lows = [np.full(jac.shape[0], -np.inf)]
+    ups = [np.full(jac.shape[0], np.inf)]
+    eye = np.eye(za.size)
+    up = np.flatnonzero(ub - za <= active_tol)
+    lo = np.flatnonzero(za - lb <= active_tol)
+    blocks += [eye[:, up], eye[:, lo]]
+    lows += [np.zeros(up.size), np.full(lo.size, -np.inf)]
+    ups += [np.full(up.size, np.inf), np.zeros(lo.size)]
+    lin = core.linear_inequalities()
+    if lin is not None:
+        cmat = sp.csr_matrix(lin[0])
+        cz = cmat @ za
+        for rows, low, upp in (
+            (np.flatnonzero(lin[2] - cz <= active_tol), 0.0, np.inf),
+            (np.flatnonzero(cz - lin[1] <= active_tol), -np.inf, 0.0),
+        ):
+            blocks.append(cmat[rows].toarray().T)
+            lows.append(np.full(rows.size, low))
+            ups.append(np.full(rows.size, upp))
+    a = np.hstack(blocks)
+    fit = lsq_linear(
+        a, -g, bounds=(np.concatenate(lows), np.concatenate(ups)), method="bvls", tol=1e-14
+    )
     return float(np.max(np.abs(g + a @ fit.x), initial=0.0))
 
 
@@ -394,6 +570,22 @@ NESTED_OUTER_OPTIONS = SQPOptions(
 )
 
 
+#: Violation and KKT residual (:func:`one_shot_kkt_residual`, unscaled ``eta`` gradient,
+#: entries 0.03-0.5) of the one-shot NLP at which :func:`solve_nested` stops. Measured (N =
+#: 24, both actuations): 4e-10 / 5e-13 at the one-shot optimum re-solved as inner problem,
+#: 2e-4 / 4e-4 with ``T`` 1 ms off it.
+ONE_SHOT_KKT_TOLERANCE: float = 1e-8
+
+
+class _OneShotKKT(Exception):
+    """Raised from the outer SQP's callback at an iterate where the one-shot KKT conditions
+    hold (the outer SQP's own test cannot see them across a kink of ``J*``)."""
+
+    def __init__(self, y: Array, iteration: int, violation: float, residual: float) -> None:
+        super().__init__("one-shot KKT conditions hold")
+        self.y, self.iteration, self.violation, self.residual = y, iteration, violation, residual
+
+
 def solve_nested(
     settings: GaitSettings,
     guess: Gait | None = None,
@@ -405,8 +597,14 @@ def solve_nested(
     (:meth:`OuterGaitProblem.solve_inner`; trust-constr only as its fallback).
 
     ``sqp_options``: the outer SQP's (default :data:`NESTED_OUTER_OPTIONS`).
-    ``hessian_init``: "fd" (central differences of the envelope gradient, 18 inner solves)
-    or "identity" for the BFGS model's start.
+    ``hessian_init``: the BFGS model's start, "fd" (:meth:`OuterGaitProblem._fd_hessian`),
+    "exact" (:meth:`InnerGaitProblem.value_hessian`) or "identity". Which local optimum the
+    outer SQP reaches from a far seed depends on it (bench/hybrid_dmoc_formulations.py, N =
+    24, controlled-symmetries seed): full "fd" at the one-shot's eta to 7e-7, "exact" 0.9 %
+    above; hip only "fd" within 1.4e-6 (outer cap 40 reached) and "exact" 0.23 % above, in
+    another run "exact" at it to 3e-8. A
+    start whose boundary data no inner path joins goes through phase 1
+    (:class:`BoundaryFeasibilityProblem`) first.
 
     Returns ``(core problem, z, report)`` with ``z`` the full one-shot variable vector
     (outer optimum + inner optimum), ``report.inner_solves`` the number of inner solves and
@@ -416,20 +614,33 @@ def solve_nested(
     g = guess if guess is not None else controlled_symmetries_guess(settings.params)
     kc = crossing_node(resample_path(g, settings.intervals))
     core = PeriodicGaitProblem(settings, crossing_node=kc)
-    outer = OuterGaitProblem(core, core.initial_guess(g), hessian_init=hessian_init)
+    z0 = core.initial_guess(g)
+    outer = OuterGaitProblem(core, z0, hessian_init=hessian_init)
     opts = sqp_options or NESTED_OUTER_OPTIONS
     method = "nested: outer solve_sqp + inner sqp"
     y0 = outer.initial_point()
     start = outer.solve_inner(y0[:9])
+    phase1 = ""
     if start.report.status != "converged":
-        # J*(p) is undefined at the start, so the outer SQP has no value, gradient or
-        # Hessian to begin with. Measured (hip only, N = 8, controlled-symmetries start,
-        # which needs ankle impulse): the inner SQP certifies infeasibility in ~1.5 s, and
-        # the outer SQP then spent minutes on infeasible inner solves to end qp_failed.
+        # J*(p) is undefined at the start (no inner path joins the seed's boundary data):
+        # phase 1 moves the seed onto the one-shot feasible set, the nearest point in its
+        # path and boundary data, and the outer layer starts there
+        z1, _, rep1 = solve_nlp(BoundaryFeasibilityProblem(core, z0), z0, method="sqp")
+        phase1 = f"phase 1 {rep1.status} in {rep1.iterations} iterations; "
+        if rep1.status == "converged":
+            counts = (outer.inner_solves, outer.inner_failures, outer.inner_fallbacks)
+            outer = OuterGaitProblem(core, z1, hessian_init=hessian_init)
+            outer.inner_solves, outer.inner_failures, outer.inner_fallbacks = counts
+            y0 = outer.initial_point()
+            start = outer.solve_inner(y0[:9])
+            method += " after phase 1"
+    if start.report.status != "converged":
+        # measured (hip only, N = 8, controlled-symmetries start without phase 1): the
+        # outer SQP spent minutes on infeasible inner solves to end qp_failed
         z = outer.full(y0)
         z[outer.inner.fcols] = start.x
         message = (
-            f"inner DMOC {start.report.status} at the starting boundary data "
+            f"{phase1}inner DMOC {start.report.status} at the starting boundary data "
             f"({start.report.message}): no {settings.actuation}-actuated path joins them; "
             "start the nested method from a gait feasible under this actuation (e.g. a "
             "one-shot optimum)"
@@ -439,14 +650,40 @@ def solve_nested(
             total_violation(core, z), math.nan, outer.inner_solves,
         )  # fmt: skip
         return core, z, report
-    res = solve_sqp(outer, y0, options=opts)
+
+    def stop_at_one_shot_kkt(rec: dict[str, float]) -> None:
+        # the SQP evaluated the gradient at its new iterate just before this record
+        y = outer.last_gradient_point
+        sol = outer.solve_inner(y[:9])
+        if sol.report.status != "converged":
+            return
+        z = outer.full(y)
+        z[outer.inner.fcols] = sol.x
+        viol = total_violation(core, z)
+        if viol <= ONE_SHOT_KKT_TOLERANCE:
+            kkt = one_shot_kkt_residual(core, z)
+            if kkt <= ONE_SHOT_KKT_TOLERANCE:
+                raise _OneShotKKT(y.copy(), int(rec["iteration"]), viol, kkt)
+
+    try:
+        res = solve_sqp(outer, y0, options=opts, callback=stop_at_one_shot_kkt)
+    except _OneShotKKT as stop:
+        res = SQPResult(
+            "converged", stop.y, np.zeros(outer.n_equalities), np.zeros(0),
+            np.zeros(outer.n_variables), outer.objective(stop.y), stop.violation, stop.residual,
+            stop.iteration,
+            0.0, 0.0, message=(
+                f"KKT conditions of the one-shot NLP hold at the outer iterate {stop.iteration}"
+                f" (residual {stop.residual:.1e})"
+            ),
+        )  # fmt: skip
     y = res.x
     sol = outer.solve_inner(y[:9])
     z = outer.full(y)
     z[outer.inner.fcols] = sol.x
     viol = total_violation(core, z)
     kkt = outer_kkt_residual(outer, y)
-    message = f"outer: {res.message}"
+    message = f"{phase1}outer: {res.message}"
     if res.status != "converged" and viol <= 1e-8 and kkt <= opts.tol_stationarity:
         # the outer line search stalls on the inner solver's noise once the steps are
         # ~1e-12; the KKT conditions, checked independently, hold there
