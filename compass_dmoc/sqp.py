@@ -84,7 +84,8 @@ multipliers.
   Gauss-Newton restoration minimizes ``1/2 ||c||^2`` under the linear inequalities; if
   it reaches a stationary point (``||J^T c + C^T z||`` small relative to ``||J|| ||c||``)
   with ``||c||_inf`` above the tolerance, the status is ``"infeasible"``; if it
-  reaches a feasible point the SQP continues from there.
+  reaches a feasible point the SQP continues from there. Its QPs are posed in units of
+  ``||c||_inf`` (ProxQP's tolerances are absolute: near a feasible point ``d = 0`` met them).
 * **Regularized steps** (options, off by default; :data:`compass_dmoc.hybrid_dmoc.
   GAIT_SQP_OPTIONS` turns them on). Made for NLPs that are nearly LPs with a nearly
   singular reduced Hessian (the periodic-gait NLP: an l1 cost of interval works, bilinear
@@ -98,7 +99,9 @@ multipliers.
   (at ``lam = 0`` the Hessian of such an NLP is ~0 and the first QP an unbounded-looking
   LP); a QP solution must satisfy its own linearization (``qp_step_check``: ProxQP
   stopped at its iteration limit can return a divergent iterate, which the plain method
-  accepted); and, when no QP step exists, the relaxed linearization ``J d = -theta c``
+  accepted); a QP stopped by its budget at an iterate that meets its rows with positive
+  curvature continues at the same ``delta`` once a raise did not help (``qp_resumes``);
+  and, when no QP step exists, the relaxed linearization ``J d = -theta c``
   (``qp_relax``) before the restoration phase.
 * **Termination**: scaled stationarity ``||grad L||_inf / s_d <= tol_stationarity``
   (``s_d = max(100, (||lam||_1 + ||z||_1)/(m + m_in))/100``, as in IPOPT) and

@@ -329,9 +329,9 @@ def solve_nlp(
     ``method="auto"`` (default): our SQP (below); if it does not converge, trust-constr from
     its last iterate (moved off the step-time bounds), else from ``z0``; the report's
     ``method`` says which solver produced the answer ("sqp" or "sqp+trust-constr").
-    Measured (fully actuated, N = 24, default bounds): the SQP alone converges at
-    ``d_min = 0.35`` m, where its options were tuned, but ends ``qp_failed`` at 0.3 and 0.4 m
-    (at 0.4 m on the optimum's eta to 1e-6, short of the KKT tolerance).
+    Measured (N = 24, floors 0.1..0.6 m, ``bench/gait_sqp_grid.py``): the SQP alone converges
+    at all six floors fully actuated and at 0.1..0.4 m hip only (at 0.5 and 0.6 m its
+    restoration phase does not converge).
 
     ``method="sqp"``: our :func:`compass_dmoc.sqp.solve_sqp` on
     ``objective_scale * f`` in the scaled variables of :func:`variable_scales`, with
