@@ -326,6 +326,20 @@ class SQPResult:
         )
 
 
+def _pattern(
+    a: sp.csc_matrix | None, n: int
+) -> tuple[tuple[bytes, bytes], NDArray[np.int64], NDArray[np.int64]]:
+    """The pattern of a CSC matrix with ``n`` columns: its key (``indptr``, ``indices`` as
+    bytes, compared in place of the arrays) and its entries' row and column indices
+    (empty for ``None``)."""
+    if a is None:
+        empty = np.zeros(0, dtype=np.int64)
+        return (b"", b""), empty, empty
+    rows = a.indices.astype(np.int64)
+    cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(a.indptr))
+    return (a.indptr.tobytes(), a.indices.tobytes()), rows, cols
+
+
 class _Lifting:
     r"""The QP with a diagonal Hessian that ProxQP's sparse backend factorizes fast.
 
@@ -390,12 +404,7 @@ class _Lifting:
         # pattern of the Schur complement (rows coupled through a shared block)
         if a is not None:
             a = sp.csc_matrix(a)
-            self.a_key = (a.indptr.tobytes(), a.indices.tobytes())
-            a_rows = a.indices.astype(np.int64)
-            a_cols = np.repeat(np.arange(n), np.diff(a.indptr))
-        else:
-            self.a_key = (b"", b"")
-            a_rows = a_cols = np.zeros(0, dtype=np.int64)
+        self.a_key, a_rows, a_cols = _pattern(a, n)
         rows = np.concatenate([a_rows, m + ar, m + ar, m + ar])
         cols = np.concatenate([a_cols, self.rows, self.cols, n + ar])
         shape = (m + e, n + e)
@@ -546,13 +555,7 @@ class _BandedKKT:
         self.h_upper = np.flatnonzero(h.indices <= h_cols)
         hi, hj = h.indices[self.h_upper].astype(np.int64), h_cols[self.h_upper]
         off = np.flatnonzero(hi != hj)
-        if a is not None:
-            self.a_key = (a.indptr.tobytes(), a.indices.tobytes())
-            a_rows = a.indices.astype(np.int64)
-            a_cols = np.repeat(np.arange(n), np.diff(a.indptr))
-        else:
-            self.a_key = (b"", b"")
-            a_rows = a_cols = np.zeros(0, dtype=np.int64)
+        self.a_key, a_rows, a_cols = _pattern(a, n)
         nh, na = self.h_upper.size, a_rows.size
         rows = np.concatenate([hi, hj[off], n + a_rows, a_cols])
         cols = np.concatenate([hj, hi[off], a_cols, n + a_rows])

@@ -46,6 +46,21 @@ class SmallProblem:
         return self.lin
 
 
+def _equality_qp(q, c0, e, b, lb) -> SmallProblem:
+    """``min 1/2 x^T q x + c0^T x s.t. e x = b, x >= lb`` as a :class:`SmallProblem`."""
+    n = c0.size
+    return SmallProblem(
+        n,
+        lambda x: 0.5 * x @ q @ x + c0 @ x,
+        lambda x: q @ x + c0,
+        lambda x: q,
+        lambda x: e @ x - b,
+        lambda x: e,
+        lambda x, lam: np.zeros((n, n)),
+        lb=lb,
+    )
+
+
 def _kkt_residual(prob: SmallProblem, res) -> float:
     """Stationarity of the Lagrangian from the returned multipliers, independently."""
     grad = prob.gradient(res.x) + prob.jacobian(res.x).T @ res.multipliers_eq
@@ -64,16 +79,7 @@ def test_convex_qp_with_bounds_matches_its_kkt_solution() -> None:
     e = rng.normal(size=(2, n))
     b = e @ rng.uniform(-0.2, 0.5, size=n)  # feasible within the bounds by construction
     lb = np.full(n, -0.3)
-    prob = SmallProblem(
-        n,
-        lambda x: 0.5 * x @ q @ x + c0 @ x,
-        lambda x: q @ x + c0,
-        lambda x: q,
-        lambda x: e @ x - b,
-        lambda x: e,
-        lambda x, lam: np.zeros((n, n)),
-        lb=lb,
-    )
+    prob = _equality_qp(q, c0, e, b, lb)
     res = solve_sqp(prob, np.zeros(n))
     assert res.status == "converged"
     assert res.iterations <= 3  # a QP: one step, plus at most a polishing step
@@ -414,16 +420,7 @@ def _qp_with_active_bounds() -> tuple[SmallProblem, np.ndarray, np.ndarray, np.n
     z_star = np.concatenate([[1.0, 2.0], np.zeros(n - 2)])
     c0 = z_star - q @ x_star - e.T @ lam_star
     b = e @ x_star
-    prob = SmallProblem(
-        n,
-        lambda x: 0.5 * x @ q @ x + c0 @ x,
-        lambda x: q @ x + c0,
-        lambda x: q,
-        lambda x: e @ x - b,
-        lambda x: e,
-        lambda x, lam: np.zeros((n, n)),
-        lb=np.zeros(n),
-    )
+    prob = _equality_qp(q, c0, e, b, np.zeros(n))
     return prob, x_star, lam_star, -z_star
 
 
