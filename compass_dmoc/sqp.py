@@ -1192,30 +1192,13 @@ def solve_sqp(
                         continue
                     if probe:  # feasible, only unfinished: the whole budget
                         ok, qst, d, y, zq = qp.resume()
-                resumes, moved = 0, math.inf
-                while (
-                    not ok
-                    and "MAX_ITER" in qst
-                    and retries > 0
-                    and resumes < opts.qp_resumes
-                    and _qp_iterate_converging(d, h_qp, pt["J"], theta * pt["c"], c_max, opts)
-                ):
-                    # ProxQP stopped on its budget at an iterate that meets the linearized
-                    # rows and has positive curvature: a QP converging slowly, not the
-                    # divergent iterate of one that is not convex for this delta. A larger
-                    # delta would only shorten the step (measured on the rod-leg gait NLP:
-                    # delta raised 0.2 -> 3e6 over such QPs, steps of 5e-5, a stall). Only
-                    # after a raise of delta did not help (the first QP of a step that
+                if not ok and "MAX_ITER" in qst and retries > 0:
+                    # only after a raise of delta did not help: the first QP of a step that
                     # stops on its budget is often one that is not convex for this delta,
-                    # and raising delta is the cheaper cure), and only while its iterates
-                    # contract (such a QP drifts away instead).
-                    resumes += 1
-                    d_prev = d
-                    ok, qst, d, y, zq = qp.resume()
-                    change = _abs_max(d - d_prev)
-                    if not ok and change >= moved:
-                        break
-                    moved = change
+                    # and raising delta is the cheaper cure
+                    ok, qst, d, y, zq = _resume_converging_qp(
+                        qp, (ok, qst, d, y, zq), h_qp, pt["J"], theta * pt["c"], c_max, opts
+                    )
                 t_qp += time.perf_counter() - t0
                 if ok and opts.qp_step_check > 0.0:
                     # a QP "solution" must satisfy its own linearization: ProxQP stopped
@@ -1405,6 +1388,41 @@ def solve_sqp(
     )
 
 
+def _resume_converging_qp(
+    qp: _QP,
+    outcome: tuple[bool, str, Array, Array, Array],
+    h_qp: sp.csc_matrix,
+    jac: sp.csc_matrix,
+    c: Array,
+    c_max: float,
+    opts: SQPOptions,
+) -> tuple[bool, str, Array, Array, Array]:
+    """Continue a QP that ProxQP stopped on its budget (``outcome``, from
+    :meth:`_QP.solve`), at most ``opts.qp_resumes`` times, while its iterate meets the
+    linearized rows with positive curvature (:func:`_qp_iterate_converging`) and contracts.
+
+    Such a QP converges slowly; it is not the divergent iterate of one that is not convex
+    for this ``delta``, and a larger ``delta`` would only shorten the step (measured on the
+    rod-leg gait NLP: delta raised 0.2 -> 3e6 over such QPs, steps of 5e-5, a stall). A QP
+    whose iterates stop contracting drifts away instead: the resumes end there."""
+    ok, qst, d, y, zq = outcome
+    resumes, moved = 0, math.inf
+    while (
+        not ok
+        and "MAX_ITER" in qst
+        and resumes < opts.qp_resumes
+        and _qp_iterate_converging(d, h_qp, jac, c, c_max, opts)
+    ):
+        resumes += 1
+        d_prev = d
+        ok, qst, d, y, zq = qp.resume()
+        change = _abs_max(d - d_prev)
+        if not ok and change >= moved:
+            break
+        moved = change
+    return ok, qst, d, y, zq
+
+
 def _qp_iterate_converging(
     d: Array, h_qp: sp.csc_matrix, jac: sp.csc_matrix, c: Array, c_max: float, opts: SQPOptions
 ) -> bool:
@@ -1544,27 +1562,43 @@ def _restoration_step(
     cq = (
         None if c_in is None else sp.hstack([c_in, sp.csc_matrix((c_in.shape[0], m))], format="csc")
     )
-    # solved in units of ||c||_inf (the step is linear in c): ProxQP's tolerances are
-    # absolute, and near a feasible point d = 0 would already meet them
-    s = _restoration_unit(c)
-    lo_s = None if lo_d is None else lo_d / s
-    up_s = None if up_d is None else up_d / s
     qp = _QP(n + m, m, 0 if c_in is None else c_in.shape[0], dense, opts)
-    ok, _, x, _, zq = qp.solve(hq, np.zeros(n + m), aq, -c / s, cq, lo_s, up_s,
-                               (np.zeros(n + m), c / s, z / s))  # fmt: skip
-    return (s * x[:n], s * zq) if ok else None
+    ok, x, zq = _solve_in_units_of_c(qp, c, hq, np.zeros(n + m), aq, -c, cq, lo_d, up_d,
+                                     (np.zeros(n + m), c, z))  # fmt: skip
+    return (x[:n], zq) if ok else None
 
 
-def _restoration_unit(c: Array) -> float:
-    """``||c||_inf`` (1 if zero): the unit in which the restoration QPs are posed. Their
-    solutions are proportional to ``c`` while ProxQP's stopping test is absolute (1e-10):
-    posed in absolute units, ``d = 0`` met it once ``||J^T c|| < 1e-10`` and the
-    restoration stalled there (measured: ``||c||_inf = 3.5e-10`` on the rod-leg gait NLP,
-    ``1.3e-10`` on the paper's at N = 60, against ``tol_violation`` = 1e-10); in units of
-    ``||c||`` the step is found to the QP's relative accuracy and Newton's method goes on
-    to the round-off floor of ``c``."""
+def _solve_in_units_of_c(
+    qp: _QP,
+    c: Array,
+    h: sp.csc_matrix,
+    g: Array,
+    a: sp.csc_matrix | None,
+    b: Array | None,
+    c_in: sp.csc_matrix | None,
+    lo: Array | None,
+    up: Array | None,
+    warm: tuple[Array, Array, Array],
+) -> tuple[bool, Array, Array]:
+    r"""A restoration QP ``min 1/2 x^T h x + g^T x s.t. a x = b, lo <= C x <= up`` solved
+    in the variable ``x / s`` with ``s = ||c||_inf`` (1 if zero): ``g, b, lo, up`` and the
+    warm start divided by ``s``, the solution ``x`` and the multipliers ``z`` of the
+    ``C`` rows multiplied back; ``(accepted, x, z)``.
+
+    The restoration steps are proportional to ``c`` while ProxQP's stopping test is
+    absolute (1e-10): posed in absolute units, ``x = 0`` met it once ``||J^T c|| <
+    1e-10`` and the restoration stalled there (measured: ``||c||_inf = 3.5e-10`` on the
+    rod-leg gait NLP, ``1.3e-10`` on the paper's at N = 60, against ``tol_violation`` =
+    1e-10); in units of ``||c||`` the step is found to the QP's relative accuracy and
+    Newton's method goes on to the round-off floor of ``c``."""
     cmax = _abs_max(c)
-    return cmax if cmax > 0.0 and math.isfinite(cmax) else 1.0
+    s = cmax if cmax > 0.0 and math.isfinite(cmax) else 1.0
+    ok, _, x, _, z = qp.solve(
+        h, g / s, a, None if b is None else b / s, c_in,
+        None if lo is None else lo / s, None if up is None else up / s,
+        (warm[0] / s, warm[1] / s, warm[2] / s),
+    )  # fmt: skip
+    return ok, s * x, s * z
 
 
 def _restoration(
@@ -1657,13 +1691,8 @@ def _restoration(
         h_exact = jac.T @ jac + sp.csc_matrix(problem.lagrangian_hessian(cur["x"], c)) - w0
         t0 = time.perf_counter()
         qp = _QP(n, 0, m_in, dense, newton_opts)
-        unit = _restoration_unit(c)  # the step in units of ||c|| (see _restoration_unit)
-        ok, _, dd, _, zq = qp.solve(
-            h_exact.tocsc(), grad / unit, None, None, c_in,
-            None if lo_d is None else lo_d / unit, None if up_d is None else up_d / unit,
-            (np.zeros(n), np.zeros(0), z / unit),
-        )  # fmt: skip
-        dd, zq = unit * dd, unit * zq
+        ok, dd, zq = _solve_in_units_of_c(qp, c, h_exact.tocsc(), grad, None, None, c_in,
+                                          lo_d, up_d, (np.zeros(n), np.zeros(0), z))  # fmt: skip
         t_qp += time.perf_counter() - t0
         delta = 0.0
         if ok and float(dd @ (h_exact @ dd)) >= opts.kappa * float(dd @ dd):

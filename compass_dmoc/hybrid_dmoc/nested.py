@@ -480,32 +480,18 @@ class OuterGaitProblem:
 def outer_kkt_residual(outer: OuterGaitProblem, y: ArrayLike, active_tol: float = 1e-8) -> float:
     r"""``min ||grad J* + J^T lam + z||_inf`` over the equality multipliers ``lam`` and the
     multipliers ``z`` of the active bounds (``z >= 0`` at an upper, ``z <= 0`` at a lower
-    bound): the outer KKT residual at ``y``, independent of the SQP's multiplier estimates."""
+    bound): the outer KKT residual at ``y``, independent of the SQP's multiplier estimates
+    (:func:`kkt_fit_residual`)."""
     ya = np.asarray(y, dtype=float)
-    g = outer.gradient(ya)
-    jac = outer.jacobian(ya).toarray()
     lb, ub = outer.bounds()
-    up = np.flatnonzero(ub - ya <= active_tol)
-    lo = np.flatnonzero(ya - lb <= active_tol)
-    eye = np.eye(ya.size)
-    a = np.hstack([jac.T, eye[:, up], eye[:, lo]])
-    lo_b = np.concatenate(
-        [np.full(jac.shape[0], -np.inf), np.zeros(up.size), np.full(lo.size, -np.inf)]
-    )
-    up_b = np.concatenate(
-        [np.full(jac.shape[0], np.inf), np.full(up.size, np.inf), np.zeros(lo.size)]
-    )
-    fit = lsq_linear(a, -g, bounds=(lo_b, up_b), method="bvls", tol=1e-14)
-    return float(np.max(np.abs(g + a @ fit.x), initial=0.0))
+    return kkt_fit_residual(outer.gradient(ya), outer.jacobian(ya), ya, lb, ub, None, active_tol)
 
 
 def one_shot_kkt_residual(
     core: PeriodicGaitProblem, z: ArrayLike, active_tol: float = 1e-8
 ) -> float:
-    r"""``min ||grad f + J^T lam + C_A^T mu + nu||_inf`` over the multipliers of every row
-    (``lam``), of the active linear inequality rows (``mu``) and of the active bounds
-    (``nu``), each of the sign of its active side (>= 0 at an upper, <= 0 at a lower one):
-    the KKT residual of the one-shot NLP at ``z``, by a bounded least-squares fit.
+    r"""The KKT residual of the one-shot NLP at ``z`` (:func:`kkt_fit_residual` of its
+    gradient, rows, bounds and linear inequality rows).
 
     A nested end point (outer optimum with its inner optimum) is a KKT point of the
     one-shot NLP; this test needs no multiplier of either layer. Where ``J*`` has a kink
@@ -513,22 +499,40 @@ def one_shot_kkt_residual(
     :func:`outer_kkt_residual` cannot certify the outer optimum; the joint fit can.
     """
     za = np.asarray(z, dtype=float)
-    g = core.gradient(za)
-    jac = core.jacobian(za).toarray()
     lb, ub = core.bounds()
-    blocks = [jac.T]
-    lows = [np.full(jac.shape[0], -np.inf)]
-    ups = [np.full(jac.shape[0], np.inf)]
-    eye = np.eye(za.size)
-    up = np.flatnonzero(ub - za <= active_tol)
-    lo = np.flatnonzero(za - lb <= active_tol)
+    return kkt_fit_residual(
+        core.gradient(za), core.jacobian(za), za, lb, ub, core.linear_inequalities(), active_tol
+    )
+
+
+def kkt_fit_residual(
+    g: Array,
+    jac: Any,
+    x: Array,
+    lb: Array,
+    ub: Array,
+    lin: tuple[Any, Array, Array] | None,
+    active_tol: float = 1e-8,
+) -> float:
+    r"""``min ||g + J^T lam + C_A^T mu + nu||_inf`` over the multipliers of every row
+    (``lam``), of the linear inequality rows ``l <= C x <= u`` active at ``x`` (``mu``) and
+    of the active bounds (``nu``), each of the sign of its active side (>= 0 at an upper,
+    <= 0 at a lower one), by a bounded least-squares fit (BVLS): the KKT residual of
+    ``min f s.t. c = 0, l <= C x <= u, lb <= x <= ub`` at ``x`` (``g = grad f``, ``jac`` the
+    Jacobian of ``c``, ``lin = (C, l, u)`` or None), within ``active_tol``."""
+    jd = jac.toarray() if sp.issparse(jac) else np.asarray(jac, dtype=float)
+    blocks = [jd.T]
+    lows = [np.full(jd.shape[0], -np.inf)]
+    ups = [np.full(jd.shape[0], np.inf)]
+    eye = np.eye(x.size)
+    up = np.flatnonzero(ub - x <= active_tol)
+    lo = np.flatnonzero(x - lb <= active_tol)
     blocks += [eye[:, up], eye[:, lo]]
     lows += [np.zeros(up.size), np.full(lo.size, -np.inf)]
     ups += [np.full(up.size, np.inf), np.zeros(lo.size)]
-    lin = core.linear_inequalities()
     if lin is not None:
         cmat = sp.csr_matrix(lin[0])
-        cz = cmat @ za
+        cz = cmat @ x
         for rows, low, upp in (
             (np.flatnonzero(lin[2] - cz <= active_tol), 0.0, np.inf),
             (np.flatnonzero(cz - lin[1] <= active_tol), -np.inf, 0.0),
