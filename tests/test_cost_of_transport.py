@@ -48,7 +48,8 @@ def test_impact_loss_bound_is_kinetic_energy_lost_over_weight_times_step() -> No
     assert loss > 0
     bound = impact_loss_lower_bound(x, PARAMS)
     assert bound == pytest.approx(loss / (PARAMS.weight * 2 * np.sin(0.2884)), rel=1e-12)
-    # the controlled-symmetries step does positive work only: eta equals its bound (MODEL.md)
+    # the controlled-symmetries step does positive work only: eta equals its bound
+    # (docs/paper.rst, "Impact-loss bound")
     assert 0.06 < bound < 0.066
 
 

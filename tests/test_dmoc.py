@@ -177,7 +177,7 @@ def test_effort_objective_reaches_the_near_impulsive_optimum(problem) -> None:
     )
     sol = solve_dmoc(prob)
     assert sol.status == "converged", sol.sqp.message
-    assert sol.int_norm_u == pytest.approx(4.3, abs=0.1)  # MODEL.md: about 4.3 N m s
+    assert sol.int_norm_u == pytest.approx(4.3, abs=0.1)  # docs/paper.rst: about 4.3 N m s
     # smoothing bias is at most T eps
     assert 0.0 <= sol.objective - sol.int_norm_u <= prob.step_time * prob.effort_epsilon + 1e-12
     # nearly bang-bang: the effort concentrates in few intervals

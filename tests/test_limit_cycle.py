@@ -1,6 +1,6 @@
 """Limit cycles: the paper's controlled-symmetries gait, Floquet multipliers, scalings, CLI.
 
-The paper's numbers (MODEL.md): pre-impact (-0.2884, 0.2884, -1.6009, -1.9762),
+The paper's numbers (docs/paper.rst): pre-impact (-0.2884, 0.2884, -1.6009, -1.9762),
 post-impact (0.2884, -0.2884, -1.1235, -0.2830), step time 0.7433 s, int ||u||_2 dt =
 8.0032 N m s. Tolerances: states 2e-3, step time 1e-3 s, cost 0.1 %.
 """
@@ -66,7 +66,7 @@ def test_controlled_symmetries_reproduces_the_paper(cs: LimitCycle) -> None:
     np.testing.assert_allclose(cs.post_impact, PAPER_CS_POST_IMPACT, atol=2e-3)
     assert abs(cs.step_time - PAPER_CS_STEP_TIME) < 1e-3
     assert abs(cs.cost["int_norm_u"] / PAPER_CS_COST - 1.0) < 1e-3
-    assert 85.0 < cs.cost["int_norm_u_squared"] < 87.0  # MODEL.md: "about 86"
+    assert 85.0 < cs.cost["int_norm_u_squared"] < 87.0  # docs/paper.rst: "about 86"
     assert cs.stable and np.all(np.abs(cs.floquet_multipliers) < 1.0)
     assert cs.floquet_multipliers.shape == (3,)
     assert cs.step_length == pytest.approx(2.0 * math.sin(cs.pre_impact[1]), rel=1e-12)

@@ -250,7 +250,8 @@ def test_shipped_optimal_gait_is_a_periodic_orbit() -> None:
     assert gait.meta["eta"] == pytest.approx(eta, rel=1e-6)
     assert eta < 0.013  # below the paper's best fully actuated local minimum (Sec. V)
     # energy balance on flat ground: the net input work is what the heel strike dissipates,
-    # T = 1/2 dtheta^T M dtheta with MODEL.md's M in (theta_ns, theta_s) order (O(h^2))
+    # T = 1/2 dtheta^T M dtheta with the M of docs/conventions.rst in (theta_ns, theta_s)
+    # order (O(h^2))
     assert p.slope == 0.0
 
     def kinetic(x: np.ndarray) -> float:
