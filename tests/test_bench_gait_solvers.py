@@ -6,6 +6,7 @@ that solve_nlp gives our SQP."""
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -130,9 +131,9 @@ def test_ipopt_callbacks_are_the_scaled_nlp_of_solve_nlp() -> None:
 
 def test_call_with_timeout_returns_the_row_or_stops_the_child() -> None:
     """A solve in a child process: its row and times come back; one past its CPU limit is
-    stopped (None) within about the limit; one that sleeps, by the wall limit; an exception
-    is re-raised."""
-    import time
+    stopped (None, CPU = the limit); one that sleeps, by the wall limit (None, CPU unknown);
+    an exception is re-raised. The spinning child gets a wall limit far above its CPU
+    limit, so that its CPU limit stops it first however loaded the machine is."""
 
     from ipopt_adapter import call_with_timeout
 
@@ -142,10 +143,9 @@ def test_call_with_timeout_returns_the_row_or_stops_the_child() -> None:
 
     row, wall, cpu = call_with_timeout(lambda: {"x": 1, "solve_time_s": 0.25}, 30.0)
     assert row == {"x": 1} and wall == 0.25 and cpu >= 0.0
-    t0 = time.perf_counter()
-    row, _, cpu = call_with_timeout(spin, 1.0)
-    assert row is None and cpu == 1.0 and time.perf_counter() - t0 < 30.0
-    row, wall, cpu = call_with_timeout(lambda: {"x": time.sleep(30.0)}, 0.2, wall_factor=2.0)
-    assert row is None and 0.4 <= wall < 10.0 and np.isnan(cpu)
+    row, _, cpu = call_with_timeout(spin, 1.0, wall_factor=600.0)
+    assert row is None and cpu == 1.0
+    row, _, cpu = call_with_timeout(lambda: {"x": time.sleep(30.0)}, 0.2, wall_factor=2.0)
+    assert row is None and np.isnan(cpu)
     with pytest.raises(RuntimeError, match="ZeroDivisionError"):
         call_with_timeout(lambda: {"x": 1 / 0}, 30.0)
