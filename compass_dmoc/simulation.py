@@ -106,7 +106,8 @@ class FlowInterval:
     x : (K, n_x)
         States at ``t`` (rad, rad/s for the compass gait).
     u : (K, n_u) N m
-        Controller outputs at ``t``.
+        Controller outputs at ``t`` (evaluated on first use: a walk judged by its impacts
+        never reads them, and they cost one controller call per solver step).
     pre_impact, post_impact : (n_x,) or None
         ``x(t1)`` on the guard and ``R(x(t1))``; ``None`` if the interval ended otherwise.
     cost : dict
@@ -119,19 +120,30 @@ class FlowInterval:
         ``Phi(t1) = dx(t1^-)/dx(t0)`` at fixed final time, if computed.
     impact_energy_loss : J or None
         ``T(pre_impact) - T(post_impact)``, if the system knows its kinetic energy.
+    controller : the controller that drove the interval (``u = controller(t - t0, x)``)
     """
 
     t0: float
     t1: float
     t: Array
     x: Array
-    u: Array
     pre_impact: Array | None
     post_impact: Array | None
     cost: dict[str, float]
     dense: Any = field(repr=False)
+    controller: Controller = field(repr=False)
     state_transition: Array | None = field(default=None, repr=False)
     impact_energy_loss: float | None = None
+    _u: Array | None = field(default=None, init=False, repr=False)
+
+    @property
+    def u(self) -> Array:
+        """``(K, n_u)`` N m: the controller outputs at the step times ``t``."""
+        if self._u is None:
+            u = [np.asarray(self.controller(t - self.t0, x), dtype=float)
+                 for t, x in zip(self.t, self.x, strict=True)]  # fmt: skip
+            self._u = np.array(u).reshape(self.t.size, -1)
+        return self._u
 
     @property
     def duration(self) -> float:
@@ -381,10 +393,6 @@ def integrate_interval(
     t_arr = np.asarray(ts)
     y_arr = np.asarray(ys)
     x_arr = y_arr[:, :n]
-    u_arr = np.array(
-        [np.asarray(controller(t - t0, x), dtype=float) for t, x in zip(t_arr, x_arr, strict=True)]
-    )
-    u_arr = u_arr.reshape(t_arr.size, system.n_input)
     cost = {k: float(y_arr[-1, n + i]) for i, k in enumerate(COST_FIELDS)}
     if len(ts) < 2:
         raise RuntimeError("the ODE solver took no step")  # pragma: no cover
@@ -395,11 +403,11 @@ def integrate_interval(
         t1=float(t_arr[-1]),
         t=t_arr,
         x=x_arr,
-        u=u_arr,
         pre_impact=x_arr[-1].copy() if status == "impact" else None,
         post_impact=None,
         cost=cost,
         dense=dense_sol,
+        controller=controller,
         state_transition=phi,
     )
     return interval, status, message

@@ -192,12 +192,36 @@ class _ScalarPPoly:
         self._stacked = stacked.reshape(c0.shape[1], self.k, -1)
         self._exponents = np.arange(self.k - 1, -1, -1, dtype=float)
 
-    def _inside(self, s: float, order: int) -> list[Array]:
+    def _row(self, s: float) -> Array:
+        """Values, first and second derivatives side by side, ``(3 dim,)``, at ``s`` in range."""
         i = min(max(bisect.bisect_right(self._breaks, s) - 1, 0), len(self._breaks) - 2)
         d = s - self._breaks[i]
-        v = (d**self._exponents) @ self._stacked[i]
+        return np.asarray((d**self._exponents) @ self._stacked[i])
+
+    def _inside(self, s: float, order: int) -> list[Array]:
+        v = self._row(s)
         n = self.dim
         return [v[r * n : (r + 1) * n] for r in range(order + 1)]
+
+    def values(self, s: float, order: int = 0) -> list[float]:
+        """:meth:`eval` as one flat list of floats, ``[values, first derivatives, ...]`` up to
+        ``order`` (the same numbers: the controllers' scalar arithmetic takes floats)."""
+        n = self.dim
+        if self.lo <= s <= self.hi:
+            return list(self._row(s)[: (order + 1) * n].tolist())
+        end = self.lo if s < self.lo else self.hi
+        delta = s - end
+        held = abs(delta) > self.margin
+        if held:
+            delta = math.copysign(self.margin, delta)
+        w = self._row(end).tolist()
+        v, d1, d2 = w[:n], w[n : 2 * n], w[2 * n :]
+        out = [a + b * delta + 0.5 * c * delta * delta for a, b, c in zip(v, d1, d2, strict=True)]
+        if order >= 1:
+            out += [0.0] * n if held else [b + c * delta for b, c in zip(d1, d2, strict=True)]
+        if order >= 2:
+            out += [0.0] * n if held else d2
+        return out
 
     def eval(self, s: float, order: int = 0) -> tuple[Array, ...]:
         """Values and derivatives ``0..order`` (<= 2) at ``s``.
@@ -471,10 +495,10 @@ class GaitReference:
         phi, s1, s2 = float(phi), 1.0, 0.0
         if self.phase_variable == "linear":
             phi, s1, s2 = self._clamped_phase(phi)
-        v, d1, d2 = tau_pp.eval(-phi, 2)
+        v, d1, t2 = tau_pp.values(-phi, 2)
         # tau(phi) = P(-phi): odd derivatives change sign
-        t1, t2 = -float(d1[0]), float(d2[0])
-        return float(v[0]), t1 * s1, t2 * s1 * s1 + t1 * s2
+        t1 = -d1
+        return v, t1 * s1, t2 * s1 * s1 + t1 * s2
 
     def _clamped_phase(self, phi: float) -> tuple[float, float, float]:
         """``(sigma, dsigma/dphi, d2sigma/dphi2)``: smooth saturation of the linear phase.
@@ -524,32 +548,34 @@ class GaitReference:
         """:meth:`phase_signals` as the tuple ``(tau, u, du, h, dh, ddh, v, dv)`` (the
         controllers' form: one lookup per signal group, no dict)."""
         tau, ts, tss = self.phase_time(phi)
+        n = self.n_u
         if self._phase_signals is not None:
-            n = self.n_u
-            s0, s1, s2 = self._phase_signals.eval(tau, 2)
-            u, du = s0[:n], s1[:n]
-            q1, q2 = s1[n : n + 2], s2[n : n + 2]
-            h, dq0, dq1 = float(s0[n + 1]), s0[n + 2 :], s1[n + 2 :]
+            m = self._phase_signals.dim
+            f = self._phase_signals.values(tau, 2)
+            u, du = f[:n], f[m : m + n]
+            q1, q2 = f[m + n : m + n + 2], f[2 * m + n : 2 * m + n + 2]
+            h, dq0, dq1 = f[n + 1], f[n + 2 : m], f[m + n + 2 : 2 * m]
         else:
-            u, du = self._u_phase.eval(tau, 1)
-            q0, q1, q2 = self._q.eval(tau, 2)
-            h = float(q0[1])
-            dq0, dq1 = self._dq.eval(tau, 1)
-        du = du * ts
+            # float lists as above (the same numbers as the arrays)
+            u, du = (v.tolist() for v in self._u_phase.eval(tau, 1))
+            q0, q1, q2 = (v.tolist() for v in self._q.eval(tau, 2))
+            h = q0[1]
+            dq0, dq1 = (v.tolist() for v in self._dq.eval(tau, 1))
+        du = [d * ts for d in du]
         if self.phase_variable == "linear":
             w, dw = self._feedforward_fade(float(phi))
-            u, du = u * w, du * w + u * dw
+            u, du = [a * w for a in u], [b * w + a * dw for a, b in zip(u, du, strict=True)]
         c0, c1 = self._c
-        q1_ns, q2_ns = float(q1[1]), float(q2[1])
+        q1_ns, q2_ns = q1[1], q2[1]
         return (
             tau,
-            u,
-            du,
+            np.array(u),
+            np.array(du),
             h,
             q1_ns * ts,
             q2_ns * ts * ts + q1_ns * tss,
-            float(dq0[0]) * c0 + float(dq0[1]) * c1,
-            (float(dq1[0]) * c0 + float(dq1[1]) * c1) * ts,
+            dq0[0] * c0 + dq0[1] * c1,
+            (dq1[0] * c0 + dq1[1] * c1) * ts,
         )
 
 
