@@ -21,9 +21,12 @@ load average before and after, and the table's numbers (:func:`compass_dmoc.stab
 per controller the largest relative change of each number of ``default`` against each other
 setting run, and the speed-ups. ``--settings default`` skips the slow reference runs.
 
-Run: ``python bench/stability_speed.py --out bench/results`` (every controller of
-:data:`compass_dmoc.tracking.CONTROLLER_NAMES`; ``--controllers phase,lqr-time`` for some;
-``--settings full-walks,default`` without the slow reference runs).
+Run: ``OMP_NUM_THREADS=1 python bench/stability_speed.py --out bench/results`` (every
+controller of :data:`compass_dmoc.tracking.CONTROLLER_NAMES` on ``--gait``, then the
+``--also`` cases, by default ``optimal-under:phase``; ``--controllers phase,lqr-time`` for
+some; ``--settings full-walks,default`` without the slow reference runs). The CPU time of
+one analysis depends on the machine's state (on the same code it measured 3-4x more in an
+earlier session than in a later one at a higher load): compare runs of one session only.
 """
 
 from __future__ import annotations
@@ -114,25 +117,40 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gait", default="optimal-full")
     ap.add_argument("--controllers", default=",".join(CONTROLLER_NAMES))
     ap.add_argument("--settings", default=",".join(SETTINGS), help="reference,default")
+    ap.add_argument(
+        "--also",
+        default="optimal-under:phase",
+        help="more GAIT:CONTROLLER cases after those of --gait, comma-separated ('' for none)",
+    )
     ap.add_argument("--out", default="bench/results")
     args = ap.parse_args(argv)
     settings = [s for s in args.settings.split(",") if s]
     if not settings or any(s not in SETTINGS for s in settings):
         print(f"stability_speed: error: --settings takes {', '.join(SETTINGS)}", file=sys.stderr)
         return 2
+    cases = [(args.gait, c) for c in args.controllers.split(",") if c]
+    for item in (a for a in args.also.split(",") if a):
+        gait_name, sep, controller = item.partition(":")
+        if not sep or controller not in CONTROLLER_NAMES:
+            print(
+                f"stability_speed: error: --also takes GAIT:CONTROLLER, got {item!r}",
+                file=sys.stderr,
+            )
+            return 2
+        cases.append((gait_name, controller))
     rows = []
-    for controller in args.controllers.split(","):
+    for gait_name, controller in cases:
         runs = {}
         for setting in settings:
-            print(f"{args.gait} / {controller}: {setting} ...", file=sys.stderr, flush=True)
-            runs[setting] = run_once(args.gait, controller, setting)
+            print(f"{gait_name} / {controller}: {setting} ...", file=sys.stderr, flush=True)
+            runs[setting] = run_once(gait_name, controller, setting)
             r = runs[setting]
             print(
                 f"  {r['wall_time_s']:.1f} s wall, {r['cpu_time_s']:.1f} s CPU, load "
                 f"{r['load_average_1min_before_after']}",
                 file=sys.stderr,
             )
-        row: dict[str, Any] = {"gait": args.gait, "controller": controller, "runs": runs}
+        row: dict[str, Any] = {"gait": gait_name, "controller": controller, "runs": runs}
         for base in ("reference", "full-walks"):
             if base in runs and "default" in runs:
                 ref, new = runs[base], runs["default"]
@@ -147,7 +165,11 @@ def main(argv: list[str] | None = None) -> int:
     payload = {
         "benchmark": "stability_speed",
         "command": "compass-dmoc stability GAIT --controller C (analyze, CLI defaults)",
-        "machine": {"cores": available_cores(), "platform": platform.platform()},
+        "machine": {
+            "cores": available_cores(),
+            "platform": platform.platform(),
+            "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
+        },
         "rows": rows,
     }
     atomic_write_json(out / "stability_speed.json", payload)

@@ -94,6 +94,27 @@ def test_stacked_signals_evaluate_as_scipy_does():
     assert _stacked(quintic, PPoly(quintic.c, x + 1.0)) is None
 
 
+def test_flat_float_values_are_scipys_and_the_taylor_continuation():
+    x = np.linspace(0.0, 1.0, 9)
+    pp = PPoly(np.random.default_rng(5).standard_normal((6, 8, 3)), x)
+    fast = _ScalarPPoly(pp)
+    d = [pp.derivative(r) for r in range(3)]
+    for s in (0.0, 0.37, 1.0):  # inside: scipy's values and derivatives
+        want = np.concatenate([d[r](s) for r in range(3)])
+        np.testing.assert_allclose(fast.values(s, 2), want, rtol=1e-13, atol=1e-13)
+        assert fast.values(s, 1) == fast.values(s, 2)[:6]
+    for s in (-0.04, 1.07):  # within the margin (0.1): second-order Taylor at the end
+        end = 0.0 if s < 0 else 1.0
+        h = s - end
+        v, v1, v2 = (d[r](end) for r in range(3))
+        want = np.concatenate([v + v1 * h + 0.5 * v2 * h * h, v1 + v2 * h, v2])
+        np.testing.assert_allclose(fast.values(s, 2), want, rtol=1e-13, atol=1e-13)
+    v, v1, v2 = (d[r](1.0) for r in range(3))  # beyond: held at the margin, no slope
+    held = fast.values(1.5, 2)
+    np.testing.assert_allclose(held[:3], v + 0.1 * v1 + 0.005 * v2, rtol=1e-13, atol=1e-13)
+    assert held[3:] == [0.0] * 6
+
+
 def test_reference_signals_in_one_lookup_equal_the_separate_splines(cs_gait):
     ref = GaitReference(cs_gait)
     for t in np.linspace(-0.05, cs_gait.step_time + 0.05, 11):
