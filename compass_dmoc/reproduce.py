@@ -50,6 +50,7 @@ import hashlib
 import html
 import json
 import math
+import os
 import platform
 import re
 import sys
@@ -66,7 +67,14 @@ import numpy as np
 from .conventions import STATE_FIELDS
 from .gait_file import Gait
 from .io import atomic_write_bytes, atomic_write_json, atomic_write_text
-from .parallel import InlineExecutor, Job, default_executor, job_result, submit_jobs
+from .parallel import (
+    InlineExecutor,
+    Job,
+    available_cores,
+    default_executor,
+    job_result,
+    submit_jobs,
+)
 from .parameters import PAPER_GAMMA, CompassParameters
 from .periodic import (
     PAPER_CS_COST,
@@ -442,6 +450,16 @@ def _stderr_log(start: float) -> Log:
     return log
 
 
+def cpu_seconds() -> float:
+    """CPU time [s] of this process and of its ended child processes (user + system).
+
+    A stage's worker pools are shut down, so their processes reaped, before the stage
+    returns: the difference around a stage is the CPU time of all its work.
+    """
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def _finish_comparisons(
     values: Mapping[str, Any], comparisons: Sequence[Mapping[str, Any]]
 ) -> list[dict[str, Any]]:
@@ -490,7 +508,7 @@ def run_stage(
     """Run (or fetch from the cache) one stage; returns its record (never raises)."""
     settings = stage.settings(quick)
     key = cache_key(stage, settings, upstream_keys, code)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), cpu_seconds()
     if use_cache:
         cached = _cache_load(out, stage, key)
         if cached is not None:
@@ -513,7 +531,7 @@ def run_stage(
         status, error = "failed", f"{type(exc).__name__}: {exc}"
         log(f"{stage.name}: FAILED: {error}")
         traceback.print_exc(file=sys.stderr)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, cpu_seconds() - cpu0
     record.update(
         {
             "status": status,
@@ -528,6 +546,7 @@ def run_stage(
             "tables": ctx.tables,
             "artifacts": ctx.artifacts,
             "wall_time_s": wall,
+            "cpu_time_s": cpu,
             "run_time_s": wall,
             "cached": False,
         }
@@ -559,7 +578,7 @@ def run_reproduce(
 
     Returns the results dictionary (what ``results.json`` holds).
     """
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), cpu_seconds()
     log = log or _stderr_log(t_start)
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -593,6 +612,7 @@ def run_reproduce(
                 "figures": [],
                 "artifacts": [],
                 "wall_time_s": 0.0,
+                "cpu_time_s": 0.0,
                 "run_time_s": 0.0,
                 "cached": False,
                 "cache_key": None,
@@ -603,7 +623,10 @@ def run_reproduce(
         keys = [str(records[r]["cache_key"]) for r in stage.requires]
         rec = run_stage(stage, quick, out_dir, upstream, keys, code, use_cache, log, verbose)
         records[stage.name] = rec
-        log(f"{stage.name}: {rec['status']} in {rec['run_time_s']:.2f} s")
+        log(
+            f"{stage.name}: {rec['status']} in {rec['run_time_s']:.2f} s"
+            + ("" if rec["cached"] else f" (CPU {rec['cpu_time_s']:.2f} s)")
+        )
     results: dict[str, Any] = {
         "format": RESULTS_FORMAT,
         "run": {
@@ -614,6 +637,8 @@ def run_reproduce(
             "numpy": np.__version__,
             "dependencies": dependency_versions(),
             "total_time_s": time.perf_counter() - t_start,
+            "total_cpu_time_s": cpu_seconds() - cpu_start,
+            "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         },
         "paper": paper_table(),
         "stages": [records[s.name] for s in todo],
@@ -705,6 +730,11 @@ def report_blocks(results: Mapping[str, Any]) -> list[Block]:
             ),
         ],
         ["total wall time [s]", fmt_time(run["total_time_s"])],
+        ["total CPU time [s] (all processes)", fmt_time(run.get("total_cpu_time_s"))],
+        [
+            "load averages at the end (one, five, fifteen minutes)",
+            fmt(run["load_average"]) if run.get("load_average") else "n/a",
+        ],
         ["random seed", "none: every stage is deterministic"],
     ]
     blocks.append(("table", ["run", "value"], summary_rows))
@@ -713,12 +743,17 @@ def report_blocks(results: Mapping[str, Any]) -> list[Block]:
             s["name"],
             s["status"] + (" (cached)" if s.get("cached") else ""),
             fmt_time(s.get("wall_time_s")),
+            fmt_time(s.get("cpu_time_s")),
             fmt_time(s.get("run_time_s")),
         ]
         for s in results["stages"]
     ]
     blocks.append(
-        ("table", ["stage", "status", "compute time [s]", "time this run [s]"], stage_rows)
+        (
+            "table",
+            ["stage", "status", "compute time [s]", "CPU time [s]", "time this run [s]"],
+            stage_rows,
+        )
     )
     for s in results["stages"]:
         blocks.extend(_stage_blocks(s))
@@ -771,6 +806,7 @@ def _stage_blocks(s: Mapping[str, Any]) -> list[Block]:
         blocks.append(("table", ["name", "value", "unit", "description"], rows))
     settings = _settings_rows(s.get("settings", {})) + _settings_rows(s.get("solver_settings", {}))
     settings.append(["compute time [s]", fmt_time(s.get("wall_time_s"))])
+    settings.append(["CPU time [s] (all processes)", fmt_time(s.get("cpu_time_s"))])
     if s.get("cached"):
         settings.append(["taken from the cache", "yes"])
     blocks.append(("h3", "Settings"))
@@ -1554,12 +1590,28 @@ def _opt_settings(quick: bool) -> dict[str, Any]:
     }
 
 
+def _opt_label(key: str) -> str:
+    return "fully actuated" if key == "full" else "underactuated (hip only)"
+
+
+def _optimal_gait_job(
+    settings: Any, formulation: str, tolerances: Any, method: str
+) -> tuple[Any, float]:
+    """One optimal gait of the stage (a job): ``(OptimalGait, cpu)``, the solve from the
+    controlled-symmetries guess and its validation; ``cpu`` is the job's CPU time [s]."""
+    from .hybrid_dmoc import optimize_gait
+
+    cpu0 = time.process_time()
+    r = optimize_gait(settings, formulation=formulation, tolerances=tolerances, method=method)
+    return r, time.process_time() - cpu0
+
+
 def _opt_run(ctx: StageContext) -> None:
     from dataclasses import replace
 
     from . import plots
     from .cost_of_transport import cost_of_transport
-    from .hybrid_dmoc import GaitBounds, GaitSettings, ValidationTolerances, optimize_gait
+    from .hybrid_dmoc import GaitBounds, GaitSettings, ValidationTolerances
 
     st = ctx.settings
     params = CompassParameters(**st["params"])
@@ -1576,13 +1628,13 @@ def _opt_run(ctx: StageContext) -> None:
         "the SQP does not converge (each gait's solver_method says which); validation: guard "
         "check, replay in the hybrid simulation, eta at N and 2N",
     )
-    for key, _, paper, (fig_traj, fig_snap) in _OPTIMAL_GAITS:
+    # the two optimizations (each solve and its validation) are independent jobs, one per core
+    jobs: list[Job] = []
+    for key, _, _, _ in _OPTIMAL_GAITS:
         g = st["gaits"][key]
-        label = "fully actuated" if key == "full" else "underactuated (hip only)"
-        n = int(g["intervals"])
         settings = GaitSettings(
             actuation=g["actuation"],
-            intervals=n,
+            intervals=int(g["intervals"]),
             bounds=GaitBounds(
                 min_step_length=g["min_step_length"],
                 scuff_depth=g["scuff_depth"],
@@ -1593,15 +1645,24 @@ def _opt_run(ctx: StageContext) -> None:
             cost_quadrature=st["cost_quadrature"],
         )
         ctx.log(
-            f"optimal gait, {label}: N = {n}, step length >= {g['min_step_length']} m, "
-            f"scuff allowance {g['scuff_depth']} m, |u| <= {g['torque_limit']} N m"
+            f"optimal gait, {_opt_label(key)}: N = {g['intervals']}, step length >= "
+            f"{g['min_step_length']} m, scuff allowance {g['scuff_depth']} m, "
+            f"|u| <= {g['torque_limit']} N m"
         )
-        r = optimize_gait(
-            settings,
-            formulation=st["formulation"],
-            tolerances=ValidationTolerances(**st["validation"]),
-            method=st["solver"],
-        )
+        tolerances = ValidationTolerances(**st["validation"])
+        jobs.append((_optimal_gait_job, (settings, st["formulation"], tolerances, st["solver"])))
+    pool = default_executor(max_workers=min(len(jobs), available_cores()))
+    try:
+        futures = submit_jobs(pool, jobs)
+        results = [job_result(pool, f) for f in futures]
+    finally:
+        pool.shutdown()
+    for (key, _, paper, (fig_traj, fig_snap)), (r, cpu) in zip(
+        _OPTIMAL_GAITS, results, strict=True
+    ):
+        g = st["gaits"][key]
+        label = _opt_label(key)
+        n = int(g["intervals"])
         v = r.validation
         reasons = list(v.reasons) if v is not None else []
         if r.solver.status != "converged":
@@ -1609,7 +1670,7 @@ def _opt_run(ctx: StageContext) -> None:
         ctx.log(
             f"{label}: solver {r.solver.status} ({r.solver.iterations} iterations, "
             f"{r.solver.wall_time:.1f} s), eta = {r.eta:.5f}, "
-            f"{'VALID' if r.valid else 'NOT validated'}"
+            f"{'VALID' if r.valid else 'NOT validated'}; solve and validation CPU {cpu:.1f} s"
         )
         p = f"{key}."
         ctx.value(p + "solver_status", r.solver.status, "", f"{label}: NLP solver status")
@@ -1717,7 +1778,7 @@ def _opt_summary(r: Mapping[str, Any]) -> str:
         f"controlled-symmetries gait (whose own eta is {_val(r, 'cs.eta')}):"
     ]
     for key, _, _, _ in _OPTIMAL_GAITS:
-        label = "fully actuated" if key == "full" else "underactuated (hip only)"
+        label = _opt_label(key)
         e = _cmp(r, f"{key}.eta")
         g = r["settings"]["gaits"][key]
         scuff = (
@@ -1840,12 +1901,14 @@ def _stability_settings(quick: bool) -> dict[str, Any]:
 
 def _stability_run(ctx: StageContext) -> None:
     # two pools: the gait x controller jobs on one, the trade-off's gradient columns on the
-    # other (its workers from a fork server, see default_executor), so that the analyses
-    # keep the cores busy while the trade-off's serial steps run in this process
+    # other, so that the analyses keep the cores busy while the trade-off's serial steps run
+    # in this process. The second pool's workers are spawned (forking while the first pool's
+    # threads run is unsafe, see default_executor), not forked from a fork server: spawned
+    # workers are this process's children, so their CPU time counts in the stage's.
     analyses = default_executor()
     gradients = None
     if ctx.settings["tradeoff_rho_max"]:
-        gradients = default_executor(start_method="forkserver")
+        gradients = default_executor(start_method="spawn")
     try:
         _stability_stage(ctx, analyses, gradients)
     finally:
@@ -1856,9 +1919,16 @@ def _stability_run(ctx: StageContext) -> None:
 
 def _stability_analysis(
     name: str, controller: str, settings: Mapping[str, Any]
-) -> tuple[Any, Any, Any, Any]:
+) -> tuple[Any, Any, Any, Any, float]:
     """One gait x controller of the stability stage (a job): ``(gait, system, controller,
-    StabilityReport)``, or ``(gait, system, None, reason)`` if the controller does not apply."""
+    StabilityReport, cpu)``, or ``(gait, system, None, reason, cpu)`` if the controller does
+    not apply; ``cpu`` is the job's CPU time [s]."""
+    cpu0 = time.process_time()
+    gait, system, ctrl, report = _analysis(name, controller, settings)
+    return gait, system, ctrl, report, time.process_time() - cpu0
+
+
+def _analysis(name: str, controller: str, settings: Mapping[str, Any]) -> tuple[Any, Any, Any, Any]:
     from .gaits import load_gait
     from .stability import analyze
     from .tracking import GaitReferenceError, make_controller, reference_system, with_actuation
@@ -1910,13 +1980,13 @@ def _stability_stage(ctx: StageContext, executor: Executor, gradients: Executor 
     futures = submit_jobs(executor, jobs)
     tradeoff = None
     if st["tradeoff_rho_max"]:
-        tradeoff = _tradeoff_searches(st, gradients if gradients is not None else executor)
+        tradeoff = _tradeoff_searches(st, gradients if gradients is not None else executor, ctx.log)
     rows: list[list[Any]] = []
     multipliers: dict[str, dict[str, Any]] = {}
     basins: dict[str, dict[str, Any]] = {}
     pushed: tuple[Any, Any, Any, str] | None = None
     for (name, cname), future in zip(pairs, futures, strict=True):
-        gait, system, ctrl, rep = job_result(executor, future)
+        gait, system, ctrl, rep, cpu = job_result(executor, future)
         full = name in st["basin_push_model_errors"]
         multipliers.setdefault(name, {})
         key = f"{name}.{cname}"
@@ -1925,7 +1995,7 @@ def _stability_stage(ctx: StageContext, executor: Executor, gradients: Executor 
             rows.append([name, gait.actuation, cname, "not applicable"])
             multipliers[name][cname] = np.zeros(0, complex)  # keeps the figure's styles
             continue
-        ctx.log(f"{name} / {cname}: done in {rep.elapsed:.1f} s")
+        ctx.log(f"{name} / {cname}: done in {rep.elapsed:.1f} s (CPU {cpu:.1f} s)")
         fl = rep.floquet
         label = f"{name} / {cname}"
         ctx.value(key + ".applicable", True, "", f"{label}: controller built")
@@ -2056,7 +2126,7 @@ def _stability_stage(ctx: StageContext, executor: Executor, gradients: Executor 
         _stability_tradeoff(ctx, tradeoff)
 
 
-def _tradeoff_searches(settings: Mapping[str, Any], executor: Executor) -> list[Any]:
+def _tradeoff_searches(settings: Mapping[str, Any], executor: Executor, log: Log) -> list[Any]:
     """The stability-aware optimizations of the stage (gradient columns on ``executor``),
     one StableGaitResult per bound, by continuation from the tightest bound up: an optimum
     under a bound is feasible under every looser one, so each search starts from the
@@ -2071,6 +2141,7 @@ def _tradeoff_searches(settings: Mapping[str, Any], executor: Executor) -> list[
     out = []
     for rho_max in sorted(settings["tradeoff_rho_max"]):
         initial = min(found, key=lambda item: item[0])[1] if found else start
+        t0 = time.perf_counter()
         res = stability_aware_gait(
             initial,
             float(rho_max),
@@ -2080,6 +2151,12 @@ def _tradeoff_searches(settings: Mapping[str, Any], executor: Executor) -> list[
             executor=executor,
         )
         out.append(res)
+        log(
+            f"stability-aware optimization, rho <= {rho_max}: {res.status} after "
+            f"{res.iterations} iterations, {res.evaluations} limit cycles, "
+            f"{time.perf_counter() - t0:.1f} s; eta = {res.eta:.5f}, rho = "
+            f"{res.spectral_radius:.4f}"
+        )
         if res.gait is not None and np.isfinite(res.eta) and res.status != "infeasible":
             found.append((res.eta, with_actuation(res.gait, "full")))
     return out
@@ -2101,7 +2178,6 @@ def _stability_tradeoff(ctx: StageContext, results: Sequence[Any]) -> None:
     rows: list[list[Any]] = []
     points = [(float(start_rho), float(start_eta))]
     for rho_max, res in zip(sorted(st["tradeoff_rho_max"]), results, strict=True):
-        ctx.log(f"stability-aware optimization, rho <= {rho_max}: {res.status}")
         key = f"tradeoff.bound_{len(rows)}"
         ctx.value(key + ".rho_max", float(rho_max), "1", "bound on the open-loop rho")
         ctx.value(key + ".status", res.status, "", "trust-region SLP status")

@@ -18,6 +18,7 @@ from compass_dmoc import reproduce as rp
 from compass_dmoc.cli import main
 from compass_dmoc.conventions import STATE_FIELDS
 from compass_dmoc.hybrid import closed_form_impact_map
+from compass_dmoc.parallel import default_executor, run_jobs
 from compass_dmoc.parameters import CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 
@@ -162,6 +163,55 @@ def test_only_runs_a_stage_and_what_it_requires(toy: list[str], tmp_path: Path) 
     assert [s["name"] for s in res["stages"]] == ["a", "b"]
     with pytest.raises(ValueError, match="unknown stages"):
         rp.run_reproduce(tmp_path, only=["nope"], log=_quiet)
+
+
+def test_cli_only_selects_stages_and_names_the_known_ones(
+    toy: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "r"
+    assert main(["reproduce", "--out", str(out), "--only", "a", "--quiet-solver"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert toy == ["a"] and [s["name"] for s in res["stages"]] == ["a"]
+    # a comma list and a repeated option are the same request; b pulls in a (cached now)
+    argv = ["reproduce", "--out", str(out), "--only", "b", "--only", "a,b", "--quiet-solver"]
+    assert main(argv) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert toy == ["a", "b"] and [s["name"] for s in res["stages"]] == ["a", "b"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["reproduce", "--out", str(out), "--only", "a,nope"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "unknown stage 'nope'; stages: a, b" in err
+    assert toy == ["a", "b"]  # nothing ran
+
+
+def test_stage_records_count_the_cpu_time_of_worker_processes(tmp_path: Path) -> None:
+    # a stage whose work is all in two worker processes: its CPU time is theirs (a busy
+    # loop of known CPU time each), not the near-zero CPU of the process that waits
+    def spin(seconds: float) -> float:
+        import time
+
+        t0 = time.process_time()
+        while time.process_time() - t0 < seconds:
+            pass
+        return time.process_time() - t0
+
+    def run(ctx: rp.StageContext) -> None:
+        pool = default_executor(max_workers=2)
+        try:
+            spent = run_jobs(pool, [(spin, (0.4,)), (spin, (0.4,))])
+        finally:
+            pool.shutdown()
+        ctx.value("spent", sum(spent), "s", "CPU time the workers measured")
+
+    stage = rp.Stage("w", "Workers", "test", lambda q: {}, run, lambda r: "")
+    res = rp.run_reproduce(tmp_path, stages=[stage], use_cache=False, log=_quiet)
+    rec = res["stages"][0]
+    spent = rec["values"]["spent"]["value"]
+    assert spent >= 0.8
+    assert rec["cpu_time_s"] >= 0.95 * spent
+    assert res["run"]["total_cpu_time_s"] >= rec["cpu_time_s"]
 
 
 def test_cache_key_follows_settings_code_and_upstream() -> None:

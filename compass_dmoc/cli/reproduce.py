@@ -16,7 +16,7 @@ import re
 import sys
 from typing import Any
 
-from ..reproduce import STAGES, run_reproduce
+from .. import reproduce
 from . import HelpFormatter, UserError
 from .progress import Progress, is_terminal
 
@@ -37,13 +37,27 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-cache", action="store_true", help="recompute every stage")
     p.add_argument(
         "--only",
-        action="append",
-        metavar="STAGE",
-        choices=[s.name for s in STAGES],
-        help="run only this stage (and those it needs); repeatable",
+        action="extend",
+        type=_stage_names,
+        metavar="STAGE[,STAGE...]",
+        help="run only these stages (and those they need); repeatable; stages: "
+        + ", ".join(s.name for s in reproduce.STAGES),
     )
     p.add_argument("--quiet-solver", action="store_true", help="hide the SQP iteration logs")
     p.set_defaults(func=_run)
+
+
+def _stage_names(text: str) -> list[str]:
+    """``--only``'s argument: comma-separated names of registered stages."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    known = [s.name for s in reproduce.STAGES]
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown stage {', '.join(map(repr, unknown)) or repr(text)}; stages: "
+            + ", ".join(known)
+        )
+    return names
 
 
 def _stage_counter(bar: Progress) -> Any:
@@ -64,7 +78,7 @@ def _run(args: argparse.Namespace) -> int:
     # On a terminal, a bar over the stages; otherwise run_reproduce's own timed lines.
     with Progress("reproduce: ", unit="stage", counts=lambda _m: False) as bar:
         try:
-            results = run_reproduce(
+            results = reproduce.run_reproduce(
                 args.out,
                 quick=args.quick,
                 use_cache=not args.no_cache,
