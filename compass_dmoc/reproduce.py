@@ -441,6 +441,10 @@ def _cache_store(out: Path, stage: Stage, key: str, record: Mapping[str, Any]) -
 
 
 # -- running --------------------------------------------------------------------------------------
+def _no_log(message: str) -> None:
+    """A log that drops ``message``."""
+
+
 def _stderr_log(start: float) -> Log:
     def log(msg: str) -> None:
         print(
@@ -1651,7 +1655,9 @@ def _opt_run(ctx: StageContext) -> None:
         )
         tolerances = ValidationTolerances(**st["validation"])
         jobs.append((_optimal_gait_job, (settings, st["formulation"], tolerances, st["solver"])))
-    pool = default_executor(max_workers=min(len(jobs), available_cores()))
+    workers = min(len(jobs), available_cores())
+    ctx.setting("parallel", f"the {len(jobs)} gaits as jobs on {workers} worker process(es)")
+    pool = default_executor(max_workers=workers)
     try:
         futures = submit_jobs(pool, jobs)
         results = [job_result(pool, f) for f in futures]
@@ -1677,6 +1683,7 @@ def _opt_run(ctx: StageContext) -> None:
         ctx.value(p + "solver_method", r.solver.method, "", f"{label}: solver that finished")
         ctx.value(p + "iterations", int(r.solver.iterations), "", f"{label}: solver iterations")
         ctx.value(p + "solve_time_s", r.solver.wall_time, "s", f"{label}: solver wall time")
+        ctx.value(p + "cpu_time_s", cpu, "s", f"{label}: CPU time of the solve and its validation")
         ctx.value(p + "eta", r.eta, "1", f"{label}: specific cost of transport eta at N")
         ctx.compare(
             p + "eta", f"{paper}.cost_of_transport", f"eta, {st['cost_quadrature']}, N = {n}"
@@ -1909,6 +1916,15 @@ def _stability_run(ctx: StageContext) -> None:
     gradients = None
     if ctx.settings["tradeoff_rho_max"]:
         gradients = default_executor(start_method="spawn")
+    ctx.setting(
+        "parallel",
+        f"gait x controller jobs on {available_cores()} worker process(es)"
+        + (
+            f"; the trade-off's gradient columns on {available_cores()} more"
+            if gradients is not None
+            else ""
+        ),
+    )
     try:
         _stability_stage(ctx, analyses, gradients)
     finally:
@@ -2126,12 +2142,14 @@ def _stability_stage(ctx: StageContext, executor: Executor, gradients: Executor 
         _stability_tradeoff(ctx, tradeoff)
 
 
-def _tradeoff_searches(settings: Mapping[str, Any], executor: Executor, log: Log) -> list[Any]:
+def _tradeoff_searches(
+    settings: Mapping[str, Any], executor: Executor, log: Log | None = None
+) -> list[Any]:
     """The stability-aware optimizations of the stage (gradient columns on ``executor``),
     one StableGaitResult per bound, by continuation from the tightest bound up: an optimum
     under a bound is feasible under every looser one, so each search starts from the
     cheapest gait found so far (the curve can only fall as the bound loosens; a local search
-    from one fixed start does not ensure it)."""
+    from one fixed start does not ensure it). ``log`` hears of each bound as it finishes."""
     from .gaits import load_gait
     from .stability import stability_aware_gait
     from .tracking import with_actuation
@@ -2151,7 +2169,7 @@ def _tradeoff_searches(settings: Mapping[str, Any], executor: Executor, log: Log
             executor=executor,
         )
         out.append(res)
-        log(
+        (log or _no_log)(
             f"stability-aware optimization, rho <= {rho_max}: {res.status} after "
             f"{res.iterations} iterations, {res.evaluations} limit cycles, "
             f"{time.perf_counter() - t0:.1f} s; eta = {res.eta:.5f}, rho = "
@@ -2184,6 +2202,8 @@ def _stability_tradeoff(ctx: StageContext, results: Sequence[Any]) -> None:
         ctx.value(key + ".eta", res.eta, "1", "eta of the optimized limit cycle")
         ctx.value(key + ".rho", res.spectral_radius, "1", "its open-loop max |multiplier|")
         ctx.value(key + ".step_length", res.step_length, "m", "its step length")
+        ctx.value(key + ".iterations", res.iterations, "", "trust-region iterations")
+        ctx.value(key + ".limit_cycles", res.evaluations, "", "limit cycles computed")
         rows.append([rho_max, res.status, res.eta, res.spectral_radius, res.step_length])
         if res.gait is not None and np.isfinite(res.eta) and res.status != "infeasible":
             points.append((res.spectral_radius, res.eta))
