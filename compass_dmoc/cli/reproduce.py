@@ -5,6 +5,8 @@ figures embedded), ``results.json`` (every number of the report, with units), ``
 (PNG and SVG), ``gaits/`` (NPZ gait files) and ``animations/`` (GIF). Results of stages
 whose settings and code did not change are taken from ``<out>/.cache/``; ``--no-cache``
 recomputes everything. ``--quick`` runs every stage at a coarse setting (under a minute).
+``--only STAGE[,STAGE...]`` runs those stages and the ones they need (their results, from
+the cache or computed); the report then holds just those.
 Exit code 0 if every stage ran (warnings, e.g. a solver that did not converge, are
 printed and written into the report), 1 if a stage failed or was skipped.
 """
