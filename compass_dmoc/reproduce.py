@@ -1889,8 +1889,10 @@ def _stability_settings(quick: bool) -> dict[str, Any]:
         "generalized_gaits_tracked_with": "full",
         "feed_forward_interpolation": "piecewise-constant for DMOC gaits, spline otherwise",
         "cost_of_tracking_steps": 1 if quick else 20,
-        # basin, push and model-error runs per gait (full runs): not for optimal-under, whose
-        # open-loop multiplier ~8 makes every bisection run a 20-step failure (~21 min)
+        # basin, push and model-error runs per gait (full runs): not for optimal-under, open
+        # loop unstable (max |multiplier| 2.7): with them its four analyses cost 108 s of
+        # CPU instead of 2.4 s (measured), twice the stage's twelve other analyses together
+        # (53 s), for basin radius 0 under three of the four controllers
         "basin_push_model_errors": [] if quick else [g for g in gaits if g != "optimal-under"],
         "bisection_iterations": 6,
         "push_fraction_of_step": 0.5,
