@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..conventions import ACTUATOR_NAMES, input_names, state_to_dict
 from ..cost_of_transport import cost_of_transport
@@ -185,14 +185,26 @@ def solve_one_shot(
     solve it with :func:`solve_nlp` (``method``: "sqp", our SQP, or "trust-constr";
     ``sqp_options``: the SQP's, default :data:`GAIT_SQP_OPTIONS`); returns ``(problem, z,
     report)``."""
+    problem, z, _, report = _solve_one_shot(settings, guess, max_iterations, method, sqp_options)
+    return problem, z, report
+
+
+def _solve_one_shot(
+    settings: GaitSettings,
+    guess: Gait | None,
+    max_iterations: int,
+    method: str,
+    sqp_options: SQPOptions | None,
+) -> tuple[PeriodicGaitProblem, Array, Array, SolverReport]:
+    """:func:`solve_one_shot` that also returns the equality multipliers of the solve."""
     g = guess if guess is not None else controlled_symmetries_guess(settings.params)
     kc = crossing_node(resample_path(g, settings.intervals))
     problem = PeriodicGaitProblem(settings, crossing_node=kc)
-    z, _, report = solve_nlp(
+    z, lam, report = solve_nlp(
         problem, problem.initial_guess(g), max_iterations=max_iterations, method=method,
         sqp_options=sqp_options,
     )  # fmt: skip
-    return problem, z, report
+    return problem, z, lam, report
 
 
 #: Ankle-torque limits [N m] of the homotopy from full to hip-only actuation.
@@ -354,33 +366,56 @@ def underactuated_optimum_strict(
     seed = inside_step_time(passive_seed(settings.params, settings.params.slope + seed_slope),
                             bounds)  # fmt: skip
     label = f"passive (slope {seed_slope:g} rad)"
-    problem, z, report = solve_one_shot(settings, seed, label, method=method)
+    problem, z, lam, report = _solve_one_shot(settings, seed, 3000, method, None)
     validation = None
     if report.status == "converged":
         gait = problem.to_gait(z)
-        eta_f = mesh_check_eta(settings, gait, seed, method)
+        eta_f = mesh_check_eta(settings, gait, seed, method, lam)
         validation = validate_gait(gait, eta_f, problem.objective(z), tolerances)
     return _optimal_gait(problem, z, report, "one-shot", label, validation)
 
 
 def mesh_check_eta(
-    settings: GaitSettings, optimum: Gait, guess: Gait | None = None, method: str = "auto"
+    settings: GaitSettings,
+    optimum: Gait,
+    guess: Gait | None = None,
+    method: str = "auto",
+    multipliers: ArrayLike | None = None,
 ) -> float | None:
     """eta of the same gait re-optimized on 2N intervals (validation item 3), or None.
 
-    Warm-started from the N-interval optimum (its local minimum, continued to the finer
-    grid, with :data:`GAIT_SQP_CONTINUATION_OPTIONS`), else from ``guess``: a fresh start
-    may land in another local minimum, whose eta says nothing about the discretization
-    error of this one.
+    A continuation from the N-interval optimum (its local minimum, continued to the finer
+    grid by :meth:`PeriodicGaitProblem.initial_guess`, with
+    :data:`GAIT_SQP_CONTINUATION_OPTIONS`), with ``multipliers`` (the N problem's equality
+    multipliers at ``optimum``, as :func:`solve_nlp` returns them) prolonged to the fine
+    grid as the SQP's dual start (:meth:`PeriodicGaitProblem.prolong_multipliers`; None:
+    the SQP's own start). Else from ``guess``: a fresh start may land in another local
+    minimum, whose eta says nothing about the discretization error of this one.
+
+    The 2N solve runs to the SQP's full tolerance: this NLP is nearly an LP (its reduced
+    Hessian's flattest curvature ~1e-7 per (N m)^2), so a KKT residual bounds no distance to
+    the optimum and no error of eta (measured, fully actuated default, N = 60: eta fell
+    0.6 % over iterations 13 to 55 while the SQP's stationarity measure stayed between 1e-4
+    and 2.5e-3). The fine NLP has several local minima within 4e-4 of each other (eta
+    0.0088887, 0.0088902, 0.0088922 there); which one a solve ends in, and its iteration
+    count (38 to 83 from the same start), change with round-off.
     """
     fine = settings.with_(intervals=2 * settings.intervals)
-    starts: list[tuple[Gait, SQPOptions | None]] = [
-        (inside_step_time(optimum, settings.bounds), GAIT_SQP_CONTINUATION_OPTIONS)
-    ]
+    start = inside_step_time(optimum, settings.bounds)
+    problem = PeriodicGaitProblem(
+        fine, crossing_node=crossing_node(resample_path(start, fine.intervals))
+    )
+    z0 = problem.initial_guess(start)
+    lam0 = None
+    if multipliers is not None:
+        lam0 = problem.prolong_multipliers(PeriodicGaitProblem(settings), multipliers, z0)
+    z, _, report = solve_nlp(
+        problem, z0, method=method, sqp_options=GAIT_SQP_CONTINUATION_OPTIONS, lam0=lam0
+    )
+    if report.status == "converged":
+        return float(problem.objective(z))
     if guess is not None:
-        starts.append((guess, None))
-    for start, options in starts:
-        pf, zf, rf = solve_one_shot(fine, start, "mesh check", method=method, sqp_options=options)
+        pf, zf, rf = solve_one_shot(fine, guess, "mesh check", method=method)
         if rf.status == "converged":
             return float(pf.objective(zf))
     return None
@@ -409,16 +444,15 @@ def optimize_gait(
     settings.check()
     if formulation not in FORMULATIONS:
         raise GaitRequestError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
+    lam: Array | None = None
     if formulation == "one-shot":
-        problem, z, report = solve_one_shot(
-            settings, guess, label, max_iterations=max_iterations, method=method
-        )
+        problem, z, lam, report = _solve_one_shot(settings, guess, max_iterations, method, None)
     else:
         problem, z, report = solve_nested(settings, guess)
     validation = None
     if validate and report.status == "converged":
         gait = problem.to_gait(z)
         g0 = guess if guess is not None else controlled_symmetries_guess(settings.params)
-        eta_f = mesh_check_eta(settings, gait, g0, method)
+        eta_f = mesh_check_eta(settings, gait, g0, method, lam)
         validation = validate_gait(gait, eta_f, problem.objective(z), tolerances)
     return _optimal_gait(problem, z, report, formulation, label, validation)

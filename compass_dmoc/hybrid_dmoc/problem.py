@@ -882,6 +882,83 @@ class PeriodicGaitProblem:
         dq[0], dq[-1] = v["v0"], v["vT"]
         return dq
 
+    def prolong_multipliers(
+        self, coarse: PeriodicGaitProblem, lam: ArrayLike, z: ArrayLike
+    ) -> Array:
+        r"""This problem's equality multipliers at ``z`` from the multipliers ``lam`` of
+        ``coarse``, the same NLP on ``N_c = N / r`` intervals (``r >= 1`` an integer): the dual
+        start of a solve on this grid from the coarse optimum prolonged to it
+        (:meth:`initial_guess`), :func:`~compass_dmoc.hybrid_dmoc.mesh_check_eta`.
+
+        In ``L = f + lam^T c`` every row keeps the units of its residual, so the multiplier
+        of a row that approximates a density on ``[0, T]`` keeps its value at the row's time:
+
+        - DEL and boundary-momentum rows (``h`` times the Euler-Lagrange residual, N m s):
+          the nodal costates ``lam_k ~ lambda(t_k)``, by a cubic spline through the coarse
+          nodes. The Lagrangian's ``q`` rows hold ``M (lam_{k+1} - 2 lam_k + lam_{k-1}) / h``;
+          a linear interpolant's second differences vanish at the new nodes and double at the
+          old ones, an O(1) relative error there, a spline's are ``h^2 lambda''``.
+        - work (split) rows (J, multipliers in ``[-1, 1] / (W d)``, from ``d eta / d e^{+-}``):
+          interpolated between the start and end sides of the coarse interval that contains
+          the row's node; interval works (``interval-work`` quadrature): that interval's.
+        - gauge, guard, reset, step-length and impact-rate rows: one each, unchanged.
+        - scuff rows ``H(q_k) - s_k`` (m): a contact force is an impulse at its node, so
+          node ``k`` of the coarse grid gives its multiplier to node ``r k`` and the new
+          nodes get none (the total impulse is kept).
+        - interior Legendre rows ``M(q_k) dq_k - p_k^+`` (N m s): their multipliers are
+          ``O(h)`` (``M^T nu_k = -(h/2) B sum_s mu ubar``), so they are not interpolated but
+          solved from the ``dq_k`` columns of ``grad L = 0``, which hold only these rows and
+          the work rows: exact at ``z`` for the work multipliers above.
+
+        With ``r = 1`` and a coarse KKT point this returns ``lam`` (to the solver's
+        tolerance). ``lam`` : (coarse.n_equalities,), ``z`` : (n_variables,); returns
+        (n_equalities,).
+        """
+        ratio, rest = divmod(self.N, coarse.N)
+        layout = ("actuation", "endpoint_power", "per_actuator", "scuff")
+        if rest or ratio < 1 or any(getattr(self, a) != getattr(coarse, a) for a in layout):
+            raise ValueError(
+                f"the coarse problem must be this NLP on N / r intervals, r >= 1 an integer "
+                f"(same {', '.join(layout)}); got N = {coarse.N} for N = {self.N}"
+            )
+        lc = np.asarray(lam, dtype=float)
+        if lc.shape != (coarse.n_equalities,):
+            raise ValueError(f"lam must have shape ({coarse.n_equalities},), got {lc.shape}")
+        from scipy.interpolate import CubicSpline
+        from scipy.sparse.linalg import spsolve
+
+        rc, rf = coarse.row_slices, self.row_slices
+        out = np.zeros(self.n_equalities)
+        nodes_c = np.arange(coarse.N + 1) / coarse.N
+        nodes_f = np.arange(self.N + 1) / self.N
+        costates = lc[rc["dynamics"]].reshape(coarse.N + 1, 2)
+        out[rf["dynamics"]] = CubicSpline(nodes_c, costates, axis=0)(nodes_f).ravel()
+        for name in ("gauge", "guard", "reset_q", "reset_dq", "length", "rate"):
+            out[rf[name]] = lc[rc[name]]
+        j = np.arange(self.N)
+        k = j // ratio
+        work = lc[rc["work"]]
+        if self.endpoint_power:
+            mu = work.reshape(coarse.N, 2, -1)
+            sides = [(1.0 - tau) * mu[k, 0] + tau * mu[k, 1]
+                     for tau in (((j + s) / ratio - k)[:, None] for s in (0, 1))]  # fmt: skip
+            out[rf["work"]] = np.stack(sides, axis=1).ravel()
+        else:
+            out[rf["work"]] = work[k]
+        if self.scuff:
+            impulses = np.zeros(self.N + 1)
+            impulses[ratio : self.N : ratio] = lc[rc["clearance"]]
+            out[rf["clearance"]] = impulses[1:-1]
+        if self.endpoint_power:
+            za = np.asarray(z, dtype=float)
+            jac = self.jacobian(za)
+            vcols = np.arange(self.n_variables)[self.slices["vn"]]
+            jv = sp.csc_matrix(jac[:, vcols])
+            legendre = np.arange(self.n_equalities)[rf["legendre"]]
+            others = jv.T @ out + self.gradient(za)[vcols]
+            out[legendre] = spsolve(sp.csc_matrix(jv[legendre, :].T), -others)
+        return out
+
     def to_gait(
         self, z: ArrayLike, name: str = "optimal", meta: dict[str, Any] | None = None
     ) -> Gait:

@@ -323,6 +323,7 @@ def solve_nlp(
     feasibility_tolerance: float = 1e-8,
     method: str = "auto",
     sqp_options: SQPOptions | None = None,
+    lam0: ArrayLike | None = None,
 ) -> tuple[Array, Array, SolverReport]:
     r"""Solve ``min f s.t. c = 0, l <= C z <= u, lb <= z <= ub`` with exact derivatives.
 
@@ -346,6 +347,9 @@ def solve_nlp(
     l1 merit rejected good steps. ``method="trust-constr"``: SciPy's trust-region SQP /
     barrier method on the same derivatives (kept for comparison).
 
+    ``lam0``: the SQP's initial equality multipliers (those of ``problem``, as returned
+    here; trust-constr starts from its own), e.g. a coarser grid's optimum prolonged.
+
     Returns ``(z, lam_eq, report)``; never raises on a numerical failure.
     """
     if method not in NLP_METHODS:
@@ -353,12 +357,12 @@ def solve_nlp(
     if method == "auto":
         return _solve_nlp_auto(
             problem, z0, max_iterations, tolerance, objective_scale, feasibility_tolerance,
-            sqp_options,
+            sqp_options, lam0,
         )  # fmt: skip
     if method == "sqp":
         return _solve_nlp_sqp(
             problem, z0, max_iterations, tolerance, objective_scale, feasibility_tolerance,
-            sqp_options,
+            sqp_options, lam0,
         )  # fmt: skip
     return _solve_nlp_trust_constr(
         problem, z0, max_iterations, 1e-9 if tolerance is None else tolerance, objective_scale,
@@ -374,10 +378,11 @@ def _solve_nlp_auto(
     objective_scale: float,
     feasibility_tolerance: float,
     sqp_options: SQPOptions | None,
+    lam0: ArrayLike | None = None,
 ) -> tuple[Array, Array, SolverReport]:
     z, lam, rep = _solve_nlp_sqp(
         problem, z0, max_iterations, tolerance, objective_scale, feasibility_tolerance,
-        sqp_options,
+        sqp_options, lam0,
     )  # fmt: skip
     if rep.status in ("converged", "infeasible"):
         # "infeasible" is the restoration phase's certificate (a stationary point of the
@@ -431,6 +436,7 @@ def _solve_nlp_sqp(
     objective_scale: float,
     feasibility_tolerance: float,
     sqp_options: SQPOptions | None,
+    lam0: ArrayLike | None = None,
 ) -> tuple[Array, Array, SolverReport]:
     t0 = time.perf_counter()
     base = sqp_options if sqp_options is not None else GAIT_SQP_OPTIONS
@@ -444,7 +450,9 @@ def _solve_nlp_sqp(
     lb, ub = problem.bounds()
     y0 = np.clip(np.asarray(z0, dtype=float), lb, ub) / s
     try:
-        res = solve_sqp(scaled, y0, options=opts)
+        # the scaled NLP's multipliers are objective_scale times the problem's
+        lam_y = None if lam0 is None else float(objective_scale) * np.asarray(lam0, dtype=float)
+        res = solve_sqp(scaled, y0, lam0=lam_y, options=opts)
         z = res.x * s
         lam = res.multipliers_eq / float(objective_scale)
         viol = total_violation(problem, z)
