@@ -392,13 +392,21 @@ def mesh_check_eta(
     the SQP's own start). Else from ``guess``: a fresh start may land in another local
     minimum, whose eta says nothing about the discretization error of this one.
 
+    Measured at the CLI defaults (``bench/mesh_check.py``, three round-off perturbations of
+    the start each, load 10-15): hip only, 7 iterations and 2.0-2.1 s CPU with the
+    prolonged multipliers against 11-12 and 5.0-12.5 s with the SQP's own start; fully
+    actuated, 75-108 iterations and 34-46 s against 38-101 and 17-94 s (median CPU 45
+    against 72 s): there most of the time goes to QPs that ProxQP cannot finish at the
+    decreased ``delta`` (90 % of the QP time, in a quarter of the iterations), which the
+    dual start does not remove.
+
     The 2N solve runs to the SQP's full tolerance: this NLP is nearly an LP (its reduced
     Hessian's flattest curvature ~1e-7 per (N m)^2), so a KKT residual bounds no distance to
     the optimum and no error of eta (measured, fully actuated default, N = 60: eta fell
     0.6 % over iterations 13 to 55 while the SQP's stationarity measure stayed between 1e-4
-    and 2.5e-3). The fine NLP has several local minima within 4e-4 of each other (eta
-    0.0088887, 0.0088902, 0.0088922 there); which one a solve ends in, and its iteration
-    count (38 to 83 from the same start), change with round-off.
+    and 2.5e-3). The fine NLP has several local minima within 1e-3 of each other (eta
+    0.0088887 to 0.0088960 there); which one a solve ends in, and its iteration count,
+    change with round-off.
     """
     fine = settings.with_(intervals=2 * settings.intervals)
     start = inside_step_time(optimum, settings.bounds)
