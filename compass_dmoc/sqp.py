@@ -83,13 +83,14 @@ multipliers.
   robust one: on a hanging chain (``tests/test_sqp.py``) the plain sparse QP ends in
   ``line_search_failed`` where the lifted one and dense ProxQP converge.
 * *The periodic-gait QPs* (:data:`compass_dmoc.hybrid_dmoc.GAIT_SQP_OPTIONS`, plain sparse
-  QP; measured on the QPs of ``compass-dmoc gait --actuation under``): one ProxQP
-  iteration costs about as much as the whole solve of a converged QP (25-40 ms at N = 30,
-  200-500 ms at N = 60, nearly all in ``solve``'s factorization: ``update`` 0.5 ms), and
-  grows 10-13x from N to 2N. Three variables couple every node: the step time (a dense
-  Jacobian column and Hessian row) and the two end angles (dense Hessian rows: eta
-  divides by the step length); even SuperLU's ordering leaves a factor 9-16x the KKT's
-  nonzeros. Tried on the same QPs and rejected: dense ProxQP
+  QP; measured on the 166 QPs of ``compass-dmoc gait --actuation full``, N = 30, n = 309):
+  one inner ProxQP iteration costs about 1.2 ms; a solved QP takes 2-55 of them (10-30
+  ms), a QP that is not convex enough for ProxQP ends on its budget, which the gait's
+  options keep small (``max_iter_in``; with 30 inner iterations per outer one these were
+  80-236 iterations, 100-400 ms each, 88 % of the QP time). Three variables couple every
+  node: the step time (a dense Jacobian column and Hessian row) and the two end angles
+  (dense Hessian rows: eta divides by the step length); even SuperLU's ordering leaves a
+  factor 9-16x the KKT's nonzeros. Tried on the same QPs and rejected: dense ProxQP
   (slower, more iterations), its ``box_constraints`` mode for the bounds (diverges to NaN
   on these QPs and then aborts the process), the lifted QP, splitting the three coupling
   variables into chained copies (SuperLU fill 4x worse), the multipliers' active set as

@@ -9,6 +9,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import minimize
 
+from compass_dmoc.hybrid_dmoc import GAIT_SQP_OPTIONS
 from compass_dmoc.sqp import SQPOptions, _Evaluator, _restoration, solve_sqp
 
 
@@ -478,3 +479,35 @@ def test_restoration_goes_below_the_tolerance_from_the_round_off_floor() -> None
     assert state == "feasible", message
     assert abs(prob.constraints(new["x"])[0]) <= opts.tol_violation
     np.testing.assert_allclose(new["x"], x, atol=1e-8)  # a step of the size of c / J
+
+
+def test_gait_qp_budget_ends_nonconvex_qps_and_raises_delta_until_convex() -> None:
+    """The periodic gait's SQP settings (sparse ProxQP, at most ``qp_max_iter`` outer and
+    ``max_iter_in`` inner iterations per QP) on ``min -x0^2 + x1^2 s.t. x1 = 0.1 x0,
+    |x| <= 1``: the reduced Hessian along the constraint, ``Z^T W Z``, is negative (an
+    eigenvalue computation), so each QP is nonconvex until ``delta > -lambda_min``. ProxQP
+    must give up on those within its budget and the SQP must raise ``delta`` past that
+    eigenvalue for every step it takes, then reach the bound point (1, 0.1)."""
+    w = np.diag([-2.0, 2.0])
+    prob = SmallProblem(
+        2,
+        lambda x: -(x[0] ** 2) + x[1] ** 2,
+        lambda x: np.array([-2.0 * x[0], 2.0 * x[1]]),
+        lambda x: w,
+        lambda x: np.array([x[1] - 0.1 * x[0]]),
+        lambda x: np.array([[-0.1, 1.0]]),
+        lambda x, lam: np.zeros((2, 2)),
+        lb=[-1.0, -1.0],
+        ub=[1.0, 1.0],
+    )
+    z = np.array([1.0, 0.1]) / np.hypot(1.0, 0.1)  # null space of the Jacobian row
+    lam_min = float(np.linalg.eigvalsh(np.atleast_2d(z @ w @ z))[0])
+    assert lam_min < 0.0
+    inner = dict(GAIT_SQP_OPTIONS.qp_settings)["max_iter_in"]
+    records: list[dict[str, float]] = []
+    res = solve_sqp(prob, np.array([0.3, 0.03]), options=GAIT_SQP_OPTIONS, callback=records.append)
+    assert res.status == "converged", res.message
+    np.testing.assert_allclose(res.x, [1.0, 0.1], atol=1e-6)
+    moving = [r for r in records if r["step"] > 1e-6]
+    assert moving and all(r["delta"] > -lam_min for r in moving)
+    assert all(r["qp_iterations"] <= GAIT_SQP_OPTIONS.qp_max_iter * inner for r in records)

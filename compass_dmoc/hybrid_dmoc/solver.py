@@ -212,6 +212,20 @@ def total_violation(problem: Any, z: Array) -> float:
 #: every size (the lifted QP of :mod:`compass_dmoc.sqp` is slower here: the ``T`` column
 #: couples every node; measured at N = 24: 140 vs 7 ms per solved QP). Each was needed on
 #: the fully actuated problem at N = 8..24 (measured; see the issue-4 report).
+#:
+#: The budget is 10 outer ProxQP iterations of at most 12 inner (semismooth Newton) ones.
+#: Nearly every gait QP is nonconvex on the null space of its equality rows (reduced
+#: Hessian eigenvalue about -7.6 at N = 30, far beyond any usable ``delta``; the bounds
+#: make it solvable), and one that ProxQP cannot finish spends its inner iterations on a
+#: nonconvex inner problem: with 30 inner iterations such a QP cost 100-400 ms (80-236
+#: inner iterations at ~1.2 ms), a solved one 10-30 ms (2-55), and the rejected QPs were
+#: 88 % of the QP time. Measured with 12 (CPU, OMP_NUM_THREADS=1, SQP alone; eta, solves,
+#: QP seconds with 30 -> 12): full default N = 30 60 -> 38 iterations, 166 -> 82 QP solves,
+#: 12.9 -> 3.3 s (eta 0.0087900 -> 0.0087986, a neighbouring local optimum); hip only N =
+#: 30 16 -> 21 iterations, 7.4 -> 2.6 s; N = 24 full 27 -> 33 iterations, 2.2 -> 2.0 s;
+#: its 2N re-solve (N = 60 from the N optimum) 83 -> 66 iterations, 81 -> 21 s. (8 inner
+#: iterations: 5.1 / 6.1 / 1.4 s on the first three, 15: 2.9 / 3.1 / 2.2 s; 4 or 5 outer
+#: iterations instead of 10: more QPs fail and are resumed, 9.6-11.7 s on the first.)
 GAIT_SQP_OPTIONS = SQPOptions(
     max_iterations=500,
     tol_stationarity=1e-8,
@@ -220,7 +234,7 @@ GAIT_SQP_OPTIONS = SQPOptions(
     qp_lift_hessian=False,
     qp_eps_abs=1e-10,
     qp_max_iter=10,
-    qp_settings=(("max_iter_in", 30),),
+    qp_settings=(("max_iter_in", 12),),
     qp_retries=15,
     qp_resumes=4,
     qp_relax=(0.5, 0.1, 0.01),
