@@ -223,9 +223,10 @@ def total_violation(problem: Any, z: Array) -> float:
 #: QP seconds with 30 -> 12): full default N = 30 60 -> 38 iterations, 166 -> 82 QP solves,
 #: 12.9 -> 3.3 s (eta 0.0087900 -> 0.0087986, a neighbouring local optimum); hip only N =
 #: 30 16 -> 21 iterations, 7.4 -> 2.6 s; N = 24 full 27 -> 33 iterations, 2.2 -> 2.0 s;
-#: its 2N re-solve (N = 60 from the N optimum) 83 -> 66 iterations, 81 -> 21 s. (8 inner
-#: iterations: 5.1 / 6.1 / 1.4 s on the first three, 15: 2.9 / 3.1 / 2.2 s; 4 or 5 outer
-#: iterations instead of 10: more QPs fail and are resumed, 9.6-11.7 s on the first.)
+#: its 2N re-solve (N = 60 from the N optimum) 83 -> 66 iterations, 81 -> 21 s (eta
+#: 0.0088887 -> 0.0085744, from the other N optimum). (8 inner iterations: 5.1 / 6.1 / 1.4
+#: s on the first three, 15: 2.9 / 3.1 / 2.2 s; 4 outer iterations instead of 10, or 5 of
+#: 20 inner ones: more QPs fail and are resumed, 9.6 and 11.7 s on the first.)
 GAIT_SQP_OPTIONS = SQPOptions(
     max_iterations=500,
     tol_stationarity=1e-8,
