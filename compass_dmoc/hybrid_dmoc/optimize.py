@@ -185,26 +185,14 @@ def solve_one_shot(
     solve it with :func:`solve_nlp` (``method``: "sqp", our SQP, or "trust-constr";
     ``sqp_options``: the SQP's, default :data:`GAIT_SQP_OPTIONS`); returns ``(problem, z,
     report)``."""
-    problem, z, _, report = _solve_one_shot(settings, guess, max_iterations, method, sqp_options)
-    return problem, z, report
-
-
-def _solve_one_shot(
-    settings: GaitSettings,
-    guess: Gait | None,
-    max_iterations: int,
-    method: str,
-    sqp_options: SQPOptions | None,
-) -> tuple[PeriodicGaitProblem, Array, Array, SolverReport]:
-    """:func:`solve_one_shot` that also returns the equality multipliers of the solve."""
     g = guess if guess is not None else controlled_symmetries_guess(settings.params)
     kc = crossing_node(resample_path(g, settings.intervals))
     problem = PeriodicGaitProblem(settings, crossing_node=kc)
-    z, lam, report = solve_nlp(
+    z, _, report = solve_nlp(
         problem, problem.initial_guess(g), max_iterations=max_iterations, method=method,
         sqp_options=sqp_options,
     )  # fmt: skip
-    return problem, z, lam, report
+    return problem, z, report
 
 
 #: Ankle-torque limits [N m] of the homotopy from full to hip-only actuation.
@@ -366,11 +354,11 @@ def underactuated_optimum_strict(
     seed = inside_step_time(passive_seed(settings.params, settings.params.slope + seed_slope),
                             bounds)  # fmt: skip
     label = f"passive (slope {seed_slope:g} rad)"
-    problem, z, lam, report = _solve_one_shot(settings, seed, 3000, method, None)
+    problem, z, report = solve_one_shot(settings, seed, label, method=method)
     validation = None
     if report.status == "converged":
         gait = problem.to_gait(z)
-        eta_f = mesh_check_eta(settings, gait, seed, method, lam)
+        eta_f = mesh_check_eta(settings, gait, seed, method)
         validation = validate_gait(gait, eta_f, problem.objective(z), tolerances)
     return _optimal_gait(problem, z, report, "one-shot", label, validation)
 
@@ -392,13 +380,14 @@ def mesh_check_eta(
     the SQP's own start). Else from ``guess``: a fresh start may land in another local
     minimum, whose eta says nothing about the discretization error of this one.
 
-    Measured at the CLI defaults (``bench/mesh_check.py``, three round-off perturbations of
-    the start each, load 10-15): hip only, 7 iterations and 2.0-2.1 s CPU with the
-    prolonged multipliers against 11-12 and 5.0-12.5 s with the SQP's own start; fully
-    actuated, 75-108 iterations and 34-46 s against 38-101 and 17-94 s (median CPU 45
-    against 72 s): there most of the time goes to QPs that ProxQP cannot finish at the
-    decreased ``delta`` (90 % of the QP time, in a quarter of the iterations), which the
-    dual start does not remove.
+    The default is the SQP's own dual start. Measured at the CLI defaults
+    (``bench/mesh_check.py``, three round-off perturbations of the start each, load 5-8,
+    CPU): fully actuated, 60-103 iterations, median 18.7 s, with the SQP's own start against
+    73-101 iterations, median 96 s, with the prolonged multipliers; hip only, 10-16
+    iterations, median 3.9 s, against 7-10, median 1.7 s. With the N optimum's multipliers
+    the first fully actuated QPs carry the Lagrangian's whole negative curvature while the
+    prolonged path still violates the clearance half-planes at the new mid-stance node
+    (0.0107 rad), and most QPs at the decreased ``delta`` end on ProxQP's budget.
 
     The 2N solve runs to the SQP's full tolerance: this NLP is nearly an LP (its reduced
     Hessian's flattest curvature ~1e-7 per (N m)^2), so a KKT residual bounds no distance to
@@ -452,15 +441,16 @@ def optimize_gait(
     settings.check()
     if formulation not in FORMULATIONS:
         raise GaitRequestError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
-    lam: Array | None = None
     if formulation == "one-shot":
-        problem, z, lam, report = _solve_one_shot(settings, guess, max_iterations, method, None)
+        problem, z, report = solve_one_shot(
+            settings, guess, label, max_iterations=max_iterations, method=method
+        )
     else:
         problem, z, report = solve_nested(settings, guess)
     validation = None
     if validate and report.status == "converged":
         gait = problem.to_gait(z)
         g0 = guess if guess is not None else controlled_symmetries_guess(settings.params)
-        eta_f = mesh_check_eta(settings, gait, g0, method, lam)
+        eta_f = mesh_check_eta(settings, gait, g0, method)
         validation = validate_gait(gait, eta_f, problem.objective(z), tolerances)
     return _optimal_gait(problem, z, report, formulation, label, validation)
