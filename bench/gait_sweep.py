@@ -59,12 +59,15 @@ CASES: dict[str, GaitSettings] = {
 }
 
 
-def sweep_point(settings: GaitSettings, floor: float, starts: int) -> tuple[SweepPoint, float]:
-    """One floor of the sweep (a job): its :class:`SweepPoint` and its wall time [s]."""
-    t0 = time.perf_counter()
+def sweep_point(
+    settings: GaitSettings, floor: float, starts: int
+) -> tuple[SweepPoint, float, float]:
+    """One floor of the sweep (a job): its :class:`SweepPoint`, its wall time and the
+    worker's CPU time for it [s]."""
+    t0, c0 = time.perf_counter(), time.process_time()
     # the starts of one floor run in this worker: no pool inside a pool's job
     (point,) = sweep_step_length(settings, [floor], starts, 0, InlineExecutor())
-    return point, time.perf_counter() - t0
+    return point, time.perf_counter() - t0, time.process_time() - c0
 
 
 def _cpu_s() -> float:
@@ -73,14 +76,17 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def _line(key: str, point: SweepPoint | dict[str, Any], wall: float | None) -> str:
+def _line(
+    key: str, point: SweepPoint | dict[str, Any], wall: float | None, cpu: float | None = None
+) -> str:
     row = point.to_dict() if isinstance(point, SweepPoint) else point
     if str(row.get("status", "")).startswith("not finished"):
         return f"  {key:5s} d >= {row['min_step_length_m']:.2f} m: {row['status']}"
     low = row["lowest_converged"] or {}
     reasons = "; ".join(low.get("reasons") or [])
     return (
-        f"  {key:5s} d >= {row['min_step_length_m']:.2f} m ({wall or 0.0:.0f} s): eta "
+        f"  {key:5s} d >= {row['min_step_length_m']:.2f} m ({wall or 0.0:.0f} s, "
+        f"{cpu or 0.0:.0f} s CPU): eta "
         f"{low.get('eta', np.nan):.6f} (replayed {low.get('eta_replay', np.nan):.6f}, bound "
         f"{low.get('impact_loss_lower_bound', np.nan):.6f}), T {low.get('step_time_s', np.nan):.3f}"
         f" s, valid {low.get('valid')}" + (f" ({reasons})" if reasons else "")
@@ -116,9 +122,12 @@ def run_sweeps(
         try:
             for future in as_completed(futures, timeout=deadline):
                 i = index[future]
-                point, wall = job_result(executor, future)
-                done[i] = {**point.to_dict(), "wall_time_s": wall}
-                print(f"[{len(done)}/{len(tasks)}]" + _line(tasks[i][0], point, wall),
+                point, wall, cpu = job_result(executor, future)
+                low = point.lowest or point.best
+                its = None if low is None else int(low.solver.iterations)
+                done[i] = {**point.to_dict(), "wall_time_s": wall, "cpu_time_s": cpu,
+                           "iterations_lowest": its}  # fmt: skip
+                print(f"[{len(done)}/{len(tasks)}]" + _line(tasks[i][0], point, wall, cpu),
                       file=sys.stderr)  # fmt: skip
         except TimeoutError:
             print(f"deadline of {deadline:g} s reached: {len(tasks) - len(done)} point(s) "
@@ -178,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
             }
             print(f"wrote {atomic_write_json(out / f'gait_sweep_{key}.json', doc)}")
             for row in results[key]:
-                print(_line(key, row, row["wall_time_s"]))
+                print(_line(key, row, row["wall_time_s"], row.get("cpu_time_s")))
         print(f"sweep: {run['wall_time_s']:.0f} s wall, {run['cpu_time_s']:.0f} s CPU")
     # the figure always comes from the files, so one actuation can be re-run alone
     sweeps = {}

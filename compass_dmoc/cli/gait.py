@@ -31,6 +31,7 @@ from ..hybrid_dmoc import (
     GaitSettings,
     OptimalGait,
     multi_start,
+    optima_distribution,
     optimize_gait,
     plot_eta_sweep,
     start_table,
@@ -376,15 +377,16 @@ def run(args: argparse.Namespace) -> int:
     )
     start = time.perf_counter()
     if args.starts == 1:
+        cpu0 = time.process_time()
         with Progress(PROGRESS_PREFIX, unit="gait"):
             result = optimize_gait(settings, formulation=args.formulation)
-        runs = [result]
+        runs, cpu = [result], [time.process_time() - cpu0]
         found = [result]
     else:
         with scheduler as executor, Progress(PROGRESS_PREFIX, args.starts, unit="start") as bar:
             ms = multi_start(settings, args.starts, args.seed, executor,
                              formulation=args.formulation, progress=bar)  # fmt: skip
-        runs = list(ms.runs)
+        runs, cpu = list(ms.runs), list(ms.cpu_times)
         found = list(ms.optima) or runs[:1]
         result = ms.returned
     print(f"compass-dmoc gait: done in {time.perf_counter() - start:.1f} s", file=sys.stderr)
@@ -399,7 +401,8 @@ def run(args: argparse.Namespace) -> int:
         payload["search"] = {
             "defaults": _defaults_used(args),
             "returned": result.start_label,
-            "starts": start_table(runs, result),
+            "starts": start_table(runs, result, cpu),
+            "optima": optima_distribution(runs),
         }
         print(f"wrote {atomic_write_json(args.json, payload)}")
     if args.npz:

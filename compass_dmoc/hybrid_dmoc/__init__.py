@@ -112,13 +112,20 @@ Every public name of these modules is importable from :mod:`compass_dmoc.hybrid_
 """
 
 from .multistart import (
+    CONTINUATION_PARAMETERS,
     START_ITERATIONS,
+    Continuation,
     MultiStartResult,
+    SearchStart,
     SweepPoint,
+    continuation_starts,
+    continued_guess,
     initial_guesses,
     multi_start,
+    optima_distribution,
     plot_eta_sweep,
     same_optimum,
+    search_starts,
     start_table,
     sweep_step_length,
 )
@@ -177,6 +184,13 @@ from .solver import (
 from .validation import GaitValidation, ValidationTolerances, guard_check, validate_gait
 
 __all__ = [
+    "search_starts",
+    "optima_distribution",
+    "continued_guess",
+    "continuation_starts",
+    "SearchStart",
+    "Continuation",
+    "CONTINUATION_PARAMETERS",
     "ANKLE_SCHEDULE",
     "COST_QUADRATURES",
     "ConvexifiedProblem",

@@ -1,11 +1,13 @@
-"""Many starts and sweeps: :func:`multi_start` over seeded guesses through any
-``concurrent.futures.Executor``, :func:`sweep_step_length` over the step-length floor
-and :func:`plot_eta_sweep`."""
+"""Many starts and sweeps: :func:`multi_start` over seeded guesses and continuations
+(:class:`Continuation`) through any ``concurrent.futures.Executor``,
+:func:`sweep_step_length` over the step-length floor and :func:`plot_eta_sweep`."""
 
 from __future__ import annotations
 
 import math
 import os
+import statistics
+import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, replace
@@ -14,8 +16,14 @@ from typing import Any
 import numpy as np
 
 from ..gait_file import Gait
-from .optimize import OptimalGait, optimize_gait
-from .seeds import controlled_symmetries_guess, crossing_shifted, linear_guess, passive_seed
+from .optimize import OptimalGait, optimize_gait, solve_one_shot
+from .seeds import (
+    controlled_symmetries_guess,
+    crossing_shifted,
+    inside_step_time,
+    linear_guess,
+    passive_seed,
+)
 from .settings import GaitRequestError, GaitSettings
 
 
@@ -87,10 +95,141 @@ def initial_guesses(settings: GaitSettings, count: int, seed: int = 0) -> list[t
 #: recorded as such (and not validated: no 2N re-solve), and the search goes on.
 START_ITERATIONS: int = 400
 
+#: What a :class:`Continuation` may vary: two bounds of :class:`GaitBounds` [m] and the grid.
+CONTINUATION_PARAMETERS: tuple[str, ...] = ("scuff_depth", "min_step_length", "intervals")
 
-def _run_start(task: tuple[GaitSettings, str, Gait, str, bool, int]) -> OptimalGait:
-    settings, label, guess, formulation, validate, cap = task
-    return optimize_gait(settings, guess, label, formulation, validate, max_iterations=cap)
+
+@dataclass(frozen=True)
+class Continuation:
+    """A start that solves easier problems first: the request with ``parameter`` (one of
+    :data:`CONTINUATION_PARAMETERS`) set to each of ``values`` in turn, each solve
+    warm-started from the last converged optimum (its step time moved inside the bounds,
+    :func:`inside_step_time`); the request itself is then solved from the last one
+    (:func:`continued_guess`). A problem of the path that does not converge is skipped:
+    the next one starts from the last optimum that did.
+
+    Attributes
+    ----------
+    parameter : "scuff_depth" [m], "min_step_length" [m] (the ceiling raised to it if
+        needed) or "intervals" (N)
+    values : the path, in the order solved (the request's own value is not in it)
+    """
+
+    parameter: str
+    values: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if self.parameter not in CONTINUATION_PARAMETERS:
+            raise GaitRequestError(
+                f"a continuation varies one of {CONTINUATION_PARAMETERS}, got {self.parameter!r}"
+            )
+        if not self.values or not all(math.isfinite(v) for v in self.values):
+            raise GaitRequestError(f"a continuation needs finite values, got {self.values!r}")
+
+    def settings_at(self, settings: GaitSettings, value: float) -> GaitSettings:
+        """``settings`` with the parameter at ``value``."""
+        if self.parameter == "intervals":
+            return settings.with_(intervals=int(value))
+        v, b = float(value), settings.bounds
+        if self.parameter == "scuff_depth":
+            return settings.with_(bounds=replace(b, scuff_depth=v))
+        top = max(b.max_step_length, v)
+        return settings.with_(bounds=replace(b, min_step_length=v, max_step_length=top))
+
+    def describe(self) -> str:
+        """E.g. ``"scuff_depth 0.01 -> 0.003"``."""
+        return f"{self.parameter} " + " -> ".join(f"{v:g}" for v in self.values)
+
+
+def continued_guess(
+    settings: GaitSettings,
+    guess: Gait,
+    continuation: Continuation,
+    max_iterations: int = START_ITERATIONS,
+) -> tuple[Gait, int, list[dict[str, Any]]]:
+    """Walk ``continuation`` from ``guess``: each problem of the path (``settings`` with the
+    parameter at one of its values, :meth:`Continuation.settings_at`) solved by
+    :func:`solve_one_shot` with our SQP (capped at ``max_iterations``) from the last
+    converged optimum.
+
+    Returns the last converged optimum (``guess`` if none converged), the iterations of all
+    the path's solves and one row per solve (value, status, eta, iterations)."""
+    g, iterations, rows = guess, 0, []
+    for value in continuation.values:
+        st = continuation.settings_at(settings, value)
+        st.check()
+        # our SQP alone: a path problem it does not solve is skipped, not finished by
+        # trust-constr at many times the cost
+        prob, z, rep = solve_one_shot(st, inside_step_time(g, st.bounds), "continuation",
+                                      max_iterations=max_iterations, method="sqp")  # fmt: skip
+        iterations += rep.iterations
+        eta = float(prob.objective(z))
+        rows.append({continuation.parameter: value, "status": rep.status, "eta": eta,
+                     "iterations": int(rep.iterations)})  # fmt: skip
+        if rep.status == "converged":
+            g = prob.to_gait(z)
+    return g, iterations, rows
+
+
+@dataclass(frozen=True)
+class SearchStart:
+    """One start of a search: a label, an initial guess and, optionally, the continuation
+    walked from it before the request's own solve."""
+
+    label: str
+    guess: Gait
+    continuation: Continuation | None = None
+
+
+def continuation_starts(settings: GaitSettings) -> list[SearchStart]:
+    """The continuation starts of a request (:func:`search_starts`), each from the
+    controlled-symmetries gait: with the strict clearance (``scuff_depth = 0``) a hip-only
+    request first solves the same problem on ``N/2`` intervals.
+
+    Measured (hip only, strict clearance, N = 30, 100 N m, d >= 0.37 m; CPU on a machine
+    at load 15-20): from the N = 15 optimum (eta 0.168, 22 iterations, 0.9 s) the N = 30
+    solve reaches the optimum the controlled-symmetries seed reaches directly (eta 0.11864,
+    impact-loss bound 0.0266; 2N 0.1121, not validated: the replay ends 0.31 away) in 37
+    iterations, 33 s of CPU with the validation, against more than 10 min of CPU from the
+    seed itself. Coarser grids land elsewhere (N = 10: 0.213 at N = 10); the 1 cm scuff
+    optimum as a start (eta 0.0218) crosses its legs at node 7 and ends at 0.286."""
+    out: list[SearchStart] = []
+    b = settings.bounds
+    if settings.actuation == "under" and b.foot_clearance and b.scuff_depth == 0.0:
+        coarse = settings.intervals // 2
+        if coarse >= 4:
+            cont = Continuation("intervals", (float(coarse),))
+            out.append(SearchStart(f"controlled-symmetries via N = {coarse}",
+                                   controlled_symmetries_guess(settings.params), cont))  # fmt: skip
+    return out
+
+
+def search_starts(settings: GaitSettings, count: int, seed: int = 0) -> list[SearchStart]:
+    """The ``count`` starts of :func:`multi_start`: the controlled-symmetries gait, then the
+    request's continuations (:func:`continuation_starts`), then the rest of
+    :func:`initial_guesses` (same ``seed``)."""
+    guesses = [SearchStart(label, g) for label, g in initial_guesses(settings, count, seed)]
+    return (guesses[:1] + continuation_starts(settings) + guesses[1:])[:count]
+
+
+def _run_start(
+    task: tuple[GaitSettings, SearchStart, str, bool, int],
+) -> tuple[OptimalGait, float]:
+    """One start in a worker: its optimum (the solver report's iterations include the
+    continuation's) and the worker's CPU time for it [s]."""
+    settings, start, formulation, validate, cap = task
+    cpu0 = time.process_time()
+    guess, before, rows = start.guess, 0, list[dict[str, Any]]()
+    if start.continuation is not None:
+        guess, before, rows = continued_guess(settings, guess, start.continuation, cap)
+    r = optimize_gait(settings, guess, start.label, formulation, validate, max_iterations=cap)
+    if start.continuation is not None:
+        rep = r.solver
+        path = ", ".join(str(row["status"]) for row in rows)
+        r = replace(r, solver=replace(rep, iterations=rep.iterations + before,
+                                      message=f"{rep.message} (after the continuation "
+                                      f"{start.continuation.describe()}: {path})"))  # fmt: skip
+    return r, time.process_time() - cpu0
 
 
 def same_optimum(a: OptimalGait, b: OptimalGait, tol: float = 1e-5) -> bool:
@@ -111,12 +250,15 @@ class MultiStartResult:
     optima : distinct converged optima sorted by eta (validated or not; see ``valid``)
     runs : one OptimalGait per start, in start order
     seed, starts : how the guesses were drawn
+    cpu_times : s, the CPU time of each start (its continuation, solve and validation) in
+        the process that ran it, in start order
     """
 
     optima: tuple[OptimalGait, ...]
     runs: tuple[OptimalGait, ...]
     seed: int
     starts: int
+    cpu_times: tuple[float, ...] = ()
 
     @property
     def best_valid(self) -> OptimalGait | None:
@@ -136,25 +278,81 @@ class MultiStartResult:
             "starts": self.starts,
             "best_valid": None if best is None else best.to_dict(),
             "optima": [o.to_dict() for o in self.optima],
-            "runs": start_table(self.runs, self.returned),
+            "runs": start_table(self.runs, self.returned, self.cpu_times),
+            "distribution": optima_distribution(self.runs),
         }
 
 
-def start_table(runs: Sequence[OptimalGait], returned: OptimalGait) -> list[dict[str, Any]]:
-    """One row per start: its label, solver status, eta, whether it validated, its solver
-    iterations and whether it is the gait ``returned`` (the same object)."""
-    return [
-        {
+def start_table(
+    runs: Sequence[OptimalGait], returned: OptimalGait, cpu_times: Sequence[float] = ()
+) -> list[dict[str, Any]]:
+    """One row per start: its label, solver status, eta, impact-loss bound, eta at 2N and
+    of the replay, whether it validated, its solver iterations (with its continuation's),
+    its CPU time [s] if known and whether it is the gait ``returned`` (the same object)."""
+    rows = []
+    for i, r in enumerate(runs):
+        v = r.validation
+        rows.append({
             "start": r.start_label,
             "status": r.solver.status,
             "eta": float(r.eta),
             "impact_loss_bound": float(r.impact_loss_bound),
+            "eta_2N": None if v is None else float(v.eta_2N),
+            "eta_replay": None if v is None else float(v.eta_replay),
             "valid": bool(r.valid),
             "iterations": int(r.solver.iterations),
+            "cpu_s": float(cpu_times[i]) if i < len(cpu_times) else None,
             "returned": r is returned,
-        }
-        for r in runs
-    ]
+        })  # fmt: skip
+    return rows
+
+
+def _group_optima(runs: Sequence[OptimalGait]) -> list[list[OptimalGait]]:
+    """The converged runs grouped by local optimum (:func:`same_optimum` with the group's
+    first, lowest-eta member), groups sorted by eta."""
+    ok = sorted((r for r in runs if r.converged), key=lambda r: (r.eta, r.start_label))
+    groups: list[list[OptimalGait]] = []
+    for r in ok:
+        home = next((g for g in groups if same_optimum(r, g[0])), None)
+        if home is None:
+            groups.append([r])
+        else:
+            home.append(r)
+    return groups
+
+
+def optima_distribution(runs: Sequence[OptimalGait]) -> dict[str, Any]:
+    """The distinct local optima the starts ``runs`` reached (:func:`same_optimum`), sorted by
+    eta: each with eta, its impact-loss bound and their ratio, T [s], d [m], whether it
+    validated (and why not) and the starts that reached it; with the counts of starts
+    (converged, validated) and the lowest, median and highest eta of the distinct optima."""
+    groups = _group_optima(runs)
+    etas = [g[0].eta for g in groups]
+    valid = [g[0].eta for g in groups if g[0].valid]
+    return {
+        "starts": len(runs),
+        "converged_starts": sum(len(g) for g in groups),
+        "valid_starts": sum(bool(r.valid) for r in runs),
+        "distinct_optima": [
+            {
+                "eta": float(g[0].eta),
+                "impact_loss_bound": float(g[0].impact_loss_bound),
+                "eta_over_bound": float(g[0].eta / g[0].impact_loss_bound)
+                if g[0].impact_loss_bound > 0.0
+                else math.nan,
+                "step_time_s": float(g[0].step_time),
+                "step_length_m": float(g[0].step_length),
+                "valid": bool(g[0].valid),
+                "reasons": [] if g[0].validation is None else list(g[0].validation.reasons),
+                "starts": [r.start_label for r in g],
+            }
+            for g in groups
+        ],
+        "eta_min": min(etas) if etas else None,
+        "eta_median": float(statistics.median(etas)) if etas else None,
+        "eta_max": max(etas) if etas else None,
+        "eta_min_valid": min(valid) if valid else None,
+    }
 
 
 def multi_start(
@@ -167,15 +365,14 @@ def multi_start(
     progress: Callable[[str], None] | None = None,
     max_iterations: int = START_ITERATIONS,
 ) -> MultiStartResult:
-    """Optimize from :func:`initial_guesses` through ``executor`` (any
+    """Optimize from the starts of :func:`search_starts` through ``executor`` (any
     ``concurrent.futures.Executor``: a process pool by default, or e.g. a Dask client's
     ``get_executor()``), each start's solves capped at ``max_iterations``, and return the
     distinct local optima sorted by eta. Results do not depend on the executor or on the
     completion order."""
     settings.check()
-    guesses = initial_guesses(settings, starts, seed)
-    tasks = [(settings, label, g, formulation, validate, int(max_iterations))
-             for label, g in guesses]  # fmt: skip
+    plan = search_starts(settings, starts, seed)
+    tasks = [(settings, st, formulation, validate, int(max_iterations)) for st in plan]
     own = executor is None
     ex: Executor = (
         executor
@@ -184,10 +381,11 @@ def multi_start(
     )
     try:
         futures = [ex.submit(_run_start, t) for t in tasks]
-        runs = []
+        runs, cpu = [], []
         for k, fut in enumerate(futures):
-            r = fut.result()
+            r, c = fut.result()
             runs.append(r)
+            cpu.append(c)
             if progress is not None:
                 progress(
                     f"start {k + 1}/{len(futures)} ({r.start_label}): {r.solver.status}, "
@@ -196,12 +394,8 @@ def multi_start(
     finally:
         if own:
             ex.shutdown()
-    ok = sorted((r for r in runs if r.converged), key=lambda r: (r.eta, r.start_label))
-    distinct: list[OptimalGait] = []
-    for r in ok:
-        if not any(same_optimum(r, d) for d in distinct):
-            distinct.append(r)
-    return MultiStartResult(tuple(distinct), tuple(runs), int(seed), int(starts))
+    distinct = [g[0] for g in _group_optima(runs)]
+    return MultiStartResult(tuple(distinct), tuple(runs), int(seed), int(starts), tuple(cpu))
 
 
 # ============================================================================================
