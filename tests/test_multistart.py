@@ -5,11 +5,14 @@ continuation starts walk their path."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from compass_dmoc.cli import main
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid_dmoc import (
     Continuation,
@@ -132,3 +135,23 @@ def test_strict_hip_only_search_tries_its_continuations_right_after_the_first_gu
     assert cont and starts[1].continuation is not None
     scuffed = strict.with_(bounds=replace(strict.bounds, scuff_depth=0.01))
     assert search_starts(scuffed, 1)[0].label == "controlled-symmetries"
+
+
+def test_cli_json_reports_the_distribution_of_the_starts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "gait.json"
+    argv = ["gait", "--intervals", "8", "--max-step-time", "0.8", "--json", str(out)]
+    code = main(argv)
+    capsys.readouterr()
+    summary = json.loads(out.read_text())
+    search = summary["search"]
+    (row,) = search["starts"]
+    assert row["cpu_s"] > 0.0 and row["iterations"] == summary["solver"]["iterations"]
+    dist = search["optima"]
+    assert dist["starts"] == 1 and dist["valid_starts"] == int(summary["valid"])
+    assert code == (0 if summary["valid"] else 1)
+    if summary["solver"]["status"] == "converged":
+        (opt,) = dist["distinct_optima"]
+        assert opt["eta"] == summary["eta"] and opt["starts"] == [summary["start"]]
+        assert opt["step_time_s"] == summary["step_time_s"]

@@ -142,10 +142,13 @@ def register(subparsers: Any) -> None:
         type=int,
         default=1,
         metavar="K",
-        help="initial guesses of the multi-start search (1: the controlled-symmetries seed; "
-        "hip only, passive walkers among them; K > 1: each solve capped at "
-        f"{START_ITERATIONS} iterations; the validated optimum of lowest eta is returned and "
-        "the JSON's search.starts lists every start (label, status, eta, valid, returned)",
+        help="starts of the multi-start search (1: the controlled-symmetries seed; K > 1: "
+        "then, hip only with strict clearance, the same seed continued from the N/2 optimum, "
+        "then hip only passive walkers among the other guesses; each solve capped at "
+        f"{START_ITERATIONS} iterations); the validated optimum of lowest eta is returned, "
+        "the JSON's search.starts lists every start (label, status, eta, eta at 2N, valid, "
+        "iterations, CPU s, returned) and search.optima the distinct local optima (eta, "
+        "impact-loss bound, T, d, valid, which starts reached each)",
     )
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the guesses")
     p.add_argument("--formulation", choices=FORMULATIONS, default="one-shot")
