@@ -186,13 +186,16 @@ def continuation_starts(settings: GaitSettings) -> list[SearchStart]:
     controlled-symmetries gait: with the strict clearance (``scuff_depth = 0``) a hip-only
     request first solves the same problem on ``N/2`` intervals.
 
-    Measured (hip only, strict clearance, N = 30, 100 N m, d >= 0.37 m; CPU on a machine
-    at load 15-20): from the N = 15 optimum (eta 0.168, 22 iterations, 0.9 s) the N = 30
-    solve reaches the optimum the controlled-symmetries seed reaches directly (eta 0.11864,
-    impact-loss bound 0.0266; 2N 0.1121, not validated: the replay ends 0.31 away) in 37
-    iterations, 33 s of CPU with the validation, against more than 10 min of CPU from the
-    seed itself. Coarser grids land elsewhere (N = 10: 0.213 at N = 10); the 1 cm scuff
-    optimum as a start (eta 0.0218) crosses its legs at node 7 and ends at 0.286."""
+    Measured (hip only, strict clearance, N = 30, 100 N m, d >= 0.37 m, machine at load
+    5-20): from the N = 15 optimum (eta 0.168, 22 iterations) the N = 30 solve reaches the
+    optimum the controlled-symmetries seed reaches directly (eta 0.11864, 4.5x its
+    impact-loss bound 0.0266; 2N 0.1121, 5.5 %; the replay ends 0.31 away: not validated)
+    in 59 iterations in all, 29 s of CPU with the validation, against more than 12 min of
+    CPU from the seed itself; from N = 10 the same optimum, 64 s. The 1 cm scuff optimum
+    (eta 0.0218) as a start crosses its legs at node 7 and ends at 0.286; the other starts
+    of the search (seed 0) end at 0.189 (linear), 0.101 (legs crossing at 0.377 T: 2N
+    0.163, replay 0.41 away) and 0.136 (passive walker): no strict optimum found validates.
+    """
     out: list[SearchStart] = []
     b = settings.bounds
     if settings.actuation == "under" and b.foot_clearance and b.scuff_depth == 0.0:
