@@ -190,8 +190,10 @@ def continuation_starts(settings: GaitSettings) -> list[SearchStart]:
     5-20): from the N = 15 optimum (eta 0.168, 22 iterations) the N = 30 solve reaches
     eta 0.11864 (4.5x its impact-loss bound 0.0266; 2N 0.1121, 5.5 %; the replay ends 0.31
     away: not validated), the optimum of the default command (eta 0.119), in 59 iterations
-    in all, 29 s of CPU with the validation; the default command from the seed itself had
-    not finished after 18 min of CPU (stopped). From N = 10 the same optimum, 64 s. The
+    in all, 29 s of CPU with the validation; the default command from the seed itself
+    reaches the same optimum in 22 iterations, 16 s of CPU with the validation (ProxQP's
+    inner budget of 12, :data:`~compass_dmoc.hybrid_dmoc.solver.GAIT_SQP_OPTIONS`; with
+    30 it had not finished after 18 min). From N = 10 the same optimum, 64 s. The
     1 cm scuff optimum (eta 0.0218) as a start crosses its legs at node 7 and ends at
     0.286; the other starts of the search (seed 0) end at 0.189 (linear), 0.101 (legs
     crossing at 0.377 T: 2N 0.163, replay 0.41 away) and 0.136 (passive walker): no strict
