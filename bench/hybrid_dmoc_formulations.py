@@ -11,13 +11,14 @@ optimum, and per actuation the nested/one-shot CPU-time ratio and the relative e
 difference are written to ``bench/results/hybrid_dmoc_formulations.json``.
 
     .venv/bin/python bench/hybrid_dmoc_formulations.py [--intervals 24] \
-        [--actuations full,under] [--hessian-init fd,exact] [--append]
+        [--actuations full,under] [--hessian-init fd,exact] [--append] [--max-cpu-seconds 600]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import re
 import sys
@@ -34,7 +35,7 @@ from compass_dmoc.hybrid_dmoc import (
     solve_nested,
     solve_one_shot,
 )
-from compass_dmoc.hybrid_dmoc.nested import NESTED_OUTER_OPTIONS
+from compass_dmoc.hybrid_dmoc.nested import NESTED_CPU_BUDGET_S, NESTED_OUTER_OPTIONS
 from compass_dmoc.io import atomic_write_json
 
 
@@ -45,6 +46,7 @@ def run(
     actuations: list[str],
     hessian_inits: list[str],
     append: bool,
+    max_cpu_seconds: float = NESTED_CPU_BUDGET_S,
 ) -> dict[str, object]:
     rows: list[dict[str, object]] = []
     ratios: list[dict[str, object]] = []
@@ -58,6 +60,9 @@ def run(
         "outer_iterations_max": outer_iterations,
         "python": platform.python_version(),
         "machine": platform.machine(),
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        "max_cpu_seconds": max_cpu_seconds,
+        "load_average_start": list(os.getloadavg()),
         "results": rows,
         "comparison": ratios,
     }
@@ -79,7 +84,9 @@ def run(
                 prob, z, rep = solve_one_shot(settings)
             else:
                 h = name.split("(")[1].split()[0]
-                prob, z, rep = solve_nested(settings, sqp_options=opts, hessian_init=h)
+                prob, z, rep = solve_nested(
+                    settings, sqp_options=opts, hessian_init=h, max_cpu_seconds=max_cpu_seconds
+                )
             wall, cpu_s[name] = time.perf_counter() - t0, time.process_time() - c0
             eta[name], converged[name] = prob.objective(z), rep.status == "converged"
             rows.append(_row(actuation, name, prob, z, rep, wall, cpu_s[name]))
@@ -96,6 +103,7 @@ def run(
                         "both_converged": converged["one-shot"] and converged[name],
                     }
                 )
+        doc["load_average_end"] = list(os.getloadavg())
         atomic_write_json(out, doc)
     return doc
 
@@ -112,6 +120,7 @@ def _row(
     v = prob.unpack(z)
     nested = name.startswith("nested")
     counts = re.search(r"inner solves not converged: (\d+)/", rep.message) if nested else None
+    inner_its = re.search(r"inner iterations: (\d+)", rep.message) if nested else None
     fallback = re.search(r"trust-constr fallback in (\d+)/", rep.method) if nested else None
     return {
         "actuation": actuation,
@@ -135,6 +144,8 @@ def _row(
             (int(fallback.group(1)) if fallback else 0) if nested else 0
         ),
         "inner_not_converged": int(counts.group(1)) if counts else 0,
+        # inner SQP + trust-constr fallback iterations of all inner solves
+        "inner_iterations": int(inner_its.group(1)) if inner_its else 0,
         "message": rep.message,
     }
 
@@ -142,7 +153,7 @@ def _row(
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--intervals", type=int, default=24)
-    ap.add_argument("--outer-iterations", type=int, default=40, help="outer SQP iteration cap")
+    ap.add_argument("--outer-iterations", type=int, default=60, help="outer SQP iteration cap")
     ap.add_argument(
         "--out", default=str(Path(__file__).parent / "results" / "hybrid_dmoc_formulations.json")
     )
@@ -151,9 +162,13 @@ def main() -> int:
         "--hessian-init", default="fd", help="comma-separated starts of the outer BFGS model"
     )
     ap.add_argument("--append", action="store_true", help="add to the rows already in --out")
+    ap.add_argument(
+        "--max-cpu-seconds", type=float, default=NESTED_CPU_BUDGET_S,
+        help="CPU budget of each nested solve",
+    )  # fmt: skip
     args = ap.parse_args()
     run(args.intervals, args.out, args.outer_iterations, args.actuations.split(","),
-        args.hessian_init.split(","), args.append)  # fmt: skip
+        args.hessian_init.split(","), args.append, args.max_cpu_seconds)  # fmt: skip
     print(f"wrote {args.out}")
     return 0
 

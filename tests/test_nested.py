@@ -3,11 +3,14 @@ optimum against the one-shot NLP's."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from compass_dmoc.hybrid_dmoc import GaitBounds, GaitSettings, solve_nested, solve_one_shot
 from compass_dmoc.hybrid_dmoc.nested import (
+    NESTED_OUTER_OPTIONS,
     BoundaryFeasibilityProblem,
     OuterGaitProblem,
     one_shot_kkt_residual,
@@ -116,3 +119,23 @@ def test_nested_started_at_the_one_shot_optimum_stays_there() -> None:
     assert core.objective(zn) == pytest.approx(prob.objective(z), rel=1e-6)
     np.testing.assert_allclose(core.unpack(zn)["vT"], prob.unpack(z)["vT"], atol=1e-5)
     assert core.unpack(zn)["T"] == pytest.approx(prob.unpack(z)["T"], abs=1e-6)
+
+
+def test_nested_outer_budgets_end_with_the_best_feasible_iterate(
+    full_optimum: tuple[PeriodicGaitProblem, np.ndarray],
+) -> None:
+    # a spent budget (CPU seconds, outer iterations) ends the solve with status
+    # "max_iterations", says which in the message and returns a point of the one-shot
+    # feasible set no better than the one-shot optimum (the independent reference)
+    prob, z = full_optimum
+    for kwargs, says in (
+        ({"max_cpu_seconds": 1e-3}, "CPU budget"),
+        ({"sqp_options": replace(NESTED_OUTER_OPTIONS, max_iterations=2)}, "2 iterations"),
+    ):
+        core, zn, rep = solve_nested(prob.settings, **kwargs)  # type: ignore[arg-type]
+        assert rep.status == "max_iterations", rep.message
+        assert says in rep.message
+        assert total_violation(core, zn) < 1e-8
+        assert core.objective(zn) >= prob.objective(z) * (1 - 1e-6)
+    with pytest.raises(ValueError, match="max_cpu_seconds"):
+        solve_nested(prob.settings, max_cpu_seconds=0.0)

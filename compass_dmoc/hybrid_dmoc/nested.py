@@ -296,6 +296,7 @@ class OuterGaitProblem:
         self.inner_solves = 0
         self.inner_fallbacks = 0
         self.inner_failures = 0
+        self.inner_iteration_count = 0
         self.inner_time = 0.0
         self._cache: dict[bytes, InnerSolution] = {}
         self._anchor = z[self.inner.fcols].copy()
@@ -314,7 +315,9 @@ class OuterGaitProblem:
     #: With the proximal outer steps of :data:`NESTED_OUTER_OPTIONS` (same run, outer cap
     #: 40): with 500, one inner SQP solve at a far trial point (T at its lower bound) took
     #: 500 iterations / 41 s, trust-constr then 70 / 1.5 s; with 100, 87 inner solves (4 by
-    #: trust-constr) in 22 s CPU, ending at the one-shot eta to 2.4e-7 (relative).
+    #: trust-constr) in 22 s CPU, ending at the one-shot eta to 2.4e-7 (relative). N = 24,
+    #: full, "exact" Hessian start: with 100, 30 inner solves (2 by trust-constr), 20 s CPU,
+    #: the one-shot optimum; with 40, 5 by trust-constr, 28.5 s, a local optimum 0.3 % above.
     inner_sqp_iterations: int = 100
 
     # -- inner solves ----------------------------------------------------------------------
@@ -343,6 +346,7 @@ class OuterGaitProblem:
             method="sqp",
         )
         self.inner_time += rep.wall_time
+        self.inner_iteration_count += rep.iterations
         if rep.status not in ("converged", "infeasible") and rep.violation <= 1e-4:
             # the SQP stalled near the feasible set (line search / QP failure, iteration
             # cap): trust-constr from the same warm start. Far from it the trial boundary
@@ -358,6 +362,7 @@ class OuterGaitProblem:
                 method="trust-constr",
             )
             self.inner_time += rt.wall_time
+            self.inner_iteration_count += rt.iterations
             if rt.status == "converged" or rt.violation < rep.violation:
                 x, lam, rep = xt, lt, rt
         self.inner_solves += 1
@@ -590,54 +595,77 @@ class _OneShotKKT(Exception):
         self.y, self.iteration, self.violation, self.residual = y, iteration, violation, residual
 
 
+class _OuterBudgetSpent(Exception):
+    """Raised from the outer SQP's callback once the CPU budget of :func:`solve_nested` is
+    spent (the outer SQP's own iteration cap ends it with "max_iterations")."""
+
+    def __init__(self, iteration: int, cpu_s: float) -> None:
+        super().__init__("outer CPU budget spent")
+        self.iteration, self.cpu_s = iteration, cpu_s
+
+
+#: CPU-time budget [s] of :func:`solve_nested` (this process, phase 1 and every inner solve
+#: included); when it is spent the result has status "max_iterations", says so in its
+#: message and holds the best outer iterate. Measured (N = 24, T <= 0.8 s,
+#: controlled-symmetries seed, CPU, outer cap 60): fully actuated 20 s ("exact" Hessian
+#: start) and 47 s ("fd"), hip only 14 s ("fd", cap reached) and > 160 s ("exact", cap
+#: reached 36 % above the one-shot eta).
+NESTED_CPU_BUDGET_S: float = 600.0
+
+
 def solve_nested(
     settings: GaitSettings,
     guess: Gait | None = None,
     sqp_options: SQPOptions | None = None,
     hessian_init: str = "fd",
+    max_cpu_seconds: float = NESTED_CPU_BUDGET_S,
 ) -> tuple[PeriodicGaitProblem, Array, SolverReport]:
     """The paper's two-layer Simple Hybrid DMOC: outer SQP (:func:`solve_sqp`) over the
     boundary data with the envelope-theorem gradient, inner DMOC solves by our SQP
     (:meth:`OuterGaitProblem.solve_inner`; trust-constr only as its fallback).
 
-    ``sqp_options``: the outer SQP's (default :data:`NESTED_OUTER_OPTIONS`).
+    ``sqp_options``: the outer SQP's (default :data:`NESTED_OUTER_OPTIONS`; its
+    ``max_iterations`` is the outer iteration budget). ``max_cpu_seconds``: the CPU-time
+    budget (:data:`NESTED_CPU_BUDGET_S`), checked after every outer iteration; when either
+    budget is spent the status is "max_iterations", the message says which, and ``z`` is
+    the outer iterate of least ``J*`` among those with a converged inner solve and the
+    outer rows holding (to 1e-8), with its inner optimum.
     ``hessian_init``: the BFGS model's start, "fd" (:meth:`OuterGaitProblem._fd_hessian`),
     "exact" (:meth:`InnerGaitProblem.value_hessian`) or "identity". Which local optimum the
-    outer SQP reaches from a far seed depends on it (bench/hybrid_dmoc_formulations.py, N =
-    24, controlled-symmetries seed): full "fd" at the one-shot's eta to 7e-7, "exact" 0.9 %
-    above; hip only "fd" within 1.4e-6 (outer cap 40 reached) and "exact" 0.23 % above, in
-    another run "exact" at it to 3e-8. A
-    start whose boundary data no inner path joins goes through phase 1
+    outer SQP reaches from a far seed, and at what cost, depends on it
+    (bench/hybrid_dmoc_formulations.py, N = 24, controlled-symmetries seed, outer cap 60,
+    CPU): full "exact" converged at the one-shot's eta to 1e-10 in 20 s (30 inner solves),
+    "fd" to 1e-10 in 45 s (52); hip only "fd" reached the cap 2e-7 above it in 14 s (J*
+    has kinks there: the directional derivatives on either side of the one-shot optimum
+    differ by 10-70 %, so the outer iterates zig-zag and no KKT test certifies them),
+    "exact" ended 36 % above it. The seed goes through phase 1
     (:class:`BoundaryFeasibilityProblem`) first.
 
     Returns ``(core problem, z, report)`` with ``z`` the full one-shot variable vector
     (outer optimum + inner optimum), ``report.inner_solves`` the number of inner solves and
     ``report.iterations`` the outer SQP iterations.
     """
-    t0 = time.perf_counter()
+    if not max_cpu_seconds > 0.0:
+        raise ValueError(f"max_cpu_seconds must be > 0, got {max_cpu_seconds!r}")
+    t0, c0 = time.perf_counter(), time.process_time()
     g = guess if guess is not None else controlled_symmetries_guess(settings.params)
     kc = crossing_node(resample_path(g, settings.intervals))
     core = PeriodicGaitProblem(settings, crossing_node=kc)
     z0 = core.initial_guess(g)
-    outer = OuterGaitProblem(core, z0, hessian_init=hessian_init)
     opts = sqp_options or NESTED_OUTER_OPTIONS
-    method = "nested: outer solve_sqp + inner sqp"
+    # phase 1 first: it moves the seed onto the one-shot feasible set (the nearest point in
+    # its path and boundary data; a feasible seed stays), where J*(p) is defined and the
+    # inner solve starts from a feasible path. Measured (N = 24, controlled-symmetries
+    # seed, CPU): the inner solve at the seed's own boundary data did not converge for
+    # either actuation (full: SQP cap + trust-constr cap, 10.4 s; hip only: infeasible,
+    # 2.1 s), phase 1 took 0.06 resp. 0.16 s
+    z1, _, rep1 = solve_nlp(BoundaryFeasibilityProblem(core, z0), z0, method="sqp")
+    phase1 = f"phase 1 {rep1.status} in {rep1.iterations} iterations; "
+    method = "nested: outer solve_sqp + inner sqp after phase 1"
+    zs = z1 if rep1.status == "converged" else z0
+    outer = OuterGaitProblem(core, zs, hessian_init=hessian_init)
     y0 = outer.initial_point()
     start = outer.solve_inner(y0[:9])
-    phase1 = ""
-    if start.report.status != "converged":
-        # J*(p) is undefined at the start (no inner path joins the seed's boundary data):
-        # phase 1 moves the seed onto the one-shot feasible set, the nearest point in its
-        # path and boundary data, and the outer layer starts there
-        z1, _, rep1 = solve_nlp(BoundaryFeasibilityProblem(core, z0), z0, method="sqp")
-        phase1 = f"phase 1 {rep1.status} in {rep1.iterations} iterations; "
-        if rep1.status == "converged":
-            counts = (outer.inner_solves, outer.inner_failures, outer.inner_fallbacks)
-            outer = OuterGaitProblem(core, z1, hessian_init=hessian_init)
-            outer.inner_solves, outer.inner_failures, outer.inner_fallbacks = counts
-            y0 = outer.initial_point()
-            start = outer.solve_inner(y0[:9])
-            method += " after phase 1"
     if start.report.status != "converged":
         # measured (hip only, N = 8, controlled-symmetries start without phase 1): the
         # outer SQP spent minutes on infeasible inner solves to end qp_failed
@@ -655,22 +683,43 @@ def solve_nested(
         )  # fmt: skip
         return core, z, report
 
+    # the best iterate so far: least J* with the outer rows holding (the start, after phase 1)
+    best: dict[str, Any] = {"value": math.inf, "y": None}
+    z_start = outer.full(y0)
+    z_start[outer.inner.fcols] = start.x
+    if total_violation(core, z_start) <= 1e-8:
+        best["value"], best["y"] = start.value, y0.copy()
+
     def stop_at_one_shot_kkt(rec: dict[str, float]) -> None:
         # the SQP evaluated the gradient at its new iterate just before this record
         y = outer.last_gradient_point
         sol = outer.solve_inner(y[:9])
-        if sol.report.status != "converged":
-            return
-        z = outer.full(y)
-        z[outer.inner.fcols] = sol.x
-        viol = total_violation(core, z)
-        if viol <= ONE_SHOT_KKT_TOLERANCE:
-            kkt = one_shot_kkt_residual(core, z)
-            if kkt <= ONE_SHOT_KKT_TOLERANCE:
-                raise _OneShotKKT(y.copy(), int(rec["iteration"]), viol, kkt)
+        if sol.report.status == "converged":
+            z = outer.full(y)
+            z[outer.inner.fcols] = sol.x
+            viol = total_violation(core, z)
+            if viol <= 1e-8 and sol.value < best["value"]:
+                best["value"], best["y"] = sol.value, y.copy()
+            if viol <= ONE_SHOT_KKT_TOLERANCE:
+                kkt = one_shot_kkt_residual(core, z)
+                if kkt <= ONE_SHOT_KKT_TOLERANCE:
+                    raise _OneShotKKT(y.copy(), int(rec["iteration"]), viol, kkt)
+        spent = time.process_time() - c0
+        if spent > max_cpu_seconds:
+            raise _OuterBudgetSpent(int(rec["iteration"]), spent)
 
     try:
         res = solve_sqp(outer, y0, options=opts, callback=stop_at_one_shot_kkt)
+    except _OuterBudgetSpent as stop:
+        yb = best["y"] if best["y"] is not None else outer.last_gradient_point
+        res = SQPResult(
+            "max_iterations", yb, np.zeros(outer.n_equalities), np.zeros(0),
+            np.zeros(outer.n_variables), outer.objective(yb), math.nan, math.nan,
+            stop.iteration, 0.0, 0.0, message=(
+                f"CPU budget of {max_cpu_seconds:.0f} s spent ({stop.cpu_s:.0f} s) after "
+                f"{stop.iteration} outer iterations; best iterate J* = {best['value']:.9g}"
+            ),
+        )  # fmt: skip
     except _OneShotKKT as stop:
         res = SQPResult(
             "converged", stop.y, np.zeros(outer.n_equalities), np.zeros(0),
@@ -682,6 +731,10 @@ def solve_nested(
             ),
         )  # fmt: skip
     y = res.x
+    if res.status != "converged" and best["y"] is not None:
+        sol = outer.solve_inner(y[:9])
+        if not sol.value <= best["value"]:  # NaN (inner solve failed) included
+            y = best["y"]
     sol = outer.solve_inner(y[:9])
     z = outer.full(y)
     z[outer.inner.fcols] = sol.x
@@ -699,7 +752,10 @@ def solve_nested(
         status = "failed"
     if outer.inner_fallbacks:
         method += f" (trust-constr fallback in {outer.inner_fallbacks}/{outer.inner_solves})"
-    message += f"; inner solves not converged: {outer.inner_failures}/{outer.inner_solves}"
+    message += (
+        f"; inner solves not converged: {outer.inner_failures}/{outer.inner_solves}, inner "
+        f"iterations: {outer.inner_iteration_count}"
+    )
     report = SolverReport(
         method, status,
         f"{message}; inner: {sol.report.message}", res.iterations,
