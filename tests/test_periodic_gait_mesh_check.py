@@ -105,12 +105,13 @@ def test_mesh_check_eta_matches_trust_constr_on_the_same_fine_problem(
     fine_start: tuple[PeriodicGaitProblem, Array],
 ) -> None:
     # another solver (SciPy's trust-constr, its own interior-point path and multipliers) on
-    # the same 2N NLP from the same prolonged start. The fine NLP has several local minima
+    # the same 2N NLP from the same prolonged start (the mesh check with its default dual
+    # start, the SQP's own). The fine NLP has several local minima
     # within 3e-4 of each other (measured, eta 0.0090485..0.0090511: which one a solve ends
     # in depends on round-off), so they agree to 1e-3, not to the solver tolerance
     prob, z, lam = coarse_optimum
     fine, z0 = fine_start
-    eta_mesh = mesh_check_eta(prob.settings, prob.to_gait(z), method="sqp", multipliers=lam)
+    eta_mesh = mesh_check_eta(prob.settings, prob.to_gait(z), method="sqp")
     assert eta_mesh is not None
     z_tc, _, rep = solve_nlp(fine, z0, method="trust-constr")
     assert rep.status == "converged"

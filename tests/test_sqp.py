@@ -349,12 +349,8 @@ def test_inexact_qp_tolerance_tightens_and_reaches_the_same_point() -> None:
     assert _kkt_residual(prob, inexact) <= 1e-8
 
 
-def test_curvature_test_uses_the_regularized_hessian() -> None:
-    """min -x0^2 + x1^2 s.t. x1 = 0.1 x0, |x| <= 1: the reduced Hessian along the
-    constraint is -0.99 (nonconvex), the minimizers are the bound points +-(1, 0.1). Every
-    step to a bound has ``d^T W d < 0``: a curvature test on the unregularized ``W`` (what
-    the SQP did before) rejects it for every ``delta``; the test on ``W + delta I``
-    accepts it once ``delta`` exceeds 1."""
+def _nonconvex_on_a_line() -> tuple[np.ndarray, SmallProblem]:
+    """``min -x0^2 + x1^2 s.t. x1 = 0.1 x0, |x| <= 1``: its Hessian ``W`` and the problem."""
     w = np.diag([-2.0, 2.0])
     prob = SmallProblem(
         2,
@@ -367,6 +363,16 @@ def test_curvature_test_uses_the_regularized_hessian() -> None:
         lb=[-1.0, -1.0],
         ub=[1.0, 1.0],
     )
+    return w, prob
+
+
+def test_curvature_test_uses_the_regularized_hessian() -> None:
+    """min -x0^2 + x1^2 s.t. x1 = 0.1 x0, |x| <= 1: the reduced Hessian along the
+    constraint is -0.99 (nonconvex), the minimizers are the bound points +-(1, 0.1). Every
+    step to a bound has ``d^T W d < 0``: a curvature test on the unregularized ``W`` (what
+    the SQP did before) rejects it for every ``delta``; the test on ``W + delta I``
+    accepts it once ``delta`` exceeds 1."""
+    w, prob = _nonconvex_on_a_line()
     x0 = np.array([0.3, 0.03])
     records: list[dict[str, float]] = []
     res = solve_sqp(prob, x0, callback=records.append)
@@ -488,18 +494,7 @@ def test_gait_qp_budget_ends_nonconvex_qps_and_raises_delta_until_convex() -> No
     eigenvalue computation), so each QP is nonconvex until ``delta > -lambda_min``. ProxQP
     must give up on those within its budget and the SQP must raise ``delta`` past that
     eigenvalue for every step it takes, then reach the bound point (1, 0.1)."""
-    w = np.diag([-2.0, 2.0])
-    prob = SmallProblem(
-        2,
-        lambda x: -(x[0] ** 2) + x[1] ** 2,
-        lambda x: np.array([-2.0 * x[0], 2.0 * x[1]]),
-        lambda x: w,
-        lambda x: np.array([x[1] - 0.1 * x[0]]),
-        lambda x: np.array([[-0.1, 1.0]]),
-        lambda x, lam: np.zeros((2, 2)),
-        lb=[-1.0, -1.0],
-        ub=[1.0, 1.0],
-    )
+    w, prob = _nonconvex_on_a_line()
     z = np.array([1.0, 0.1]) / np.hypot(1.0, 0.1)  # null space of the Jacobian row
     lam_min = float(np.linalg.eigvalsh(np.atleast_2d(z @ w @ z))[0])
     assert lam_min < 0.0
