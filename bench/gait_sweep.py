@@ -10,8 +10,9 @@ command's hip-only default: N = 30, the swing foot allowed 1 cm below the ground
 Both with the default endpoint-power cost (``GaitSettings.cost_quadrature``).
 Every (actuation, floor) point is one job on a process pool of one worker per core
 (:func:`compass_dmoc.parallel.default_executor`; ``--workers``), each point printed as it
-finishes with its wall time; the JSON records each point's wall time, the whole run's wall
-and CPU time and the machine's load.
+finishes with its wall time; the JSON records each point's wall and CPU time, each start's
+solver status, message, iterations and validation reasons (why a floor has no converged or
+no valid optimum), the whole run's wall and CPU time and the machine's load.
 Writes ``bench/results/gait_sweep_{full,under}.json`` and ``bench/results/gait_sweep.png``.
 
     .venv/bin/python bench/gait_sweep.py [--starts 1] [--points 6] [--actuation full|under]
@@ -37,8 +38,9 @@ from compass_dmoc.hybrid_dmoc import (
     GaitBounds,
     GaitSettings,
     SweepPoint,
+    multi_start,
     plot_eta_sweep,
-    sweep_step_length,
+    start_table,
 )
 from compass_dmoc.io import atomic_write_json
 from compass_dmoc.parallel import (
@@ -61,13 +63,25 @@ CASES: dict[str, GaitSettings] = {
 
 def sweep_point(
     settings: GaitSettings, floor: float, starts: int
-) -> tuple[SweepPoint, float, float]:
-    """One floor of the sweep (a job): its :class:`SweepPoint`, its wall time and the
-    worker's CPU time for it [s]."""
+) -> tuple[SweepPoint, list[dict[str, Any]], float, float]:
+    """One floor of the sweep (a job), as :func:`~compass_dmoc.hybrid_dmoc.sweep_step_length`
+    does it: its :class:`SweepPoint`, one row per start (:func:`start_table` with the
+    solver's method and message and the validation's reasons, so that a floor without a
+    converged or valid optimum says why), its wall time and the worker's CPU time for it [s]."""
     t0, c0 = time.perf_counter(), time.process_time()
+    bnd = replace(settings.bounds, min_step_length=floor,
+                  max_step_length=max(settings.bounds.max_step_length, floor))  # fmt: skip
     # the starts of one floor run in this worker: no pool inside a pool's job
-    (point,) = sweep_step_length(settings, [floor], starts, 0, InlineExecutor())
-    return point, time.perf_counter() - t0, time.process_time() - c0
+    res = multi_start(settings.with_(bounds=bnd), starts, 0, InlineExecutor())
+    low = res.optima[0] if res.optima else None
+    point = SweepPoint(floor, res.best_valid, len(res.optima), low)
+    table = start_table(res.runs, res.returned, res.cpu_times)
+    rows = [
+        {**row, "method": r.solver.method, "message": r.solver.message,
+         "reasons": [] if r.validation is None else list(r.validation.reasons)}
+        for row, r in zip(table, res.runs, strict=True)
+    ]  # fmt: skip
+    return point, rows, time.perf_counter() - t0, time.process_time() - c0
 
 
 def _cpu_s() -> float:
@@ -84,6 +98,10 @@ def _line(
         return f"  {key:5s} d >= {row['min_step_length_m']:.2f} m: {row['status']}"
     low = row["lowest_converged"] or {}
     reasons = "; ".join(low.get("reasons") or [])
+    if not low and row.get("starts"):
+        reasons = "no converged start: " + "; ".join(
+            f"{r['start']} {r['status']} ({r['message']})" for r in row["starts"]
+        )
     return (
         f"  {key:5s} d >= {row['min_step_length_m']:.2f} m ({wall or 0.0:.0f} s, "
         f"{cpu or 0.0:.0f} s CPU): eta "
@@ -122,12 +140,12 @@ def run_sweeps(
         try:
             for future in as_completed(futures, timeout=deadline):
                 i = index[future]
-                point, wall, cpu = job_result(executor, future)
+                point, starts_rows, wall, cpu = job_result(executor, future)
                 low = point.lowest or point.best
                 its = None if low is None else int(low.solver.iterations)
                 done[i] = {**point.to_dict(), "wall_time_s": wall, "cpu_time_s": cpu,
-                           "iterations_lowest": its}  # fmt: skip
-                print(f"[{len(done)}/{len(tasks)}]" + _line(tasks[i][0], point, wall, cpu),
+                           "iterations_lowest": its, "starts": starts_rows}  # fmt: skip
+                print(f"[{len(done)}/{len(tasks)}]" + _line(tasks[i][0], done[i], wall, cpu),
                       file=sys.stderr)  # fmt: skip
         except TimeoutError:
             print(f"deadline of {deadline:g} s reached: {len(tasks) - len(done)} point(s) "
