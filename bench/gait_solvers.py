@@ -29,7 +29,9 @@ patterns anew), iterations, status, converged (the solver's success and our re-c
 violation of rows, bounds and linear rows <= 1e-6: IPOPT relaxes its bounds by 1e-8
 relative), eta, and the same-optimum check against our SQP (eta difference; T and the
 pre-impact state). Prints the time ratios ours / IPOPT-cyipopt and ours / IPOPT-CasADi.
-Writes ``gait_solvers.json`` and ``gait_solvers.png``.
+Writes ``gait_solvers.json`` and ``gait_solvers.png`` after every case (N outermost), so a
+stopped run leaves the cases it finished: ``cases_run`` of ``cases_planned``, ``complete``;
+also the median time ratios over the cases and at each N.
 
 Run: ``make bench`` (the default grid: N = 24, 48, 96, both actuations, floors 0.2, 0.35,
 0.5 m, 3 repeats; 32 min on 2 cores under a load of ~11, most of it our SQP at its CPU
@@ -43,6 +45,7 @@ import argparse
 import math
 import os
 import platform
+import statistics
 import sys
 import time
 from dataclasses import replace
@@ -252,6 +255,26 @@ def _ratios(rows: list[Row], key: str = "wall_time_s") -> dict[str, dict[str, fl
     return out
 
 
+def _median_ratios(
+    rows: list[Row], ratios: dict[str, dict[str, float | None]]
+) -> dict[str, dict[str, float | None]]:
+    """Median over the cases of each ratio of :func:`_ratios`, over all cases ("all") and
+    at each N (a timed-out solve's lower bound counts as its value)."""
+    n_of = {
+        f"{r['actuation']} N={r['intervals']} d>={r['min_step_length_m']:g}": r["intervals"]
+        for r in rows
+    }
+    groups = {"all": list(ratios)} | {
+        f"N={n}": [c for c in ratios if n_of[c] == n] for n in sorted(set(n_of.values()))
+    }
+    out: dict[str, dict[str, float | None]] = {}
+    for g, cases in groups.items():
+        keys = dict.fromkeys(k for c in cases for k in ratios[c])
+        vals = {k: [ratios[c][k] for c in cases if ratios[c].get(k) is not None] for k in keys}
+        out[g] = {k: statistics.median(v) if v else None for k, v in vals.items()}
+    return out
+
+
 def _fmt(x: float | None, digits: int = 2) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
 
@@ -323,13 +346,17 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     load_start = os.getloadavg()
     t0 = time.perf_counter()
+    # N outermost: a run stopped early has every case of its smaller N.
+    planned = [(act, n, d) for n in ns for act in acts for d in floors]
     rows: list[Row] = []
-    for act in acts:
-        for n in ns:
-            for d in floors:
-                rows.extend(run_case(act, n, d, args, chosen, ipopt_options))
-    ratios = _ratios(rows)
-    cpu_ratios = _ratios(rows, "cpu_time_s")
+    for i, (act, n, d) in enumerate(planned):
+        rows.extend(run_case(act, n, d, args, chosen, ipopt_options))
+        # Written after every case, so that a run stopped early leaves its finished cases.
+        summary = _summary(rows, chosen, args, ipopt_options, planned, i + 1, load_start, t0)
+        atomic_write_json(out / "gait_solvers.json", summary)
+        _plot(rows, out / "gait_solvers.png")
+    ratios = summary["time_ratio_sqp_over_ipopt"]
+    cpu_ratios = summary["cpu_time_ratio_sqp_over_ipopt"]
     print("time ratios, ours / IPOPT (wall; cpu):", file=sys.stderr)
     for case, rat in ratios.items():
         print(
@@ -337,6 +364,25 @@ def main(argv: list[str] | None = None) -> int:
             + "  ".join(f"{k} = {_fmt(v)}; {_fmt(cpu_ratios[case][k])}" for k, v in rat.items()),
             file=sys.stderr,
         )
+    print(f"median ratios (wall): {summary['median_time_ratio_sqp_over_ipopt']}", file=sys.stderr)
+    print(f"converged: {summary['converged_counts']}", file=sys.stderr)
+    print(f"wrote {out / 'gait_solvers.json'} and {out / 'gait_solvers.png'}", file=sys.stderr)
+    return 0
+
+
+def _summary(
+    rows: list[Row],
+    chosen: list[str],
+    args: argparse.Namespace,
+    ipopt_options: dict[str, Any],
+    planned: list[tuple[str, int, float]],
+    cases_run: int,
+    load_start: tuple[float, float, float],
+    t0: float,
+) -> dict[str, Any]:
+    """The JSON of the cases run so far (``complete`` once every planned case ran)."""
+    ratios = _ratios(rows)
+    cpu_ratios = _ratios(rows, "cpu_time_s")
     counts = {
         k: {
             "converged": sum(r["converged"] for r in rows if r["solver"] == k),
@@ -344,7 +390,6 @@ def main(argv: list[str] | None = None) -> int:
         }
         for k in chosen
     }
-    print(f"converged: {counts}", file=sys.stderr)
     summary = {
         "benchmark": "gait_solvers",
         "problem": (
@@ -374,6 +419,12 @@ def main(argv: list[str] | None = None) -> int:
             "load_average_end": list(os.getloadavg()),
         },
         "total_time_s": time.perf_counter() - t0,
+        "complete": cases_run == len(planned),
+        "cases_planned": [
+            {"actuation": a, "intervals": n, "min_step_length_m": d} for a, n, d in planned
+        ],  # fmt: skip
+        "cases_run": cases_run,
+        "repeats": args.repeats,
         "max_solve_cpu_seconds": args.max_solve_cpu_seconds,
         "repeat_below_seconds": args.repeat_below_seconds,
         "units": {
@@ -384,12 +435,11 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
         "time_ratio_sqp_over_ipopt": ratios,
         "cpu_time_ratio_sqp_over_ipopt": cpu_ratios,
+        "median_time_ratio_sqp_over_ipopt": _median_ratios(rows, ratios),
+        "median_cpu_time_ratio_sqp_over_ipopt": _median_ratios(rows, cpu_ratios),
         "converged_counts": counts,
     }
-    atomic_write_json(out / "gait_solvers.json", summary)
-    _plot(rows, out / "gait_solvers.png")
-    print(f"wrote {out / 'gait_solvers.json'} and {out / 'gait_solvers.png'}", file=sys.stderr)
-    return 0
+    return summary
 
 
 def _plot(rows: list[Row], path: Path) -> None:
