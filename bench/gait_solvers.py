@@ -34,9 +34,9 @@ stopped run leaves the cases it finished: ``cases_run`` of ``cases_planned``, ``
 also the median time ratios over the cases and at each N.
 
 Run: ``make bench`` (the default grid: N = 24, 48, 96, both actuations, floors 0.2, 0.35,
-0.5 m, 3 repeats; 32 min on 2 cores under a load of ~11, most of it our SQP at its CPU
-limit, less as it gets faster) or ``python bench/gait_solvers.py --quick`` (N = 24, floor
-0.35 m, 1 repeat; about a minute).
+0.5 m, 3 repeats; 11 min on 2 cores under a load of ~2-5, most of it our SQP, at N = 96 at
+its CPU limit) or ``python bench/gait_solvers.py --quick`` (N = 24, floor 0.35 m, 1 repeat;
+about 10 s).
 """
 
 from __future__ import annotations
