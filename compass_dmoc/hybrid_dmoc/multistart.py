@@ -225,7 +225,8 @@ def _run_start(
     continuation's) and the worker's CPU time for it [s]."""
     settings, start, formulation, validate, cap = task
     cpu0 = time.process_time()
-    guess, before, rows = start.guess, 0, list[dict[str, Any]]()
+    guess, before = start.guess, 0
+    rows: list[dict[str, Any]] = []
     if start.continuation is not None:
         guess, before, rows = continued_guess(settings, guess, start.continuation, cap)
     r = optimize_gait(settings, guess, start.label, formulation, validate, max_iterations=cap)

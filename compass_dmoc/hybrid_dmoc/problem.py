@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicSpline
+from scipy.sparse.linalg import spsolve
 
 from .. import discrete_mechanics as dm
 from ..conventions import LEG_SWAP, Actuation, input_map, input_names
@@ -924,9 +926,6 @@ class PeriodicGaitProblem:
         lc = np.asarray(lam, dtype=float)
         if lc.shape != (coarse.n_equalities,):
             raise ValueError(f"lam must have shape ({coarse.n_equalities},), got {lc.shape}")
-        from scipy.interpolate import CubicSpline
-        from scipy.sparse.linalg import spsolve
-
         rc, rf = coarse.row_slices, self.row_slices
         out = np.zeros(self.n_equalities)
         nodes_c = np.arange(coarse.N + 1) / coarse.N
