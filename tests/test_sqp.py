@@ -493,16 +493,19 @@ def test_gait_qp_budget_ends_nonconvex_qps_and_raises_delta_until_convex() -> No
     |x| <= 1``: the reduced Hessian along the constraint, ``Z^T W Z``, is negative (an
     eigenvalue computation), so each QP is nonconvex until ``delta > -lambda_min``. ProxQP
     must give up on those within its budget and the SQP must raise ``delta`` past that
-    eigenvalue for every step it takes, then reach the bound point (1, 0.1)."""
+    eigenvalue for every step it takes, then reach the bound point (1, 0.1). (Without the
+    options' convex-QP measures, which would choose ``delta`` before the QP:
+    ``tests/test_sqp_convex_qp.py``.)"""
     w, prob = _nonconvex_on_a_line()
     z = np.array([1.0, 0.1]) / np.hypot(1.0, 0.1)  # null space of the Jacobian row
     lam_min = float(np.linalg.eigvalsh(np.atleast_2d(z @ w @ z))[0])
     assert lam_min < 0.0
-    inner = dict(GAIT_SQP_OPTIONS.qp_settings)["max_iter_in"]
+    opts = replace(GAIT_SQP_OPTIONS, qp_bound_curvature=0.0, qp_inertia=False)
+    inner = dict(opts.qp_settings)["max_iter_in"]
     records: list[dict[str, float]] = []
-    res = solve_sqp(prob, np.array([0.3, 0.03]), options=GAIT_SQP_OPTIONS, callback=records.append)
+    res = solve_sqp(prob, np.array([0.3, 0.03]), options=opts, callback=records.append)
     assert res.status == "converged", res.message
     np.testing.assert_allclose(res.x, [1.0, 0.1], atol=1e-6)
     moving = [r for r in records if r["step"] > 1e-6]
     assert moving and all(r["delta"] > -lam_min for r in moving)
-    assert all(r["qp_iterations"] <= GAIT_SQP_OPTIONS.qp_max_iter * inner for r in records)
+    assert all(r["qp_iterations"] <= opts.qp_max_iter * inner for r in records)

@@ -227,6 +227,16 @@ def total_violation(problem: Any, z: Array) -> float:
 #: 0.0088887 -> 0.0085744, from the other N optimum). (8 inner iterations: 5.1 / 6.1 / 1.4
 #: s on the first three, 15: 2.9 / 3.1 / 2.2 s; 4 outer iterations instead of 10, or 5 of
 #: 20 inner ones: more QPs fail and are resumed, 9.6 and 11.7 s on the first.)
+#:
+#: Convex QPs (``qp_bound_curvature`` 2, ``qp_inertia``; :mod:`compass_dmoc.sqp`, "Convex
+#: QP subproblems"). Measured, CPU, OMP_NUM_THREADS=1, validation included, ``compass-dmoc
+#: gait``: fully actuated 21.9 -> 5.9 s (QPs 203 -> 109, failed 63 -> 13; N solve 3.3 ->
+#: 1.6 s, eta 0.0087986 -> 0.0087930, a lower neighbouring optimum; 2N solve 18.4 -> 4.1
+#: s), hip only 13.4 -> 5.4 s (QPs 87 -> 64, failed 42 -> 23; the same optima at N and
+#: 2N). Factor 1: 10.8 and 7.0 s; a constant curvature 1e4 instead of the Gershgorin one:
+#: 13.2 and 5.4 s, and on ``min -x0^2 + x1^2 s.t. x1 = 0.1 x0, |x| <= 1`` ProxQP could not
+#: meet its absolute tolerance at the optimum (the step of the bound variable, scaled by
+#: 1e4, in the dual residual): ``qp_failed``.
 GAIT_SQP_OPTIONS = SQPOptions(
     max_iterations=500,
     tol_stationarity=1e-8,
@@ -251,6 +261,8 @@ GAIT_SQP_OPTIONS = SQPOptions(
     soc_qp=True,
     penalty="powell",
     nonmonotone=3,
+    qp_bound_curvature=2.0,
+    qp_inertia=True,
 )
 
 #: :data:`GAIT_SQP_OPTIONS` for a solve started at an optimum of the same NLP on a coarser
