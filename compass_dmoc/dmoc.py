@@ -58,8 +58,8 @@ from . import discrete_mechanics as dm
 from .conventions import STATE_FIELDS, Actuation, input_map
 from .gait_file import Gait, robot_record
 from .model import AnalyticCompassModel
+from .paper import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
 from .parameters import CompassParameters
-from .periodic import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
 from .sparsity import SparsityPattern
 from .sqp import SQPOptions, SQPResult, solve_sqp
 
@@ -68,11 +68,6 @@ Array = NDArray[np.float64]
 OBJECTIVES: tuple[str, str] = ("effort-squared", "effort")
 #: Smoothing of ``||ubar||`` in the ``"effort"`` objective [N m].
 EFFORT_EPSILON = 1e-6
-
-#: The paper's controlled-symmetries step (:doc:`/paper`), ``(theta_s, theta_ns, dtheta_s,
-#: dtheta_ns)``: post-impact state at t = 0, pre-impact state at t = T, and T [s].
-PAPER_CS_START = PAPER_CS_POST_IMPACT
-PAPER_CS_END = PAPER_CS_PRE_IMPACT
 
 
 def _state(x: ArrayLike, label: str) -> Array:
@@ -581,8 +576,8 @@ class MeshStudy:
 def mesh_study(
     intervals: Sequence[int] = (25, 50, 100, 200, 400),
     objective: str = "effort-squared",
-    start_state: ArrayLike = PAPER_CS_START,
-    end_state: ArrayLike = PAPER_CS_END,
+    start_state: ArrayLike = PAPER_CS_POST_IMPACT,
+    end_state: ArrayLike = PAPER_CS_PRE_IMPACT,
     step_time: float = PAPER_CS_STEP_TIME,
     actuation: str = "generalized",
     guess: Any = None,
@@ -628,9 +623,6 @@ def mesh_study(
 __all__ = [
     "EFFORT_EPSILON",
     "OBJECTIVES",
-    "PAPER_CS_END",
-    "PAPER_CS_START",
-    "PAPER_CS_STEP_TIME",
     "DMOCProblem",
     "DMOCSolution",
     "MeshStudy",

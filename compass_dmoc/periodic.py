@@ -57,19 +57,11 @@ from .controllers import ControlledSymmetries, Controller, Passive
 from .conventions import STATE_FIELDS, state_to_dict
 from .gait_file import Gait, robot_record
 from .hybrid import SimpleHybridSystem, compass_gait_system, step_length
+from .paper import PAPER_CS_POST_IMPACT
 from .parameters import PAPER_GAMMA, CompassParameters
 from .simulation import FlowInterval, integrate_interval
 
 Array = NDArray[np.float64]
-
-#: The paper's controlled-symmetries post-impact state (theta_s, theta_ns, dtheta_s,
-#: dtheta_ns) for g = 9.8, m = 5, M = 10, l = 1, gamma = pi/50 [rad, rad/s].
-PAPER_CS_POST_IMPACT: Array = np.array([0.2884, -0.2884, -1.1235, -0.2830])
-#: The paper's controlled-symmetries pre-impact ("impact") state.
-PAPER_CS_PRE_IMPACT: Array = np.array([-0.2884, 0.2884, -1.6009, -1.9762])
-#: The paper's controlled-symmetries step time [s] and step cost int ||u||_2 dt [N m s].
-PAPER_CS_STEP_TIME: float = 0.7433
-PAPER_CS_COST: float = 8.0032
 
 
 class LimitCycleError(RuntimeError):
@@ -651,10 +643,6 @@ def passive_limit_cycle(
 
 
 __all__ = [
-    "PAPER_CS_COST",
-    "PAPER_CS_POST_IMPACT",
-    "PAPER_CS_PRE_IMPACT",
-    "PAPER_CS_STEP_TIME",
     "STATE_FIELDS",
     "LimitCycle",
     "LimitCycleError",

@@ -7,9 +7,6 @@ import numpy as np
 import pytest
 
 from compass_dmoc.dmoc import (
-    PAPER_CS_END,
-    PAPER_CS_START,
-    PAPER_CS_STEP_TIME,
     DMOCProblem,
     effort_integrals,
     nodal_inputs,
@@ -17,6 +14,7 @@ from compass_dmoc.dmoc import (
 )
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.model import PinocchioCompassModel
+from compass_dmoc.paper import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 
 N = 25  # enough for the comparison (the mesh study converges at second order)
@@ -83,8 +81,8 @@ def _fd_check(prob: DMOCProblem, seed: int = 0) -> None:
 )
 def test_exact_derivatives_match_finite_differences(actuation: str, objective: str) -> None:
     prob = DMOCProblem(
-        PAPER_CS_START,
-        PAPER_CS_END,
+        PAPER_CS_POST_IMPACT,
+        PAPER_CS_PRE_IMPACT,
         PAPER_CS_STEP_TIME,
         6,
         actuation,
@@ -255,8 +253,8 @@ def test_underactuated_on_the_cs_boundary_states_is_infeasible(problem, cs_gait,
 )
 def test_bad_inputs_raise_clear_errors(kwargs, match) -> None:
     args = {
-        "start_state": PAPER_CS_START,
-        "end_state": PAPER_CS_END,
+        "start_state": PAPER_CS_POST_IMPACT,
+        "end_state": PAPER_CS_PRE_IMPACT,
         "step_time": PAPER_CS_STEP_TIME,
         "intervals": 10,
     }

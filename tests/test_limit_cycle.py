@@ -20,12 +20,14 @@ from compass_dmoc.controllers import ControlledSymmetries
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid import compass_gait_system, impact_map
 from compass_dmoc.model import PinocchioCompassModel
-from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
-from compass_dmoc.periodic import (
+from compass_dmoc.paper import (
     PAPER_CS_COST,
     PAPER_CS_POST_IMPACT,
     PAPER_CS_PRE_IMPACT,
     PAPER_CS_STEP_TIME,
+)
+from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
+from compass_dmoc.periodic import (
     LimitCycle,
     LimitCycleError,
     controlled_symmetries_limit_cycle,

@@ -18,6 +18,7 @@ from compass_dmoc import reproduce as rp
 from compass_dmoc.cli import main
 from compass_dmoc.conventions import STATE_FIELDS
 from compass_dmoc.hybrid import closed_form_impact_map
+from compass_dmoc.paper import PAPER
 from compass_dmoc.parallel import default_executor, run_jobs
 from compass_dmoc.parameters import CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle
@@ -294,12 +295,12 @@ PRINTED = {
 def test_paper_table_prints_what_the_paper_prints() -> None:
     """Every entry of the table, formatted with its decimals, is the paper's printed text;
     the one derived entry follows from two printed ones."""
-    assert set(rp.PAPER) == set(PRINTED) | {"dmoc.reduction"}
+    assert set(PAPER) == set(PRINTED) | {"dmoc.reduction"}
     for key, printed in PRINTED.items():
-        entry = rp.PAPER[key]
+        entry = PAPER[key]
         assert rp.fmt_paper(entry.value, entry.decimals) == printed, key
         assert entry.value == float(printed), key
-    assert rp.PAPER["dmoc.reduction"].value == pytest.approx(1.0 - 6.5192 / 8.0032, rel=1e-15)
+    assert PAPER["dmoc.reduction"].value == pytest.approx(1.0 - 6.5192 / 8.0032, rel=1e-15)
 
 
 def test_controlled_symmetries_limit_cycle_reproduces_the_paper() -> None:
