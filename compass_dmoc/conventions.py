@@ -23,7 +23,7 @@ Joint coordinates (the URDF / Pinocchio)
 
 i.e. ``q_joint = A theta`` with the constant matrix ``A = [[1, 0], [-1, 1]]`` (the
 generated URDF; a URDF you load has its own affine map, read from its joint axes and zero
-pose: :class:`compass_dmoc.urdf_loader.JointMap`).
+pose: :class:`compass_dmoc.model.loading.JointMap`).
 Velocities map the same way; generalized forces map with the transpose:
 ``tau_theta = A^T tau_joint`` (so the hip torque acts +tau_h on the swing leg and
 -tau_h on the stance leg, the ankle torque on the stance leg only).

@@ -47,8 +47,8 @@ from numpy.typing import ArrayLike, NDArray
 from .conventions import LEG_SWAP, STATE_FIELDS, Actuation, input_map, input_names
 from .io import atomic_save_npz
 from .model import AnalyticCompassModel, PinocchioCompassModel
+from .model.loading import URDFModelError
 from .parameters import CompassParameters
-from .urdf_loader import URDFModelError
 
 Array = NDArray[Any]
 

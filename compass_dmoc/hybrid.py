@@ -52,7 +52,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .analytic import CompassCoefficients
 from .conventions import (
     LEG_SWAP,
     STATE_FIELDS,
@@ -60,6 +59,7 @@ from .conventions import (
     input_map,
 )
 from .model import AnalyticCompassModel, CompassModel, PinocchioCompassModel
+from .model.analytic import CompassCoefficients
 from .parameters import CompassParameters
 
 Array = NDArray[np.float64]
@@ -303,7 +303,7 @@ def impact_matrices(params: CompassParameters, q: ArrayLike) -> tuple[Array, Arr
         Q^+ = \begin{pmatrix} m_{ss} - m l b c & m_{nn} - m l b c \\
                               -m l b c & m_{nn} \end{pmatrix}
 
-    (:meth:`~compass_dmoc.model.AnalyticCompassModel.impact_matrices`; ``a = b = l/2``,
+    (:meth:`~compass_dmoc.model.analytic.AnalyticCompassModel.impact_matrices`; ``a = b = l/2``,
     ``I_c = 0`` is Goswami, Thuilot & Espiau's point-mass form).
     """
     return AnalyticCompassModel(params).impact_matrices(q)
@@ -424,13 +424,13 @@ def table_one_vector_field(
     r"""Scalar closed form of :func:`mechanical_vector_field` for the analytic general compass.
 
     With ``Delta = th_s - th_ns``, ``c = cos Delta``, ``s = sin Delta`` and the constants of
-    :class:`~compass_dmoc.model.CompassCoefficients` (``a_s = m_ss``, ``a_n = m_nn``,
+    :class:`~compass_dmoc.model.analytic.CompassCoefficients` (``a_s = m_ss``, ``a_n = m_nn``,
     ``k = m l b``, ``v_s``, ``v_n``): ``M = [[a_s, -k c], [-k c, a_n]]``,
     ``r = tau - C dq - N``
     ``= (tau_s + k s w_ns^2 + v_s sin th_s, tau_ns - k s w_s^2 - v_n sin th_ns)``,
     ``ddq = M^{-1} r``, ``d ddq/dq_a = M^{-1}(dr/dq_a - dM/dq_a ddq)`` with
     ``dM/dDelta = [[0, k s], [k s, 0]]``, ``d ddq/dw = M^{-1} dr/dw``. Equal to the
-    generic path of :class:`~compass_dmoc.model.AnalyticCompassModel` (tested).
+    generic path of :class:`~compass_dmoc.model.analytic.AnalyticCompassModel` (tested).
     """
     co = CompassCoefficients.of(params)
     a_s, a_n, k, v_s, v_n = co.m_ss, co.m_nn, co.k, co.v_s, co.v_n
@@ -529,9 +529,10 @@ def compass_gait_system(
 
     Notes
     -----
-    Routes (the model decides; :class:`~compass_dmoc.model.PinocchioCompassModel` says which
-    of its quantities come from Pinocchio and which from its load-verified identified
-    compass ``model.params``):
+    Routes (the model decides;
+    :class:`~compass_dmoc.model.pinocchio.PinocchioCompassModel` says which of its
+    quantities come from Pinocchio and which from its load-verified identified compass
+    ``model.params``):
 
     * vector field and its Jacobian: the analytic model's scalar closed form
       (:func:`table_one_vector_field`); for any other model ``aba`` /

@@ -15,8 +15,8 @@ only convert its arrays to messages) turns the step into a walk:
   gait, ``q_0 = S q_N``; :func:`periodicity_gap` measures how far a gait is from that).
   Velocities jump at heel strike: that is the plastic impact.
 
-Joints of the walking URDF (:func:`compass_dmoc.urdf.walking_urdf`)
--------------------------------------------------------------------
+Joints of the walking URDF (:func:`compass_dmoc.model.urdf.walking_urdf`)
+-------------------------------------------------------------------------
 ``JOINT_NAMES = (base_x, base_z, left_hip, right_hip)``: the hip point (a body that
 translates, it does not rotate) rides on prismatic ``base_x`` [m] (toward the walking
 direction) and ``base_z`` [m] (up) joints above the world origin, and each leg hangs from
@@ -173,12 +173,12 @@ class TrajectoryPoints:
 @dataclass(frozen=True)
 class RobotJoints:
     r"""The ankle and hip joints of a gait's own URDF (a stance-foot-rooted compass walker,
-    :func:`compass_dmoc.model.load_compass_urdf`), for JointStates its robot_state_publisher
-    matches.
+    :func:`compass_dmoc.model.pinocchio.load_compass_urdf`), for JointStates its
+    robot_state_publisher matches.
 
     The URDF's root is the stance foot, so its first leg is always the stance leg: joint
     angles ``phi = A^{-1}(theta - theta_0)`` of ``theta = (theta_s, theta_ns)`` (the
-    loaded model's joint map, :class:`~compass_dmoc.urdf_loader.JointMap`), velocities
+    loaded model's joint map, :class:`~compass_dmoc.model.loading.JointMap`), velocities
     ``A^{-1} dtheta``, efforts ``A^T tau`` (the joint torques doing the same work as the
     generalized forces ``tau``); the left/right labelling of the walk does not enter.
 
@@ -194,7 +194,7 @@ class RobotJoints:
 
     @classmethod
     def of(cls, model: Any) -> RobotJoints:
-        """The joints of a :class:`~compass_dmoc.model.PinocchioCompassModel`."""
+        """The joints of a :class:`~compass_dmoc.model.pinocchio.PinocchioCompassModel`."""
         ident = model.identification
         jm = model.joint_map
         return cls(

@@ -46,8 +46,8 @@ import scipy.sparse as sp
 NAMES: dict[str, str] = {
     "CompassParameters": "compass_dmoc.parameters:CompassParameters",
     "PAPER_GAMMA": "compass_dmoc.parameters:PAPER_GAMMA",
-    "PinocchioCompassModel": "compass_dmoc.model:PinocchioCompassModel",
-    "AnalyticCompassModel": "compass_dmoc.model:AnalyticCompassModel",
+    "PinocchioCompassModel": "compass_dmoc.model.pinocchio:PinocchioCompassModel",
+    "AnalyticCompassModel": "compass_dmoc.model.analytic:AnalyticCompassModel",
     "DMOCProblem": "compass_dmoc.dmoc:DMOCProblem",
     "solve_dmoc": "compass_dmoc.dmoc:solve_dmoc",
     "PAPER_CS_START": "compass_dmoc.paper:PAPER_CS_POST_IMPACT",

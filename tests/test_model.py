@@ -20,8 +20,8 @@ from compass_dmoc.model import (
     forward_dynamics,
     total_energy,
 )
+from compass_dmoc.model.urdf import DEFAULT_URDF_PATH, POINT_MASS_INERTIA, compass_urdf
 from compass_dmoc.parameters import CompassParameters, ParameterError
-from compass_dmoc.urdf import DEFAULT_URDF_PATH, POINT_MASS_INERTIA, compass_urdf
 
 REL = 1e-10
 

@@ -17,7 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import compass_dmoc.model as model_module
+import compass_dmoc.model.pinocchio as model_module
 from compass_dmoc.cli import main
 from compass_dmoc.gait_file import Gait, GaitFileError, robot_record
 from compass_dmoc.hybrid import (
@@ -40,8 +40,8 @@ from compass_dmoc.model import (
     forward_dynamics,
     load_compass_urdf,
 )
+from compass_dmoc.model.loading import URDFModelError, urdf_sha256
 from compass_dmoc.parameters import CompassParameters
-from compass_dmoc.urdf_loader import URDFModelError, urdf_sha256
 
 DATA = Path(__file__).parent / "data"
 PLUS_Y = DATA / "compass_plus_y_point_masses.urdf"

@@ -24,7 +24,7 @@ from compass_dmoc.gaits import (
     register_gait,
 )
 from compass_dmoc.model import AnalyticCompassModel
-from compass_dmoc.urdf import WALKING_URDF_PATH, compass_urdf, walking_urdf
+from compass_dmoc.model.urdf import WALKING_URDF_PATH, compass_urdf, walking_urdf
 from compass_dmoc.walking import (
     JOINT_NAMES,
     Walk,

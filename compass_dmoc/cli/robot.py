@@ -1,6 +1,6 @@
 """The robot options shared by the sub-commands: ``--urdf`` and the names it may need.
 
-``--urdf FILE`` loads your compass walker (:func:`compass_dmoc.model.load_compass_urdf`);
+``--urdf FILE`` loads your compass walker (:func:`compass_dmoc.model.pinocchio.load_compass_urdf`);
 ``--ankle-joint``, ``--hip-joint`` and ``--foot-frame`` name its parts when the URDF does
 not make them unambiguous. ``--urdf`` describes the robot, so it is refused together with
 ``--mass-leg``, ``--mass-hip``, ``--leg-length``, ``--leg-com`` or ``--leg-inertia``;
@@ -13,8 +13,8 @@ import argparse
 from typing import Any
 
 from ..model import PinocchioCompassModel, load_compass_urdf
+from ..model.loading import URDFModelError
 from ..parameters import CompassParameters
-from ..urdf_loader import URDFModelError
 from . import ROBOT_PARAMETER_OPTIONS, UserError, parameters_from_args
 
 

@@ -24,7 +24,7 @@ Published (topic names are parameters; defaults shown):
   transient local, at the start of every step and at a reset;
 * ``robot_description`` (std_msgs/String, once, transient local), for
   robot_state_publisher: the URDF text a gait file records (your robot, its names), else
-  the walking URDF of the gait's parameters (:func:`compass_dmoc.urdf.walking_urdf`);
+  the walking URDF of the gait's parameters (:func:`compass_dmoc.model.urdf.walking_urdf`);
 * ``walker_markers`` (visualization_msgs/MarkerArray, with ``markers`` true, at most
   :data:`MARKER_RATE`): legs, hip, feet and ground line, see :func:`walker_markers`.
 
@@ -63,7 +63,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.gaits import DEFAULT_INTERVALS, gait_names, named_gait
-from compass_dmoc.urdf import walking_urdf
+from compass_dmoc.model.urdf import walking_urdf
 from compass_dmoc.walking import (
     ACTUATOR_TORQUE_NAMES,
     DEFAULT_TOPICS,

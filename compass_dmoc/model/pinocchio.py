@@ -1,95 +1,36 @@
-r"""Lagrangian model of the compass biped: ``L = 1/2 dq^T M(q) dq - V(q)``.
+r"""A compass-walker URDF through Pinocchio, in the absolute angles of the general compass.
 
-Two implementations of one interface, both in the absolute angles
-``q = (theta_s, theta_ns)`` of :mod:`compass_dmoc.conventions`:
-
-* :class:`PinocchioCompassModel` -- a compass-walker URDF (the generated one of
-  :mod:`compass_dmoc.urdf`, or the user's, :func:`load_compass_urdf`) through Pinocchio
-  (``crba``, ``computeGeneralizedGravity``, ``aba``, ``impulseDynamics``), mapped from
-  joint coordinates by the identified affine joint map.
-* :class:`~compass_dmoc.analytic.AnalyticCompassModel` (:mod:`compass_dmoc.analytic`,
-  also importable from here) -- the closed form of Goswami's general compass
-  (Ames & Gregg's Table I, the paper's reference [2], when ``a = b = l/2, I_c = 0``),
-  vectorized over leading batch axes and with exact derivatives of every order the
-  discrete mechanics needs.
-
-Both accept a single state (``q`` of shape ``(2,)``) or a batch (``(..., 2)``).
-
-The analytic form: each leg has mass ``m`` with its centre of mass on the leg at ``a`` from
-the foot (``b = l - a`` from the hip) and inertia ``I_c`` about it, the hip a point mass
-``M``; with ``Delta = theta_s - theta_ns``,
-
-.. math::
-
-    M(q) = \begin{pmatrix} m a^2 + I_c + (m + M) l^2 & -m l b\cos\Delta \\
-                           -m l b\cos\Delta & m b^2 + I_c \end{pmatrix},\qquad
-    V(q) = g\big((m a + (m + M) l)\cos\theta_s - m b\cos\theta_{ns}\big).
+:class:`PinocchioCompassModel` evaluates the Lagrangian ``L = 1/2 dq^T M(q) dq - V(q)`` of
+a URDF (the generated one of :mod:`compass_dmoc.model.urdf`, or the user's,
+:func:`load_compass_urdf`) with Pinocchio (``crba``, ``computeGeneralizedGravity``,
+``aba``, ``impulseDynamics``), mapped from joint coordinates by the identified affine joint
+map ``theta = A phi + theta_0`` (:mod:`compass_dmoc.model.loading`), and checks it at load
+time against the general compass identified in the same URDF
+(:class:`~compass_dmoc.model.analytic.AnalyticCompassModel`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from ..conventions import LEG_SWAP
+from ..parameters import CompassParameters, ParameterError
 from .analytic import AnalyticCompassModel, as_configuration
-from .conventions import LEG_SWAP
-from .parameters import CompassParameters, ParameterError
-from .urdf import compass_urdf
-from .urdf_loader import (
+from .loading import (
     URDFModelError,
     build_models,
     identify_compass,
     read_urdf_text,
     urdf_sha256,
 )
+from .urdf import compass_urdf
 
 Array = NDArray[Any]
-
-
-class CompassModel(Protocol):
-    """What every compass-biped model provides (absolute angles, SI units)."""
-
-    params: CompassParameters
-
-    def mass_matrix(self, q: ArrayLike) -> Array:
-        """``M(q)`` [kg m^2], shape ``(..., 2, 2)``."""
-        ...
-
-    def coriolis_matrix(self, q: ArrayLike, dq: ArrayLike) -> Array:
-        """``C(q, dq)`` [kg m^2/s] with ``C dq = dM/dt dq - dT/dq``, shape ``(..., 2, 2)``."""
-        ...
-
-    def gravity(self, q: ArrayLike) -> Array:
-        """``N(q) = dV/dq`` [N m], shape ``(..., 2)``."""
-        ...
-
-    def potential_energy(self, q: ArrayLike) -> Array:
-        """``V(q)`` [J] (zero at the height of the stance foot), shape ``(...)``."""
-        ...
-
-    def kinetic_energy(self, q: ArrayLike, dq: ArrayLike) -> Array:
-        """``T = 1/2 dq^T M(q) dq`` [J], shape ``(...)``."""
-        ...
-
-
-def coriolis_force(model: CompassModel, q: ArrayLike, dq: ArrayLike) -> Array:
-    """``C(q, dq) dq`` [N m], shape ``(..., 2)``."""
-    return np.einsum("...ij,...j->...i", model.coriolis_matrix(q, dq), np.asarray(dq, dtype=float))
-
-
-def total_energy(model: CompassModel, q: ArrayLike, dq: ArrayLike) -> Array:
-    """``E = T + V`` [J]."""
-    return model.kinetic_energy(q, dq) + model.potential_energy(q)
-
-
-def forward_dynamics(model: CompassModel, q: ArrayLike, dq: ArrayLike, tau: ArrayLike) -> Array:
-    """``ddq = M^{-1} (tau - C dq - N)`` [rad/s^2] for generalized forces ``tau`` [N m]."""
-    rhs = np.asarray(tau, dtype=float) - coriolis_force(model, q, dq) - model.gravity(q)
-    return np.linalg.solve(model.mass_matrix(q), rhs[..., None])[..., 0]
 
 
 def _relative_gap(a: ArrayLike, b: ArrayLike, scale: float) -> float:
@@ -102,11 +43,11 @@ class PinocchioCompassModel:
     Parameters
     ----------
     params : CompassParameters, optional
-        Generate the URDF from these (:func:`~compass_dmoc.urdf.compass_urdf`; default:
+        Generate the URDF from these (:func:`~compass_dmoc.model.urdf.compass_urdf`; default:
         the paper's robot); gravity and slope come from them.
     urdf : str or Path, optional
         Instead, the user's URDF (a path, or the XML text); see
-        :mod:`compass_dmoc.urdf_loader` for what is accepted. Not with ``params``.
+        :mod:`compass_dmoc.model.loading` for what is accepted. Not with ``params``.
     ankle_joint, hip_joint, foot_frame : str, optional
         Names, when the URDF's chain does not tell them (they are checked when given).
     gravity : m/s^2, slope : rad
@@ -120,7 +61,7 @@ class PinocchioCompassModel:
     urdf : str
         The URDF text. ``identity`` : dict naming the robot (generator parameters or the
         text's SHA-256, joints, foot frame, gravity, slope), for results to record.
-    joint_map : :class:`~compass_dmoc.urdf_loader.JointMap`
+    joint_map : :class:`~compass_dmoc.model.loading.JointMap`
         ``theta = A phi + theta_0``; ``M(q) = A^{-T} M_joint A^{-1}``,
         ``N(q) = A^{-T} g_joint``, ``C(q, dq) dq = A^{-T} (C_joint dphi)``.
 
@@ -507,7 +448,7 @@ def load_compass_urdf(
     """Your compass walker: a URDF (path or XML text) as a :class:`PinocchioCompassModel`.
 
     ``gravity`` [m/s^2] sets ``model.gravity = -g e_z``; ``slope`` [rad] is the ground's,
-    positive downhill toward +x. Raises :class:`~compass_dmoc.urdf_loader.URDFModelError`
+    positive downhill toward +x. Raises :class:`~compass_dmoc.model.loading.URDFModelError`
     (a ``ValueError``) with one line naming what does not fit (missing file, malformed XML,
     joint types and count, axes, chain, foot frame, legs not identical, hip mass, ...).
     """

@@ -18,14 +18,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .parameters import CompassParameters
+from ..io import atomic_write_text
+from ..parameters import CompassParameters
 
 #: Rotational inertia given to each point mass [kg m^2]: valid (positive definite) for
 #: Pinocchio, negligible for the dynamics (a test bounds its effect on M(q) by 1e-9).
 POINT_MASS_INERTIA: float = 1e-12
 
 #: Where the default URDF is checked in.
-DEFAULT_URDF_PATH: Path = Path(__file__).resolve().parent.parent / "urdf" / "compass_gait.urdf"
+DEFAULT_URDF_PATH: Path = Path(__file__).resolve().parents[2] / "urdf" / "compass_gait.urdf"
 
 
 def _inertial(mass: float, z: float, inertia: float = 0.0) -> str:
@@ -94,8 +95,6 @@ def compass_urdf(params: CompassParameters | None = None, *, floating_base: bool
 
 def write_default_urdf(path: Path = DEFAULT_URDF_PATH) -> Path:
     """Regenerate the checked-in default URDF (atomically)."""
-    from .io import atomic_write_text
-
     atomic_write_text(path, compass_urdf())
     return path
 
@@ -158,7 +157,5 @@ def walking_urdf(params: CompassParameters | None = None) -> str:
 
 def write_walking_urdf(path: Path = WALKING_URDF_PATH) -> Path:
     """Regenerate the checked-in walking URDF (atomically)."""
-    from .io import atomic_write_text
-
     atomic_write_text(path, walking_urdf())
     return path

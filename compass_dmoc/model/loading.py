@@ -27,7 +27,7 @@ fixed child link into its parent joint's body) and projected onto the x-z plane:
   mass split between the legs gives the same dynamics under this split.)
 
 Anything else is refused with a :class:`URDFModelError` naming what is wrong.
-:class:`~compass_dmoc.model.PinocchioCompassModel` then verifies the identified compass
+:class:`~compass_dmoc.model.pinocchio.PinocchioCompassModel` then verifies the identified compass
 against Pinocchio at random states.
 """
 

@@ -4,7 +4,7 @@ Each leg has mass ``m`` with its centre of mass on the leg at ``a`` from the foo
 (``b = l - a`` from the hip) and inertia ``I_c`` about it, the hip a point mass ``M``;
 ``a = b = l/2, I_c = 0`` is Ames & Gregg's Table I (the paper's reference [2]). See
 :mod:`compass_dmoc.model` for the equations and the interface it shares with
-:class:`~compass_dmoc.model.PinocchioCompassModel`.
+:class:`~compass_dmoc.model.pinocchio.PinocchioCompassModel`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .parameters import CompassParameters
+from ..parameters import CompassParameters
 
 Array = NDArray[Any]
 
