@@ -42,9 +42,9 @@ from pathlib import Path
 from typing import Any
 
 from compass_dmoc.gaits import load_gait
+from compass_dmoc.hybrid.simulation import REFERENCE_RTOL
 from compass_dmoc.io import atomic_write_json
 from compass_dmoc.parallel import InlineExecutor, available_cores, default_executor
-from compass_dmoc.simulation import REFERENCE_RTOL
 from compass_dmoc.stability import WALK_RTOL, analyze, table_row
 from compass_dmoc.tracking import (
     CONTROLLER_NAMES,

@@ -1,66 +1,25 @@
-r"""Feedback controllers ``u = controller(t, x)`` for a simple hybrid system.
+r"""Controlled symmetries (Spong & Bullo), the paper's Sec. III controller, and its gait.
 
-A controller is any object with
-
-* ``__call__(t, x) -> u`` (n_u,) [N m]: the inputs of the system's ``actuation``;
-* ``jacobian(t, x) -> du/dx`` (n_u, n_x), exact, or ``None`` if unavailable (the
-  variational equations then fall back to central differences);
-* ``actuation`` (str) and ``name`` (str).
-
-``t`` is the *step clock*: the time since the start of the current hybrid interval (the
-last reset), so time-indexed controllers (feed-forward plus PD along a gait) restart at
-every impact and the Poincare map of the closed loop stays autonomous. Controllers of the
-state only ignore it.
+``u = B^{-1}(N(theta) - N(theta - gamma))`` shapes the potential so that the closed loop is
+the passive walker on a ground ``gamma`` steeper (:class:`ControlledSymmetries`);
+:func:`controlled_symmetries_limit_cycle` finds its limit cycle (the paper: flat ground,
+``gamma = pi/50``).
 """
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .conventions import Actuation, input_map
+from .hybrid.limit_cycle import LimitCycle, find_limit_cycle
+from .hybrid.system import compass_gait_system
 from .model import CompassModel
+from .parameters import PAPER_GAMMA, CompassParameters
 
 Array = NDArray[np.float64]
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """``u = controller(t, x)``; see the module docstring."""
-
-    name: str
-    actuation: str
-
-    def __call__(self, t: float, x: ArrayLike) -> Array: ...
-
-    def jacobian(self, t: float, x: ArrayLike) -> Array | None: ...
-
-
-class Passive:
-    """No control: ``u = 0`` (the passive walker).
-
-    Parameters
-    ----------
-    actuation : Actuation
-        The input set of the system it drives (sets ``n_u``).
-    """
-
-    name = "passive"
-
-    def __init__(self, actuation: Actuation | str = Actuation.GENERALIZED) -> None:
-        self.actuation = Actuation(actuation).value
-        self._n_u = input_map(self.actuation).shape[1]
-
-    def __call__(self, t: float, x: ArrayLike) -> Array:
-        return np.zeros(self._n_u)
-
-    def jacobian(self, t: float, x: ArrayLike) -> Array:
-        return np.zeros((self._n_u, np.asarray(x).shape[-1]))
-
-    def __repr__(self) -> str:
-        return f"Passive(actuation={self.actuation!r})"
 
 
 class ControlledSymmetries:
@@ -127,5 +86,29 @@ class ControlledSymmetries:
         out[:, :2] = self._b_inv @ (grav_jac(q) - grav_jac(q - self.gamma))
         return out
 
+    def equivalent_passive_slope(self, slope: float) -> float:
+        """The passive walker on the ground ``gamma`` steeper: ``slope + gamma`` [rad]."""
+        return float(slope + self.gamma)
+
     def __repr__(self) -> str:
         return f"ControlledSymmetries(gamma={self.gamma!r}, actuation={self.actuation!r})"
+
+
+def controlled_symmetries_limit_cycle(
+    params: CompassParameters | None = None,
+    gamma: float = PAPER_GAMMA,
+    *,
+    actuation: str = "generalized",
+    model: Any = None,
+    guess: ArrayLike | None = None,
+) -> LimitCycle:
+    """The controlled-symmetries gait (the paper's defaults: flat ground, gamma = pi/50).
+
+    ``u = B^{-1}(N(theta) - N(theta - gamma))`` (:class:`ControlledSymmetries`).
+    """
+    system = compass_gait_system(params, model=model, actuation=actuation)
+    controller = ControlledSymmetries(system.model, gamma, actuation=actuation)
+    return find_limit_cycle(system, controller, guess)
+
+
+__all__ = ["ControlledSymmetries", "controlled_symmetries_limit_cycle"]

@@ -8,7 +8,7 @@ The paper (section V, after McGeer) rates a gait by the specific resistance
          = \frac{1}{W d} \int_0^T \big|\dot\theta^T B u\big|\, dt ,
 
 with ``W = (M + 2 m) g`` the weight [N], ``d`` the step length at heel strike [m]
-(:func:`compass_dmoc.hybrid.step_length`, on flat ground ``l (|sin th_s| + |sin th_ns|)``)
+(:func:`compass_dmoc.hybrid.geometry.step_length`, on flat ground ``l (|sin th_s| + |sin th_ns|)``)
 and ``dtheta^T B u`` the mechanical power of the inputs [W]. (The paper prints
 ``theta^T B u``; the power needs the velocities.) Positive and negative work both cost:
 a motor braking the leg spends energy too.

@@ -4,9 +4,9 @@ The ROS 2 node (parameter ``gait``) and ``compass-dmoc export-bag`` accept these
 besides gait files. Built in:
 
 * ``controlled-symmetries``: the limit cycle of the paper's controlled-symmetries walker
-  (level ground, gamma = pi/50), :func:`compass_dmoc.periodic.controlled_symmetries_limit_cycle`;
+  (level ground, gamma = pi/50), :func:`compass_dmoc.controllers.controlled_symmetries_limit_cycle`;
 * ``passive``: the passive limit cycle down a slope of :data:`PASSIVE_SLOPE`,
-  :func:`compass_dmoc.periodic.passive_limit_cycle`;
+  :func:`compass_dmoc.hybrid.limit_cycle.passive_limit_cycle`;
 * ``optimal-full``: the fully actuated Simple Hybrid DMOC optimum (step length >= 0.35 m,
   N = 24, endpoint-power cost; validated: eta 0.00907, 0.00923 at 2N, 0.00920 for its
   replayed torques), shipped as ``compass_dmoc/data/optimal_full.npz`` because computing
@@ -110,14 +110,14 @@ def load_gait(spec: str | os.PathLike[str], n_intervals: int = DEFAULT_INTERVALS
 
 
 def _controlled_symmetries(n_intervals: int) -> Gait:
-    from .periodic import controlled_symmetries_limit_cycle
+    from .controllers import controlled_symmetries_limit_cycle
 
     cycle = controlled_symmetries_limit_cycle(CompassParameters(), gamma=PAPER_GAMMA)
     return cycle.to_gait(n_intervals, "controlled-symmetries")
 
 
 def _passive(n_intervals: int) -> Gait:
-    from .periodic import passive_limit_cycle
+    from .hybrid.limit_cycle import passive_limit_cycle
 
     cycle = passive_limit_cycle(CompassParameters(slope=PASSIVE_SLOPE))
     return cycle.to_gait(n_intervals, "passive")

@@ -8,7 +8,7 @@ error). They run on any ``concurrent.futures.Executor``: a process pool (the def
 
 A job's callable and arguments are serialized with ``cloudpickle`` before they reach the
 executor, and its result on the way back: the hybrid systems hold closures over their
-model (the scalar vector field of :func:`compass_dmoc.hybrid.table_one_vector_field`),
+model (the scalar vector field of :func:`compass_dmoc.hybrid.system.table_one_vector_field`),
 which the standard ``pickle`` of a process pool refuses. :class:`InlineExecutor` skips the
 serialization (nothing leaves the process).
 """

@@ -866,8 +866,8 @@ def _cs_settings(quick: bool) -> dict[str, Any]:
 
 def _cs_run(ctx: StageContext) -> None:
     from . import plots
+    from .controllers import controlled_symmetries_limit_cycle
     from .dmoc import effort_integrals
-    from .periodic import controlled_symmetries_limit_cycle
 
     st = ctx.settings
     params = CompassParameters(**st["params"])
@@ -919,7 +919,7 @@ def _cs_run(ctx: StageContext) -> None:
     )
     import inspect
 
-    from .simulation import integrate_interval
+    from .hybrid.simulation import integrate_interval
 
     defaults = inspect.signature(integrate_interval).parameters
     ctx.setting(
@@ -1007,8 +1007,8 @@ def _dmoc_settings(quick: bool) -> dict[str, Any]:
 
 def _dmoc_run(ctx: StageContext) -> None:
     from . import plots
+    from .controllers import controlled_symmetries_limit_cycle
     from .dmoc import DMOCProblem, effort_integrals, solve_dmoc
-    from .periodic import controlled_symmetries_limit_cycle
     from .sqp import SQPOptions
 
     st = ctx.settings

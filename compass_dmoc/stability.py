@@ -2,12 +2,12 @@ r"""Stability, robustness and cost of tracking of a gait under a controller.
 
 The paper leaves open (section VI) whether its optimal gaits are stable and what tracking
 them costs. For any closed loop ``(system, controller)`` (a reference gait replayed or
-tracked by :mod:`compass_dmoc.tracking`, or any :class:`~compass_dmoc.controllers.Controller`)
+tracked by :mod:`compass_dmoc.tracking`, or any :class:`~compass_dmoc.hybrid.system.Controller`)
 this module measures:
 
 Floquet multipliers (:func:`floquet_analysis`)
     The fixed point ``x*`` of the Poincare map on the post-impact section, by Newton
-    (:func:`compass_dmoc.periodic.newton_limit_cycle`, exact Jacobian from the
+    (:func:`compass_dmoc.hybrid.limit_cycle.newton_limit_cycle`, exact Jacobian from the
     variational equations and the saltation matrix), and the eigenvalues of its
     linearization. ``rho = max |lambda|``; the gait is exponentially stable iff
     ``rho < 1``. :func:`finite_difference_poincare_jacobian` is an independent check.
@@ -95,11 +95,19 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
-from .controllers import Controller
 from .conventions import state_to_dict
 from .cost_of_transport import gait_cost_of_transport
 from .gait_file import Gait
 from .hybrid import SimpleHybridSystem, compass_gait_system, step_length
+from .hybrid.limit_cycle import LimitCycle, LimitCycleError, newton_limit_cycle, poincare_map
+from .hybrid.simulation import (
+    REFERENCE_RTOL,
+    FlowInterval,
+    HybridFlow,
+    integrate_interval,
+    simulate_hybrid,
+)
+from .hybrid.system import Controller
 from .parallel import (
     InlineExecutor,
     Job,
@@ -109,14 +117,6 @@ from .parallel import (
     submit_jobs,
 )
 from .parameters import CompassParameters
-from .periodic import LimitCycle, LimitCycleError, newton_limit_cycle, poincare_map
-from .simulation import (
-    REFERENCE_RTOL,
-    FlowInterval,
-    HybridFlow,
-    integrate_interval,
-    simulate_hybrid,
-)
 
 Array = NDArray[Any]
 
@@ -223,7 +223,7 @@ def floquet_analysis(
     Floquet multipliers. Never raises for a missing fixed point: ``status`` says so.
 
     The variational equations ride on the state's steps (``jacobian_error_control=False``
-    of :func:`compass_dmoc.periodic.newton_limit_cycle`): on the shipped gaits the moduli
+    of :func:`compass_dmoc.hybrid.limit_cycle.newton_limit_cycle`): on the shipped gaits the moduli
     agree with the fully error-controlled ones to 2e-7 (measured) at up to 5x fewer steps;
     ``tol`` (:data:`FLOQUET_TOL`) sits above the map's integration error."""
     x0 = np.asarray(guess, dtype=float).reshape(4)
@@ -267,7 +267,7 @@ def finite_difference_poincare_jacobian(
     closed loops (high gains), so the difference quotient's noise is ~1e-10 / step.
 
     An independent check of the exact (variational + saltation) Jacobian of
-    :func:`compass_dmoc.periodic.poincare_map`.
+    :func:`compass_dmoc.hybrid.limit_cycle.poincare_map`.
     """
     section = system.section
     assert section is not None
@@ -325,7 +325,7 @@ def run_steps(
     to ``x*`` (module docstring). ``first_deviation`` overrides ``dev_0`` (for a push, whose
     perturbation happens inside the first step). ``rtol``: ODE tolerance (``atol = rtol /
     10``), :data:`WALK_RTOL` by default. ``linearization``: ``DP_z`` (3, 3) at ``x*`` in
-    the section coordinates (:attr:`~compass_dmoc.periodic.LimitCycle.poincare_jacobian`):
+    the section coordinates (:attr:`~compass_dmoc.hybrid.limit_cycle.LimitCycle.poincare_jacobian`):
     a walk that it shows converging stops early (module docstring); None: every step is
     walked."""
     xs = np.asarray(x_star, dtype=float)
@@ -1507,7 +1507,7 @@ def controlled_symmetries_family(
 ) -> list[tuple[str, Gait]]:
     """The controlled-symmetries gaits for several ``gamma`` [rad] (full actuation): a
     family always at hand for :func:`stability_tradeoff`."""
-    from .periodic import controlled_symmetries_limit_cycle
+    from .controllers import controlled_symmetries_limit_cycle
 
     params = params or CompassParameters()
     fam = []

@@ -1,9 +1,9 @@
 r"""Controllers that replay or track a reference :class:`~compass_dmoc.gait_file.Gait`.
 
-Every controller here implements the :class:`~compass_dmoc.controllers.Controller`
+Every controller here implements the :class:`~compass_dmoc.hybrid.system.Controller`
 protocol (``u = controller(t, x)`` with ``t`` the step clock, the time since the last
 impact) and has an **exact** ``jacobian(t, x) = du/dx``, so the Poincare Jacobian of
-:func:`compass_dmoc.periodic.poincare_map` stays exact (no finite-difference fallback is
+:func:`compass_dmoc.hybrid.limit_cycle.poincare_map` stays exact (no finite-difference fallback is
 used by any controller of this module).
 
 Smooth representation of the reference (:class:`GaitReference`)
@@ -11,7 +11,7 @@ Smooth representation of the reference (:class:`GaitReference`)
 A gait stores nodes ``t_k``, ``q_k``, ``dq_k`` and nodal inputs ``u_k``; DMOC applies the
 interval averages ``ubar_k = (u_k + u_{k+1})/2`` as constants (:meth:`Gait.sample`). A
 piecewise-constant input has a jump at every node, and the error-controlled integrator of
-:mod:`compass_dmoc.simulation` (DOP853, ``rtol = 1e-11``) then needs ~13 extra steps per
+:mod:`compass_dmoc.hybrid.simulation` (DOP853, ``rtol = 1e-11``) then needs ~13 extra steps per
 jump: 9 s for one 200-node step instead of 0.05 s. The controllers therefore replay a
 smooth input with **the same impulse on every interval**: the *area-preserving spline*
 
@@ -35,7 +35,7 @@ Interpolation of the torques (``interpolation=``, :data:`INTERPOLATIONS`)
 * ``"piecewise-constant"``: exactly what DMOC applies and :meth:`Gait.sample` returns,
   ``u_ff(t) = ubar_k`` on ``[t_k, t_{k+1})`` (the first interval's value before 0, the
   last one's after ``T``). Time-indexed only. The controller lists the interior knots
-  as ``breakpoints``, so :mod:`compass_dmoc.simulation` integrates knot to knot
+  as ``breakpoints``, so :mod:`compass_dmoc.hybrid.simulation` integrates knot to knot
   (restarting the solver at every jump) instead of stalling its error control on them.
   This is the replay :func:`compass_dmoc.hybrid_dmoc.validate_gait` uses. On a coarse
   DMOC gait (N = 24) it is the faithful one: the spline changes the torque within each
@@ -131,12 +131,12 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import PchipInterpolator, PPoly, make_interp_spline
 from scipy.optimize import minimize
 
-from .controllers import Controller
 from .conventions import JOINT_FROM_ABSOLUTE, Actuation, input_map
 from .gait_file import Gait
 from .hybrid import SimpleHybridSystem, compass_gait_system
+from .hybrid.limit_cycle import LimitCycle, LimitCycleError, newton_limit_cycle
+from .hybrid.system import Controller
 from .parameters import CompassParameters
-from .periodic import LimitCycle, LimitCycleError, newton_limit_cycle
 
 Array = NDArray[Any]
 
@@ -711,7 +711,7 @@ def default_interpolation(gait: Gait) -> str:
     """The faithful replay of ``gait``'s torques: ``"piecewise-constant"`` for a DMOC gait
     (``meta["producer"]`` in :data:`DMOC_PRODUCERS`: its inputs ARE the interval averages),
     ``"spline"`` for a sampled continuous-time gait (a limit cycle written with
-    :meth:`~compass_dmoc.periodic.LimitCycle.to_gait`, whose torque is smooth)."""
+    :meth:`~compass_dmoc.hybrid.limit_cycle.LimitCycle.to_gait`, whose torque is smooth)."""
     return "piecewise-constant" if gait.meta.get("producer") in DMOC_PRODUCERS else "spline"
 
 
@@ -1022,7 +1022,7 @@ def make_controller(
 def reference_system(gait: Gait, params: CompassParameters | None = None) -> SimpleHybridSystem:
     """The compass biped a gait was made for, with the gait's actuation: its robot's model
     (:meth:`~compass_dmoc.gait_file.Gait.model`: a recorded URDF through Pinocchio, see
-    :func:`~compass_dmoc.hybrid.compass_gait_system` for the routes; else the analytic
+    :func:`~compass_dmoc.hybrid.system.compass_gait_system` for the routes; else the analytic
     compass of ``gait.params``), or the analytic compass of ``params`` when given."""
     if params is not None:
         return compass_gait_system(params, actuation=gait.actuation)

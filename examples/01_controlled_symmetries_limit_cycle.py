@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from compass_dmoc import plots
+from compass_dmoc.controllers import controlled_symmetries_limit_cycle
 from compass_dmoc.conventions import STATE_FIELDS
 from compass_dmoc.dmoc import effort_integrals
 from compass_dmoc.paper import PAPER
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--quick", action="store_true", help="coarser gait grid, no animation")

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from compass_dmoc import plots
+from compass_dmoc.controllers import controlled_symmetries_limit_cycle
 from compass_dmoc.dmoc import DMOCProblem, effort_integrals, solve_dmoc
 from compass_dmoc.paper import PAPER
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--quick", action="store_true", help="25 intervals instead of 100")

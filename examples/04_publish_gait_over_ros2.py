@@ -31,7 +31,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle  # noqa: E402
+from compass_dmoc.controllers import controlled_symmetries_limit_cycle  # noqa: E402
 
 # 2. The gait: the controlled-symmetries limit cycle on 100 intervals, as a gait file.
 gait_file = args.out / "controlled_symmetries.npz"

@@ -41,7 +41,7 @@ from hypothesis import HealthCheck, currently_in_test_context, event, given, set
 from hypothesis import strategies as st
 
 from compass_dmoc.cli import main
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle
+from compass_dmoc.controllers import controlled_symmetries_limit_cycle
 
 #: CPU seconds one in-process run may take (the valid requests drawn here take 0.1-5 s),
 #: and wall-clock seconds, for a run that waits rather than computes.

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from compass_dmoc.controllers import controlled_symmetries_limit_cycle
 from compass_dmoc.dmoc import (
     DMOCProblem,
     effort_integrals,
@@ -15,7 +16,6 @@ from compass_dmoc.dmoc import (
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.model import PinocchioCompassModel
 from compass_dmoc.paper import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 
 N = 25  # enough for the comparison (the mesh study converges at second order)
 FD_STEP = 1e-6

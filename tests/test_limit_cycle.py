@@ -16,9 +16,16 @@ import numpy as np
 import pytest
 
 from compass_dmoc.cli import main
-from compass_dmoc.controllers import ControlledSymmetries
+from compass_dmoc.controllers import ControlledSymmetries, controlled_symmetries_limit_cycle
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid import compass_gait_system, impact_map
+from compass_dmoc.hybrid.limit_cycle import (
+    LimitCycle,
+    LimitCycleError,
+    find_limit_cycle,
+    passive_limit_cycle,
+    poincare_map,
+)
 from compass_dmoc.model import PinocchioCompassModel
 from compass_dmoc.paper import (
     PAPER_CS_COST,
@@ -27,14 +34,6 @@ from compass_dmoc.paper import (
     PAPER_CS_STEP_TIME,
 )
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
-from compass_dmoc.periodic import (
-    LimitCycle,
-    LimitCycleError,
-    controlled_symmetries_limit_cycle,
-    find_limit_cycle,
-    passive_limit_cycle,
-    poincare_map,
-)
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +81,7 @@ def test_fixed_point_is_a_period_one_gait(cs: LimitCycle) -> None:
     # energy: the work of the inputs over the step replaces the impact loss
     assert cs.cost["work"] == pytest.approx(cs.impact_energy_loss, rel=1e-8)
     # a long simulation from the fixed point stays on it
-    from compass_dmoc.simulation import simulate_hybrid
+    from compass_dmoc.hybrid.simulation import simulate_hybrid
 
     flow = simulate_hybrid(system, cs.controller, cs.post_impact, n_steps=5)
     np.testing.assert_allclose(flow.final_state, cs.post_impact, atol=1e-8)
@@ -232,7 +231,7 @@ def test_explicit_guess_is_projected_onto_the_section(cs: LimitCycle) -> None:
 
 def test_no_cycle_raises_limit_cycle_error() -> None:
     system = compass_gait_system()  # flat ground, no control: the walker stops and falls
-    from compass_dmoc.controllers import Passive
+    from compass_dmoc.hybrid.system import Passive
 
     with pytest.raises(LimitCycleError) as info:
         find_limit_cycle(system, Passive())

@@ -16,12 +16,12 @@ import pytest
 from compass_dmoc import plots
 from compass_dmoc import reproduce as rp
 from compass_dmoc.cli import main
+from compass_dmoc.controllers import controlled_symmetries_limit_cycle
 from compass_dmoc.conventions import STATE_FIELDS
 from compass_dmoc.hybrid import closed_form_impact_map
 from compass_dmoc.paper import PAPER
 from compass_dmoc.parallel import default_executor, run_jobs
 from compass_dmoc.parameters import CompassParameters
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 
 # -- helpers --------------------------------------------------------------------------------------
 

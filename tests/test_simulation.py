@@ -11,7 +11,7 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 from scipy.optimize import brentq
 
-from compass_dmoc.controllers import ControlledSymmetries, Controller, Passive
+from compass_dmoc.controllers import ControlledSymmetries
 from compass_dmoc.conventions import input_map
 from compass_dmoc.hybrid import (
     LinearSection,
@@ -20,6 +20,8 @@ from compass_dmoc.hybrid import (
     impact_map,
     swing_foot_height,
 )
+from compass_dmoc.hybrid.simulation import closed_loop_jacobian, integrate_interval, simulate_hybrid
+from compass_dmoc.hybrid.system import Controller, Passive
 from compass_dmoc.model import (
     AnalyticCompassModel,
     PinocchioCompassModel,
@@ -27,7 +29,6 @@ from compass_dmoc.model import (
     total_energy,
 )
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
-from compass_dmoc.simulation import closed_loop_jacobian, integrate_interval, simulate_hybrid
 
 PAPER_POST = np.array([0.2884, -0.2884, -1.1235, -0.2830])
 

@@ -7,11 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from compass_dmoc.controllers import ControlledSymmetries
+from compass_dmoc.controllers import ControlledSymmetries, controlled_symmetries_limit_cycle
 from compass_dmoc.hybrid import compass_gait_system, step_length
+from compass_dmoc.hybrid.simulation import simulate_hybrid
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle
-from compass_dmoc.simulation import simulate_hybrid
 from compass_dmoc.stability import (
     absolute_work,
     basin_radii,

@@ -15,7 +15,7 @@ import pytest
 
 from compass_dmoc.cli import main
 from compass_dmoc.gait_file import Gait
-from compass_dmoc.periodic import poincare_map
+from compass_dmoc.hybrid.limit_cycle import poincare_map
 from compass_dmoc.stability import (
     finite_difference_poincare_jacobian,
     floquet_analysis,
@@ -71,8 +71,8 @@ def test_cli_refuses_bad_knots_and_a_sweep(capsys):
 
 
 def test_library_call_reports_an_unmet_bound_and_refuses_bad_ones():
+    from compass_dmoc.controllers import controlled_symmetries_limit_cycle
     from compass_dmoc.parameters import CompassParameters
-    from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 
     lc = controlled_symmetries_limit_cycle(CompassParameters(), actuation="full")
     gait = lc.to_gait(60, "controlled-symmetries")

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.interpolate import PPoly
 
-from compass_dmoc import periodic
+from compass_dmoc.controllers import controlled_symmetries_limit_cycle
 from compass_dmoc.gaits import load_gait
-from compass_dmoc.hybrid import compass_gait_system
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle, poincare_map
-from compass_dmoc.simulation import simulate_hybrid
+from compass_dmoc.hybrid import compass_gait_system, limit_cycle
+from compass_dmoc.hybrid.limit_cycle import poincare_map
+from compass_dmoc.hybrid.simulation import simulate_hybrid
 from compass_dmoc.stability import (
     GEOMETRIC_RATIO,
     _linear_verdict,
@@ -137,9 +137,9 @@ def test_newton_line_search_without_variational_trials_finds_a_true_fixed_point(
         calls.append(kwargs.get("jacobian", True))
         return poincare_map(*args, **kwargs)
 
-    monkeypatch.setattr(periodic, "poincare_map", counted)
+    monkeypatch.setattr(limit_cycle, "poincare_map", counted)
     guess = cs_gait.start_state + np.array([-0.03, 0.03, 0.0, 0.0])
-    lc = periodic.newton_limit_cycle(
+    lc = limit_cycle.newton_limit_cycle(
         system, ctrl, guess, tol=1e-9, t_max=5.0, jacobian_error_control=False
     )
     monkeypatch.undo()

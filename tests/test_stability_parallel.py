@@ -11,10 +11,10 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
+from compass_dmoc.controllers import controlled_symmetries_limit_cycle
+from compass_dmoc.hybrid.simulation import REFERENCE_RTOL
 from compass_dmoc.parallel import InlineExecutor, default_executor, run_jobs
 from compass_dmoc.parameters import CompassParameters
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle
-from compass_dmoc.simulation import REFERENCE_RTOL
 from compass_dmoc.stability import (
     SETTLED_TOL,
     WALK_RTOL,

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from compass_dmoc.controllers import controlled_symmetries_limit_cycle
 from compass_dmoc.conventions import JOINT_FROM_ABSOLUTE, input_map
+from compass_dmoc.hybrid.limit_cycle import passive_limit_cycle
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle, passive_limit_cycle
 from compass_dmoc.stability import floquet_analysis, run_steps
 from compass_dmoc.tracking import (
     CONTROLLER_NAMES,
@@ -98,7 +99,7 @@ def test_controller_jacobians_match_finite_differences(name, which, cs_full, pas
 
 def test_replay_of_the_reference_reproduces_its_step(cs_full):
     """Open-loop replay from the gait's start ends at the gait's end state (to 1e-5)."""
-    from compass_dmoc.simulation import simulate_hybrid
+    from compass_dmoc.hybrid.simulation import simulate_hybrid
 
     system = reference_system(cs_full)
     for name in ("feedforward", "feedforward-phase"):
@@ -187,7 +188,7 @@ class _HideBreakpoints:
 
 
 def test_piecewise_constant_replay_is_gait_sample_and_integrates_knot_to_knot():
-    from compass_dmoc.simulation import simulate_hybrid
+    from compass_dmoc.hybrid.simulation import simulate_hybrid
     from compass_dmoc.stability import finite_difference_poincare_jacobian
 
     gait = controlled_symmetries_limit_cycle(CompassParameters(), actuation="full").to_gait(40)

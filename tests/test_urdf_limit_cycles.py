@@ -23,8 +23,9 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import root
 
 from compass_dmoc.cli import main
+from compass_dmoc.controllers import controlled_symmetries_limit_cycle
+from compass_dmoc.hybrid.limit_cycle import passive_limit_cycle
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle, passive_limit_cycle
 
 DATA = Path(__file__).parent / "data"
 PLUS_Y = DATA / "compass_plus_y_point_masses.urdf"

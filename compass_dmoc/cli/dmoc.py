@@ -22,12 +22,12 @@ from typing import Any
 
 import numpy as np
 
+from ..controllers import controlled_symmetries_limit_cycle
 from ..conventions import Actuation, input_map
 from ..dmoc import OBJECTIVES, DMOCProblem, effort_integrals, mesh_study, solve_dmoc
 from ..io import atomic_write_json
 from ..paper import PAPER
 from ..parameters import CompassParameters
-from ..periodic import controlled_symmetries_limit_cycle
 from ..sqp import SQPOptions
 from . import MAX_INTERVALS, HelpFormatter, UserError, check_count
 from .robot import add_robot_arguments, load_robot

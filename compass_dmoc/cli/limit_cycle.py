@@ -14,15 +14,11 @@ import sys
 import time
 from typing import Any
 
+from ..controllers import controlled_symmetries_limit_cycle
 from ..conventions import STATE_FIELDS
+from ..hybrid.limit_cycle import LimitCycle, LimitCycleError, passive_limit_cycle
 from ..io import atomic_write_json
 from ..parameters import PAPER_GAMMA
-from ..periodic import (
-    LimitCycle,
-    LimitCycleError,
-    controlled_symmetries_limit_cycle,
-    passive_limit_cycle,
-)
 from . import HelpFormatter, UserError, add_parameter_arguments
 from .robot import add_robot_arguments, robot_from_args
 

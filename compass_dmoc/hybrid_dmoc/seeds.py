@@ -17,8 +17,8 @@ from .settings import GaitBounds
 
 @lru_cache(maxsize=8)
 def _cs_gait(params: CompassParameters) -> Gait:
+    from ..controllers import controlled_symmetries_limit_cycle
     from ..parameters import PAPER_GAMMA
-    from ..periodic import controlled_symmetries_limit_cycle
 
     return controlled_symmetries_limit_cycle(
         params.with_(slope=0.0), PAPER_GAMMA, actuation="full"
@@ -76,7 +76,7 @@ def passive_seed(
     hip-only gait with zero torque: a natural underactuated guess (an exact periodic orbit
     of the hip-only biped on that slope; the gravity work ``W d sin(slope)`` per step
     is what the hip must supply on the target ground)."""
-    from ..periodic import passive_limit_cycle
+    from ..hybrid.limit_cycle import passive_limit_cycle
 
     base = params or CompassParameters()
     cyc = passive_limit_cycle(base.with_(slope=float(slope)))

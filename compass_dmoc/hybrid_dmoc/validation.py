@@ -19,7 +19,7 @@ from ..hybrid import (
     step_length,
     swing_foot_height,
 )
-from ..simulation import simulate_hybrid
+from ..hybrid.simulation import simulate_hybrid
 
 
 @dataclass(frozen=True)

@@ -79,7 +79,7 @@ class PinocchioCompassModel:
       :attr:`params` for whatever takes parameters): what Pinocchio's Python bindings do
       not offer -- ``d^2M/dq^2``, ``d^3M/dq^3``, ``d^2N/dq^2`` (:meth:`mass_matrix_derivatives`,
       :meth:`gravity_hessian`) and the impact map's Jacobian
-      (:func:`~compass_dmoc.hybrid.closed_form_impact_jacobian` of :attr:`params`) -- and
+      (:func:`~compass_dmoc.hybrid.impact.closed_form_impact_jacobian` of :attr:`params`) -- and
       the geometry the guard, clearance rows and step length use
       (``l (sin th_ns - sin th_s, cos th_s - cos th_ns)``), the weight ``W = (2m + M) g``.
 

@@ -1,4 +1,4 @@
-r"""Hybrid flow of a :class:`~compass_dmoc.hybrid.SimpleHybridSystem` under forced semantics.
+r"""Hybrid flow of a :class:`~compass_dmoc.hybrid.system.SimpleHybridSystem` under forced semantics.
 
 Forced semantics (the paper, Section II): on each hybrid interval the continuous dynamics
 ``xdot = f(x) + g(x) u`` run until the *first* time the state reaches the guard
@@ -47,8 +47,7 @@ import scipy.integrate as sint
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
-from .controllers import Controller
-from .hybrid import SimpleHybridSystem
+from .system import Controller, SimpleHybridSystem
 
 Array = NDArray[np.float64]
 

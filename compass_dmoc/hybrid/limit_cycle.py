@@ -6,7 +6,7 @@ The Poincare section is the set of **post-impact states** (just after the reset)
 ``Sigma = R(G)``. For the compass gait it is the hyperplane
 ``th_s + th_ns = -2 slope`` (both feet on the ground), charted by the three free
 coordinates ``z = (theta_s, dtheta_s, dtheta_ns)``
-(:class:`~compass_dmoc.hybrid.LinearSection`). The Poincare map is
+(:class:`~compass_dmoc.hybrid.system.LinearSection`). The Poincare map is
 ``P(x) = R(phi(tau(x), x))`` with ``tau(x)`` the time of the first guard crossing, and in
 coordinates ``P_z(z) = C P(chart(z))``.
 
@@ -53,13 +53,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .controllers import ControlledSymmetries, Controller, Passive
-from .conventions import STATE_FIELDS, state_to_dict
-from .gait_file import Gait, robot_record
-from .hybrid import SimpleHybridSystem, compass_gait_system, step_length
-from .paper import PAPER_CS_POST_IMPACT
-from .parameters import PAPER_GAMMA, CompassParameters
+from ..conventions import STATE_FIELDS, state_to_dict
+from ..gait_file import Gait, robot_record
+from ..paper import PAPER_CS_POST_IMPACT
+from ..parameters import PAPER_GAMMA, CompassParameters
+from .geometry import step_length
 from .simulation import FlowInterval, integrate_interval
+from .system import (
+    Controller,
+    Passive,
+    PassiveEquivalent,
+    SimpleHybridSystem,
+    compass_gait_system,
+)
 
 Array = NDArray[np.float64]
 
@@ -110,7 +116,7 @@ def poincare_map(
     impact within ``t_max`` seconds). With ``jacobian=True`` also returns the exact ``DP``,
     the saltation matrix and the monodromy matrix (module docstring).
     ``jacobian_error_control=False``: the variational equations ride on the steps the
-    state needs (:func:`~compass_dmoc.simulation.integrate_interval`).
+    state needs (:func:`~compass_dmoc.hybrid.simulation.integrate_interval`).
     """
     x = np.asarray(x, dtype=float).reshape(system.n_state)
     interval, status, message = integrate_interval(
@@ -232,7 +238,7 @@ class LimitCycle:
             u=u.reshape(t.size, -1),
             actuation=self.system.actuation,
             params=params,
-            meta={"source": "compass_dmoc.periodic.find_limit_cycle", **self.to_dict()},
+            meta={"source": "compass_dmoc.hybrid.limit_cycle.find_limit_cycle", **self.to_dict()},
             robot=robot_record(self.system.model),
         )
 
@@ -307,14 +313,14 @@ def default_guess(system: SimpleHybridSystem, controller: Controller) -> Array:
 def effective_slope(system: SimpleHybridSystem, controller: Controller) -> float | None:
     """Slope of the passive walker the closed loop is equivalent to [rad], if known.
 
-    Passive: the ground slope; controlled symmetries: ground slope + gamma; otherwise ``None``.
+    A controller that says so (:class:`~compass_dmoc.hybrid.system.PassiveEquivalent`:
+    passive, the ground slope; controlled symmetries, ground slope + gamma); otherwise
+    ``None``.
     """
     if system.params is None:
         return None
-    if isinstance(controller, Passive):
-        return float(system.params.slope)
-    if isinstance(controller, ControlledSymmetries):
-        return float(system.params.slope + controller.gamma)
+    if isinstance(controller, PassiveEquivalent):
+        return controller.equivalent_passive_slope(system.params.slope)
     return None
 
 
@@ -613,23 +619,6 @@ def _limit_cycle(
     )
 
 
-def controlled_symmetries_limit_cycle(
-    params: CompassParameters | None = None,
-    gamma: float = PAPER_GAMMA,
-    *,
-    actuation: str = "generalized",
-    model: Any = None,
-    guess: ArrayLike | None = None,
-) -> LimitCycle:
-    """The controlled-symmetries gait (the paper's defaults: flat ground, gamma = pi/50).
-
-    ``u = B^{-1}(N(theta) - N(theta - gamma))`` (:class:`ControlledSymmetries`).
-    """
-    system = compass_gait_system(params, model=model, actuation=actuation)
-    controller = ControlledSymmetries(system.model, gamma, actuation=actuation)
-    return find_limit_cycle(system, controller, guess)
-
-
 def passive_limit_cycle(
     params: CompassParameters | None = None,
     *,
@@ -647,7 +636,6 @@ __all__ = [
     "LimitCycle",
     "LimitCycleError",
     "PoincareEvaluation",
-    "controlled_symmetries_limit_cycle",
     "default_guess",
     "continuation_guess",
     "effective_slope",

@@ -1,4 +1,4 @@
-r"""Simple hybrid (mechanical) control systems and the compass-gait instance.
+r"""Simple hybrid (mechanical) control systems, their controllers, and the compass-gait instance.
 
 A simple hybrid control system (Definition 1 of the paper) is ``HC = (D, U, G, R, f, g)``:
 
@@ -12,34 +12,28 @@ A simple hybrid control system (Definition 1 of the paper) is ``HC = (D, U, G, R
 For a Lagrangian system ``M(q) qdd + C(q, qd) qd + N(q) = B u`` the vector field is
 ``f = (qd, M^{-1}(-C qd - N))``, ``g = (0, M^{-1} B)``.
 
+Controllers
+-----------
+The inputs come from a feedback law ``u = controller(t, x)`` (:class:`Controller`), any
+object with
+
+* ``__call__(t, x) -> u`` (n_u,) [N m]: the inputs of the system's ``actuation``;
+* ``jacobian(t, x) -> du/dx`` (n_u, n_x), exact, or ``None`` if unavailable (the
+  variational equations then fall back to central differences);
+* ``actuation`` (str) and ``name`` (str).
+
+``t`` is the *step clock*: the time since the start of the current hybrid interval (the
+last reset), so time-indexed controllers (feed-forward plus PD along a gait) restart at
+every impact and the Poincare map of the closed loop stays autonomous. Controllers of the
+state only ignore it. :class:`Passive` (``u = 0``) is the passive walker.
+
 The compass-gait instance (:func:`compass_gait_system`)
 --------------------------------------------------------
-Angles are absolute, counter-clockwise from the upward gravity vertical
-(:mod:`compass_dmoc.conventions`). The hip is at ``l (-sin th_s, cos th_s)`` from the
-stance foot, the swing foot at ``l (sin th_ns - sin th_s, cos th_s - cos th_ns)``. The
-ground through the stance foot descends toward +x with slope ``sigma = params.slope``
-unit tangent ``(cos sigma, -sin sigma)`` and unit normal ``(sin sigma, cos sigma)``.
-Projecting the swing-foot vector on them gives
-
-.. math::
-
-    H(\theta) = l\,(\cos(\theta_s + \sigma) - \cos(\theta_{ns} + \sigma))
-              = -2 l \sin\!\big(\tfrac{\theta_s + \theta_{ns}}{2} + \sigma\big)
-                     \sin\!\big(\tfrac{\theta_s - \theta_{ns}}{2}\big),
-
-    d(\theta) = l\,(\sin(\theta_{ns} + \sigma) - \sin(\theta_s + \sigma))
-
-(height of the swing foot above the ground, and its distance along the ground ahead of
-the stance foot). The factorization shows the two ways the foot reaches the ground:
-``th_s = th_ns`` (legs parallel: mid-stance scuffing, where ``d = 0``; a rigid compass
-dips its swing foot through the ground there and, as in every compass-gait study, that is
-not an impact) and ``th_s + th_ns = -2 sigma`` (heel strike, the guard, with ``d > 0``).
-The post-impact states lie on the same hyperplane ``th_s + th_ns = -2 sigma``, which is
-the Poincare section (:class:`LinearSection`).
-
-The reset is a perfectly plastic, non-slipping impact of the swing foot followed by the
-leg swap: ``theta^+ = (th_ns^-, th_s^-)``, ``dtheta^+ = (dth_ns', dth_s')`` where ``dth'``
-are the post-impact rates in the pre-impact labelling (:func:`impact_map`).
+The unilateral constraint is the swing-foot height ``H`` of
+:mod:`compass_dmoc.hybrid.geometry`, the guard its heel-strike zero (``th_s + th_ns =
+-2 sigma`` with the swing foot ahead), the reset the plastic impact of
+:mod:`compass_dmoc.hybrid.impact`. The post-impact states lie on the hyperplane
+``th_s + th_ns = -2 sigma``, which is the Poincare section (:class:`LinearSection`).
 """
 
 from __future__ import annotations
@@ -47,26 +41,80 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .conventions import (
-    LEG_SWAP,
-    STATE_FIELDS,
-    Actuation,
-    input_map,
+from ..conventions import STATE_FIELDS, Actuation, input_map
+from ..model import AnalyticCompassModel, CompassModel, PinocchioCompassModel
+from ..model.analytic import CompassCoefficients
+from ..parameters import CompassParameters
+from .geometry import (
+    SCUFF_TOLERANCE,
+    ground_distance,
+    swing_foot_height,
+    swing_foot_height_gradient,
 )
-from .model import AnalyticCompassModel, CompassModel, PinocchioCompassModel
-from .model.analytic import CompassCoefficients
-from .parameters import CompassParameters
+from .impact import closed_form_impact_jacobian, impact_map
 
 Array = NDArray[np.float64]
 
-#: A heel strike needs the swing foot ahead of the stance foot by more than this fraction of
-#: the leg length; the mid-stance scuff (legs parallel) has the foot exactly level with it.
-SCUFF_TOLERANCE: float = 1e-6
+
+# --------------------------------------------------------------------------------------------
+# Controllers
+# --------------------------------------------------------------------------------------------
+@runtime_checkable
+class Controller(Protocol):
+    """``u = controller(t, x)``; see the module docstring."""
+
+    name: str
+    actuation: str
+
+    def __call__(self, t: float, x: ArrayLike) -> Array: ...
+
+    def jacobian(self, t: float, x: ArrayLike) -> Array | None: ...
+
+
+@runtime_checkable
+class PassiveEquivalent(Protocol):
+    """A closed loop that is the passive walker on another ground slope.
+
+    ``equivalent_passive_slope(slope)`` [rad] is that slope when the ground's is ``slope``
+    (the passive walker: ``slope``; controlled symmetries: ``slope + gamma``). The limit-cycle
+    search continues such a loop from the passive walker's gait when Newton fails.
+    """
+
+    def equivalent_passive_slope(self, slope: float) -> float: ...
+
+
+class Passive:
+    """No control: ``u = 0`` (the passive walker).
+
+    Parameters
+    ----------
+    actuation : Actuation
+        The input set of the system it drives (sets ``n_u``).
+    """
+
+    name = "passive"
+
+    def __init__(self, actuation: Actuation | str = Actuation.GENERALIZED) -> None:
+        self.actuation = Actuation(actuation).value
+        self._n_u = input_map(self.actuation).shape[1]
+
+    def __call__(self, t: float, x: ArrayLike) -> Array:
+        return np.zeros(self._n_u)
+
+    def jacobian(self, t: float, x: ArrayLike) -> Array:
+        return np.zeros((self._n_u, np.asarray(x).shape[-1]))
+
+    def equivalent_passive_slope(self, slope: float) -> float:
+        """The passive walker is itself: the ground slope [rad]."""
+        return float(slope)
+
+    def __repr__(self) -> str:
+        return f"Passive(actuation={self.actuation!r})"
 
 
 # --------------------------------------------------------------------------------------------
@@ -236,146 +284,6 @@ class SimpleHybridSystem:
             and self.constraint_rate(x, u) < 0.0
             and bool(self.guard_condition(x))
         )
-
-
-# --------------------------------------------------------------------------------------------
-# Compass-gait geometry
-# --------------------------------------------------------------------------------------------
-def swing_foot_height(params: CompassParameters, q: ArrayLike) -> Array:
-    r"""``H = l (cos(th_s + sigma) - cos(th_ns + sigma))`` [m]: swing-foot height above the ground.
-
-    ``q : (..., 2) rad``; ``sigma = params.slope`` [rad] (positive downhill toward +x).
-    """
-    q = np.asarray(q, dtype=float)
-    g = params.slope
-    return params.leg_length * (np.cos(q[..., 0] + g) - np.cos(q[..., 1] + g))
-
-
-def swing_foot_height_gradient(params: CompassParameters, q: ArrayLike) -> Array:
-    """``dH/dq = l (-sin(th_s + sigma), sin(th_ns + sigma))`` [m/rad], shape ``(..., 2)``."""
-    q = np.asarray(q, dtype=float)
-    g = params.slope
-    return params.leg_length * np.stack([-np.sin(q[..., 0] + g), np.sin(q[..., 1] + g)], axis=-1)
-
-
-def ground_distance(params: CompassParameters, q: ArrayLike) -> Array:
-    r"""``d = l (sin(th_ns + sigma) - sin(th_s + sigma))`` [m]: swing foot ahead of the stance foot.
-
-    Signed distance along the ground (positive: the swing foot is ahead, toward +x).
-    """
-    q = np.asarray(q, dtype=float)
-    g = params.slope
-    return params.leg_length * (np.sin(q[..., 1] + g) - np.sin(q[..., 0] + g))
-
-
-def step_length(params: CompassParameters, x: ArrayLike) -> float:
-    r"""Step length [m] of a heel-strike state: the distance along the ground between the feet.
-
-    ``d = l (sin(th_ns + sigma) - sin(th_s + sigma))``; on flat ground at heel strike
-    (``th_ns = -th_s``) this is the paper's ``l (|sin th_s| + |sin th_ns|)``.
-    """
-    x = np.asarray(x, dtype=float)
-    return float(ground_distance(params, x[:2]))
-
-
-def hip_height(params: CompassParameters, q: ArrayLike) -> Array:
-    """``l cos(th_s + sigma)`` [m]: hip height above the ground through the stance foot."""
-    q = np.asarray(q, dtype=float)
-    return params.leg_length * np.cos(q[..., 0] + params.slope)
-
-
-# --------------------------------------------------------------------------------------------
-# Impact map
-# --------------------------------------------------------------------------------------------
-def impact_matrices(params: CompassParameters, q: ArrayLike) -> tuple[Array, Array]:
-    r"""``(Q^+, Q^-)`` (2, 2) [kg m^2] of the impact balance ``Q^+ dtheta^+ = Q^- dtheta^-``.
-
-    Rows: (1) angular momentum of the whole biped about the impacting (new stance) foot,
-    (2) angular momentum of the trailing (old stance) leg about the hip; both are conserved
-    (the ground impulse acts at the new stance foot, the old stance foot leaves the ground
-    without impulse, and the only impulse on the trailing leg is the hip's). For the
-    general compass, with ``c = cos(th_s^- - th_ns^-)``:
-
-    .. math::
-
-        Q^- = \begin{pmatrix} (2 m a l + M l^2) c - m a b + I_c & I_c - m a b \\
-                              I_c - m a b & 0 \end{pmatrix},\quad
-        Q^+ = \begin{pmatrix} m_{ss} - m l b c & m_{nn} - m l b c \\
-                              -m l b c & m_{nn} \end{pmatrix}
-
-    (:meth:`~compass_dmoc.model.analytic.AnalyticCompassModel.impact_matrices`; ``a = b = l/2``,
-    ``I_c = 0`` is Goswami, Thuilot & Espiau's point-mass form).
-    """
-    return AnalyticCompassModel(params).impact_matrices(q)
-
-
-def impact_velocity_matrix(params: CompassParameters, q: ArrayLike) -> Array:
-    """``P(theta^-) = (Q^+)^{-1} Q^-`` (2, 2): ``dtheta^+ = P dtheta^-`` (after the swap)."""
-    q_plus, q_minus = impact_matrices(params, q)
-    return np.asarray(np.linalg.solve(q_plus, q_minus), dtype=float)
-
-
-def closed_form_impact_map(params: CompassParameters, x: ArrayLike) -> Array:
-    r"""Closed-form compass-gait reset ``R(x^-) = (S theta^-, P(theta^-) dtheta^-)`` (4,).
-
-    ``S`` swaps the legs, ``P = (Q^+)^{-1} Q^-`` from angular-momentum conservation
-    (:func:`impact_matrices`). Does not depend on the slope or on gravity.
-    """
-    x = np.asarray(x, dtype=float).reshape(4)
-    return np.concatenate([LEG_SWAP @ x[:2], impact_velocity_matrix(params, x[:2]) @ x[2:]])
-
-
-def closed_form_impact_jacobian(params: CompassParameters, x: ArrayLike) -> Array:
-    r"""Exact ``dR/dx`` (4, 4) of :func:`closed_form_impact_map`.
-
-    ``dR/dx = [[S, 0], [dP/dtheta dtheta^-, P]]``; ``P`` depends on ``theta`` only through
-    ``c = cos(th_s - th_ns)`` and ``Q^\pm`` are affine in ``c``:
-    ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)``, ``dc/dtheta = (-sin(th_s - th_ns),
-    sin(th_s - th_ns))``.
-    """
-    x = np.asarray(x, dtype=float).reshape(4)
-    model = AnalyticCompassModel(params)
-    q_plus, q_minus = model.impact_matrices(x[:2])
-    dq_plus_dc, dq_minus_dc = model.impact_matrices_cos_derivatives()
-    p = np.linalg.solve(q_plus, q_minus)
-    dp_dc = np.linalg.solve(q_plus, dq_minus_dc - dq_plus_dc @ p)
-    s = np.sin(x[0] - x[1])
-    dc_dtheta = np.array([-s, s])
-    jac = np.zeros((4, 4))
-    jac[:2, :2] = LEG_SWAP
-    jac[2:, :2] = np.outer(dp_dc @ x[2:], dc_dtheta)
-    jac[2:, 2:] = p
-    return jac
-
-
-def impact_map(model: CompassModel, x: ArrayLike) -> Array:
-    r"""Reset of the compass gait: plastic swing-foot impact, then the leg swap (4,).
-
-    With a model that offers ``plastic_impact_velocity`` (:class:`PinocchioCompassModel`:
-    ``pin.impulseDynamics`` on the free-base model, ``M_f (v^+ - v^-) = J^T Lambda``,
-    ``J v^+ = 0``) the post-impact rates come from the impulse balance; otherwise
-    (:class:`AnalyticCompassModel`) from the equivalent closed form
-    :func:`closed_form_impact_map`. Then ``theta^+ = (th_ns^-, th_s^-)`` and the rates
-    swap likewise.
-
-    Parameters
-    ----------
-    model : CompassModel
-    x : (4,) pre-impact state ``(theta_s, theta_ns, dtheta_s, dtheta_ns)`` [rad, rad/s]
-    """
-    x = np.asarray(x, dtype=float).reshape(4)
-    impulse = getattr(model, "plastic_impact_velocity", None)
-    if impulse is None:
-        return closed_form_impact_map(model.params, x)
-    v = np.asarray(impulse(x[:2], x[2:]), dtype=float)
-    return np.concatenate([LEG_SWAP @ x[:2], LEG_SWAP @ v[2:]])
-
-
-def impact_energy_loss(model: CompassModel, x: ArrayLike) -> float:
-    """``T(x^-) - T(R(x^-))`` [J] >= 0: kinetic energy dissipated by the impact at ``x^-``."""
-    x = np.asarray(x, dtype=float).reshape(4)
-    xp = impact_map(model, x)
-    return float(model.kinetic_energy(x[:2], x[2:]) - model.kinetic_energy(xp[:2], xp[2:]))
 
 
 # --------------------------------------------------------------------------------------------
