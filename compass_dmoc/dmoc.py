@@ -10,7 +10,7 @@ constraints, two rows per node:
 * node N:  ``-M(q(T)) dq(T) + D2 L_d(q_{N-1}, q_N) + u_{N-1}^+ = 0``   (end condition)
 
 with ``u_k^- = u_k^+ = (h/4) B (u_k + u_{k+1}) = (h/2) B ubar_k``
-(:mod:`compass_dmoc.discrete_mechanics`).
+(:mod:`compass_dmoc.discrete.mechanics`).
 
 Why averages as unknowns (the null direction): constraints and cost see the nodal
 inputs only through ``ubar_k``, so ``u_k + c (-1)^k`` changes nothing and the nodal
@@ -37,7 +37,7 @@ actually applied between nodes, see :mod:`compass_dmoc.gait_file`): simple bound
 
 Derivatives are exact (analytic model, third derivatives of ``M`` in the Hessian) and
 assembled vectorized into sparse matrices of a sparsity pattern computed once. The slot
-terms of one path (:class:`~compass_dmoc.discrete_mechanics.SlotTerms`, closed form for
+terms of one path (:class:`~compass_dmoc.discrete.slot_terms.SlotTerms`, closed form for
 the compass Lagrangian) are computed once per distinct ``q`` and shared by the
 constraints, the Jacobian and the Hessian at that iterate.
 """
@@ -54,7 +54,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
-from . import discrete_mechanics as dm
+from . import discrete as dm
 from .conventions import STATE_FIELDS, Actuation, input_map
 from .gait_file import Gait, robot_record
 from .model import AnalyticCompassModel
@@ -137,7 +137,7 @@ class DMOCProblem:
     Notes
     -----
     Constraints, Jacobian and Hessian at one iterate share one cached
-    :class:`~compass_dmoc.discrete_mechanics.SlotTerms` (keyed on the path's bytes), so an
+    :class:`~compass_dmoc.discrete.slot_terms.SlotTerms` (keyed on the path's bytes), so an
     instance is not safe to call from several threads at once: give each thread its own
     problem (process pools, as the multi-start uses, are unaffected).
     """
@@ -415,7 +415,7 @@ class DMOCProblem:
     # -- re-checks -------------------------------------------------------------------------------
     def residuals(self, q: ArrayLike, u: ArrayLike, model: Any = None) -> dict[str, Array]:
         """Every DMOC residual of a path with nodal inputs ``u`` (N+1, n_u), through
-        ``model`` (e.g. the Pinocchio model), by :mod:`compass_dmoc.discrete_mechanics`.
+        ``model`` (e.g. the Pinocchio model), by :mod:`compass_dmoc.discrete.mechanics`.
 
         Returns ``{"start": (2,), "del": (N-1, 2), "end": (2,)}`` [N m s].
         """

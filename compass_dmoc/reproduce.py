@@ -1353,7 +1353,7 @@ def _rk4(model: Any, x0: Any, h: float, steps: int) -> Any:
 def _energy_run(ctx: StageContext) -> None:
     from scipy.integrate import solve_ivp
 
-    from . import discrete_mechanics as dm
+    from . import discrete as dm
     from . import plots
     from .conventions import state_from_dict
     from .model import AnalyticCompassModel, forward_dynamics, total_energy

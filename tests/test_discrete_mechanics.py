@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from compass_dmoc import discrete_mechanics as dm
+from compass_dmoc import discrete as dm
 from compass_dmoc.conventions import input_map
 from compass_dmoc.model import (
     AnalyticCompassModel,

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from compass_dmoc import discrete_mechanics as dm
+from compass_dmoc import discrete as dm
 from compass_dmoc.cli import main
 from compass_dmoc.conventions import LEG_SWAP
 from compass_dmoc.gait_file import Gait

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
 from scipy.sparse.linalg import spsolve
 
-from .. import discrete_mechanics as dm
+from .. import discrete as dm
 from ..conventions import LEG_SWAP, Actuation, input_map, input_names
 from ..cost_of_transport import endpoint_power_work
 from ..gait_file import Gait, robot_record
