@@ -99,7 +99,8 @@ from .conventions import state_to_dict
 from .cost_of_transport import gait_cost_of_transport
 from .gait_file import Gait
 from .hybrid import SimpleHybridSystem, compass_gait_system, step_length
-from .hybrid.limit_cycle import LimitCycle, LimitCycleError, newton_limit_cycle, poincare_map
+from .hybrid.limit_cycle import LimitCycle, newton_limit_cycle
+from .hybrid.poincare import LimitCycleError, poincare_map
 from .hybrid.simulation import (
     REFERENCE_RTOL,
     FlowInterval,
@@ -267,7 +268,7 @@ def finite_difference_poincare_jacobian(
     closed loops (high gains), so the difference quotient's noise is ~1e-10 / step.
 
     An independent check of the exact (variational + saltation) Jacobian of
-    :func:`compass_dmoc.hybrid.limit_cycle.poincare_map`.
+    :func:`compass_dmoc.hybrid.poincare.poincare_map`.
     """
     section = system.section
     assert section is not None

@@ -3,7 +3,7 @@ r"""Controllers that replay or track a reference :class:`~compass_dmoc.gait_file
 Every controller here implements the :class:`~compass_dmoc.hybrid.system.Controller`
 protocol (``u = controller(t, x)`` with ``t`` the step clock, the time since the last
 impact) and has an **exact** ``jacobian(t, x) = du/dx``, so the Poincare Jacobian of
-:func:`compass_dmoc.hybrid.limit_cycle.poincare_map` stays exact (no finite-difference fallback is
+:func:`compass_dmoc.hybrid.poincare.poincare_map` stays exact (no finite-difference fallback is
 used by any controller of this module).
 
 Smooth representation of the reference (:class:`GaitReference`)
@@ -134,7 +134,8 @@ from scipy.optimize import minimize
 from .conventions import JOINT_FROM_ABSOLUTE, Actuation, input_map
 from .gait_file import Gait
 from .hybrid import SimpleHybridSystem, compass_gait_system
-from .hybrid.limit_cycle import LimitCycle, LimitCycleError, newton_limit_cycle
+from .hybrid.limit_cycle import LimitCycle, newton_limit_cycle
+from .hybrid.poincare import LimitCycleError
 from .hybrid.system import Controller
 from .parameters import CompassParameters
 

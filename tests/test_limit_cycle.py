@@ -19,13 +19,8 @@ from compass_dmoc.cli import main
 from compass_dmoc.controllers import ControlledSymmetries, controlled_symmetries_limit_cycle
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid import compass_gait_system, impact_map
-from compass_dmoc.hybrid.limit_cycle import (
-    LimitCycle,
-    LimitCycleError,
-    find_limit_cycle,
-    passive_limit_cycle,
-    poincare_map,
-)
+from compass_dmoc.hybrid.limit_cycle import LimitCycle, find_limit_cycle, passive_limit_cycle
+from compass_dmoc.hybrid.poincare import LimitCycleError, poincare_map
 from compass_dmoc.model import PinocchioCompassModel
 from compass_dmoc.paper import (
     PAPER_CS_COST,

@@ -15,7 +15,7 @@ import pytest
 
 from compass_dmoc.cli import main
 from compass_dmoc.gait_file import Gait
-from compass_dmoc.hybrid.limit_cycle import poincare_map
+from compass_dmoc.hybrid.poincare import poincare_map
 from compass_dmoc.stability import (
     finite_difference_poincare_jacobian,
     floquet_analysis,

@@ -12,7 +12,7 @@ from scipy.interpolate import PPoly
 from compass_dmoc.controllers import controlled_symmetries_limit_cycle
 from compass_dmoc.gaits import load_gait
 from compass_dmoc.hybrid import compass_gait_system, limit_cycle
-from compass_dmoc.hybrid.limit_cycle import poincare_map
+from compass_dmoc.hybrid.poincare import poincare_map
 from compass_dmoc.hybrid.simulation import simulate_hybrid
 from compass_dmoc.stability import (
     GEOMETRIC_RATIO,

@@ -26,7 +26,7 @@ import compass_dmoc.hybrid_dmoc.validation as validation_module
 from compass_dmoc.cli import main
 from compass_dmoc.controllers import controlled_symmetries_limit_cycle
 from compass_dmoc.gait_file import Gait, GaitFileError, robot_record
-from compass_dmoc.hybrid.limit_cycle import poincare_map
+from compass_dmoc.hybrid.poincare import poincare_map
 from compass_dmoc.hybrid_dmoc import validate_gait
 from compass_dmoc.model import (
     AnalyticCompassModel,

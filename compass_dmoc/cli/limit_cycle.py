@@ -16,7 +16,8 @@ from typing import Any
 
 from ..controllers import controlled_symmetries_limit_cycle
 from ..conventions import STATE_FIELDS
-from ..hybrid.limit_cycle import LimitCycle, LimitCycleError, passive_limit_cycle
+from ..hybrid.limit_cycle import LimitCycle, passive_limit_cycle
+from ..hybrid.poincare import LimitCycleError
 from ..io import atomic_write_json
 from ..parameters import PAPER_GAMMA
 from . import HelpFormatter, UserError, add_parameter_arguments

@@ -8,8 +8,9 @@ r"""The compass gait as a simple hybrid system, its flow and its limit cycles.
   paper), the controller interface, the compass-gait instance;
 * :mod:`~compass_dmoc.hybrid.simulation` -- the hybrid flow under forced semantics, with
   costs and the variational equations;
-* :mod:`~compass_dmoc.hybrid.limit_cycle` -- the Poincare map, its exact linearization and
-  Newton's method for period-one gaits.
+* :mod:`~compass_dmoc.hybrid.poincare` -- the Poincare map and its exact linearization;
+* :mod:`~compass_dmoc.hybrid.limit_cycle` -- Newton's method on it for period-one gaits,
+  their Floquet multipliers.
 """
 
 from .geometry import (
@@ -30,16 +31,14 @@ from .impact import (
 )
 from .limit_cycle import (
     LimitCycle,
-    LimitCycleError,
-    PoincareEvaluation,
     continuation_guess,
     default_guess,
     effective_slope,
     find_limit_cycle,
     newton_limit_cycle,
     passive_limit_cycle,
-    poincare_map,
 )
+from .poincare import LimitCycleError, PoincareEvaluation, poincare_map
 from .simulation import (
     COST_FIELDS,
     REFERENCE_ATOL,
