@@ -43,15 +43,17 @@ def swing_foot_height(params: CompassParameters, q: ArrayLike) -> Array:
     ``q : (..., 2) rad``; ``sigma = params.slope`` [rad] (positive downhill toward +x).
     """
     q = np.asarray(q, dtype=float)
-    g = params.slope
-    return params.leg_length * (np.cos(q[..., 0] + g) - np.cos(q[..., 1] + g))
+    slope = params.slope
+    return params.leg_length * (np.cos(q[..., 0] + slope) - np.cos(q[..., 1] + slope))
 
 
 def swing_foot_height_gradient(params: CompassParameters, q: ArrayLike) -> Array:
     """``dH/dq = l (-sin(th_s + sigma), sin(th_ns + sigma))`` [m/rad], shape ``(..., 2)``."""
     q = np.asarray(q, dtype=float)
-    g = params.slope
-    return params.leg_length * np.stack([-np.sin(q[..., 0] + g), np.sin(q[..., 1] + g)], axis=-1)
+    slope = params.slope
+    return params.leg_length * np.stack(
+        [-np.sin(q[..., 0] + slope), np.sin(q[..., 1] + slope)], axis=-1
+    )
 
 
 def ground_distance(params: CompassParameters, q: ArrayLike) -> Array:
@@ -60,8 +62,8 @@ def ground_distance(params: CompassParameters, q: ArrayLike) -> Array:
     Signed distance along the ground (positive: the swing foot is ahead, toward +x).
     """
     q = np.asarray(q, dtype=float)
-    g = params.slope
-    return params.leg_length * (np.sin(q[..., 1] + g) - np.sin(q[..., 0] + g))
+    slope = params.slope
+    return params.leg_length * (np.sin(q[..., 1] + slope) - np.sin(q[..., 0] + slope))
 
 
 def step_length(params: CompassParameters, x: ArrayLike) -> float:

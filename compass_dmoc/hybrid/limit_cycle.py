@@ -209,13 +209,14 @@ def effective_slope(system: SimpleHybridSystem, controller: Controller) -> float
 
 def continuation_guess(
     params: CompassParameters,
-    sigma: float,
+    slope: float,
     gamma: float = 0.0,
     *,
     max_solves: int = 40,
 ) -> Array:
     r"""Post-impact guess by continuation from the paper's gait, for a passive-equivalent loop.
 
+    ``slope`` [rad] is the equivalent passive slope ``sigma`` (the ground's plus ``gamma``).
     The passive compass gait depends only on the mass ratio ``beta = m/M``, the slope
     ``sigma`` and the legs' shape ``a/l``, ``I_c/(m l^2)`` (masses scale out; ``l`` and ``g``
     only set the time scale ``sqrt(l/g)``). Starting from the paper's gait (``beta = 1/2``,
@@ -227,12 +228,12 @@ def continuation_guess(
 
     Raises :class:`LimitCycleError` when the path cannot be followed.
     """
-    if not sigma > 0.0:
+    if not slope > 0.0:
         raise LimitCycleError(
-            f"the equivalent passive slope (slope + gamma) is {sigma:.4g} rad: with no downhill "
+            f"the equivalent passive slope (slope + gamma) is {slope:.4g} rad: with no downhill "
             "slope to supply the impact losses there is no walking gait"
         )
-    beta0, sigma0 = 0.5, PAPER_GAMMA
+    beta0, slope0 = 0.5, PAPER_GAMMA
     beta1 = params.mass_leg / params.mass_hip
     com1 = params.com_from_foot / params.leg_length
     inertia1 = params.leg_inertia / (params.mass_leg * params.leg_length**2)
@@ -242,12 +243,12 @@ def continuation_guess(
         return CompassParameters(
             mass_leg=10.0 * beta,
             mass_hip=10.0,
-            slope=(1 - s) * sigma0 + s * sigma,
+            slope=(1 - s) * slope0 + s * slope,
             leg_com=None if params.leg_com is None else (1 - s) * 0.5 + s * com1,
             leg_inertia=s * inertia1 * 10.0 * beta,
         )
 
-    x = PAPER_CS_POST_IMPACT - np.array([sigma0, sigma0, 0.0, 0.0])
+    x = PAPER_CS_POST_IMPACT - np.array([slope0, slope0, 0.0, 0.0])
     s, ds, solves = 0.0, 0.5, 0
     while s < 1.0:
         s_next = min(1.0, s + ds)
@@ -265,7 +266,7 @@ def continuation_guess(
             if ds < 1.0 / 256 or solves >= max_solves:
                 raise LimitCycleError(
                     f"continuation from the paper's gait to m/M = {beta1:.4g}, slope + gamma = "
-                    f"{sigma:.4g} rad lost the gait at m/M = {p_next.mass_leg / 10:.4g}, "
+                    f"{slope:.4g} rad lost the gait at m/M = {p_next.mass_leg / 10:.4g}, "
                     f"slope + gamma = {p_next.slope:.4g} rad"
                 ) from exc
             continue
@@ -334,11 +335,11 @@ def find_limit_cycle(
     try:
         return solve(default_guess(system, controller))
     except LimitCycleError as first:
-        sigma = effective_slope(system, controller)
-        if sigma is None or system.params is None:
+        slope = effective_slope(system, controller)
+        if slope is None or system.params is None:
             raise
         try:
-            x0 = continuation_guess(system.params, sigma, float(getattr(controller, "gamma", 0.0)))
+            x0 = continuation_guess(system.params, slope, float(getattr(controller, "gamma", 0.0)))
         except LimitCycleError as second:
             raise LimitCycleError(
                 f"{first}; {second}", first.best_guess, first.residual
