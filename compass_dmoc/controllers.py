@@ -81,7 +81,7 @@ class ControlledSymmetries:
     def jacobian(self, t: float, x: ArrayLike) -> Array:
         """``du/dx`` (2, 4): ``B^{-1} [dN/dq(q) - dN/dq(q - gamma), 0]``."""
         q = np.asarray(x, dtype=float)[:2]
-        grav_jac = self.model.gravity_jacobian  # type: ignore[attr-defined]
+        grav_jac = self.model.gravity_jacobian
         out = np.zeros((2, 4))
         out[:, :2] = self._b_inv @ (grav_jac(q) - grav_jac(q - self.gamma))
         return out

@@ -56,7 +56,6 @@ from .system import (
     PassiveEquivalent,
     SimpleHybridSystem,
     compass_gait_system,
-    lagrangian_acceleration,
     mechanical_vector_field,
     table_one_vector_field,
 )
@@ -91,7 +90,6 @@ __all__ = [
     "impact_matrices",
     "impact_velocity_matrix",
     "integrate_interval",
-    "lagrangian_acceleration",
     "mechanical_vector_field",
     "newton_limit_cycle",
     "passive_limit_cycle",

@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..conventions import STATE_FIELDS, Actuation, input_map
-from ..model import AnalyticCompassModel, CompassModel, PinocchioCompassModel
+from ..model import AnalyticCompassModel, CompassModel
 from ..model.analytic import CompassCoefficients
 from ..parameters import CompassParameters
 from .geometry import (
@@ -289,43 +289,6 @@ class SimpleHybridSystem:
 # --------------------------------------------------------------------------------------------
 # Continuous dynamics with exact Jacobians
 # --------------------------------------------------------------------------------------------
-def lagrangian_acceleration(
-    model: CompassModel, q: Array, dq: Array, tau: Array
-) -> tuple[Array, Array, Array, Array]:
-    r"""``ddq = M^{-1}(tau - C dq - N)`` and its exact partials, holding ``tau`` fixed.
-
-    Returns ``(ddq (2,), d ddq/dq (2, 2), d ddq/d dq (2, 2), M^{-1} (2, 2))``.
-
-    Analytic model: with ``(C dq)_i = sum_jk Gamma_ijk dq_j dq_k``,
-    ``Gamma_ijk = dM_ij/dq_k - 1/2 dM_jk/dq_i``,
-    ``d ddq/dq_a = M^{-1}(-d(C dq)/dq_a - dN/dq_a - dM/dq_a ddq)``,
-    ``d ddq/d dq = -M^{-1} d(C dq)/d dq``. Pinocchio model: ``computeABADerivatives`` in
-    joint coordinates, mapped by the constant ``A`` (``theta = A^{-1} q_joint``,
-    ``tau_joint = A^{-T} tau``).
-    """
-    if isinstance(model, PinocchioCompassModel):
-        return model.acceleration_derivatives(q, dq, tau)
-    derivs = getattr(model, "mass_matrix_derivatives", None)
-    if derivs is None:
-        raise TypeError(
-            f"{type(model).__name__} provides neither mass_matrix_derivatives nor Pinocchio; "
-            "the exact dynamics Jacobian needs one of them"
-        )
-    mass = model.mass_matrix(q)
-    minv = np.linalg.inv(mass)
-    d1 = derivs(q, 1)  # [i, j, k]
-    d2 = derivs(q, 2)  # [i, j, k, a]
-    gam = d1 - 0.5 * np.transpose(d1, (2, 0, 1))  # Gamma_ijk = dM_ij/dq_k - 1/2 dM_jk/dq_i
-    cdq = np.einsum("ijk,j,k->i", gam, dq, dq)
-    ddq = minv @ (tau - cdq - model.gravity(q))
-    dcdq_ddq = np.einsum("ilk,k->il", gam, dq) + np.einsum("ikl,k->il", gam, dq)
-    dgam = d2 - 0.5 * np.transpose(d2, (2, 0, 1, 3))
-    dcdq_dq = np.einsum("ijka,j,k->ia", dgam, dq, dq)
-    grav_jac = model.gravity_jacobian(q)  # type: ignore[attr-defined]
-    dm_ddq = np.einsum("ija,j->ia", d1, ddq)
-    return ddq, minv @ (-dcdq_dq - grav_jac - dm_ddq), -minv @ dcdq_ddq, minv
-
-
 def table_one_vector_field(
     params: CompassParameters, b: Array
 ) -> tuple[Callable[[Array, Array], Array], Callable[[Array, Array], tuple[Array, Array]]]:
@@ -389,22 +352,18 @@ def mechanical_vector_field(
 ) -> tuple[Callable[[Array, Array], Array], Callable[[Array, Array], tuple[Array, Array]]]:
     """``F(x, u) = (dq, M^{-1}(B u - C dq - N))`` and its exact Jacobian ``(F_x, F_u)``.
 
-    Generic over the model interface (:func:`lagrangian_acceleration`); Pinocchio models
-    use ``aba``. For exactly :class:`AnalyticCompassModel` use the faster scalar
+    Generic over the model interface (the model's ``acceleration`` and
+    ``acceleration_derivatives``: ``aba`` and ``computeABADerivatives`` for Pinocchio
+    models). For exactly :class:`AnalyticCompassModel` use the faster scalar
     :func:`table_one_vector_field`.
     """
 
     def vector_field(x: Array, u: Array) -> Array:
         q, dq = x[:2], x[2:]
-        tau = b @ u
-        if isinstance(model, PinocchioCompassModel):
-            return np.concatenate([dq, model.acceleration(q, dq, tau)])
-        mass = model.mass_matrix(q)
-        rhs = tau - model.coriolis_matrix(q, dq) @ dq - model.gravity(q)
-        return np.concatenate([dq, np.linalg.solve(mass, rhs)])
+        return np.concatenate([dq, model.acceleration(q, dq, b @ u)])
 
     def vector_field_jacobian(x: Array, u: Array) -> tuple[Array, Array]:
-        _, dq_, ddq_, minv = lagrangian_acceleration(model, x[:2], x[2:], b @ u)
+        _, dq_, ddq_, minv = model.acceleration_derivatives(x[:2], x[2:], b @ u)
         fx = np.zeros((4, 4))
         fx[:2, 2:] = np.eye(2)
         fx[2:, :2] = dq_

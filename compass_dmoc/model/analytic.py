@@ -192,3 +192,36 @@ class AnalyticCompassModel:
     def kinetic_energy(self, q: ArrayLike, dq: ArrayLike) -> Array:
         dq = as_configuration(dq)
         return 0.5 * np.einsum("...i,...ij,...j->...", dq, self.mass_matrix(q), dq)
+
+    # -- forward dynamics ------------------------------------------------------------------
+    def acceleration(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike) -> Array:
+        """``ddq = M^{-1}(tau - C dq - N)`` [rad/s^2] (one state)."""
+        q, dq, tau = (np.asarray(a, dtype=float) for a in (q, dq, tau))
+        mass = self.mass_matrix(q)
+        rhs = tau - self.coriolis_matrix(q, dq) @ dq - self.gravity(q)
+        return np.linalg.solve(mass, rhs)
+
+    def acceleration_derivatives(
+        self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike
+    ) -> tuple[Array, Array, Array, Array]:
+        r"""``ddq = M^{-1}(tau - C dq - N)`` and its exact partials, holding ``tau`` fixed.
+
+        One state. Returns ``(ddq (2,), d ddq/dq (2, 2), d ddq/d dq (2, 2), M^{-1} (2, 2))``. With
+        ``(C dq)_i = sum_jk Gamma_ijk dq_j dq_k``, ``Gamma_ijk = dM_ij/dq_k - 1/2 dM_jk/dq_i``,
+        ``d ddq/dq_a = M^{-1}(-d(C dq)/dq_a - dN/dq_a - dM/dq_a ddq)``,
+        ``d ddq/d dq = -M^{-1} d(C dq)/d dq``.
+        """
+        q, dq, tau = (np.asarray(a, dtype=float) for a in (q, dq, tau))
+        mass = self.mass_matrix(q)
+        minv = np.linalg.inv(mass)
+        d1 = self.mass_matrix_derivatives(q, 1)  # [i, j, k]
+        d2 = self.mass_matrix_derivatives(q, 2)  # [i, j, k, a]
+        gam = d1 - 0.5 * np.transpose(d1, (2, 0, 1))  # Gamma_ijk = dM_ij/dq_k - 1/2 dM_jk/dq_i
+        cdq = np.einsum("ijk,j,k->i", gam, dq, dq)
+        ddq = minv @ (tau - cdq - self.gravity(q))
+        dcdq_ddq = np.einsum("ilk,k->il", gam, dq) + np.einsum("ikl,k->il", gam, dq)
+        dgam = d2 - 0.5 * np.transpose(d2, (2, 0, 1, 3))
+        dcdq_dq = np.einsum("ijka,j,k->ia", dgam, dq, dq)
+        grav_jac = self.gravity_jacobian(q)
+        dm_ddq = np.einsum("ija,j->ia", d1, ddq)
+        return ddq, minv @ (-dcdq_dq - grav_jac - dm_ddq), -minv @ dcdq_ddq, minv

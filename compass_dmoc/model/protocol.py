@@ -55,6 +55,29 @@ class CompassModel(Protocol):
         """``T = 1/2 dq^T M(q) dq`` [J], shape ``(...)``."""
         ...
 
+    def mass_matrix_derivatives(self, q: ArrayLike, order: int) -> Array:
+        """``d^k M/dq^k`` [kg m^2/rad^k], ``k = order`` in 1..3, shape
+        ``(..., 2, 2) + (2,) * k``."""
+        ...
+
+    def gravity_jacobian(self, q: ArrayLike) -> Array:
+        """``dN/dq`` [N m/rad], shape ``(..., 2, 2)``, entry ``[i, a] = dN_i/dq_a``."""
+        ...
+
+    def gravity_hessian(self, q: ArrayLike) -> Array:
+        """``d^2N/dq^2`` [N m/rad^2], shape ``(..., 2, 2, 2)``."""
+        ...
+
+    def acceleration(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike) -> Array:
+        """``ddq = M^{-1}(tau - C dq - N)`` [rad/s^2] at one state, generalized forces ``tau``."""
+        ...
+
+    def acceleration_derivatives(
+        self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike
+    ) -> tuple[Array, Array, Array, Array]:
+        """``(ddq, d ddq/dq, d ddq/d dq, M^{-1})`` at one state, holding ``tau`` fixed."""
+        ...
+
 
 def coriolis_force(model: CompassModel, q: ArrayLike, dq: ArrayLike) -> Array:
     """``C(q, dq) dq`` [N m], shape ``(..., 2)``."""
