@@ -45,6 +45,7 @@ from .simulation import (
     REFERENCE_RTOL,
     FlowInterval,
     HybridFlow,
+    apply_reset,
     closed_loop_jacobian,
     integrate_interval,
     simulate_hybrid,
@@ -61,6 +62,7 @@ from .system import (
 )
 
 __all__ = [
+    "apply_reset",
     "COST_FIELDS",
     "Controller",
     "FlowInterval",

@@ -18,6 +18,7 @@ the analytic model): about 0.2 s for the paper's gait, a few seconds with contin
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,6 +34,7 @@ from .poincare import LimitCycleError, PoincareEvaluation, poincare_map
 from .simulation import FlowInterval
 from .system import (
     Controller,
+    LinearSection,
     Passive,
     PassiveEquivalent,
     SimpleHybridSystem,
@@ -392,7 +394,75 @@ def newton_limit_cycle(
     if x_guess.shape != (system.n_state,) or not np.all(np.isfinite(x_guess)):
         raise ValueError(f"guess must be a finite ({system.n_state},) state, got {x_guess!r}")
     cmat, tmat = section.coordinates_jacobian(), section.chart_jacobian()
+    evaluate = _section_residual(system, controller, t_max, jacobian_error_control)
+    z = section.coordinates(x_guess)
+    res = evaluate(z)
+    if res is None:
+        raise LimitCycleError(
+            f"no step from the initial guess {state_to_dict(section.chart(z))} ends in an impact",
+            best_guess=section.chart(z),
+        )
+    ev, r = res
+    best = (float(np.max(np.abs(r))), z)
+    for iteration in range(1, max_iterations + 1):
+        dz = _newton_step(ev, r, cmat, tmat, section, best)
+        norm_r = float(np.max(np.abs(r)))
+        try:
+            lam, trial = _step_halving(evaluate, z, dz, norm_r, tol)
+        except LimitCycleError as exc:
+            raise LimitCycleError(
+                f"Newton line search failed at iteration {iteration} "
+                f"(residual {norm_r:.3g}); no limit cycle near the guess",
+                best_guess=section.chart(best[1]),
+                residual=best[0],
+            ) from exc
+        z = z + lam * dz
+        ev, r = trial
+        norm = float(np.max(np.abs(r)))
+        if norm < best[0]:
+            best = (norm, z)
+        if norm < tol:
+            return _limit_cycle(system, controller, ev, iteration, norm)
+    raise LimitCycleError(
+        f"Newton did not converge in {max_iterations} iterations (residual {best[0]:.3g})",
+        best_guess=section.chart(best[1]),
+        residual=best[0],
+    )
+
+
+def _newton_step(
+    ev: PoincareEvaluation,
+    r: Array,
+    cmat: Array,
+    tmat: Array,
+    section: LinearSection,
+    best: tuple[float, Array],
+) -> NDArray[Any]:
+    """``dz = -(DP_z - I)^{-1} r`` with ``DP_z = C DP T``; :class:`LimitCycleError` (with the
+    best iterate ``best = (residual, z)``) when ``DP_z`` has a multiplier 1."""
+    assert ev.jacobian is not None
+    jz = cmat @ ev.jacobian @ tmat
     eye = np.eye(tmat.shape[1])
+    try:
+        return np.linalg.solve(jz - eye, -r)
+    except np.linalg.LinAlgError as exc:
+        raise LimitCycleError(
+            f"Newton step undefined (a Floquet multiplier equals 1): {exc}",
+            best_guess=section.chart(best[1]),
+            residual=best[0],
+        ) from exc
+
+
+def _section_residual(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    t_max: float,
+    jacobian_error_control: bool,
+) -> Callable[..., tuple[PoincareEvaluation, Array] | None]:
+    """``evaluate(z, jacobian=True)``: the Poincare map at the section coordinates ``z`` and
+    the residual ``P_z(z) - z``, or None when the step does not end in an impact."""
+    section = system.section
+    assert section is not None
 
     def evaluate(z: Array, jacobian: bool = True) -> tuple[PoincareEvaluation, Array] | None:
         try:
@@ -408,63 +478,39 @@ def newton_limit_cycle(
             return None
         return ev, section.coordinates(ev.x_next) - z
 
-    z = section.coordinates(x_guess)
-    res = evaluate(z)
-    if res is None:
-        raise LimitCycleError(
-            f"no step from the initial guess {state_to_dict(section.chart(z))} ends in an impact",
-            best_guess=section.chart(z),
-        )
-    ev, r = res
-    best = (float(np.max(np.abs(r))), z)
-    for iteration in range(1, max_iterations + 1):
-        assert ev.jacobian is not None
-        jz = cmat @ ev.jacobian @ tmat
-        try:
-            dz = np.linalg.solve(jz - eye, -r)
-        except np.linalg.LinAlgError as exc:
-            raise LimitCycleError(
-                f"Newton step undefined (a Floquet multiplier equals 1): {exc}",
-                best_guess=section.chart(best[1]),
-                residual=best[0],
-            ) from exc
-        norm_r = float(np.max(np.abs(r)))
-        lam = 1.0
-        while True:
-            # a shortened step is often rejected: its trial skips the variational
-            # equations, which only the accepted point needs (they cost 2-3x the plain
-            # step, measured)
-            with_jacobian = lam == 1.0
-            trial = evaluate(z + lam * dz, jacobian=with_jacobian)
-            accept = trial is not None and (
-                float(np.max(np.abs(trial[1]))) < max(norm_r, tol) or norm_r < 10 * tol
-            )  # the second: converged to round-off, accept the full step
-            if accept and not with_jacobian:
-                trial = evaluate(z + lam * dz)
-                accept = trial is not None
-            if accept:
-                break
-            lam *= 0.5
-            if lam < 1e-4:
-                raise LimitCycleError(
-                    f"Newton line search failed at iteration {iteration} "
-                    f"(residual {norm_r:.3g}); no limit cycle near the guess",
-                    best_guess=section.chart(best[1]),
-                    residual=best[0],
-                )
-        assert trial is not None
-        z = z + lam * dz
-        ev, r = trial
-        norm = float(np.max(np.abs(r)))
-        if norm < best[0]:
-            best = (norm, z)
-        if norm < tol:
-            return _limit_cycle(system, controller, ev, iteration, norm)
-    raise LimitCycleError(
-        f"Newton did not converge in {max_iterations} iterations (residual {best[0]:.3g})",
-        best_guess=section.chart(best[1]),
-        residual=best[0],
-    )
+    return evaluate
+
+
+def _step_halving(
+    evaluate: Callable[..., tuple[PoincareEvaluation, Array] | None],
+    z: Array,
+    dz: NDArray[Any],
+    norm_r: float,
+    tol: float,
+) -> tuple[float, tuple[PoincareEvaluation, Array]]:
+    """The Newton step length ``lam`` in 1, 1/2, 1/4, ... and its evaluation: the first whose
+    step ends in an impact without raising the residual ``norm_r`` (or any, once
+    ``norm_r < 10 tol``: converged to round-off). Raises :class:`LimitCycleError` below
+    ``lam = 1e-4``."""
+    lam = 1.0
+    while True:
+        # a shortened step is often rejected: its trial skips the variational
+        # equations, which only the accepted point needs (they cost 2-3x the plain
+        # step, measured)
+        with_jacobian = lam == 1.0
+        trial = evaluate(z + lam * dz, jacobian=with_jacobian)
+        accept = trial is not None and (
+            float(np.max(np.abs(trial[1]))) < max(norm_r, tol) or norm_r < 10 * tol
+        )  # the second: converged to round-off, accept the full step
+        if accept and not with_jacobian:
+            trial = evaluate(z + lam * dz)
+            accept = trial is not None
+        if accept:
+            assert trial is not None
+            return lam, trial
+        lam *= 0.5
+        if lam < 1e-4:
+            raise LimitCycleError("no step length down to 1e-4 lowers the residual")
 
 
 def _limit_cycle(

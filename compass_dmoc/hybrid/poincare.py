@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..conventions import state_to_dict
-from .simulation import FlowInterval, integrate_interval
+from .simulation import FlowInterval, apply_reset, integrate_interval
 from .system import Controller, SimpleHybridSystem
 
 Array = NDArray[np.float64]
@@ -109,10 +109,7 @@ def poincare_map(
             f"the step from {state_to_dict(x)} did not end in an impact: {message}"
         )
     xm = interval.pre_impact
-    xp = np.asarray(system.reset(xm), dtype=float)
-    interval.post_impact = xp
-    if system.kinetic_energy is not None:
-        interval.impact_energy_loss = float(system.kinetic_energy(xm) - system.kinetic_energy(xp))
+    xp = apply_reset(system, interval)
     out = PoincareEvaluation(x=x, x_next=xp, interval=interval)
     if jacobian:
         phi = interval.state_transition

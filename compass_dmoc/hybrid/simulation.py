@@ -39,6 +39,7 @@ Numerics
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -261,6 +262,123 @@ def _segment_breaks(controller: Controller, t0: float, t_end: float) -> list[flo
     return [b for b in clock if t0 < t0 + b < t_end]
 
 
+def _augmented_rhs(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    t0: float,
+    seg: list[float],
+    variational: bool,
+) -> Callable[[float, Array], Array]:
+    """``dy/dt`` of the augmented state ``y = (x, J_1, J_2, W[, vec Phi])`` (module docstring).
+
+    The controller sees the step clock ``t - t0`` clamped into ``seg`` (the segment between
+    breakpoints being integrated; the caller moves it).
+    """
+    n, b = system.n_state, np.asarray(system.input_map, dtype=float)
+    n_y = n + _N_COST + (n * n if variational else 0)
+    # a controller that gives u and du/dx from one evaluation saves one per stage
+    both = getattr(controller, "value_and_jacobian", None) if variational else None
+
+    def rhs(t: float, y: Array) -> Array:
+        x = y[:n]
+        s = min(max(t - t0, seg[0]), seg[1])
+        du = None
+        if both is not None:
+            u, du = both(s, x)
+            u = np.asarray(u, dtype=float)
+        else:
+            u = np.asarray(controller(s, x), dtype=float)
+        tau = b @ u
+        tau_sq = float(tau @ tau)
+        dy = np.empty(n_y)
+        dy[:n] = system.vector_field(x, u)
+        dy[n] = math.sqrt(tau_sq)
+        dy[n + 1] = tau_sq
+        dy[n + 2] = float(x[n // 2 :] @ tau)
+        if variational:
+            a = closed_loop_jacobian(system, controller, s, x, u, du)
+            dy[n + _N_COST :] = (a @ y[n + _N_COST :].reshape(n, n)).ravel()
+        return dy
+
+    return rhs
+
+
+def _guard_crossing(
+    system: SimpleHybridSystem, dense: Any, t_prev: float, t_next: float, t0: float
+) -> float | None:
+    """The first downward zero of ``H`` on the step ``[t_prev, t_next]`` (dense output
+    ``dense``) that is at least ``_MIN_INTERVAL`` after ``t0`` and meets the guard
+    condition, or None: ``H`` at ``_GUARD_SAMPLES`` sub-steps, then ``brentq``."""
+    n = system.n_state
+
+    def guard_fn(t: float) -> float:
+        return float(system.unilateral_constraint(np.asarray(dense(t))[:n]))
+
+    sub = np.linspace(t_prev, t_next, _GUARD_SAMPLES + 1)
+    x_sub = np.asarray(dense(sub))[:n]  # one call for all sub-points
+    hs = [float(system.unilateral_constraint(x_sub[:, k])) for k in range(sub.size)]
+    for i in range(_GUARD_SAMPLES):
+        if not (hs[i] > 0.0 >= hs[i + 1]):
+            continue
+        root = brentq(guard_fn, sub[i], sub[i + 1], xtol=1e-15, rtol=1e-15)
+        if root - t0 < _MIN_INTERVAL:
+            continue
+        if system.guard_condition(np.asarray(dense(root))[:n]):
+            return float(root)
+    return None
+
+
+def _flow_interval(
+    controller: Controller,
+    t0: float,
+    ts: list[float],
+    ys: list[Array],
+    interps: list[Any],
+    status: str,
+    n: int,
+    variational: bool,
+    dense_output: bool,
+) -> FlowInterval:
+    """The :class:`FlowInterval` of the integrated steps (times ``ts``, augmented states
+    ``ys``, dense outputs ``interps``)."""
+    t_arr = np.asarray(ts)
+    y_arr = np.asarray(ys)
+    x_arr = y_arr[:, :n]
+    cost = {k: float(y_arr[-1, n + i]) for i, k in enumerate(COST_FIELDS)}
+    if len(ts) < 2:
+        raise RuntimeError("the ODE solver took no step")  # pragma: no cover
+    dense_sol = sint.OdeSolution(t_arr, interps) if dense_output else None
+    phi = y_arr[-1, n + _N_COST :].reshape(n, n).copy() if variational else None
+    return FlowInterval(
+        t0=float(t0),
+        t1=float(t_arr[-1]),
+        t=t_arr,
+        x=x_arr,
+        pre_impact=x_arr[-1].copy() if status == "impact" else None,
+        post_impact=None,
+        cost=cost,
+        dense=dense_sol,
+        controller=controller,
+        state_transition=phi,
+    )
+
+
+def _augmented_start(
+    x0: Array, n_y: int, variational: bool, atol: float, variational_error_control: bool
+) -> tuple[Array, Array]:
+    """``y(t0) = (x0, 0, 0, 0[, vec I])`` and the absolute tolerance of each entry of ``y``."""
+    n = x0.size
+    y0 = np.zeros(n_y)
+    y0[:n] = x0
+    if variational:
+        y0[n + _N_COST :] = np.eye(n).ravel()
+    tolerance = np.full(n_y, float(atol))
+    if not variational_error_control:
+        # the step size follows the state and the quadratures; Phi rides on those steps
+        tolerance[n + _N_COST :] = np.inf
+    return y0, tolerance
+
+
 def integrate_interval(
     system: SimpleHybridSystem,
     controller: Controller,
@@ -289,46 +407,16 @@ def integrate_interval(
     accurate to its tolerance, not far beyond it).
     """
     x0 = np.asarray(x0, dtype=float).reshape(system.n_state)
-    n, b = system.n_state, np.asarray(system.input_map, dtype=float)
+    n = system.n_state
     n_y = n + _N_COST + (n * n if variational else 0)
 
     # segment of the step clock being integrated (the whole interval without breakpoints)
     seg = [-np.inf, np.inf]
     breaks = _segment_breaks(controller, t0, t_end)
+    rhs = _augmented_rhs(system, controller, t0, seg, variational)
 
-    # a controller that gives u and du/dx from one evaluation saves one per stage
-    both = getattr(controller, "value_and_jacobian", None) if variational else None
-
-    def rhs(t: float, y: Array) -> Array:
-        x = y[:n]
-        s = min(max(t - t0, seg[0]), seg[1])
-        du = None
-        if both is not None:
-            u, du = both(s, x)
-            u = np.asarray(u, dtype=float)
-        else:
-            u = np.asarray(controller(s, x), dtype=float)
-        tau = b @ u
-        tau_sq = float(tau @ tau)
-        dy = np.empty(n_y)
-        dy[:n] = system.vector_field(x, u)
-        dy[n] = math.sqrt(tau_sq)
-        dy[n + 1] = tau_sq
-        dy[n + 2] = float(x[n // 2 :] @ tau)
-        if variational:
-            a = closed_loop_jacobian(system, controller, s, x, u, du)
-            dy[n + _N_COST :] = (a @ y[n + _N_COST :].reshape(n, n)).ravel()
-        return dy
-
-    y0 = np.zeros(n_y)
-    y0[:n] = x0
-    if variational:
-        y0[n + _N_COST :] = np.eye(n).ravel()
+    y0, tolerance = _augmented_start(x0, n_y, variational, atol, variational_error_control)
     solver_class = _solver_class(method)
-    tolerance = np.full(n_y, float(atol))
-    if not variational_error_control:
-        # the step size follows the state and the quadratures; Phi rides on those steps
-        tolerance[n + _N_COST :] = np.inf
 
     def start_segment(i: int, t_start: float, y_start: Array) -> Any:
         # clamp the clock with the breakpoints themselves (t0 + b - t0 may round below b)
@@ -339,13 +427,8 @@ def integrate_interval(
 
     segment = 0
     solver = start_segment(segment, t0, y0)
-
-    def guard_fn(dense: Any, t: float) -> float:
-        return float(system.unilateral_constraint(np.asarray(dense(t))[:n]))
-
     ts, ys, interps = [t0], [y0], []
     status, message = "no_impact", f"no impact within t_max = {t_end:.6g} s"
-    t_hit: float | None = None
     while True:
         if solver.status == "finished" and segment < len(breaks):
             segment += 1  # a breakpoint: restart the solver there
@@ -360,20 +443,7 @@ def integrate_interval(
             break
         if dense_output or _may_cross_guard(system, solver, t_prev, y_prev, f_prev, n):
             dense = solver.dense_output()
-            sub = np.linspace(t_prev, solver.t, _GUARD_SAMPLES + 1)
-            x_sub = np.asarray(dense(sub))[:n]  # one call for all sub-points
-            hs = [float(system.unilateral_constraint(x_sub[:, k])) for k in range(sub.size)]
-            for i in range(_GUARD_SAMPLES):
-                if not (hs[i] > 0.0 >= hs[i + 1]):
-                    continue
-                root = brentq(
-                    lambda s, d=dense: guard_fn(d, s), sub[i], sub[i + 1], xtol=1e-15, rtol=1e-15
-                )
-                if root - t0 < _MIN_INTERVAL:
-                    continue
-                if system.guard_condition(np.asarray(dense(root))[:n]):
-                    t_hit = float(root)
-                    break
+            t_hit = _guard_crossing(system, dense, t_prev, solver.t, t0)
             if t_hit is not None:
                 interps.append(dense)
                 ts.append(t_hit)
@@ -389,27 +459,21 @@ def integrate_interval(
             status, message = "fell", f"{reason} (t = {solver.t:.6g} s)"
             break
 
-    t_arr = np.asarray(ts)
-    y_arr = np.asarray(ys)
-    x_arr = y_arr[:, :n]
-    cost = {k: float(y_arr[-1, n + i]) for i, k in enumerate(COST_FIELDS)}
-    if len(ts) < 2:
-        raise RuntimeError("the ODE solver took no step")  # pragma: no cover
-    dense_sol = sint.OdeSolution(t_arr, interps) if dense_output else None
-    phi = y_arr[-1, n + _N_COST :].reshape(n, n).copy() if variational else None
-    interval = FlowInterval(
-        t0=float(t0),
-        t1=float(t_arr[-1]),
-        t=t_arr,
-        x=x_arr,
-        pre_impact=x_arr[-1].copy() if status == "impact" else None,
-        post_impact=None,
-        cost=cost,
-        dense=dense_sol,
-        controller=controller,
-        state_transition=phi,
-    )
+    interval = _flow_interval(controller, t0, ts, ys, interps, status, n, variational, dense_output)
     return interval, status, message
+
+
+def apply_reset(system: SimpleHybridSystem, interval: FlowInterval) -> Array:
+    """``x^+ = R(x^-)`` at the end of an interval that ended in an impact: sets the
+    interval's ``post_impact`` and ``impact_energy_loss = T(x^-) - T(x^+)`` [J] (when the
+    system has ``kinetic_energy``) and returns ``x^+``."""
+    assert interval.pre_impact is not None
+    interval.post_impact = np.asarray(system.reset(interval.pre_impact), dtype=float)
+    if system.kinetic_energy is not None:
+        interval.impact_energy_loss = float(
+            system.kinetic_energy(interval.pre_impact) - system.kinetic_energy(interval.post_impact)
+        )
+    return interval.post_impact
 
 
 def simulate_hybrid(
@@ -483,14 +547,7 @@ def simulate_hybrid(
         if st != "impact":
             status, message = st, msg
             break
-        assert interval.pre_impact is not None
-        interval.post_impact = np.asarray(system.reset(interval.pre_impact), dtype=float)
-        if system.kinetic_energy is not None:
-            interval.impact_energy_loss = float(
-                system.kinetic_energy(interval.pre_impact)
-                - system.kinetic_energy(interval.post_impact)
-            )
-        x, t = interval.post_impact, interval.t1
+        x, t = apply_reset(system, interval), interval.t1
     if status == "completed":
         message = f"{len(intervals)} impact(s), last at t = {t:.10g} s"
     return HybridFlow(intervals=intervals, status=status, message=message)

@@ -34,6 +34,26 @@ The unilateral constraint is the swing-foot height ``H`` of
 -2 sigma`` with the swing foot ahead), the reset the plastic impact of
 :mod:`compass_dmoc.hybrid.impact`. The post-impact states lie on the hyperplane
 ``th_s + th_ns = -2 sigma``, which is the Poincare section (:class:`LinearSection`).
+
+Routes (the model decides;
+:class:`~compass_dmoc.model.pinocchio.PinocchioCompassModel` says which of its
+quantities come from Pinocchio and which from its load-verified identified compass
+``model.params``):
+
+* vector field and its Jacobian: the analytic model's scalar closed form
+  (:func:`table_one_vector_field`); for any other model ``aba`` /
+  ``computeABADerivatives`` or the model's ``M, C, N`` (:func:`mechanical_vector_field`);
+* reset :func:`~compass_dmoc.hybrid.impact.impact_map` (``impulseDynamics`` for a
+  Pinocchio model); its Jacobian
+  :func:`~compass_dmoc.hybrid.impact.closed_form_impact_jacobian` of ``model.params`` (for
+  a loaded URDF: the identified compass whose impact map the load verified against
+  ``impulseDynamics``);
+* ``H = l (cos(th_s + sigma) - cos(th_ns + sigma))`` with ``l = model.params.leg_length``
+  (for a loaded URDF the verified swing-foot frame placement); guard: ``H = 0``,
+  ``dH/dt < 0``, and the swing foot ahead by more than ``SCUFF_TOLERANCE l``
+  (:func:`~compass_dmoc.hybrid.geometry.ground_distance`).
+* Failure: the hip at or below the ground (``|th_s + sigma| >= pi/2``).
+* Section: post-impact states, ``th_s + th_ns = -2 sigma``.
 """
 
 from __future__ import annotations
@@ -394,25 +414,7 @@ def compass_gait_system(
         Input set: generalized forces ``B = I`` (the paper), ``full`` (ankle, hip:
         ``B = A^T``) or ``under`` (hip only).
 
-    Notes
-    -----
-    Routes (the model decides;
-    :class:`~compass_dmoc.model.pinocchio.PinocchioCompassModel` says which of its
-    quantities come from Pinocchio and which from its load-verified identified compass
-    ``model.params``):
-
-    * vector field and its Jacobian: the analytic model's scalar closed form
-      (:func:`table_one_vector_field`); for any other model ``aba`` /
-      ``computeABADerivatives`` or the model's ``M, C, N`` (:func:`mechanical_vector_field`);
-    * reset :func:`impact_map` (``impulseDynamics`` for a Pinocchio model); its Jacobian
-      :func:`closed_form_impact_jacobian` of ``model.params`` (for a loaded URDF: the
-      identified compass whose impact map the load verified against ``impulseDynamics``);
-    * ``H = l (cos(th_s + sigma) - cos(th_ns + sigma))`` with ``l = model.params.leg_length``
-      (for a loaded URDF the verified swing-foot frame placement); guard: ``H = 0``,
-      ``dH/dt < 0``, and the swing foot ahead by more than ``SCUFF_TOLERANCE l``
-      (:func:`ground_distance`).
-    * Failure: the hip at or below the ground (``|th_s + sigma| >= pi/2``).
-    * Section: post-impact states, ``th_s + th_ns = -2 sigma``.
+    The routes each quantity takes are in the module docstring.
     """
     if model is None:
         params = params or CompassParameters()

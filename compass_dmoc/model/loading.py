@@ -253,6 +253,47 @@ def _check_names(model: Any, ankle_joint: str | None, hip_joint: str | None) -> 
             )
 
 
+def _general_compass(
+    stance: tuple[float, ...], swing: tuple[float, ...], length: float
+) -> tuple[float, float, float, float, float]:
+    """``(m, M, a, I_s, I_n)`` from the two legs' moments ``(mu, S, x, J)`` about the hip
+    (module docstring): ``M = |mu_1 - mu_2|``, ``m = min(mu_1, mu_2)``, ``a = l - S/m`` and
+    each leg's ``I = J - m b^2``; raises :class:`URDFModelError` unless they are the general
+    compass's (a hip mass, identical legs, the centre of mass on the leg)."""
+    tol = IDENTIFICATION_TOLERANCE
+    mass_hip = abs(stance[0] - swing[0])
+    mass_leg = min(stance[0], swing[0])
+    if mass_leg <= 0.0:
+        raise URDFModelError("a leg has no mass; each leg needs a mass > 0")
+    if mass_hip <= tol * mass_leg:
+        raise URDFModelError(
+            "no hip mass: both legs weigh the same; add the hip point mass as a fixed child "
+            "link of a leg, on the hip axis"
+        )
+    a_s, a_n = length - stance[1] / mass_leg, length - swing[1] / mass_leg
+    if abs(a_s - a_n) > tol * length:
+        raise URDFModelError(
+            f"legs are not identical: mass {stance[0]:.9g} vs {swing[0]:.9g} kg (stance vs "
+            f"swing, everything fixed to them) and, with the difference {mass_hip:.6g} kg "
+            f"taken as the hip point mass, centre of mass along the leg {a_s:.9g} vs "
+            f"{a_n:.9g} m from the foot"
+        )
+    b = stance[1] / mass_leg
+    i_s, i_n = stance[3] - mass_leg * b * b, swing[3] - mass_leg * b * b
+    if abs(i_s - i_n) > tol * mass_leg * length**2:
+        raise URDFModelError(
+            f"legs are not identical: inertia about y (about the centre of mass) {i_s:.9g} vs "
+            f"{i_n:.9g} kg m^2 (stance vs swing, the hip mass counted as a point on the hip "
+            "axis; a hip body with an inertia of its own or off the hip axis shows here)"
+        )
+    if not -tol * length <= a_s <= length * (1.0 + tol):
+        raise URDFModelError(
+            f"the legs' centre of mass is {a_s:.6g} m from the foot along the leg, outside the "
+            f"leg [0, {length:.6g}] m"
+        )
+    return mass_leg, mass_hip, a_s, i_s, i_n
+
+
 def identify_compass(
     text: str,
     *,
@@ -302,36 +343,7 @@ def identify_compass(
                 f"the {leg} leg's centre of mass is off the leg axis by {x / mu:.6g} m in the "
                 "walking plane (everything fixed to the leg included)"
             )
-    mass_hip = abs(stance[0] - swing[0])
-    mass_leg = min(stance[0], swing[0])
-    if mass_leg <= 0.0:
-        raise URDFModelError("a leg has no mass; each leg needs a mass > 0")
-    if mass_hip <= tol * mass_leg:
-        raise URDFModelError(
-            "no hip mass: both legs weigh the same; add the hip point mass as a fixed child "
-            "link of a leg, on the hip axis"
-        )
-    a_s, a_n = length - stance[1] / mass_leg, length - swing[1] / mass_leg
-    if abs(a_s - a_n) > tol * length:
-        raise URDFModelError(
-            f"legs are not identical: mass {stance[0]:.9g} vs {swing[0]:.9g} kg (stance vs "
-            f"swing, everything fixed to them) and, with the difference {mass_hip:.6g} kg "
-            f"taken as the hip point mass, centre of mass along the leg {a_s:.9g} vs "
-            f"{a_n:.9g} m from the foot"
-        )
-    b = stance[1] / mass_leg
-    i_s, i_n = stance[3] - mass_leg * b * b, swing[3] - mass_leg * b * b
-    if abs(i_s - i_n) > tol * mass_leg * length**2:
-        raise URDFModelError(
-            f"legs are not identical: inertia about y (about the centre of mass) {i_s:.9g} vs "
-            f"{i_n:.9g} kg m^2 (stance vs swing, the hip mass counted as a point on the hip "
-            "axis; a hip body with an inertia of its own or off the hip axis shows here)"
-        )
-    if not -tol * length <= a_s <= length * (1.0 + tol):
-        raise URDFModelError(
-            f"the legs' centre of mass is {a_s:.6g} m from the foot along the leg, outside the "
-            f"leg [0, {length:.6g}] m"
-        )
+    mass_leg, mass_hip, a_s, i_s, i_n = _general_compass(stance, swing, length)
     absolute_from_joint = np.array([[-signs[0], 0.0], [-signs[0], -signs[1]]])
     joint_map = JointMap(
         absolute_from_joint=absolute_from_joint,
