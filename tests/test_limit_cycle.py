@@ -19,8 +19,14 @@ from compass_dmoc.cli import main
 from compass_dmoc.controllers import ControlledSymmetries, controlled_symmetries_limit_cycle
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid import compass_gait_system, impact_map
-from compass_dmoc.hybrid.limit_cycle import LimitCycle, find_limit_cycle, passive_limit_cycle
+from compass_dmoc.hybrid.limit_cycle import (
+    LimitCycle,
+    effective_slope,
+    find_limit_cycle,
+    passive_limit_cycle,
+)
 from compass_dmoc.hybrid.poincare import LimitCycleError, poincare_map
+from compass_dmoc.hybrid.system import Passive
 from compass_dmoc.model import PinocchioCompassModel
 from compass_dmoc.paper import (
     PAPER_CS_COST,
@@ -216,6 +222,26 @@ def test_other_parameters_converge() -> None:
         )
 
 
+def test_the_equivalent_passive_slope_is_the_grounds_plus_gamma() -> None:
+    """Spong & Bullo: controlled symmetries with angle gamma on slope s is the passive walker
+    on s + gamma; the passive walker is itself; another controller has no such slope."""
+    system = compass_gait_system(CompassParameters(slope=0.02))
+    assert effective_slope(system, Passive()) == 0.02
+    cs_loop = ControlledSymmetries(system.model, 0.05)
+    assert effective_slope(system, cs_loop) == pytest.approx(0.07, abs=1e-15)
+
+    class Tracker:
+        name, actuation = "tracker", "generalized"
+
+        def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+            return np.zeros(2)
+
+        def jacobian(self, t: float, x: np.ndarray) -> None:
+            return None
+
+    assert effective_slope(system, Tracker()) is None
+
+
 def test_explicit_guess_is_projected_onto_the_section(cs: LimitCycle) -> None:
     off = cs.post_impact + np.array([0.01, 0.03, -0.05, 0.04])  # th_s + th_ns != 0
     lc = find_limit_cycle(cs.system, cs.controller, off)
@@ -226,8 +252,6 @@ def test_explicit_guess_is_projected_onto_the_section(cs: LimitCycle) -> None:
 
 def test_no_cycle_raises_limit_cycle_error() -> None:
     system = compass_gait_system()  # flat ground, no control: the walker stops and falls
-    from compass_dmoc.hybrid.system import Passive
-
     with pytest.raises(LimitCycleError) as info:
         find_limit_cycle(system, Passive())
     assert info.value.best_guess is not None and info.value.best_guess.shape == (4,)
