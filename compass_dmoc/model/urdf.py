@@ -40,34 +40,37 @@ def _inertial(mass: float, z: float, inertia: float = 0.0) -> str:
     )
 
 
-def _revolute(name: str, parent: str, child: str, z: float) -> str:
+def _joint(name: str, kind: str, parent: str, child: str, z: float = 0.0, body: str = "") -> str:
+    """A ``<joint>`` of type ``kind``, its origin ``z`` [m] along the parent's z axis, then
+    ``body`` (axis and limits)."""
     return (
-        f'  <joint name="{name}" type="revolute">\n'
+        f'  <joint name="{name}" type="{kind}">\n'
         f'    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
-        f'    <origin xyz="0 0 {z:.17g}" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>\n'
+        f'    <origin xyz="0 0 {z:.17g}" rpy="0 0 0"/>\n{body}'
+        "  </joint>\n"
+    )
+
+
+def _revolute(name: str, parent: str, child: str, z: float) -> str:
+    limit = (
         '    <limit lower="-6.283185307179586" upper="6.283185307179586"'
         ' effort="1000" velocity="100"/>\n'
-        "  </joint>\n"
     )
+    return _joint(name, "revolute", parent, child, z, '    <axis xyz="0 -1 0"/>\n' + limit)
 
 
-def _prismatic(name: str, parent: str, child: str, axis: str) -> str:
-    return (
-        f'  <joint name="{name}" type="prismatic">\n'
-        f'    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
-        f'    <origin xyz="0 0 0" rpy="0 0 0"/>\n    <axis xyz="{axis}"/>\n'
-        '    <limit lower="-1000" upper="1000" effort="1000" velocity="100"/>\n'
-        "  </joint>\n"
+def _prismatic(
+    name: str, parent: str, child: str, axis: str, bound: float = 1000.0, effort: float = 1000.0
+) -> str:
+    limit = (
+        f'    <limit lower="{-bound:.17g}" upper="{bound:.17g}" effort="{effort:.17g}"'
+        ' velocity="100"/>\n'
     )
+    return _joint(name, "prismatic", parent, child, 0.0, f'    <axis xyz="{axis}"/>\n' + limit)
 
 
 def _fixed(name: str, parent: str, child: str, z: float) -> str:
-    return (
-        f'  <joint name="{name}" type="fixed">\n'
-        f'    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
-        f'    <origin xyz="0 0 {z:.17g}" rpy="0 0 0"/>\n'
-        "  </joint>\n"
-    )
+    return _joint(name, "fixed", parent, child, z)
 
 
 def compass_urdf(params: CompassParameters | None = None, *, floating_base: bool = False) -> str:
@@ -123,15 +126,6 @@ def walking_urdf(params: CompassParameters | None = None) -> str:
     # A walk goes on for as long as the node runs: keep the base limits out of the way.
     far = 1e9
 
-    def prismatic(name: str, parent: str, child: str, axis: str) -> str:
-        return (
-            f'  <joint name="{name}" type="prismatic">\n'
-            f'    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
-            f'    <origin xyz="0 0 0" rpy="0 0 0"/>\n    <axis xyz="{axis}"/>\n'
-            f'    <limit lower="{-far:.17g}" upper="{far:.17g}" effort="0" velocity="100"/>\n'
-            "  </joint>\n"
-        )
-
     def visual(geometry: str, z: float) -> str:
         return (
             f'    <visual>\n      <origin xyz="0 0 {z:.17g}" rpy="0 0 0"/>\n'
@@ -143,8 +137,8 @@ def walking_urdf(params: CompassParameters | None = None) -> str:
     parts.append('  <link name="world"/>\n  <link name="base_x_link"/>\n')
     hip_visual = visual(f'<sphere radius="{0.05 * length:.17g}"/>', 0.0)
     parts.append(f'  <link name="hip">\n{_inertial(mh, 0.0)}{hip_visual}  </link>\n')
-    parts.append(prismatic("base_x", "world", "base_x_link", "1 0 0"))
-    parts.append(prismatic("base_z", "base_x_link", "hip", "0 0 1"))
+    parts.append(_prismatic("base_x", "world", "base_x_link", "1 0 0", far, 0.0))
+    parts.append(_prismatic("base_z", "base_x_link", "hip", "0 0 1", far, 0.0))
     for leg in ("left", "right"):
         leg_inertial = _inertial(m, -length / 2)
         parts.append(f'  <link name="{leg}_leg">\n{leg_inertial}{leg_visual}  </link>\n')
