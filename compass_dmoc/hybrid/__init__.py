@@ -62,7 +62,6 @@ from .system import (
 )
 
 __all__ = [
-    "apply_reset",
     "COST_FIELDS",
     "Controller",
     "FlowInterval",
@@ -77,6 +76,7 @@ __all__ = [
     "REFERENCE_RTOL",
     "SCUFF_TOLERANCE",
     "SimpleHybridSystem",
+    "apply_reset",
     "closed_form_impact_jacobian",
     "closed_form_impact_map",
     "closed_loop_jacobian",
