@@ -10,7 +10,7 @@ constraints, two rows per node:
 * node N:  ``-M(q(T)) dq(T) + D2 L_d(q_{N-1}, q_N) + u_{N-1}^+ = 0``   (end condition)
 
 with ``u_k^- = u_k^+ = (h/4) B (u_k + u_{k+1}) = (h/2) B ubar_k``
-(:mod:`compass_dmoc.discrete_mechanics`).
+(:mod:`compass_dmoc.discrete.mechanics`).
 
 Why averages as unknowns (the null direction): constraints and cost see the nodal
 inputs only through ``ubar_k``, so ``u_k + c (-1)^k`` changes nothing and the nodal
@@ -37,7 +37,7 @@ actually applied between nodes, see :mod:`compass_dmoc.gait_file`): simple bound
 
 Derivatives are exact (analytic model, third derivatives of ``M`` in the Hessian) and
 assembled vectorized into sparse matrices of a sparsity pattern computed once. The slot
-terms of one path (:class:`~compass_dmoc.discrete_mechanics.SlotTerms`, closed form for
+terms of one path (:class:`~compass_dmoc.discrete.slot_terms.SlotTerms`, closed form for
 the compass Lagrangian) are computed once per distinct ``q`` and shared by the
 constraints, the Jacobian and the Hessian at that iterate.
 """
@@ -54,12 +54,12 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
-from . import discrete_mechanics as dm
+from . import discrete as dm
 from .conventions import STATE_FIELDS, Actuation, input_map
 from .gait_file import Gait, robot_record
 from .model import AnalyticCompassModel
+from .paper import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
 from .parameters import CompassParameters
-from .periodic import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
 from .sparsity import SparsityPattern
 from .sqp import SQPOptions, SQPResult, solve_sqp
 
@@ -68,11 +68,6 @@ Array = NDArray[np.float64]
 OBJECTIVES: tuple[str, str] = ("effort-squared", "effort")
 #: Smoothing of ``||ubar||`` in the ``"effort"`` objective [N m].
 EFFORT_EPSILON = 1e-6
-
-#: The paper's controlled-symmetries step (:doc:`/paper`), ``(theta_s, theta_ns, dtheta_s,
-#: dtheta_ns)``: post-impact state at t = 0, pre-impact state at t = T, and T [s].
-PAPER_CS_START = PAPER_CS_POST_IMPACT
-PAPER_CS_END = PAPER_CS_PRE_IMPACT
 
 
 def _state(x: ArrayLike, label: str) -> Array:
@@ -142,7 +137,7 @@ class DMOCProblem:
     Notes
     -----
     Constraints, Jacobian and Hessian at one iterate share one cached
-    :class:`~compass_dmoc.discrete_mechanics.SlotTerms` (keyed on the path's bytes), so an
+    :class:`~compass_dmoc.discrete.slot_terms.SlotTerms` (keyed on the path's bytes), so an
     instance is not safe to call from several threads at once: give each thread its own
     problem (process pools, as the multi-start uses, are unaffected).
     """
@@ -420,7 +415,7 @@ class DMOCProblem:
     # -- re-checks -------------------------------------------------------------------------------
     def residuals(self, q: ArrayLike, u: ArrayLike, model: Any = None) -> dict[str, Array]:
         """Every DMOC residual of a path with nodal inputs ``u`` (N+1, n_u), through
-        ``model`` (e.g. the Pinocchio model), by :mod:`compass_dmoc.discrete_mechanics`.
+        ``model`` (e.g. the Pinocchio model), by :mod:`compass_dmoc.discrete.mechanics`.
 
         Returns ``{"start": (2,), "del": (N-1, 2), "end": (2,)}`` [N m s].
         """
@@ -581,8 +576,8 @@ class MeshStudy:
 def mesh_study(
     intervals: Sequence[int] = (25, 50, 100, 200, 400),
     objective: str = "effort-squared",
-    start_state: ArrayLike = PAPER_CS_START,
-    end_state: ArrayLike = PAPER_CS_END,
+    start_state: ArrayLike = PAPER_CS_POST_IMPACT,
+    end_state: ArrayLike = PAPER_CS_PRE_IMPACT,
     step_time: float = PAPER_CS_STEP_TIME,
     actuation: str = "generalized",
     guess: Any = None,
@@ -628,9 +623,6 @@ def mesh_study(
 __all__ = [
     "EFFORT_EPSILON",
     "OBJECTIVES",
-    "PAPER_CS_END",
-    "PAPER_CS_START",
-    "PAPER_CS_STEP_TIME",
     "DMOCProblem",
     "DMOCSolution",
     "MeshStudy",

@@ -1,34 +1,5 @@
-r"""Poincare map, periodic gaits (hybrid limit cycles) and their Floquet multipliers.
-
-Section
--------
-The Poincare section is the set of **post-impact states** (just after the reset),
-``Sigma = R(G)``. For the compass gait it is the hyperplane
-``th_s + th_ns = -2 slope`` (both feet on the ground), charted by the three free
-coordinates ``z = (theta_s, dtheta_s, dtheta_ns)``
-(:class:`~compass_dmoc.hybrid.LinearSection`). The Poincare map is
-``P(x) = R(phi(tau(x), x))`` with ``tau(x)`` the time of the first guard crossing, and in
-coordinates ``P_z(z) = C P(chart(z))``.
-
-Linearization (exact)
----------------------
-With ``Phi = dphi(tau, x)/dx`` from the variational equations along the flow, ``n = dH/dx``
-at the pre-impact state ``x^-``, ``f^- = F(x^-, u^-)`` and ``f^+ = F(x^+, u^+)`` the closed-loop
-vector field just before and just after the reset, and ``DR`` the exact reset Jacobian,
-
-.. math::
-
-    DP = DR \Big(I - \frac{f^- n^T}{n^T f^-}\Big)\Phi, \qquad
-    \Xi = DR + \frac{(f^+ - DR f^-)\, n^T}{n^T f^-}, \qquad
-    \mathcal M = \Xi\,\Phi .
-
-``Xi`` is the saltation matrix and ``M`` the fixed-period monodromy matrix; ``M`` has the
-trivial multiplier 1 along the flow (``M f^+ = f^+`` on the cycle), ``DP`` has the trivial
-multiplier 0 along ``f^+`` (time shifts are projected out by the section). The trivial
-multiplier is removed by restricting ``DP`` to the section's tangent space ``T Sigma``
-(which ``DP`` maps into itself): ``DP_z = C DP T`` with ``T`` the chart Jacobian. The
-eigenvalues of ``DP_z`` are the Floquet multipliers; the cycle is exponentially stable when
-they all have modulus < 1.
+r"""Periodic gaits (hybrid limit cycles) and their Floquet multipliers: Newton on the
+Poincare map of :mod:`compass_dmoc.hybrid.poincare`.
 
 Fixed point
 -----------
@@ -47,118 +18,30 @@ the analytic model): about 0.2 s for the paper's gait, a few seconds with contin
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .controllers import ControlledSymmetries, Controller, Passive
-from .conventions import STATE_FIELDS, state_to_dict
-from .gait_file import Gait, robot_record
-from .hybrid import SimpleHybridSystem, compass_gait_system, step_length
-from .parameters import PAPER_GAMMA, CompassParameters
-from .simulation import FlowInterval, integrate_interval
+from ..conventions import STATE_FIELDS, state_to_dict
+from ..gait_file import Gait, robot_record
+from ..paper import PAPER_CS_POST_IMPACT
+from ..parameters import PAPER_GAMMA, CompassParameters
+from .geometry import step_length
+from .poincare import LimitCycleError, PoincareEvaluation, poincare_map
+from .simulation import FlowInterval
+from .system import (
+    Controller,
+    LinearSection,
+    Passive,
+    PassiveEquivalent,
+    SimpleHybridSystem,
+    compass_gait_system,
+)
 
 Array = NDArray[np.float64]
-
-#: The paper's controlled-symmetries post-impact state (theta_s, theta_ns, dtheta_s,
-#: dtheta_ns) for g = 9.8, m = 5, M = 10, l = 1, gamma = pi/50 [rad, rad/s].
-PAPER_CS_POST_IMPACT: Array = np.array([0.2884, -0.2884, -1.1235, -0.2830])
-#: The paper's controlled-symmetries pre-impact ("impact") state.
-PAPER_CS_PRE_IMPACT: Array = np.array([-0.2884, 0.2884, -1.6009, -1.9762])
-#: The paper's controlled-symmetries step time [s] and step cost int ||u||_2 dt [N m s].
-PAPER_CS_STEP_TIME: float = 0.7433
-PAPER_CS_COST: float = 8.0032
-
-
-class LimitCycleError(RuntimeError):
-    """No limit cycle was found; ``best_guess`` holds Newton's best iterate (post-impact state)."""
-
-    def __init__(self, message: str, best_guess: Array | None = None, residual: float = math.inf):
-        super().__init__(message)
-        self.best_guess = best_guess
-        self.residual = residual
-
-
-@dataclass
-class PoincareEvaluation:
-    """One evaluation of the Poincare map at a post-impact state.
-
-    Attributes
-    ----------
-    x : (n_x,) post-impact state the step starts from
-    x_next : (n_x,) post-impact state after one step, ``P(x)``
-    interval : FlowInterval of the step (``pre_impact``, ``post_impact`` set)
-    jacobian : (n_x, n_x) ``DP`` or None
-    monodromy : (n_x, n_x) ``Xi Phi`` or None
-    saltation : (n_x, n_x) ``Xi`` or None
-    """
-
-    x: Array
-    x_next: Array
-    interval: FlowInterval
-    jacobian: Array | None = None
-    monodromy: Array | None = None
-    saltation: Array | None = None
-
-
-def poincare_map(
-    system: SimpleHybridSystem,
-    controller: Controller,
-    x: ArrayLike,
-    *,
-    jacobian: bool = True,
-    t_max: float = 10.0,
-    jacobian_error_control: bool = True,
-) -> PoincareEvaluation:
-    """``P(x)``: one step from the post-impact state ``x`` to the next post-impact state.
-
-    Raises :class:`LimitCycleError` if the step does not end in an impact (it fell, or no
-    impact within ``t_max`` seconds). With ``jacobian=True`` also returns the exact ``DP``,
-    the saltation matrix and the monodromy matrix (module docstring).
-    ``jacobian_error_control=False``: the variational equations ride on the steps the
-    state needs (:func:`~compass_dmoc.simulation.integrate_interval`).
-    """
-    x = np.asarray(x, dtype=float).reshape(system.n_state)
-    interval, status, message = integrate_interval(
-        system,
-        controller,
-        x,
-        0.0,
-        t_max,
-        variational=jacobian,
-        variational_error_control=jacobian_error_control,
-    )
-    if status != "impact" or interval.pre_impact is None:
-        raise LimitCycleError(
-            f"the step from {state_to_dict(x)} did not end in an impact: {message}"
-        )
-    xm = interval.pre_impact
-    xp = np.asarray(system.reset(xm), dtype=float)
-    interval.post_impact = xp
-    if system.kinetic_energy is not None:
-        interval.impact_energy_loss = float(system.kinetic_energy(xm) - system.kinetic_energy(xp))
-    out = PoincareEvaluation(x=x, x_next=xp, interval=interval)
-    if jacobian:
-        phi = interval.state_transition
-        assert phi is not None
-        n = system.unilateral_constraint_gradient(xm)
-        f_minus = system.vector_field(
-            xm, np.asarray(controller(interval.duration, xm), dtype=float)
-        )
-        f_plus = system.vector_field(xp, np.asarray(controller(0.0, xp), dtype=float))
-        rate = float(n @ f_minus)
-        if rate >= 0.0:
-            raise LimitCycleError(
-                f"grazing impact (dH/dt = {rate:.3g} >= 0): the Poincare map is not smooth"
-            )
-        dr = system.reset_jacobian(xm)
-        eye = np.eye(system.n_state)
-        out.jacobian = dr @ (eye - np.outer(f_minus, n) / rate) @ phi
-        out.saltation = dr + np.outer(f_plus - dr @ f_minus, n) / rate
-        out.monodromy = out.saltation @ phi
-    return out
 
 
 @dataclass
@@ -240,7 +123,7 @@ class LimitCycle:
             u=u.reshape(t.size, -1),
             actuation=self.system.actuation,
             params=params,
-            meta={"source": "compass_dmoc.periodic.find_limit_cycle", **self.to_dict()},
+            meta={"source": "compass_dmoc.hybrid.limit_cycle.find_limit_cycle", **self.to_dict()},
             robot=robot_record(self.system.model),
         )
 
@@ -315,26 +198,27 @@ def default_guess(system: SimpleHybridSystem, controller: Controller) -> Array:
 def effective_slope(system: SimpleHybridSystem, controller: Controller) -> float | None:
     """Slope of the passive walker the closed loop is equivalent to [rad], if known.
 
-    Passive: the ground slope; controlled symmetries: ground slope + gamma; otherwise ``None``.
+    A controller that says so (:class:`~compass_dmoc.hybrid.system.PassiveEquivalent`:
+    passive, the ground slope; controlled symmetries, ground slope + gamma); otherwise
+    ``None``.
     """
     if system.params is None:
         return None
-    if isinstance(controller, Passive):
-        return float(system.params.slope)
-    if isinstance(controller, ControlledSymmetries):
-        return float(system.params.slope + controller.gamma)
+    if isinstance(controller, PassiveEquivalent):
+        return controller.equivalent_passive_slope(system.params.slope)
     return None
 
 
 def continuation_guess(
     params: CompassParameters,
-    sigma: float,
+    slope: float,
     gamma: float = 0.0,
     *,
     max_solves: int = 40,
 ) -> Array:
     r"""Post-impact guess by continuation from the paper's gait, for a passive-equivalent loop.
 
+    ``slope`` [rad] is the equivalent passive slope ``sigma`` (the ground's plus ``gamma``).
     The passive compass gait depends only on the mass ratio ``beta = m/M``, the slope
     ``sigma`` and the legs' shape ``a/l``, ``I_c/(m l^2)`` (masses scale out; ``l`` and ``g``
     only set the time scale ``sqrt(l/g)``). Starting from the paper's gait (``beta = 1/2``,
@@ -346,12 +230,12 @@ def continuation_guess(
 
     Raises :class:`LimitCycleError` when the path cannot be followed.
     """
-    if not sigma > 0.0:
+    if not slope > 0.0:
         raise LimitCycleError(
-            f"the equivalent passive slope (slope + gamma) is {sigma:.4g} rad: with no downhill "
+            f"the equivalent passive slope (slope + gamma) is {slope:.4g} rad: with no downhill "
             "slope to supply the impact losses there is no walking gait"
         )
-    beta0, sigma0 = 0.5, PAPER_GAMMA
+    beta0, slope0 = 0.5, PAPER_GAMMA
     beta1 = params.mass_leg / params.mass_hip
     com1 = params.com_from_foot / params.leg_length
     inertia1 = params.leg_inertia / (params.mass_leg * params.leg_length**2)
@@ -361,12 +245,12 @@ def continuation_guess(
         return CompassParameters(
             mass_leg=10.0 * beta,
             mass_hip=10.0,
-            slope=(1 - s) * sigma0 + s * sigma,
+            slope=(1 - s) * slope0 + s * slope,
             leg_com=None if params.leg_com is None else (1 - s) * 0.5 + s * com1,
             leg_inertia=s * inertia1 * 10.0 * beta,
         )
 
-    x = PAPER_CS_POST_IMPACT - np.array([sigma0, sigma0, 0.0, 0.0])
+    x = PAPER_CS_POST_IMPACT - np.array([slope0, slope0, 0.0, 0.0])
     s, ds, solves = 0.0, 0.5, 0
     while s < 1.0:
         s_next = min(1.0, s + ds)
@@ -384,7 +268,7 @@ def continuation_guess(
             if ds < 1.0 / 256 or solves >= max_solves:
                 raise LimitCycleError(
                     f"continuation from the paper's gait to m/M = {beta1:.4g}, slope + gamma = "
-                    f"{sigma:.4g} rad lost the gait at m/M = {p_next.mass_leg / 10:.4g}, "
+                    f"{slope:.4g} rad lost the gait at m/M = {p_next.mass_leg / 10:.4g}, "
                     f"slope + gamma = {p_next.slope:.4g} rad"
                 ) from exc
             continue
@@ -453,11 +337,11 @@ def find_limit_cycle(
     try:
         return solve(default_guess(system, controller))
     except LimitCycleError as first:
-        sigma = effective_slope(system, controller)
-        if sigma is None or system.params is None:
+        slope = effective_slope(system, controller)
+        if slope is None or system.params is None:
             raise
         try:
-            x0 = continuation_guess(system.params, sigma, float(getattr(controller, "gamma", 0.0)))
+            x0 = continuation_guess(system.params, slope, float(getattr(controller, "gamma", 0.0)))
         except LimitCycleError as second:
             raise LimitCycleError(
                 f"{first}; {second}", first.best_guess, first.residual
@@ -510,7 +394,75 @@ def newton_limit_cycle(
     if x_guess.shape != (system.n_state,) or not np.all(np.isfinite(x_guess)):
         raise ValueError(f"guess must be a finite ({system.n_state},) state, got {x_guess!r}")
     cmat, tmat = section.coordinates_jacobian(), section.chart_jacobian()
+    evaluate = _section_residual(system, controller, t_max, jacobian_error_control)
+    z = section.coordinates(x_guess)
+    res = evaluate(z)
+    if res is None:
+        raise LimitCycleError(
+            f"no step from the initial guess {state_to_dict(section.chart(z))} ends in an impact",
+            best_guess=section.chart(z),
+        )
+    ev, r = res
+    best = (float(np.max(np.abs(r))), z)
+    for iteration in range(1, max_iterations + 1):
+        dz = _newton_step(ev, r, cmat, tmat, section, best)
+        norm_r = float(np.max(np.abs(r)))
+        try:
+            lam, trial = _step_halving(evaluate, z, dz, norm_r, tol)
+        except LimitCycleError as exc:
+            raise LimitCycleError(
+                f"Newton line search failed at iteration {iteration} "
+                f"(residual {norm_r:.3g}); no limit cycle near the guess",
+                best_guess=section.chart(best[1]),
+                residual=best[0],
+            ) from exc
+        z = z + lam * dz
+        ev, r = trial
+        norm = float(np.max(np.abs(r)))
+        if norm < best[0]:
+            best = (norm, z)
+        if norm < tol:
+            return _limit_cycle(system, controller, ev, iteration, norm)
+    raise LimitCycleError(
+        f"Newton did not converge in {max_iterations} iterations (residual {best[0]:.3g})",
+        best_guess=section.chart(best[1]),
+        residual=best[0],
+    )
+
+
+def _newton_step(
+    ev: PoincareEvaluation,
+    r: Array,
+    cmat: Array,
+    tmat: Array,
+    section: LinearSection,
+    best: tuple[float, Array],
+) -> NDArray[Any]:
+    """``dz = -(DP_z - I)^{-1} r`` with ``DP_z = C DP T``; :class:`LimitCycleError` (with the
+    best iterate ``best = (residual, z)``) when ``DP_z`` has a multiplier 1."""
+    assert ev.jacobian is not None
+    jz = cmat @ ev.jacobian @ tmat
     eye = np.eye(tmat.shape[1])
+    try:
+        return np.linalg.solve(jz - eye, -r)
+    except np.linalg.LinAlgError as exc:
+        raise LimitCycleError(
+            f"Newton step undefined (a Floquet multiplier equals 1): {exc}",
+            best_guess=section.chart(best[1]),
+            residual=best[0],
+        ) from exc
+
+
+def _section_residual(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    t_max: float,
+    jacobian_error_control: bool,
+) -> Callable[..., tuple[PoincareEvaluation, Array] | None]:
+    """``evaluate(z, jacobian=True)``: the Poincare map at the section coordinates ``z`` and
+    the residual ``P_z(z) - z``, or None when the step does not end in an impact."""
+    section = system.section
+    assert section is not None
 
     def evaluate(z: Array, jacobian: bool = True) -> tuple[PoincareEvaluation, Array] | None:
         try:
@@ -526,63 +478,39 @@ def newton_limit_cycle(
             return None
         return ev, section.coordinates(ev.x_next) - z
 
-    z = section.coordinates(x_guess)
-    res = evaluate(z)
-    if res is None:
-        raise LimitCycleError(
-            f"no step from the initial guess {state_to_dict(section.chart(z))} ends in an impact",
-            best_guess=section.chart(z),
-        )
-    ev, r = res
-    best = (float(np.max(np.abs(r))), z)
-    for iteration in range(1, max_iterations + 1):
-        assert ev.jacobian is not None
-        jz = cmat @ ev.jacobian @ tmat
-        try:
-            dz = np.linalg.solve(jz - eye, -r)
-        except np.linalg.LinAlgError as exc:
-            raise LimitCycleError(
-                f"Newton step undefined (a Floquet multiplier equals 1): {exc}",
-                best_guess=section.chart(best[1]),
-                residual=best[0],
-            ) from exc
-        norm_r = float(np.max(np.abs(r)))
-        lam = 1.0
-        while True:
-            # a shortened step is often rejected: its trial skips the variational
-            # equations, which only the accepted point needs (they cost 2-3x the plain
-            # step, measured)
-            with_jacobian = lam == 1.0
-            trial = evaluate(z + lam * dz, jacobian=with_jacobian)
-            accept = trial is not None and (
-                float(np.max(np.abs(trial[1]))) < max(norm_r, tol) or norm_r < 10 * tol
-            )  # the second: converged to round-off, accept the full step
-            if accept and not with_jacobian:
-                trial = evaluate(z + lam * dz)
-                accept = trial is not None
-            if accept:
-                break
-            lam *= 0.5
-            if lam < 1e-4:
-                raise LimitCycleError(
-                    f"Newton line search failed at iteration {iteration} "
-                    f"(residual {norm_r:.3g}); no limit cycle near the guess",
-                    best_guess=section.chart(best[1]),
-                    residual=best[0],
-                )
-        assert trial is not None
-        z = z + lam * dz
-        ev, r = trial
-        norm = float(np.max(np.abs(r)))
-        if norm < best[0]:
-            best = (norm, z)
-        if norm < tol:
-            return _limit_cycle(system, controller, ev, iteration, norm)
-    raise LimitCycleError(
-        f"Newton did not converge in {max_iterations} iterations (residual {best[0]:.3g})",
-        best_guess=section.chart(best[1]),
-        residual=best[0],
-    )
+    return evaluate
+
+
+def _step_halving(
+    evaluate: Callable[..., tuple[PoincareEvaluation, Array] | None],
+    z: Array,
+    dz: NDArray[Any],
+    norm_r: float,
+    tol: float,
+) -> tuple[float, tuple[PoincareEvaluation, Array]]:
+    """The Newton step length ``lam`` in 1, 1/2, 1/4, ... and its evaluation: the first whose
+    step ends in an impact without raising the residual ``norm_r`` (or any, once
+    ``norm_r < 10 tol``: converged to round-off). Raises :class:`LimitCycleError` below
+    ``lam = 1e-4``."""
+    lam = 1.0
+    while True:
+        # a shortened step is often rejected: its trial skips the variational
+        # equations, which only the accepted point needs (they cost 2-3x the plain
+        # step, measured)
+        with_jacobian = lam == 1.0
+        trial = evaluate(z + lam * dz, jacobian=with_jacobian)
+        accept = trial is not None and (
+            float(np.max(np.abs(trial[1]))) < max(norm_r, tol) or norm_r < 10 * tol
+        )  # the second: converged to round-off, accept the full step
+        if accept and not with_jacobian:
+            trial = evaluate(z + lam * dz)
+            accept = trial is not None
+        if accept:
+            assert trial is not None
+            return lam, trial
+        lam *= 0.5
+        if lam < 1e-4:
+            raise LimitCycleError("no step length down to 1e-4 lowers the residual")
 
 
 def _limit_cycle(
@@ -621,23 +549,6 @@ def _limit_cycle(
     )
 
 
-def controlled_symmetries_limit_cycle(
-    params: CompassParameters | None = None,
-    gamma: float = PAPER_GAMMA,
-    *,
-    actuation: str = "generalized",
-    model: Any = None,
-    guess: ArrayLike | None = None,
-) -> LimitCycle:
-    """The controlled-symmetries gait (the paper's defaults: flat ground, gamma = pi/50).
-
-    ``u = B^{-1}(N(theta) - N(theta - gamma))`` (:class:`ControlledSymmetries`).
-    """
-    system = compass_gait_system(params, model=model, actuation=actuation)
-    controller = ControlledSymmetries(system.model, gamma, actuation=actuation)
-    return find_limit_cycle(system, controller, guess)
-
-
 def passive_limit_cycle(
     params: CompassParameters | None = None,
     *,
@@ -651,20 +562,12 @@ def passive_limit_cycle(
 
 
 __all__ = [
-    "PAPER_CS_COST",
-    "PAPER_CS_POST_IMPACT",
-    "PAPER_CS_PRE_IMPACT",
-    "PAPER_CS_STEP_TIME",
     "STATE_FIELDS",
     "LimitCycle",
-    "LimitCycleError",
-    "PoincareEvaluation",
-    "controlled_symmetries_limit_cycle",
     "default_guess",
     "continuation_guess",
     "effective_slope",
     "find_limit_cycle",
     "newton_limit_cycle",
     "passive_limit_cycle",
-    "poincare_map",
 ]
