@@ -21,6 +21,7 @@ from compass_dmoc.hybrid import closed_form_impact_map
 from compass_dmoc.parallel import default_executor, run_jobs
 from compass_dmoc.parameters import CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle
+from compass_dmoc.reproduce import stage as rp_stage
 
 # -- helpers --------------------------------------------------------------------------------------
 
@@ -108,7 +109,7 @@ def _toy_stages(calls: list[str], fail: bool = False) -> list[rp.Stage]:
 @pytest.fixture
 def toy(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     calls: list[str] = []
-    monkeypatch.setattr(rp, "STAGES", _toy_stages(calls))
+    monkeypatch.setattr(rp_stage, "STAGES", _toy_stages(calls))
     return calls
 
 
@@ -232,7 +233,7 @@ def test_a_failing_stage_is_reported_and_dependents_skipped(
     stages.append(
         rp.Stage("c", "Stage C", "test", lambda q: {}, lambda ctx: None, lambda r: "", ("b",))
     )
-    monkeypatch.setattr(rp, "STAGES", stages)
+    monkeypatch.setattr(rp_stage, "STAGES", stages)
     res = rp.run_reproduce(tmp_path, quick=True, log=_quiet)
     status = {s["name"]: s["status"] for s in res["stages"]}
     assert status == {"a": "ok", "b": "failed", "c": "skipped"}
@@ -255,13 +256,13 @@ def test_report_changes_when_a_result_changes(toy: list[str], tmp_path: Path) ->
 
 
 def test_register_stage_rejects_duplicates(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(rp, "STAGES", [])
+    monkeypatch.setattr(rp_stage, "STAGES", [])
     stage = _toy_stages([])[0]
     rp.register_stage(stage)
     with pytest.raises(ValueError, match="already registered"):
         rp.register_stage(stage)
     rp.register_stage(stage, replace=True)
-    assert len(rp.STAGES) == 1
+    assert len(rp_stage.STAGES) == 1
 
 
 # The numbers as the paper prints them (Pekarek, Ames & Marsden 2007), typed from its text:
@@ -333,7 +334,7 @@ def _counting_runs(monkeypatch: pytest.MonkeyPatch) -> list[str]:
 
         return dataclasses.replace(stage, run=run)
 
-    monkeypatch.setattr(rp, "STAGES", [counted(s) for s in rp.STAGES])
+    monkeypatch.setattr(rp_stage, "STAGES", [counted(s) for s in rp_stage.STAGES])
     return computed
 
 
@@ -345,11 +346,11 @@ def test_quick_reproduction_end_to_end(
     code = main(["reproduce", "--out", str(out), "--quick", "--quiet-solver"])
     err = capsys.readouterr().err
     assert code == 0, err
-    assert computed == [s.name for s in rp.STAGES]  # a fresh directory: every stage computes
-    for i, stage in enumerate(rp.STAGES, 1):  # progress names every stage
-        assert f"stage {i}/{len(rp.STAGES)}: {stage.name}" in err
+    assert computed == [s.name for s in rp_stage.STAGES]  # a fresh directory: every stage computes
+    for i, stage in enumerate(rp_stage.STAGES, 1):  # progress names every stage
+        assert f"stage {i}/{len(rp_stage.STAGES)}: {stage.name}" in err
     res = json.loads((out / "results.json").read_text())
-    assert [s["status"] for s in res["stages"]] == ["ok"] * len(rp.STAGES)
+    assert [s["status"] for s in res["stages"]] == ["ok"] * len(rp_stage.STAGES)
     # every figure, gait and animation the stages list exists with a plausible size
     listed = [f for s in res["stages"] for f in s["artifacts"]]
     assert any(f.endswith(".gif") for f in listed) and any(f.endswith(".svg") for f in listed)

@@ -131,7 +131,7 @@ def test_settled_walk_counts_its_remaining_steps_as_copies(open_loop):
 def test_reproduce_tradeoff_chain_on_a_fork_server_pool_equals_the_serial_one():
     # the stability stage's trade-off searches with their gradients on a second pool whose
     # workers come from a fork server (the stage's gait x controller pool runs meanwhile)
-    from compass_dmoc.reproduce import _tradeoff_searches
+    from compass_dmoc.reproduce.stages.stability import _tradeoff_searches
 
     settings = {
         "tradeoff_start": "controlled-symmetries",

@@ -43,7 +43,7 @@ def register(subparsers: Any) -> None:
         type=_stage_names,
         metavar="STAGE[,STAGE...]",
         help="run only these stages (and those they need); repeatable; stages: "
-        + ", ".join(s.name for s in reproduce.STAGES),
+        + ", ".join(s.name for s in reproduce.registered_stages()),
     )
     p.add_argument("--quiet-solver", action="store_true", help="hide the SQP iteration logs")
     p.set_defaults(func=_run)
@@ -52,7 +52,7 @@ def register(subparsers: Any) -> None:
 def _stage_names(text: str) -> list[str]:
     """``--only``'s argument: comma-separated names of registered stages."""
     names = [n.strip() for n in text.split(",") if n.strip()]
-    known = [s.name for s in reproduce.STAGES]
+    known = [s.name for s in reproduce.registered_stages()]
     unknown = [n for n in names if n not in known]
     if unknown or not names:
         raise argparse.ArgumentTypeError(
