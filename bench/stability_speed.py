@@ -1,6 +1,6 @@
 """Benchmark: the full stability analysis of one gait and controller, before and after.
 
-``compass-dmoc stability GAIT --controller C`` is :func:`compass_dmoc.stability.analyze`
+``compass-dmoc stability GAIT --controller C`` is :func:`compass_dmoc.analysis.report.analyze`
 (Floquet multipliers, 6 basin slices, 2 push directions, 6 perturbed plants, the cost of
 tracking over 20 steps). Three settings of the same code, taking turns per controller:
 
@@ -8,7 +8,7 @@ tracking over 20 steps). Three settings of the same code, taking turns per contr
   jobs in this process, one after the other;
 * ``full-walks``: as ``default`` but every basin and push walk takes all its steps
   (``analyze(..., early_verdicts=False)``);
-* ``default``: the basin and push walks at :data:`compass_dmoc.stability.WALK_RTOL`, each
+* ``default``: the basin and push walks at :data:`compass_dmoc.analysis.floquet.WALK_RTOL`, each
   stopped once the Floquet linearization shows it converging, and every job on a process
   pool with one worker per core (:func:`compass_dmoc.parallel.default_executor`).
 
@@ -17,9 +17,10 @@ Floquet analysis): the ratios measure the walk tolerance, the pool and the early
 only, not the commit-to-commit change (for that, time ``compass-dmoc stability`` on both commits).
 
 Per run: wall time, CPU time (this process and its workers, and each apart), the machine's
-load average before and after, and the table's numbers (:func:`compass_dmoc.stability.table_row`);
-per controller the largest relative change of each number of ``default`` against each other
-setting run, and the speed-ups. ``--settings default`` skips the slow reference runs.
+load average before and after, and the table's numbers
+(:func:`compass_dmoc.analysis.report.table_row`); per controller the largest relative change
+of each number of ``default`` against each other setting run, and the speed-ups.
+``--settings default`` skips the slow reference runs.
 
 Run: ``OMP_NUM_THREADS=1 python bench/stability_speed.py --out bench/results`` (every
 controller of :data:`compass_dmoc.tracking.CONTROLLER_NAMES` on ``--gait``, then the
@@ -41,11 +42,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from compass_dmoc.analysis.floquet import WALK_RTOL
+from compass_dmoc.analysis.report import analyze, table_row
 from compass_dmoc.gaits import load_gait
 from compass_dmoc.io import atomic_write_json
 from compass_dmoc.parallel import InlineExecutor, available_cores, default_executor
 from compass_dmoc.simulation import REFERENCE_RTOL
-from compass_dmoc.stability import WALK_RTOL, analyze, table_row
 from compass_dmoc.tracking import (
     CONTROLLER_NAMES,
     make_controller,

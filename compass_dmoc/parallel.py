@@ -1,6 +1,6 @@
 """Independent simulation jobs on a :class:`concurrent.futures.Executor`.
 
-The stability analysis (:mod:`compass_dmoc.stability`) is a set of independent jobs (one
+The stability analysis (:mod:`compass_dmoc.analysis`) is a set of independent jobs (one
 basin bisection per direction, one push bisection per sign, one perturbed plant per model
 error). They run on any ``concurrent.futures.Executor``: a process pool (the default,
 :func:`default_executor`), a Dask ``Client.get_executor()``, or :class:`InlineExecutor`

@@ -1,4 +1,4 @@
-"""Figures of :mod:`compass_dmoc.stability`: multipliers, basin slices, push recovery.
+"""Figures of :mod:`compass_dmoc.analysis`: multipliers, basin slices, push recovery.
 
 Each function draws into a given :class:`~matplotlib.axes.Axes` and returns it; figures
 are made with :func:`compass_dmoc.plots.new_figure` (Agg canvas, no pyplot state) and
@@ -13,7 +13,8 @@ import numpy as np
 from matplotlib.axes import Axes
 from numpy.typing import ArrayLike
 
-from .stability import BasinGrid, BasinSlice, ConvergenceRun
+from .analysis.basins import BasinGrid, BasinSlice
+from .analysis.floquet import ConvergenceRun
 
 __all__ = [
     "plot_basin_grid",

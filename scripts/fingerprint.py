@@ -75,11 +75,11 @@ NAMES: dict[str, str] = {
     "closed_form_impact_map": "compass_dmoc.hybrid:closed_form_impact_map",
     "closed_form_impact_jacobian": "compass_dmoc.hybrid:closed_form_impact_jacobian",
     "impact_map": "compass_dmoc.hybrid:impact_map",
-    "gait_cost_of_transport": "compass_dmoc.cost_of_transport:gait_cost_of_transport",
+    "gait_cost_of_transport": "compass_dmoc.analysis.cost_of_transport:gait_cost_of_transport",
     "named_gait": "compass_dmoc.gaits:named_gait",
     "compass_gait_system": "compass_dmoc.hybrid:compass_gait_system",
     "make_controller": "compass_dmoc.tracking:make_controller",
-    "floquet_analysis": "compass_dmoc.stability:floquet_analysis",
+    "floquet_analysis": "compass_dmoc.analysis.floquet:floquet_analysis",
 }
 
 

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from compass_dmoc.analysis.cost_of_transport import gait_cost_of_transport, impact_loss_lower_bound
 from compass_dmoc.cli import build_parser, main
 from compass_dmoc.cli.gait import request_settings
 from compass_dmoc.conventions import LEG_SWAP
-from compass_dmoc.cost_of_transport import gait_cost_of_transport, impact_loss_lower_bound
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid import closed_form_impact_map, swing_foot_height
 from compass_dmoc.hybrid_dmoc import GaitBounds

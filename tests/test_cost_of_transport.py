@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compass_dmoc.conventions import input_map
-from compass_dmoc.cost_of_transport import (
+from compass_dmoc.analysis.cost_of_transport import (
     cost_of_transport,
     endpoint_power_work,
     impact_loss_lower_bound,
     interval_work,
 )
+from compass_dmoc.conventions import input_map
 from compass_dmoc.hybrid import closed_form_impact_map
 from compass_dmoc.model import AnalyticCompassModel
 from compass_dmoc.parameters import CompassParameters

@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from compass_dmoc.gait_file import Gait
-from compass_dmoc.stability import (
+from compass_dmoc.analysis.cost_of_transport import tracking_cost
+from compass_dmoc.analysis.floquet import (
     finite_difference_poincare_jacobian,
     floquet_analysis,
     run_steps,
-    tracking_cost,
 )
+from compass_dmoc.gait_file import Gait
 from compass_dmoc.tracking import (
     DEFAULT_LINEAR_PHASE_GAINS,
     GaitReference,

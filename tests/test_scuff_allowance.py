@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compass_dmoc.cost_of_transport import impact_loss_lower_bound
+from compass_dmoc.analysis.cost_of_transport import impact_loss_lower_bound
 from compass_dmoc.hybrid_dmoc import (
     GaitBounds,
     GaitRequestError,

@@ -7,24 +7,25 @@ import math
 import numpy as np
 import pytest
 
+from compass_dmoc.analysis.basins import basin_radii
+from compass_dmoc.analysis.cost_of_transport import (
+    absolute_work,
+    flow_cost,
+    gait_eta,
+    tracking_cost,
+)
+from compass_dmoc.analysis.floquet import (
+    finite_difference_poincare_jacobian,
+    floquet_analysis,
+    run_steps,
+)
+from compass_dmoc.analysis.pushes import hip_impulse_velocity_change, push_response
+from compass_dmoc.analysis.robustness import robustness
 from compass_dmoc.controllers import ControlledSymmetries
 from compass_dmoc.hybrid import compass_gait_system, step_length
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 from compass_dmoc.simulation import simulate_hybrid
-from compass_dmoc.stability import (
-    absolute_work,
-    basin_radii,
-    finite_difference_poincare_jacobian,
-    floquet_analysis,
-    flow_cost,
-    gait_eta,
-    hip_impulse_velocity_change,
-    push_response,
-    robustness,
-    run_steps,
-    tracking_cost,
-)
 from compass_dmoc.tracking import make_controller, reference_system
 
 
@@ -197,8 +198,9 @@ def test_cli_quick_run_and_user_errors(tmp_path, capsys):
 
 
 def test_figures_have_labelled_axes(cs_full):
+    from compass_dmoc.analysis.basins import BasinGrid, BasinSlice
+    from compass_dmoc.analysis.floquet import ConvergenceRun
     from compass_dmoc.plots import new_figure
-    from compass_dmoc.stability import BasinGrid, BasinSlice, ConvergenceRun
     from compass_dmoc.stability_plots import (
         plot_basin_grid,
         plot_basin_radii,
@@ -224,7 +226,7 @@ def test_figures_have_labelled_axes(cs_full):
 
 
 def test_pareto_front_and_constrained_choice(cs_full):
-    from compass_dmoc.stability import (
+    from compass_dmoc.design.stable_gait import (
         TradeoffPoint,
         pareto_front,
         stability_constrained_choice,
@@ -246,7 +248,7 @@ def test_pareto_front_and_constrained_choice(cs_full):
 
 
 def test_stability_tradeoff_over_controlled_symmetries_family():
-    from compass_dmoc.stability import controlled_symmetries_family, stability_tradeoff
+    from compass_dmoc.design.stable_gait import controlled_symmetries_family, stability_tradeoff
 
     pts = stability_tradeoff(controlled_symmetries_family([0.04, 0.1]), "feedforward")
     # controlled symmetries mimics a slope gamma: eta = gamma to 1e-3 relative ...
@@ -258,8 +260,8 @@ def test_stability_tradeoff_over_controlled_symmetries_family():
 
 
 def test_stability_aware_gait_is_periodic_and_respects_the_bound(cs_full):
+    from compass_dmoc.design.stable_gait import stability_aware_gait
     from compass_dmoc.hybrid import impact_map
-    from compass_dmoc.stability import stability_aware_gait
 
     res = stability_aware_gait(cs_full, 0.9, knots=4, max_iterations=1)
     print(res.to_dict())
@@ -292,7 +294,7 @@ def test_cli_stability_aware_option(tmp_path):
 
 
 def test_basin_grid_marks_the_fixed_point_and_a_far_state(cs_full):
-    from compass_dmoc.stability import basin_grid
+    from compass_dmoc.analysis.basins import basin_grid
 
     system = reference_system(cs_full)
     ctrl = make_controller("feedforward", cs_full)

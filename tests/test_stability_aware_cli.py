@@ -1,6 +1,6 @@
 """``compass-dmoc gait --max-spectral-radius RHO`` and its library call.
 
-The optimizer's gait is re-optimized by shooting (:func:`compass_dmoc.stability.
+The optimizer's gait is re-optimized by shooting (:func:`compass_dmoc.analysis.
 stability_aware_gait`) under ``rho <= RHO`` on the open-loop Poincare map; a tiny
 configuration (N = 8, 3 torque knots, 1 iteration) keeps the test fast.
 """
@@ -13,14 +13,11 @@ import math
 import numpy as np
 import pytest
 
+from compass_dmoc.analysis.floquet import finite_difference_poincare_jacobian, floquet_analysis
 from compass_dmoc.cli import main
+from compass_dmoc.design.stable_gait import stability_aware_optimum
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.periodic import poincare_map
-from compass_dmoc.stability import (
-    finite_difference_poincare_jacobian,
-    floquet_analysis,
-    stability_aware_optimum,
-)
 from compass_dmoc.tracking import make_controller, reference_system
 
 TINY = ["gait", "--intervals", "8", "--stability-knots", "3", "--stability-iterations", "1"]

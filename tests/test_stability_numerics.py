@@ -10,17 +10,17 @@ import pytest
 from scipy.interpolate import PPoly
 
 from compass_dmoc import periodic
-from compass_dmoc.gaits import load_gait
-from compass_dmoc.hybrid import compass_gait_system
-from compass_dmoc.periodic import controlled_symmetries_limit_cycle, poincare_map
-from compass_dmoc.simulation import simulate_hybrid
-from compass_dmoc.stability import (
+from compass_dmoc.analysis.floquet import (
     GEOMETRIC_RATIO,
     _linear_verdict,
     finite_difference_poincare_jacobian,
     floquet_analysis,
     run_steps,
 )
+from compass_dmoc.gaits import load_gait
+from compass_dmoc.hybrid import compass_gait_system
+from compass_dmoc.periodic import controlled_symmetries_limit_cycle, poincare_map
+from compass_dmoc.simulation import simulate_hybrid
 from compass_dmoc.tracking import (
     GaitReference,
     _ScalarPPoly,

@@ -11,21 +11,16 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
+from compass_dmoc.analysis.basins import basin_radii
+from compass_dmoc.analysis.cost_of_transport import SETTLED_TOL, tracking_cost
+from compass_dmoc.analysis.floquet import WALK_RTOL, floquet_analysis, run_steps
+from compass_dmoc.analysis.pushes import max_push
+from compass_dmoc.analysis.report import analyze
+from compass_dmoc.analysis.robustness import robustness
 from compass_dmoc.parallel import InlineExecutor, default_executor, run_jobs
 from compass_dmoc.parameters import CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 from compass_dmoc.simulation import REFERENCE_RTOL
-from compass_dmoc.stability import (
-    SETTLED_TOL,
-    WALK_RTOL,
-    analyze,
-    basin_radii,
-    floquet_analysis,
-    max_push,
-    robustness,
-    run_steps,
-    tracking_cost,
-)
 from compass_dmoc.tracking import make_controller, reference_system
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from compass_dmoc.analysis.floquet import floquet_analysis, run_steps
 from compass_dmoc.conventions import JOINT_FROM_ABSOLUTE, input_map
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle, passive_limit_cycle
-from compass_dmoc.stability import floquet_analysis, run_steps
 from compass_dmoc.tracking import (
     CONTROLLER_NAMES,
     GaitReference,
@@ -187,8 +187,8 @@ class _HideBreakpoints:
 
 
 def test_piecewise_constant_replay_is_gait_sample_and_integrates_knot_to_knot():
+    from compass_dmoc.analysis.floquet import finite_difference_poincare_jacobian
     from compass_dmoc.simulation import simulate_hybrid
-    from compass_dmoc.stability import finite_difference_poincare_jacobian
 
     gait = controlled_symmetries_limit_cycle(CompassParameters(), actuation="full").to_gait(40)
     ctrl = make_controller("feedforward", gait, interpolation="piecewise-constant")
@@ -237,8 +237,8 @@ def test_lqr_gains_stabilize_the_optimal_gait_and_predict_its_multipliers():
     Floquet multipliers."""
     from pathlib import Path
 
+    from compass_dmoc.analysis.cost_of_transport import tracking_cost
     from compass_dmoc.gait_file import Gait
-    from compass_dmoc.stability import tracking_cost
     from compass_dmoc.tracking import TimeVaryingLQR, lqr_design
 
     gait = Gait.load(Path(__file__).parent / "data" / "optimal_full_interval_work.npz")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compass_dmoc.cost_of_transport import cost_of_transport
+from compass_dmoc.analysis.cost_of_transport import cost_of_transport
 from compass_dmoc.hybrid_dmoc import GaitRequestError, GaitSettings, solve_one_shot
 
 

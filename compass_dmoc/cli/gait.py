@@ -183,7 +183,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--json", default=None, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--npz", default=None, metavar="PATH", help="write the step as a gait file")
     sa = p.add_argument_group(
-        "stability-aware optimization (compass_dmoc.stability.stability_aware_optimum)"
+        "stability-aware optimization (compass_dmoc.design.stable_gait.stability_aware_optimum)"
     )
     sa.add_argument(
         "--max-spectral-radius",
@@ -452,7 +452,7 @@ def _settings_line(settings: GaitSettings, defaults: list[str]) -> str:
 
 def _check_stability_args(args: argparse.Namespace) -> None:
     """``--max-spectral-radius`` and its knobs: a finite bound > 0, >= 2 knots."""
-    from ..stability import check_spectral_radius_bound
+    from ..design.stable_gait import check_spectral_radius_bound
 
     try:
         check_spectral_radius_bound(args.max_spectral_radius)
@@ -475,7 +475,7 @@ def _check_stability_args(args: argparse.Namespace) -> None:
 def _stability_aware(args: argparse.Namespace, settings: GaitSettings, result: OptimalGait) -> int:
     """``--max-spectral-radius``: re-optimize the optimizer's gait under the bound; exit 0 if
     the returned gait meets it, 1 if not."""
-    from ..stability import stability_aware_optimum
+    from ..design.stable_gait import stability_aware_optimum
 
     with Progress(
         PROGRESS_PREFIX, args.stability_iterations, unit="iteration", counts=is_iteration

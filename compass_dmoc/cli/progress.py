@@ -34,7 +34,7 @@ def is_terminal(stream: TextIO) -> bool:
 
 
 def is_iteration(message: str) -> bool:
-    """Whether a message of :func:`compass_dmoc.stability.stability_aware_gait` ends an
+    """Whether a message of :func:`compass_dmoc.design.stable_gait.stability_aware_gait` ends an
     iteration of its trust-region search (``"  iteration K: ..."``)."""
     return message.lstrip().startswith("iteration ")
 

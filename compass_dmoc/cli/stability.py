@@ -6,7 +6,7 @@ by ``--controller`` (:mod:`compass_dmoc.tracking`: ``feedforward``, ``feedforwar
 on the linearized step-to-step map; a DMOC gait's torques are replayed piecewise-constant
 by default, see ``--interpolation``; the phase-indexed ones use ``--phase``, the stance
 angle or, for a gait whose stance angle is not monotone, a linear phase variable) and
-analysed (:mod:`compass_dmoc.stability`): Floquet multipliers of the closed-loop Poincare map,
+analysed (:mod:`compass_dmoc.analysis`): Floquet multipliers of the closed-loop Poincare map,
 basin slices, push recovery, robustness to +-10% model errors, and the cost of tracking
 over ``--steps`` steps against the gait's own eta. A gait stored with generalized forces
 (the controlled-symmetries gait) is converted to ``--actuation`` (full by default).
@@ -28,20 +28,15 @@ from typing import Any
 
 import numpy as np
 
+from ..analysis.basins import basin_grid
+from ..analysis.pushes import push_recovery_runs
+from ..analysis.report import StabilityReport, analyze, format_table, table_row
+from ..analysis.robustness import DEFAULT_MODEL_ERRORS
+from ..design.stable_gait import stability_aware_gait
 from ..gait_file import Gait, GaitFileError
 from ..gaits import UnknownGaitError, load_gait
 from ..io import atomic_write_json
 from ..parallel import InlineExecutor, default_executor
-from ..stability import (
-    DEFAULT_MODEL_ERRORS,
-    StabilityReport,
-    analyze,
-    basin_grid,
-    format_table,
-    push_recovery_runs,
-    stability_aware_gait,
-    table_row,
-)
 from ..tracking import (
     CONTROLLER_NAMES,
     INTERPOLATIONS,
@@ -369,7 +364,7 @@ def _analysis(
     executor: Executor,
     progress: Callable[[str], None] | None = None,
 ) -> StabilityReport:
-    """:func:`~compass_dmoc.stability.analyze` with the command's options (``--quick``:
+    """:func:`~compass_dmoc.analysis.report.analyze` with the command's options (``--quick``:
     Floquet multipliers and the cost of tracking only; ``--steps``), its walks on
     ``executor``."""
     return analyze(

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..analysis.cost_of_transport import cost_of_transport
 from ..conventions import ACTUATOR_NAMES, input_names, state_to_dict
-from ..cost_of_transport import cost_of_transport
 from ..gait_file import Gait
 from ..hybrid import ground_distance
 from ..parameters import CompassParameters

@@ -16,8 +16,8 @@ from scipy.interpolate import CubicSpline
 from scipy.sparse.linalg import spsolve
 
 from .. import discrete_mechanics as dm
+from ..analysis.cost_of_transport import endpoint_power_work
 from ..conventions import LEG_SWAP, Actuation, input_map, input_names
-from ..cost_of_transport import endpoint_power_work
 from ..gait_file import Gait, robot_record
 from ..hybrid import ground_distance
 from ..model import AnalyticCompassModel

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from ..analysis.cost_of_transport import gait_cost_of_transport
 from ..conventions import state_to_dict
-from ..cost_of_transport import gait_cost_of_transport
 from ..gait_file import Gait
 from ..hybrid import (
     SCUFF_TOLERANCE,
@@ -153,7 +153,7 @@ def validate_gait(
     iv = flow.intervals[-1]
     eta_replay = math.nan
     if flow.success and iv.pre_impact is not None:
-        from ..stability import absolute_work
+        from ..analysis.cost_of_transport import absolute_work
 
         xs = iv.pre_impact
         err = float(np.max(np.abs(xs - gait.end_state)))

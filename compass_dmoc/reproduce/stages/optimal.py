@@ -12,7 +12,7 @@ from dataclasses import asdict, replace
 from typing import Any
 
 from ... import plots
-from ...cost_of_transport import cost_of_transport
+from ...analysis.cost_of_transport import cost_of_transport
 from ...gait_file import Gait
 from ...hybrid_dmoc import GaitBounds, GaitSettings, ValidationTolerances, optimize_gait
 from ...parallel import Job, available_cores, default_executor, job_result, submit_jobs

@@ -15,6 +15,10 @@ from typing import Any
 import numpy as np
 
 from ... import plots
+from ...analysis.floquet import WALK_RTOL
+from ...analysis.pushes import push_recovery_runs
+from ...analysis.report import analyze
+from ...design.stable_gait import TradeoffPoint, pareto_front, stability_aware_gait
 from ...gaits import gait_names, load_gait
 from ...parallel import (
     InlineExecutor,
@@ -23,14 +27,6 @@ from ...parallel import (
     default_executor,
     job_result,
     submit_jobs,
-)
-from ...stability import (
-    WALK_RTOL,
-    TradeoffPoint,
-    analyze,
-    pareto_front,
-    push_recovery_runs,
-    stability_aware_gait,
 )
 from ...stability_plots import (
     plot_basin_radii,
@@ -49,7 +45,8 @@ from ..stage import Log, Stage, StageContext, no_log
 _STABILITY_GAITS = ("controlled-symmetries", "passive", "optimal-full", "optimal-under")
 #: Controllers of the stability stage (:data:`compass_dmoc.tracking.CONTROLLER_NAMES`).
 _STABILITY_CONTROLLERS = ("feedforward", "pd-time", "phase", "lqr-time")
-#: The model-error columns of the table, in :data:`compass_dmoc.stability.DEFAULT_MODEL_ERRORS`.
+#: The model-error columns of the table, in
+#: :data:`compass_dmoc.analysis.robustness.DEFAULT_MODEL_ERRORS`.
 _MODEL_ERROR_KEYS = (
     "mass_leg-10%",
     "mass_leg+10%",
@@ -77,7 +74,7 @@ def _stability_settings(quick: bool) -> dict[str, Any]:
         "bisection_iterations": 6,
         "push_fraction_of_step": 0.5,
         # ODE tolerance of the basin and push walks; the Floquet multipliers and the cost of
-        # tracking at the reference 1e-11 (compass_dmoc.stability.WALK_RTOL)
+        # tracking at the reference 1e-11 (compass_dmoc.analysis.floquet.WALK_RTOL)
         "walk_rtol": WALK_RTOL,
         # the stability-aware optimization (full runs only: ~1-2 min per bound)
         "tradeoff_start": "controlled-symmetries",

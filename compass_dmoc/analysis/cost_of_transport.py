@@ -58,30 +58,54 @@ value, so the net work of the inputs equals the kinetic energy the heel strike d
 with equality exactly when the input power is never negative. (With the endpoint-power
 quadrature the halves sum to the trapezoid of the power, equal to ``sum_k e_k`` up to
 ``O(h^2)``, so the bound holds to that order.)
+
+Cost of tracking (:func:`tracking_cost`)
+----------------------------------------
+    ``eta = (1/(W d)) int |dtheta^T B u| dt`` over ``n_steps`` simulated steps, ``W`` the
+    plant's weight and ``d`` the distance actually walked (the sum of the step lengths at
+    the heel strikes). ``int |p| dt`` is its own quadrature of the simulated flow
+    (:func:`absolute_work`): on every solver step of the dense output the power ``p`` is
+    split at its sign changes (``brentq``) and each piece is integrated by 6-point
+    Gauss-Legendre; its signed counterpart reproduces the simulation's ``work``
+    quadrature (tested).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import brentq
 
-from .conventions import Actuation, input_map
-from .hybrid import impact_energy_loss, step_length
-from .model import CompassModel
-from .parameters import CompassParameters
+from ..controllers import Controller
+from ..conventions import Actuation, input_map
+from ..gait_file import Gait
+from ..hybrid import SimpleHybridSystem, impact_energy_loss, step_length
+from ..model import AnalyticCompassModel, CompassModel
+from ..parameters import CompassParameters
+from ..simulation import REFERENCE_RTOL, FlowInterval, HybridFlow, simulate_hybrid
 
 Array = NDArray[Any]
 
 __all__ = [
     "CostOfTransport",
+    "GAUSS_W",
+    "GAUSS_X",
+    "SETTLED_TOL",
+    "TrackingCost",
+    "absolute_work",
     "cost_of_transport",
     "endpoint_power_work",
+    "flow_cost",
     "gait_cost_of_transport",
+    "gait_eta",
     "impact_loss_lower_bound",
     "interval_work",
+    "tracking_cost",
 ]
 
 
@@ -275,8 +299,6 @@ def impact_loss_lower_bound(
     params : physical parameters
     model : model whose impact map is used (the analytic model's closed form by default)
     """
-    from .model import AnalyticCompassModel
-
     x = np.asarray(pre_impact_state, dtype=float).reshape(4)
     mdl: Any = model if model is not None else AnalyticCompassModel(params)
     d = step_length(params, x)
@@ -303,3 +325,241 @@ def gait_cost_of_transport(gait: Any) -> CostOfTransport:
         step_time=gait.step_time,
         per_actuator=per,
     )
+
+
+#: A walk of the cost of tracking whose consecutive post-impact states agree to this [rad,
+#: rad/s] is on its limit cycle: :func:`analyze` and :func:`robustness` count its remaining
+#: steps as copies of the last one (not simulated; eta then moves by < 1e-6 relative,
+#: measured on the shipped gaits).
+SETTLED_TOL: float = 1e-7
+GAUSS_X, GAUSS_W = np.polynomial.legendre.leggauss(6)
+
+
+def _actuator_power(
+    system: SimpleHybridSystem, controller: Controller, iv: FlowInterval, t: Array
+) -> Array:
+    """Power of each input ``(B^T dtheta)_i u_i`` [W], (len(t), n_u); the row sums are
+    ``dtheta^T B u``."""
+    x = iv.state(t)
+    b = np.asarray(system.input_map, dtype=float)
+    u = np.array(
+        [np.asarray(controller(tk - iv.t0, xk), dtype=float) for tk, xk in zip(t, x, strict=True)]
+    )
+    return np.asarray((x[:, 2:] @ b) * u.reshape(t.size, -1))
+
+
+def _power(system: SimpleHybridSystem, controller: Controller, iv: FlowInterval, t: Array) -> Array:
+    return np.asarray(np.sum(_actuator_power(system, controller, iv, t), axis=1))
+
+
+def absolute_work(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    interval: FlowInterval,
+    per_actuator: bool = False,
+) -> tuple[float, float]:
+    r"""``(int |p| dt, int p dt)`` [J] over a simulated interval, ``p = dtheta^T B u``.
+
+    On every solver step ``[t_i, t_{i+1}]`` of the dense output, ``p`` is sampled at the
+    ends and the 6 Gauss points; a sign change between consecutive samples is located by
+    ``brentq`` and the step split there; each piece is integrated by 6-point
+    Gauss-Legendre (exact for the smooth power up to the dense-output accuracy).
+
+    ``per_actuator=True`` gives ``sum_i int |p_i| dt`` instead, ``p_i = (B^T dtheta)_i u_i``
+    the power of input ``i`` (each actuator pays for its own braking; no actuator's
+    negative work powers another), with the same sign-change splitting per input.
+    """
+    if not per_actuator:
+        return _absolute_integral(lambda t: _power(system, controller, interval, t), interval.t)
+    n_u = int(np.asarray(system.input_map).shape[1])
+    parts = [_absolute_integral(_one_input_power(system, controller, interval, i), interval.t)
+             for i in range(n_u)]  # fmt: skip
+    return float(sum(a for a, _ in parts)), float(sum(n for _, n in parts))
+
+
+def _one_input_power(
+    system: SimpleHybridSystem, controller: Controller, iv: FlowInterval, i: int
+) -> Callable[[Array], Array]:
+    def power(t: Array) -> Array:
+        return np.asarray(_actuator_power(system, controller, iv, t)[:, i])
+
+    return power
+
+
+def _absolute_integral(power: Callable[[Array], Array], ts: Array) -> tuple[float, float]:
+    """``(int |p| dt, int p dt)`` of a smooth ``p(t)`` over the solver steps ``ts``."""
+    abs_w = net_w = 0.0
+    for a, b in zip(ts[:-1], ts[1:], strict=True):
+        if b <= a:
+            continue
+        mid, half = 0.5 * (a + b), 0.5 * (b - a)
+        nodes = np.concatenate([[a], mid + half * GAUSS_X, [b]])
+        pw = power(nodes)
+        cuts = [a]
+        for i in range(nodes.size - 1):
+            if pw[i] * pw[i + 1] < 0.0:
+                cuts.append(
+                    brentq(
+                        lambda s: float(power(np.array([s]))[0]),
+                        nodes[i],
+                        nodes[i + 1],
+                        xtol=1e-14,
+                    )
+                )
+        cuts.append(b)
+        if len(cuts) == 2:
+            val = half * float(GAUSS_W @ pw[1:-1])
+            abs_w += abs(val)
+            net_w += val
+            continue
+        for c0, c1 in zip(cuts[:-1], cuts[1:], strict=True):
+            m, h = 0.5 * (c0 + c1), 0.5 * (c1 - c0)
+            val = h * float(GAUSS_W @ power(m + h * GAUSS_X))
+            abs_w += abs(val)
+            net_w += val
+    return abs_w, net_w
+
+
+@dataclass
+class TrackingCost:
+    """Cost of transport of a simulated walk.
+
+    Attributes
+    ----------
+    status : the simulation's status ("completed", "fell", ...)
+    steps : impacts walked
+    eta : ``sum |work| / (W d)`` (NaN if no step was completed)
+    absolute_work : J, ``int |p| dt`` over the completed steps
+    net_work : J, ``int p dt``
+    distance : m, sum of the step lengths at the heel strikes
+    weight : N, the plant's weight ``W``
+    step_absolute_work, step_net_work : (steps,) J per step
+    step_lengths, step_times : (steps,) m, s
+    impact_losses : (steps,) J
+    simulated_steps : steps actually simulated; the others repeat the last one (a walk
+        settled on its limit cycle, see :func:`tracking_cost`)
+    final_state : (4,) post-impact state after the last simulated step (None if none)
+    """
+
+    status: str
+    steps: int
+    eta: float
+    absolute_work: float
+    net_work: float
+    distance: float
+    weight: float
+    step_absolute_work: Array
+    step_net_work: Array
+    step_lengths: Array
+    step_times: Array
+    impact_losses: Array
+    simulated_steps: int = -1
+    final_state: Array | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.simulated_steps < 0:
+            self.simulated_steps = self.steps
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "status": self.status,
+            "steps": self.steps,
+            "eta": self.eta,
+            "absolute_work_J": self.absolute_work,
+            "net_work_J": self.net_work,
+            "distance_m": self.distance,
+            "weight_N": self.weight,
+            "mean_step_length_m": float(np.mean(self.step_lengths)) if self.steps else None,
+            "mean_step_time_s": float(np.mean(self.step_times)) if self.steps else None,
+            "simulated_steps": self.simulated_steps,
+        }
+
+
+def flow_cost(
+    system: SimpleHybridSystem, controller: Controller, flow: HybridFlow, repeat_last: int = 0
+) -> TrackingCost:
+    """:class:`TrackingCost` of the completed steps of a simulated ``flow``, and of
+    ``repeat_last`` more steps equal to its last one (a flow settled on its cycle)."""
+    params = system.params or CompassParameters()
+    done = [iv for iv in flow.intervals if iv.pre_impact is not None]
+    aw, nw, lengths, times, losses = [], [], [], [], []
+    for iv in done:
+        a, n = absolute_work(system, controller, iv)
+        aw.append(a)
+        nw.append(n)
+        assert iv.pre_impact is not None
+        lengths.append(step_length(params, iv.pre_impact))
+        times.append(iv.duration)
+        losses.append(float(iv.impact_energy_loss or 0.0))
+    simulated = len(done)
+    if done and repeat_last > 0:
+        for values in (aw, nw, lengths, times, losses):
+            values.extend([values[-1]] * repeat_last)
+    dist = float(np.sum(lengths))
+    w = params.weight
+    eta = float(np.sum(aw) / (w * dist)) if done and dist > 0 else math.nan
+    return TrackingCost(
+        status=flow.status,
+        steps=len(aw),
+        eta=eta,
+        absolute_work=float(np.sum(aw)),
+        net_work=float(np.sum(nw)),
+        distance=dist,
+        weight=float(w),
+        step_absolute_work=np.array(aw),
+        step_net_work=np.array(nw),
+        step_lengths=np.array(lengths),
+        step_times=np.array(times),
+        impact_losses=np.array(losses),
+        simulated_steps=simulated,
+        final_state=flow.final_state.copy() if flow.intervals else None,
+    )
+
+
+def tracking_cost(
+    system: SimpleHybridSystem,
+    controller: Controller,
+    x0: ArrayLike,
+    n_steps: int = 20,
+    rtol: float = REFERENCE_RTOL,
+    settled_tol: float | None = None,
+) -> TrackingCost:
+    """Simulate ``n_steps`` steps from the post-impact state ``x0`` and take their ``eta``
+    (``rtol``: ODE tolerance, ``atol = rtol / 10``).
+
+    With ``settled_tol`` [rad, rad/s] the walk stops once two consecutive post-impact
+    states agree to it (``||x_k - x_{k-1}||_inf < settled_tol``): it is then on a limit
+    cycle, and the remaining steps are counted as copies of the last simulated one
+    (``simulated_steps`` says how many were simulated).
+    """
+    if settled_tol is None:
+        flow = simulate_hybrid(
+            system, controller, x0, n_steps=n_steps, t_max=5.0 * n_steps, rtol=rtol,
+            atol=0.1 * rtol,
+        )  # fmt: skip
+        return flow_cost(system, controller, flow)
+    intervals: list[FlowInterval] = []
+    x, t = np.asarray(x0, dtype=float), 0.0
+    status, message = "completed", ""
+    for k in range(n_steps):
+        step = simulate_hybrid(
+            system, controller, x, n_steps=1, t0=t, t_max=5.0 * n_steps, rtol=rtol,
+            atol=0.1 * rtol,
+        )  # fmt: skip
+        intervals += step.intervals
+        if not step.success:
+            status, message = step.status, step.message
+            break
+        x_next, t = step.final_state, step.t_final
+        settled = float(np.max(np.abs(x_next - x))) < settled_tol
+        x = x_next
+        if settled:
+            flow = HybridFlow(intervals, "completed", f"settled after {k + 1} step(s)")
+            return flow_cost(system, controller, flow, repeat_last=n_steps - k - 1)
+    return flow_cost(system, controller, HybridFlow(intervals, status, message))
+
+
+def gait_eta(gait: Gait) -> float:
+    """The reference gait's own discrete ``eta``, with the quadrature it was optimized for
+    (:func:`compass_dmoc.analysis.cost_of_transport.gait_cost_of_transport`)."""
+    return gait_cost_of_transport(gait).eta

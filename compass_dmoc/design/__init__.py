@@ -1,0 +1,35 @@
+"""Gait design: gaits chosen or optimized for cost of transport and stability
+(:mod:`.stable_gait`).
+"""
+
+from __future__ import annotations
+
+from .stable_gait import (
+    StabilityAwareOptimum,
+    StableGaitResult,
+    TradeoffPoint,
+    check_spectral_radius_bound,
+    controlled_symmetries_family,
+    optimal_gait_family,
+    optimize_stable_gait,
+    pareto_front,
+    stability_aware_gait,
+    stability_aware_optimum,
+    stability_constrained_choice,
+    stability_tradeoff,
+)
+
+__all__ = [
+    "StabilityAwareOptimum",
+    "StableGaitResult",
+    "TradeoffPoint",
+    "check_spectral_radius_bound",
+    "controlled_symmetries_family",
+    "optimal_gait_family",
+    "optimize_stable_gait",
+    "pareto_front",
+    "stability_aware_gait",
+    "stability_aware_optimum",
+    "stability_constrained_choice",
+    "stability_tradeoff",
+]
