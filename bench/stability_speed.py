@@ -23,7 +23,7 @@ of each number of ``default`` against each other setting run, and the speed-ups.
 ``--settings default`` skips the slow reference runs.
 
 Run: ``OMP_NUM_THREADS=1 python bench/stability_speed.py --out bench/results`` (every
-controller of :data:`compass_dmoc.tracking.CONTROLLER_NAMES` on ``--gait``, then the
+controller of :data:`compass_dmoc.control.factory.CONTROLLER_NAMES` on ``--gait``, then the
 ``--also`` cases, by default ``optimal-under:phase``; ``--controllers phase,lqr-time`` for
 some; ``--settings full-walks,default`` without the slow reference runs). The CPU time of
 one analysis depends on the machine's state (on the same code it measured 3-4x more in an
@@ -44,16 +44,12 @@ from typing import Any
 
 from compass_dmoc.analysis.floquet import WALK_RTOL
 from compass_dmoc.analysis.report import analyze, table_row
+from compass_dmoc.control.factory import CONTROLLER_NAMES, make_controller
+from compass_dmoc.control.reference import reference_system, with_actuation
 from compass_dmoc.gaits import load_gait
 from compass_dmoc.io import atomic_write_json
 from compass_dmoc.parallel import InlineExecutor, available_cores, default_executor
 from compass_dmoc.simulation import REFERENCE_RTOL
-from compass_dmoc.tracking import (
-    CONTROLLER_NAMES,
-    make_controller,
-    reference_system,
-    with_actuation,
-)
 
 SETTINGS = ("reference", "full-walks", "default")
 

@@ -78,7 +78,7 @@ NAMES: dict[str, str] = {
     "gait_cost_of_transport": "compass_dmoc.analysis.cost_of_transport:gait_cost_of_transport",
     "named_gait": "compass_dmoc.gaits:named_gait",
     "compass_gait_system": "compass_dmoc.hybrid:compass_gait_system",
-    "make_controller": "compass_dmoc.tracking:make_controller",
+    "make_controller": "compass_dmoc.control.factory:make_controller",
     "floquet_analysis": "compass_dmoc.analysis.floquet:floquet_analysis",
 }
 

@@ -3,7 +3,7 @@
 The gait is the session-2 fully actuated DMOC optimum (N = 24, interval-work cost,
 ``tests/data/optimal_full_interval_work.npz``): its ``theta_s`` rises from 0.0295 to
 0.0326 rad between nodes 9 and 10, so ``theta_s`` is no phase variable; the linear phase
-``phi = theta_s - kappa theta_ns`` of :class:`compass_dmoc.tracking.GaitReference` is.
+``phi = theta_s - kappa theta_ns`` of :class:`compass_dmoc.control.reference.GaitReference` is.
 """
 
 from __future__ import annotations
@@ -20,16 +20,11 @@ from compass_dmoc.analysis.floquet import (
     floquet_analysis,
     run_steps,
 )
+from compass_dmoc.control.factory import make_controller
+from compass_dmoc.control.feedback import PhaseTracking
+from compass_dmoc.control.gains import DEFAULT_LINEAR_PHASE_GAINS, PhaseGains
+from compass_dmoc.control.reference import GaitReference, GaitReferenceError, reference_system
 from compass_dmoc.gait_file import Gait
-from compass_dmoc.tracking import (
-    DEFAULT_LINEAR_PHASE_GAINS,
-    GaitReference,
-    GaitReferenceError,
-    PhaseGains,
-    PhaseTracking,
-    make_controller,
-    reference_system,
-)
 
 DATA = Path(__file__).parent / "data" / "optimal_full_interval_work.npz"
 

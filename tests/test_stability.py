@@ -21,12 +21,13 @@ from compass_dmoc.analysis.floquet import (
 )
 from compass_dmoc.analysis.pushes import hip_impulse_velocity_change, push_response
 from compass_dmoc.analysis.robustness import robustness
+from compass_dmoc.control.factory import make_controller
+from compass_dmoc.control.reference import reference_system
 from compass_dmoc.controllers import ControlledSymmetries
 from compass_dmoc.hybrid import compass_gait_system, step_length
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 from compass_dmoc.simulation import simulate_hybrid
-from compass_dmoc.tracking import make_controller, reference_system
 
 
 @pytest.fixture(scope="module")

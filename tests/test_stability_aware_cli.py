@@ -15,10 +15,11 @@ import pytest
 
 from compass_dmoc.analysis.floquet import finite_difference_poincare_jacobian, floquet_analysis
 from compass_dmoc.cli import main
+from compass_dmoc.control.factory import make_controller
+from compass_dmoc.control.reference import reference_system
 from compass_dmoc.design.stable_gait import stability_aware_optimum
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.periodic import poincare_map
-from compass_dmoc.tracking import make_controller, reference_system
 
 TINY = ["gait", "--intervals", "8", "--stability-knots", "3", "--stability-iterations", "1"]
 

@@ -17,17 +17,12 @@ from compass_dmoc.analysis.floquet import (
     floquet_analysis,
     run_steps,
 )
+from compass_dmoc.control.factory import make_controller
+from compass_dmoc.control.reference import GaitReference, ScalarPPoly, _stacked, reference_system
 from compass_dmoc.gaits import load_gait
 from compass_dmoc.hybrid import compass_gait_system
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle, poincare_map
 from compass_dmoc.simulation import simulate_hybrid
-from compass_dmoc.tracking import (
-    GaitReference,
-    _ScalarPPoly,
-    _stacked,
-    make_controller,
-    reference_system,
-)
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +80,7 @@ def test_stacked_signals_evaluate_as_scipy_does():
     rng = np.random.default_rng(3)
     quintic = PPoly(rng.standard_normal((6, 8, 2)), x)
     quartic = PPoly(rng.standard_normal((5, 8, 1)), x)
-    both = _ScalarPPoly(_stacked(quartic, quintic))
+    both = ScalarPPoly(_stacked(quartic, quintic))
     for s in (0.0, 0.13, 0.5, 0.999, 1.0):
         v, d1, d2 = both.eval(s, 2)
         for order, got in enumerate((v, d1, d2)):
@@ -97,7 +92,7 @@ def test_stacked_signals_evaluate_as_scipy_does():
 def test_flat_float_values_are_scipys_and_the_taylor_continuation():
     x = np.linspace(0.0, 1.0, 9)
     pp = PPoly(np.random.default_rng(5).standard_normal((6, 8, 3)), x)
-    fast = _ScalarPPoly(pp)
+    fast = ScalarPPoly(pp)
     d = [pp.derivative(r) for r in range(3)]
     for s in (0.0, 0.37, 1.0):  # inside: scipy's values and derivatives
         want = np.concatenate([d[r](s) for r in range(3)])

@@ -17,11 +17,12 @@ from compass_dmoc.analysis.floquet import WALK_RTOL, floquet_analysis, run_steps
 from compass_dmoc.analysis.pushes import max_push
 from compass_dmoc.analysis.report import analyze
 from compass_dmoc.analysis.robustness import robustness
+from compass_dmoc.control.factory import make_controller
+from compass_dmoc.control.reference import reference_system
 from compass_dmoc.parallel import InlineExecutor, default_executor, run_jobs
 from compass_dmoc.parameters import CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle
 from compass_dmoc.simulation import REFERENCE_RTOL
-from compass_dmoc.tracking import make_controller, reference_system
 
 
 @pytest.fixture(scope="module")

@@ -6,21 +6,19 @@ import numpy as np
 import pytest
 
 from compass_dmoc.analysis.floquet import floquet_analysis, run_steps
+from compass_dmoc.control.factory import CONTROLLER_NAMES, make_controller
+from compass_dmoc.control.feedback import TimePD
+from compass_dmoc.control.gains import PDGains, PhaseGains
+from compass_dmoc.control.reference import (
+    GaitReference,
+    GaitReferenceError,
+    reference_system,
+    with_actuation,
+)
+from compass_dmoc.control.tuning import tune_gains
 from compass_dmoc.conventions import JOINT_FROM_ABSOLUTE, input_map
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle, passive_limit_cycle
-from compass_dmoc.tracking import (
-    CONTROLLER_NAMES,
-    GaitReference,
-    GaitReferenceError,
-    PDGains,
-    PhaseGains,
-    TimePD,
-    make_controller,
-    reference_system,
-    tune_gains,
-    with_actuation,
-)
 
 
 @pytest.fixture(scope="module")
@@ -238,8 +236,8 @@ def test_lqr_gains_stabilize_the_optimal_gait_and_predict_its_multipliers():
     from pathlib import Path
 
     from compass_dmoc.analysis.cost_of_transport import tracking_cost
+    from compass_dmoc.control.lqr import TimeVaryingLQR, lqr_design
     from compass_dmoc.gait_file import Gait
-    from compass_dmoc.tracking import TimeVaryingLQR, lqr_design
 
     gait = Gait.load(Path(__file__).parent / "data" / "optimal_full_interval_work.npz")
     system = reference_system(gait)

@@ -110,9 +110,9 @@ def test_shipped_underactuated_gait_is_a_hip_only_periodic_orbit(name: str) -> N
     bounds say, and eta no lower than the impact-loss bound allows (to the O(h^2) energy
     error of the discretization)."""
     from compass_dmoc.analysis.cost_of_transport import impact_loss_lower_bound
+    from compass_dmoc.control.reference import with_actuation
     from compass_dmoc.gaits import named_gait
     from compass_dmoc.hybrid_dmoc import UNDER_BOUNDS, UNDER_SCUFF_BOUNDS
-    from compass_dmoc.tracking import with_actuation
 
     gait = named_gait(name)
     bounds = UNDER_SCUFF_BOUNDS if name == "optimal-under" else UNDER_BOUNDS

@@ -58,12 +58,7 @@ from .pushes import (
     push_recovery_runs,
     push_response,
 )
-from .report import (
-    StabilityReport,
-    analyze,
-    format_table,
-    table_row,
-)
+from .report import StabilityReport, analyze, format_table, table_row
 from .robustness import (
     DEFAULT_MODEL_ERRORS,
     RobustnessCase,

@@ -24,10 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..controllers import Controller
 from ..hybrid import SimpleHybridSystem
-from ..parallel import (
-    Job,
-    run_jobs,
-)
+from ..parallel import Job, run_jobs
 from .floquet import WALK_RTOL, run_steps
 
 Array = NDArray[Any]

@@ -28,10 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..controllers import Controller
 from ..hybrid import SimpleHybridSystem
-from ..parallel import (
-    Job,
-    run_jobs,
-)
+from ..parallel import Job, run_jobs
 from ..periodic import LimitCycle
 from ..simulation import integrate_interval
 from .basins import bisect_radius

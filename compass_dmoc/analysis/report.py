@@ -25,13 +25,7 @@ from numpy.typing import NDArray
 from ..controllers import Controller
 from ..gait_file import Gait
 from ..hybrid import SimpleHybridSystem
-from ..parallel import (
-    InlineExecutor,
-    Job,
-    default_executor,
-    job_result,
-    submit_jobs,
-)
+from ..parallel import InlineExecutor, Job, default_executor, job_result, submit_jobs
 from ..periodic import LimitCycle
 from ..simulation import REFERENCE_RTOL
 from .basins import BasinSlice, basin_jobs

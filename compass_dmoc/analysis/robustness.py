@@ -20,15 +20,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..controllers import Controller
 from ..hybrid import SimpleHybridSystem, compass_gait_system
-from ..parallel import (
-    Job,
-    run_jobs,
-)
+from ..parallel import Job, run_jobs
 from ..parameters import CompassParameters
-from ..simulation import (
-    REFERENCE_RTOL,
-    HybridFlow,
-)
+from ..simulation import REFERENCE_RTOL, HybridFlow
 from .cost_of_transport import SETTLED_TOL, TrackingCost, flow_cost, tracking_cost
 from .floquet import FloquetResult, floquet_analysis, state_deviation
 

@@ -1,7 +1,7 @@
 """``compass-dmoc stability``: stability, robustness and cost of tracking of a gait.
 
 GAIT is a gait file (``.npz``) or a registered gait name. The gait is replayed or tracked
-by ``--controller`` (:mod:`compass_dmoc.tracking`: ``feedforward``, ``feedforward-phase``,
+by ``--controller`` (:mod:`compass_dmoc.control`: ``feedforward``, ``feedforward-phase``,
 ``pd-time``, ``phase``, or ``lqr-time``, whose gains come from a periodic discrete-time LQR
 on the linearized step-to-step map; a DMOC gait's torques are replayed piecewise-constant
 by default, see ``--interpolation``; the phase-indexed ones use ``--phase``, the stance
@@ -32,25 +32,23 @@ from ..analysis.basins import basin_grid
 from ..analysis.pushes import push_recovery_runs
 from ..analysis.report import StabilityReport, analyze, format_table, table_row
 from ..analysis.robustness import DEFAULT_MODEL_ERRORS
+from ..control.factory import CONTROLLER_NAMES, make_controller
+from ..control.gains import PDGains, PhaseGains
+from ..control.lqr import LQRWeights
+from ..control.reference import (
+    INTERPOLATIONS,
+    PHASE_VARIABLES,
+    GaitReference,
+    GaitReferenceError,
+    reference_system,
+    with_actuation,
+)
+from ..control.tuning import tune_gains
 from ..design.stable_gait import stability_aware_gait
 from ..gait_file import Gait, GaitFileError
 from ..gaits import UnknownGaitError, load_gait
 from ..io import atomic_write_json
 from ..parallel import InlineExecutor, default_executor
-from ..tracking import (
-    CONTROLLER_NAMES,
-    INTERPOLATIONS,
-    PHASE_VARIABLES,
-    GaitReference,
-    GaitReferenceError,
-    LQRWeights,
-    PDGains,
-    PhaseGains,
-    make_controller,
-    reference_system,
-    tune_gains,
-    with_actuation,
-)
 from . import MAX_INTERVALS, UserError, check_count
 from .executors import add_scheduler_argument, scheduler_executor
 from .progress import Progress, is_iteration

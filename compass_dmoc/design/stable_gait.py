@@ -27,19 +27,15 @@ from scipy.optimize import linprog
 
 from ..analysis.cost_of_transport import GAUSS_W, GAUSS_X, absolute_work, gait_eta
 from ..analysis.floquet import floquet_analysis
+from ..control.factory import make_controller
+from ..control.feedback import FeedForward
+from ..control.reference import GaitReference, reference_system
 from ..gait_file import Gait
 from ..hybrid import SimpleHybridSystem
 from ..hybrid_dmoc import GaitBounds, GaitSettings, nodal_from_averages, optimize_gait
-from ..parallel import (
-    Job,
-    run_jobs,
-)
+from ..parallel import Job, run_jobs
 from ..parameters import CompassParameters
-from ..periodic import (
-    LimitCycle,
-    controlled_symmetries_limit_cycle,
-)
-from ..tracking import FeedForward, GaitReference, make_controller, reference_system
+from ..periodic import LimitCycle, controlled_symmetries_limit_cycle
 
 Array = NDArray[Any]
 
@@ -252,7 +248,7 @@ def stability_aware_gait(
 
     Shooting formulation: the decision variables are the interval torques ``p``
     ((knots, n_u) N m, on a uniform grid of the initial gait's step time, replayed as the
-    area-preserving spline of :mod:`compass_dmoc.tracking`, time-indexed, open loop). For
+    area-preserving spline of :mod:`compass_dmoc.control`, time-indexed, open loop). For
     each ``p`` the gait is the limit cycle those torques produce (Newton on the Poincare
     map, warm-started), so every iterate is an exactly periodic gait of the continuous
     hybrid system and ``rho(p)`` is the spectral radius of its open-loop Poincare map:
@@ -421,7 +417,7 @@ class StabilityAwareOptimum:
     initial_name : name of the gait the search started from
     initial_eta : its own discrete eta (:func:`gait_eta`)
     initial_spectral_radius : max |multiplier| of its open-loop replay (its faithful
-        :func:`~compass_dmoc.tracking.default_interpolation`; inf: no fixed point)
+        :func:`~compass_dmoc.control.reference.default_interpolation`; inf: no fixed point)
     result : StableGaitResult of :func:`stability_aware_gait`
     meets_bound : the returned gait exists and ``result.spectral_radius <= rho_max``
     """

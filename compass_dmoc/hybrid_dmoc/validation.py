@@ -139,7 +139,7 @@ def validate_gait(
     node, touch, hmin = guard_check(gait, tol.guard)
     if node is not None:
         reasons.append(f"premature guard crossing at node {node} of {gait.intervals}")
-    from ..tracking import FeedForward
+    from ..control.feedback import FeedForward
 
     system = compass_gait_system(model=model or gait.model(), actuation=gait.actuation)
     controller = FeedForward(gait, "time", "piecewise-constant")

@@ -18,6 +18,8 @@ from ... import plots
 from ...analysis.floquet import WALK_RTOL
 from ...analysis.pushes import push_recovery_runs
 from ...analysis.report import analyze
+from ...control.factory import make_controller
+from ...control.reference import GaitReferenceError, reference_system, with_actuation
 from ...design.stable_gait import TradeoffPoint, pareto_front, stability_aware_gait
 from ...gaits import gait_names, load_gait
 from ...parallel import (
@@ -34,7 +36,6 @@ from ...stability_plots import (
     plot_push_recovery,
     plot_stability_tradeoff,
 )
-from ...tracking import GaitReferenceError, make_controller, reference_system, with_actuation
 from ..report import val
 from ..stage import Log, Stage, StageContext, no_log
 
@@ -43,7 +44,7 @@ from ..stage import Log, Stage, StageContext, no_log
 # =================================================================================================
 #: Gaits of the stability stage (the registered names; ``optimal-under`` once it is registered).
 _STABILITY_GAITS = ("controlled-symmetries", "passive", "optimal-full", "optimal-under")
-#: Controllers of the stability stage (:data:`compass_dmoc.tracking.CONTROLLER_NAMES`).
+#: Controllers of the stability stage (:data:`compass_dmoc.control.factory.CONTROLLER_NAMES`).
 _STABILITY_CONTROLLERS = ("feedforward", "pd-time", "phase", "lqr-time")
 #: The model-error columns of the table, in
 #: :data:`compass_dmoc.analysis.robustness.DEFAULT_MODEL_ERRORS`.
@@ -157,7 +158,7 @@ def _stability_stage(ctx: StageContext, executor: Executor, gradients: Executor 
         "max push = smaller of the forward/backward mid-step hip impulses recovered; eta of "
         "the simulated steps (cost_of_tracking_steps; |power| quadrature) on the nominal plant "
         "and with the leg mass, hip mass or leg length off by 10 %; lqr-time gains by the "
-        "periodic discrete-time LQR (compass_dmoc.tracking)",
+        "periodic discrete-time LQR (compass_dmoc.control)",
     )
     # every gait x controller is one job on ``executor``; meanwhile the trade-off's chain of
     # searches runs here (its gradients on ``gradients``); the numbers are recorded here, in
