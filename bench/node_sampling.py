@@ -1,9 +1,9 @@
 """Benchmark: the ROS 2 node's cost per published sample, old path against new.
 
-* ``walk_sample``: :meth:`compass_dmoc.walking.Walk.sample` on one time (the node's
-  per-tick call until it got :meth:`~compass_dmoc.walking.Walk.sample_at`; vectorized over
+* ``walk_sample``: :meth:`compass_dmoc.gaits.walking.Walk.sample` on one time (the node's
+  per-tick call until it got :meth:`~compass_dmoc.gaits.walking.Walk.sample_at`; vectorized over
   times, it pays ~40 small NumPy calls for a single sample);
-* ``walk_sample_at``: :meth:`~compass_dmoc.walking.Walk.sample_at`, the per-sample path
+* ``walk_sample_at``: :meth:`~compass_dmoc.gaits.walking.Walk.sample_at`, the per-sample path
   the node uses now (a bisection and a few float operations on precomputed tables);
 * ``tick_old`` / ``tick_new``: what one tick of the node costs without DDS traffic:
   the sample, the JointState and Float64MultiArray messages filled and published on
@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from compass_dmoc.gaits import DEFAULT_INTERVALS, named_gait
+from compass_dmoc.gaits.registry import DEFAULT_INTERVALS, named_gait
+from compass_dmoc.gaits.walking import JOINT_NAMES, Walk
 from compass_dmoc.io import atomic_write_json
-from compass_dmoc.walking import JOINT_NAMES, Walk
 
 #: The node's rate ceiling [Hz] (compass_dmoc_ros.node.MAX_RATE).
 RATE = 1000.0

@@ -46,7 +46,7 @@ from compass_dmoc.analysis.floquet import WALK_RTOL
 from compass_dmoc.analysis.report import analyze, table_row
 from compass_dmoc.control.factory import CONTROLLER_NAMES, make_controller
 from compass_dmoc.control.reference import reference_system, with_actuation
-from compass_dmoc.gaits import load_gait
+from compass_dmoc.gaits.registry import load_gait
 from compass_dmoc.io import atomic_write_json
 from compass_dmoc.parallel import InlineExecutor, available_cores, default_executor
 from compass_dmoc.simulation import REFERENCE_RTOL

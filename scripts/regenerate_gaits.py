@@ -17,7 +17,7 @@ import sys
 import time
 from collections.abc import Callable
 
-from compass_dmoc.gaits import DATA_DIR
+from compass_dmoc.gaits.registry import DATA_DIR
 from compass_dmoc.hybrid_dmoc import (
     GaitSettings,
     OptimalGait,

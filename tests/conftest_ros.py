@@ -3,7 +3,7 @@
 * :func:`sine_gait`: a smooth periodic-looking step (``q_N = S q_0``) to test against
   without a solver;
 * :func:`expected_walk`: what a walking stream must contain, computed here from
-  ``Gait.sample`` and the documented maps (not through :mod:`compass_dmoc.walking`);
+  ``Gait.sample`` and the documented maps (not through :mod:`compass_dmoc.gaits.walking`);
 * :func:`ros_env`, :class:`Process`, :data:`SUBSCRIBER`: real processes on a local DDS
   domain, always killed.
 """

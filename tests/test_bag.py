@@ -20,10 +20,10 @@ from rosbags.highlevel import AnyReader  # noqa: E402
 from rosbags.interfaces import QosDurability  # noqa: E402
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
-from compass_dmoc.bag import installed_type_hash  # noqa: E402
 from compass_dmoc.cli import main  # noqa: E402
-from compass_dmoc.gaits import named_gait  # noqa: E402
-from compass_dmoc.walking import ACTUATOR_TORQUE_NAMES, JOINT_NAMES, LEG_JOINT_NAMES  # noqa: E402
+from compass_dmoc.gaits.bag import installed_type_hash  # noqa: E402
+from compass_dmoc.gaits.registry import named_gait  # noqa: E402
+from compass_dmoc.gaits.walking import ACTUATOR_TORQUE_NAMES, JOINT_NAMES, LEG_JOINT_NAMES  # noqa: E402
 
 START = "1700000000.123456789"  # s since the epoch, to the ns
 

@@ -81,7 +81,7 @@ def test_endpoint_power_sees_a_sign_change_the_interval_work_hides() -> None:
 def test_endpoint_power_is_the_trapezoid_of_the_power_on_a_smooth_step() -> None:
     # controlled-symmetries step, N = 200: power of one sign almost everywhere, so both
     # quadratures give the same eta to O(h^2)
-    from compass_dmoc.gaits import named_gait
+    from compass_dmoc.gaits.registry import named_gait
 
     g = named_gait("controlled-symmetries", 200)
     a = cost_of_transport(g.q, g.u, g.actuation, g.params).eta

@@ -16,7 +16,7 @@ pytest.importorskip("rclpy")
 
 from rosbags.highlevel import AnyReader  # noqa: E402
 
-from compass_dmoc.gaits import load_gait  # noqa: E402
+from compass_dmoc.gaits.registry import load_gait  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent

@@ -47,11 +47,11 @@ from compass_dmoc_ros.node import (  # noqa: E402
 )
 
 from compass_dmoc.gait_file import robot_record  # noqa: E402
-from compass_dmoc.gaits import named_gait  # noqa: E402
+from compass_dmoc.gaits.registry import named_gait  # noqa: E402
+from compass_dmoc.gaits.walking import ACTUATOR_TORQUE_NAMES, JOINT_NAMES, LEG_JOINT_NAMES  # noqa: E402
 from compass_dmoc.model import load_compass_urdf  # noqa: E402
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle  # noqa: E402
 from compass_dmoc.urdf import walking_urdf  # noqa: E402
-from compass_dmoc.walking import ACTUATOR_TORQUE_NAMES, JOINT_NAMES, LEG_JOINT_NAMES  # noqa: E402
 
 NODE = str(Path(sys.executable).parent / "compass-dmoc-node")
 #: Client asking the running node to describe the parameters named in argv.

@@ -201,8 +201,8 @@ def test_cli_quick_run_and_user_errors(tmp_path, capsys):
 def test_figures_have_labelled_axes(cs_full):
     from compass_dmoc.analysis.basins import BasinGrid, BasinSlice
     from compass_dmoc.analysis.floquet import ConvergenceRun
-    from compass_dmoc.plots import new_figure
-    from compass_dmoc.stability_plots import (
+    from compass_dmoc.plots.figure import new_figure
+    from compass_dmoc.plots.stability import (
         plot_basin_grid,
         plot_basin_radii,
         plot_multipliers,

@@ -19,7 +19,7 @@ from compass_dmoc.analysis.floquet import (
 )
 from compass_dmoc.control.factory import make_controller
 from compass_dmoc.control.reference import GaitReference, ScalarPPoly, _stacked, reference_system
-from compass_dmoc.gaits import load_gait
+from compass_dmoc.gaits.registry import load_gait
 from compass_dmoc.hybrid import compass_gait_system
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle, poincare_map
 from compass_dmoc.simulation import simulate_hybrid

@@ -27,6 +27,7 @@ from compass_dmoc.cli import main
 from compass_dmoc.control.factory import make_controller
 from compass_dmoc.control.reference import reference_system, with_actuation
 from compass_dmoc.gait_file import Gait, GaitFileError, robot_record
+from compass_dmoc.gaits.walking import RobotJoints, Walk
 from compass_dmoc.hybrid_dmoc import validate_gait
 from compass_dmoc.model import (
     AnalyticCompassModel,
@@ -36,7 +37,6 @@ from compass_dmoc.model import (
 )
 from compass_dmoc.parameters import CompassParameters
 from compass_dmoc.periodic import controlled_symmetries_limit_cycle, poincare_map
-from compass_dmoc.walking import RobotJoints, Walk
 
 DATA = Path(__file__).parent / "data"
 ROD = DATA / "compass_rod_legs_continuous.urdf"

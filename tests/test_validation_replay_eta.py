@@ -14,7 +14,7 @@ import pytest
 
 from compass_dmoc.analysis.cost_of_transport import cost_of_transport
 from compass_dmoc.gait_file import Gait
-from compass_dmoc.gaits import named_gait
+from compass_dmoc.gaits.registry import named_gait
 from compass_dmoc.hybrid_dmoc import ValidationTolerances, validate_gait
 
 DATA = Path(__file__).parent / "data"

@@ -14,7 +14,7 @@ from conftest_ros import expected_walk, sine_gait
 
 from compass_dmoc.conventions import input_map
 from compass_dmoc.gait_file import Gait, GaitFileError
-from compass_dmoc.gaits import (
+from compass_dmoc.gaits.registry import (
     DATA_DIR,
     UnknownGaitError,
     gait_descriptions,
@@ -23,9 +23,7 @@ from compass_dmoc.gaits import (
     named_gait,
     register_gait,
 )
-from compass_dmoc.model import AnalyticCompassModel
-from compass_dmoc.urdf import WALKING_URDF_PATH, compass_urdf, walking_urdf
-from compass_dmoc.walking import (
+from compass_dmoc.gaits.walking import (
     JOINT_NAMES,
     Walk,
     WalkingError,
@@ -33,6 +31,8 @@ from compass_dmoc.walking import (
     sample_count,
     sample_times,
 )
+from compass_dmoc.model import AnalyticCompassModel
+from compass_dmoc.urdf import WALKING_URDF_PATH, compass_urdf, walking_urdf
 
 
 @pytest.fixture(scope="module")
@@ -228,7 +228,7 @@ def test_passive_gait_walks_downhill():
 
 def test_shipped_optimal_gait_is_a_periodic_orbit() -> None:
     """The registered optimal gait ends on the guard and its reset is its start (1e-8)."""
-    from compass_dmoc.gaits import named_gait
+    from compass_dmoc.gaits.registry import named_gait
     from compass_dmoc.hybrid import closed_form_impact_map, swing_foot_height
 
     gait = named_gait("optimal-full")

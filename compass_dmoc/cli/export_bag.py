@@ -17,8 +17,8 @@ from decimal import Decimal
 from typing import Any
 
 from ..gait_file import GaitFileError
-from ..gaits import DEFAULT_INTERVALS, UnknownGaitError, gait_names, load_gait
-from ..walking import LEGS
+from ..gaits.registry import DEFAULT_INTERVALS, UnknownGaitError, gait_names, load_gait
+from ..gaits.walking import LEGS
 from . import MAX_INTERVALS, HelpFormatter, UserError, check_count
 
 #: Most samples (JointState + torque messages each) one bag holds: a bound on the time and
@@ -77,7 +77,7 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate, compute or load the gait, write the bag, print a JSON summary."""
-    from ..bag import BagError, write_bag
+    from ..gaits.bag import BagError, write_bag
 
     check_count("--steps", args.steps, 1, MAX_BAG_SAMPLES)
     if not (math.isfinite(args.rate) and args.rate > 0):

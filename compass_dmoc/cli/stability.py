@@ -46,7 +46,7 @@ from ..control.reference import (
 from ..control.tuning import tune_gains
 from ..design.stable_gait import stability_aware_gait
 from ..gait_file import Gait, GaitFileError
-from ..gaits import UnknownGaitError, load_gait
+from ..gaits.registry import UnknownGaitError, load_gait
 from ..io import atomic_write_json
 from ..parallel import InlineExecutor, default_executor
 from . import MAX_INTERVALS, UserError, check_count
@@ -241,8 +241,8 @@ def summary_table(report: StabilityReport) -> str:
 
 
 def _figures(report: StabilityReport, system: Any, controller: Any, out: Path) -> list[Path]:
-    from ..plots import new_figure, save_figure
-    from ..stability_plots import (
+    from ..plots.figure import new_figure, save_figure
+    from ..plots.stability import (
         plot_basin_grid,
         plot_basin_radii,
         plot_multipliers,

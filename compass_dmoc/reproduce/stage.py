@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from ..gait_file import Gait
-from ..plots import animate_gait, save_figure
+from ..plots.biped import animate_gait
+from ..plots.figure import save_figure
 from .paper import PAPER
 
 Log = Callable[[str], None]

@@ -1,7 +1,7 @@
 """The ROS 2 node ``gait_publisher``: stream a compass_dmoc gait as a walking biped.
 
 The walk itself (steps, leg swap, left/right signals, sampling, trajectory nodes) is
-:mod:`compass_dmoc.walking`; this module only declares parameters, converts arrays to
+:mod:`compass_dmoc.gaits.walking`; this module only declares parameters, converts arrays to
 messages and keeps time. Run it as ``ros2 run compass_dmoc_ros gait_publisher`` (colcon
 workspace) or ``compass-dmoc-node`` (pip install), with ``--ros-args -p name:=value``; the
 entry point is :func:`compass_dmoc_ros.gait_publisher.main`.
@@ -13,7 +13,7 @@ Published (topic names are parameters; defaults shown):
   velocities, efforts (generalized forces), stamped with the clock time of the sample.
   For a gait whose file records your URDF (``compass-dmoc gait --urdf``): that URDF's
   ankle and hip joints, by their names, in its joint coordinates
-  (:class:`compass_dmoc.walking.RobotJoints`; its root, the stance foot, stays put);
+  (:class:`compass_dmoc.gaits.walking.RobotJoints`; its root, the stance foot, stays put);
 * ``joint_torques`` (std_msgs/Float64MultiArray, right after each JointState): actuator
   torques ``(left_ankle, right_ankle, hip)`` [N m], layout filled;
 * ``gait_trajectory`` (trajectory_msgs/JointTrajectory, once, transient local): the nodes of
@@ -62,9 +62,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
 from compass_dmoc.gait_file import Gait
-from compass_dmoc.gaits import DEFAULT_INTERVALS, gait_names, named_gait
-from compass_dmoc.urdf import walking_urdf
-from compass_dmoc.walking import (
+from compass_dmoc.gaits.registry import DEFAULT_INTERVALS, gait_names, named_gait
+from compass_dmoc.gaits.walking import (
     ACTUATOR_TORQUE_NAMES,
     DEFAULT_TOPICS,
     JOINT_NAMES,
@@ -76,6 +75,7 @@ from compass_dmoc.walking import (
     WalkingSample,
     periodicity_gap,
 )
+from compass_dmoc.urdf import walking_urdf
 from compass_dmoc_ros.shutdown import ShutdownSignals
 
 NODE_NAME = "gait_publisher"

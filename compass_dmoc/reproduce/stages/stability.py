@@ -21,7 +21,7 @@ from ...analysis.report import analyze
 from ...control.factory import make_controller
 from ...control.reference import GaitReferenceError, reference_system, with_actuation
 from ...design.stable_gait import TradeoffPoint, pareto_front, stability_aware_gait
-from ...gaits import gait_names, load_gait
+from ...gaits.registry import gait_names, load_gait
 from ...parallel import (
     InlineExecutor,
     Job,
@@ -30,7 +30,7 @@ from ...parallel import (
     job_result,
     submit_jobs,
 )
-from ...stability_plots import (
+from ...plots.stability import (
     plot_basin_radii,
     plot_multipliers,
     plot_push_recovery,

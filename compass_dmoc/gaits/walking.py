@@ -58,8 +58,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .conventions import ABSOLUTE_FROM_JOINT, LEG_SWAP
-from .gait_file import Gait
+from ..conventions import ABSOLUTE_FROM_JOINT, LEG_SWAP
+from ..gait_file import Gait
 
 Array = NDArray[np.float64]
 

@@ -13,8 +13,8 @@ import numpy as np
 from matplotlib.axes import Axes
 from numpy.typing import ArrayLike
 
-from .analysis.basins import BasinGrid, BasinSlice
-from .analysis.floquet import ConvergenceRun
+from ..analysis.basins import BasinGrid, BasinSlice
+from ..analysis.floquet import ConvergenceRun
 
 __all__ = [
     "plot_basin_grid",

@@ -36,8 +36,8 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from .gait_file import Gait, GaitFileError
-from .parameters import PAPER_GAMMA, CompassParameters
+from ..gait_file import Gait, GaitFileError
+from ..parameters import PAPER_GAMMA, CompassParameters
 
 #: A function ``n_intervals -> Gait``.
 GaitFactory = Callable[[int], Gait]
@@ -110,21 +110,23 @@ def load_gait(spec: str | os.PathLike[str], n_intervals: int = DEFAULT_INTERVALS
 
 
 def _controlled_symmetries(n_intervals: int) -> Gait:
-    from .periodic import controlled_symmetries_limit_cycle
+    # the simulator (and scipy) is imported when a gait is computed: a shipped gait, and the
+    # ROS node's start, need none of it
+    from ..periodic import controlled_symmetries_limit_cycle
 
     cycle = controlled_symmetries_limit_cycle(CompassParameters(), gamma=PAPER_GAMMA)
     return cycle.to_gait(n_intervals, "controlled-symmetries")
 
 
 def _passive(n_intervals: int) -> Gait:
-    from .periodic import passive_limit_cycle
+    from ..periodic import passive_limit_cycle  # as in _controlled_symmetries
 
     cycle = passive_limit_cycle(CompassParameters(slope=PASSIVE_SLOPE))
     return cycle.to_gait(n_intervals, "passive")
 
 
 #: Gait files shipped with the package.
-DATA_DIR: Path = Path(__file__).resolve().parent / "data"
+DATA_DIR: Path = Path(__file__).resolve().parents[1] / "data"
 
 
 def _optimal_full(n_intervals: int) -> Gait:

@@ -1,7 +1,7 @@
 """Export a walk as a ROS 2 bag (``ros2 bag play`` it), written with ``rosbags`` (no ROS needed).
 
 The bag holds the messages the ``gait_publisher`` node publishes, sampled the same way
-(:class:`compass_dmoc.walking.Walk` at ``t_i = i / rate``, walking ``steps`` steps):
+(:class:`compass_dmoc.gaits.walking.Walk` at ``t_i = i / rate``, walking ``steps`` steps):
 
 * ``/joint_states`` sensor_msgs/msg/JointState at ``rate`` (the walking URDF's joints, or
   for a gait file recording the user's URDF its ankle and hip joints, as the node);
@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from .gait_file import Gait
+from ..gait_file import Gait
 from .walking import (
     ACTUATOR_TORQUE_NAMES,
     DEFAULT_TOPICS,
