@@ -227,7 +227,7 @@ def test_figures_have_labelled_axes(cs_full):
 
 
 def test_pareto_front_and_constrained_choice(cs_full):
-    from compass_dmoc.design.stable_gait import (
+    from compass_dmoc.design.tradeoff import (
         TradeoffPoint,
         pareto_front,
         stability_constrained_choice,
@@ -249,7 +249,7 @@ def test_pareto_front_and_constrained_choice(cs_full):
 
 
 def test_stability_tradeoff_over_controlled_symmetries_family():
-    from compass_dmoc.design.stable_gait import controlled_symmetries_family, stability_tradeoff
+    from compass_dmoc.design.tradeoff import controlled_symmetries_family, stability_tradeoff
 
     pts = stability_tradeoff(controlled_symmetries_family([0.04, 0.1]), "feedforward")
     # controlled symmetries mimics a slope gamma: eta = gamma to 1e-3 relative ...

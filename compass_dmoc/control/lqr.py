@@ -6,6 +6,7 @@ the periodic discrete-time Riccati equation on the lifted step-to-step map
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -218,6 +219,42 @@ def lqr_design(
     def u_ff(t: float) -> Array:
         return reference.interval_input(t) if piecewise else reference.input(t)
 
+    orbit, t_end, ends, per_piece, samples, states, x_minus = _nominal_orbit(
+        gait, reference, system, orbit, interpolation, sub_intervals
+    )
+    orbit_pp = ScalarPPoly(_piecewise_quintic(samples, states, ends))
+    phis, gammas, mids, hs = _linearize_along(system, orbit_pp, u_ff, _grid(ends, per_piece))
+    jump = _impact_jump(system, x_minus, u_ff(t_end))
+    gains, periods, converged = _periodic_riccati(phis, gammas, hs, jump, weights, max_periods, tol)
+    return LQRDesign(
+        times=np.asarray(mids),
+        gains=gains,
+        state_times=samples,
+        states=states,
+        segment_ends=ends,
+        orbit=orbit,
+        step_time=t_end,
+        riccati_periods=periods,
+        converged=converged,
+        predicted_multipliers=_step_map_multipliers(phis, gammas, jump, gains),
+        open_loop_multipliers=_step_map_multipliers(phis, gammas, jump, np.zeros_like(gains)),
+        weights=weights,
+        interpolation=interpolation,
+    )
+
+
+def _nominal_orbit(
+    gait: Gait,
+    reference: GaitReference,
+    system: SimpleHybridSystem,
+    orbit: str,
+    interpolation: str,
+    sub_intervals: int,
+) -> tuple[str, float, Array, int, Array, Array, Array]:
+    """The orbit :func:`lqr_design` linearizes along: ``(orbit, T, piece ends, sub-intervals
+    per piece, sample times, states at them, pre-impact state)``; ``orbit`` falls back to
+    ``"gait"`` when the replay has no limit cycle."""
+    piecewise = interpolation == "piecewise-constant"
     cycle = None
     if orbit == "cycle":
         cycle = closed_loop_cycle(
@@ -234,23 +271,33 @@ def lqr_design(
     else:
         ends = np.array([t_end])
         per_piece = sub_intervals * gait.intervals
-    starts = np.concatenate([[0.0], ends[:-1]])
-
-    def grid(n: int) -> Array:
-        frac = np.arange(n) / n
-        pieces = [a + frac * (b - a) for a, b in zip(starts, ends, strict=True)]
-        return np.concatenate([*pieces, ends[-1:]])
-
-    samples = grid(max(5, per_piece))  # >= 6 points per piece for a quintic
+    samples = _grid(ends, max(5, per_piece))  # >= 6 points per piece for a quintic
     if cycle is not None:
         states = np.asarray(cycle.interval.state(samples))
         x_minus = np.asarray(cycle.pre_impact, dtype=float)
     else:
         states = np.array([np.concatenate(reference.state(t)) for t in samples])
         x_minus = gait.end_state
-    orbit_pp = ScalarPPoly(_piecewise_quintic(samples, states, ends))
-    lqr_grid = grid(per_piece)
-    q_mat = np.diag(np.asarray(weights.q, dtype=float))
+    return orbit, t_end, ends, per_piece, samples, states, x_minus
+
+
+def _grid(ends: Array, n: int) -> Array:
+    """``n`` uniform sub-intervals on each piece ``[ends[i-1], ends[i]]`` (from 0), joined."""
+    starts = np.concatenate([[0.0], ends[:-1]])
+    frac = np.arange(n) / n
+    pieces = [a + frac * (b - a) for a, b in zip(starts, ends, strict=True)]
+    return np.concatenate([*pieces, ends[-1:]])
+
+
+def _linearize_along(
+    system: SimpleHybridSystem,
+    orbit_pp: ScalarPPoly,
+    u_ff: Callable[[float], Array],
+    lqr_grid: Array,
+) -> tuple[list[Array], list[Array], list[float], list[float]]:
+    """``(Phi_i, Gamma_i, midpoints, h_i)``: the zero-order-hold discretization of
+    ``de/dt = A e + B v`` on each sub-interval of ``lqr_grid``, ``A = F_x``, ``B = F_u`` at
+    the orbit ``orbit_pp`` and the feed-forward torque ``u_ff`` at the midpoint."""
     phis, gammas, mids, hs = [], [], [], []
     for a, b in zip(lqr_grid[:-1], lqr_grid[1:], strict=True):
         mid, h = 0.5 * (a + b), b - a
@@ -260,11 +307,31 @@ def lqr_design(
         gammas.append(gam)
         mids.append(mid)
         hs.append(h)
-    f_minus = np.asarray(system.vector_field(x_minus, u_ff(t_end)), dtype=float)
+    return phis, gammas, mids, hs
+
+
+def _impact_jump(system: SimpleHybridSystem, x_minus: Array, u_minus: Array) -> Array:
+    """``J = DR (I - f^- n^T / (n^T f^-))``: the deviation at the nominal impact time to the
+    deviation after the reset (:func:`lqr_design`), at the pre-impact state ``x_minus``."""
+    f_minus = np.asarray(system.vector_field(x_minus, u_minus), dtype=float)
     n_vec = np.asarray(system.unilateral_constraint_gradient(x_minus), dtype=float)
-    jump = np.asarray(system.reset_jacobian(x_minus), dtype=float) @ (
+    return np.asarray(system.reset_jacobian(x_minus), dtype=float) @ (
         np.eye(4) - np.outer(f_minus, n_vec) / float(n_vec @ f_minus)
     )
+
+
+def _periodic_riccati(
+    phis: list[Array],
+    gammas: list[Array],
+    hs: list[float],
+    jump: Array,
+    weights: LQRWeights,
+    max_periods: int,
+    tol: float,
+) -> tuple[Array, int, bool]:
+    """``(K_i, periods, converged)``: the periodic Riccati recursion of :func:`lqr_design`
+    iterated backward over whole steps until ``P_0`` repeats to ``tol`` (relative)."""
+    q_mat = np.diag(np.asarray(weights.q, dtype=float))
     n_u = gammas[0].shape[1]
     r_mat = weights.r * np.eye(n_u)
     p0 = q_mat.copy()
@@ -285,29 +352,19 @@ def lqr_design(
         if change < tol:
             converged = True
             break
+    return gains, periods, converged
 
-    def step_map(k: Array) -> NDArray[np.complex128]:
-        m = np.eye(4)
-        for i in range(len(phis)):
-            m = (phis[i] - gammas[i] @ k[i]) @ m
-        ev = np.asarray(np.linalg.eigvals(jump @ m), dtype=complex)
-        return np.asarray(ev[np.argsort(-np.abs(ev))][:3], dtype=np.complex128)
 
-    return LQRDesign(
-        times=np.asarray(mids),
-        gains=gains,
-        state_times=samples,
-        states=states,
-        segment_ends=ends,
-        orbit=orbit,
-        step_time=t_end,
-        riccati_periods=periods,
-        converged=converged,
-        predicted_multipliers=step_map(gains),
-        open_loop_multipliers=step_map(np.zeros_like(gains)),
-        weights=weights,
-        interpolation=interpolation,
-    )
+def _step_map_multipliers(
+    phis: list[Array], gammas: list[Array], jump: Array, k: Array
+) -> NDArray[np.complex128]:
+    """The three largest eigenvalues of the lifted step-to-step map
+    ``J prod_i (Phi_i - Gamma_i K_i)`` (by modulus, descending)."""
+    m = np.eye(4)
+    for i in range(len(phis)):
+        m = (phis[i] - gammas[i] @ k[i]) @ m
+    ev = np.asarray(np.linalg.eigvals(jump @ m), dtype=complex)
+    return np.asarray(ev[np.argsort(-np.abs(ev))][:3], dtype=np.complex128)
 
 
 class TimeVaryingLQR:

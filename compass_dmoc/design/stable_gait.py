@@ -1,22 +1,19 @@
-r"""Stability-aware gait design: gaits chosen or optimized for their cost of transport
-``eta`` and the spectral radius ``rho`` of their Poincare map.
+r"""Stability-aware optimization: the gait of least cost of transport ``eta`` subject to a
+bound on the spectral radius ``rho`` of its open-loop Poincare map.
 
-Stability-aware optimization (:func:`stability_aware_gait`, :func:`stability_tradeoff`)
-    Beyond the paper: minimize ``eta`` subject to ``rho <= rho_max`` on the open-loop
-    (time-indexed feed-forward) Poincare map, by shooting over a coarse torque profile
-    (every iterate is an exact limit cycle of the continuous hybrid system); sweeping
-    ``rho_max`` gives the eta-vs-stability curve. :func:`stability_aware_optimum` runs it
-    from any gait and records the starting point (``compass-dmoc gait --max-spectral-radius
-    RHO`` from the optimizer's gait; :func:`optimize_stable_gait` is the library form).
-    :func:`stability_tradeoff` scores any family of gaits (e.g. optimal gaits for a sweep
-    of a bound) by ``(eta, rho)`` and :func:`pareto_front` /
-    :func:`stability_constrained_choice` select from it.
+Beyond the paper: minimize ``eta`` subject to ``rho <= rho_max`` on the open-loop
+(time-indexed feed-forward) Poincare map, by shooting over a coarse torque profile (every
+iterate is an exact limit cycle of the continuous hybrid system,
+:func:`stability_aware_gait`); sweeping ``rho_max`` gives the eta-vs-stability curve.
+:func:`stability_aware_optimum` runs it from any gait and records the starting point
+(``compass-dmoc gait --max-spectral-radius RHO`` from the optimizer's gait;
+:func:`optimize_stable_gait` is the library form).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,114 +29,11 @@ from ..control.feedback import FeedForward
 from ..control.reference import GaitReference, reference_system
 from ..gait_file import Gait
 from ..hybrid import SimpleHybridSystem
-from ..hybrid_dmoc import GaitBounds, GaitSettings, nodal_from_averages, optimize_gait
+from ..hybrid_dmoc import nodal_from_averages, optimize_gait
 from ..parallel import Job, run_jobs
-from ..parameters import CompassParameters
-from ..periodic import LimitCycle, controlled_symmetries_limit_cycle
+from ..periodic import LimitCycle
 
 Array = NDArray[Any]
-
-
-@dataclass
-class TradeoffPoint:
-    """One gait of a family: its cost and the spectral radius of its closed loop.
-
-    Attributes
-    ----------
-    label : str, what distinguishes this member (e.g. ``"min_step_length=0.35"``)
-    gait : Gait
-    eta : the gait's own discrete eta
-    spectral_radius : max |multiplier| of ``controller_name`` tracking it (inf: no cycle)
-    controller_name : str
-    """
-
-    label: str
-    gait: Gait = field(repr=False)
-    eta: float
-    spectral_radius: float
-    controller_name: str
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "label": self.label,
-            "eta": self.eta,
-            "spectral_radius": self.spectral_radius
-            if math.isfinite(self.spectral_radius)
-            else None,
-            "controller": self.controller_name,
-            "step_time_s": self.gait.step_time,
-        }
-
-
-def stability_tradeoff(
-    family: Sequence[tuple[str, Gait]],
-    controller_name: str = "feedforward",
-    *,
-    progress: Callable[[str], None] | None = None,
-) -> list[TradeoffPoint]:
-    r"""``(eta, rho)`` of every gait of ``family`` under ``controller_name``.
-
-    The outer loop of the stability-aware optimization: a parametrized family of gaits
-    (optimal gaits for a sweep of a bound, or any other family) is scored by its cost of
-    transport and by the spectral radius of the closed-loop (or, with ``"feedforward"``,
-    the open-loop) Poincare map; :func:`pareto_front` and
-    :func:`stability_constrained_choice` then trade one for the other,
-
-    .. math::
-
-        \min_{g \in \text{family}} \eta(g) \quad\text{s.t.}\quad \rho(g) \le \rho_\max .
-    """
-    out = []
-    for label, gait in family:
-        try:
-            ctrl = make_controller(controller_name, gait)
-            fl = floquet_analysis(reference_system(gait), ctrl, gait.start_state)
-            rho = fl.spectral_radius
-        except ValueError as exc:  # a gait the controller cannot take (e.g. no phase)
-            rho = math.inf
-            if progress is not None:
-                progress(f"  {label}: {exc}")
-        point = TradeoffPoint(label, gait, gait_eta(gait), rho, controller_name)
-        if progress is not None:
-            progress(f"  {label}: eta = {point.eta:.5f}, rho = {rho:.4f}")
-        out.append(point)
-    return out
-
-
-def pareto_front(points: Sequence[TradeoffPoint]) -> list[TradeoffPoint]:
-    """Members not dominated in (eta, rho) (both lower is better), sorted by rho."""
-    finite = [p for p in points if math.isfinite(p.spectral_radius) and math.isfinite(p.eta)]
-    front = [
-        p
-        for p in finite
-        if not any(
-            (q.eta <= p.eta and q.spectral_radius <= p.spectral_radius)
-            and (q.eta < p.eta or q.spectral_radius < p.spectral_radius)
-            for q in finite
-        )
-    ]
-    return sorted(front, key=lambda p: p.spectral_radius)
-
-
-def stability_constrained_choice(
-    points: Sequence[TradeoffPoint], rho_max: float
-) -> TradeoffPoint | None:
-    """The lowest-eta member with ``rho <= rho_max``, or ``None`` if none qualifies."""
-    ok = [p for p in points if p.spectral_radius <= rho_max and math.isfinite(p.eta)]
-    return min(ok, key=lambda p: p.eta) if ok else None
-
-
-def controlled_symmetries_family(
-    gammas: Sequence[float], params: CompassParameters | None = None, intervals: int = 200
-) -> list[tuple[str, Gait]]:
-    """The controlled-symmetries gaits for several ``gamma`` [rad] (full actuation): a
-    family always at hand for :func:`stability_tradeoff`."""
-    params = params or CompassParameters()
-    fam = []
-    for g in gammas:
-        lc = controlled_symmetries_limit_cycle(params, float(g), actuation="full")
-        fam.append((f"gamma={g:.4g}", lc.to_gait(intervals, f"controlled-symmetries {g:.4g}")))
-    return fam
 
 
 @dataclass
@@ -279,6 +173,26 @@ def stability_aware_gait(
         raise ValueError(f"need knots >= 2 and max_iterations >= 0, got {knots}, {max_iterations}")
     system = reference_system(initial)
     n_u = initial.u.shape[1]
+    ubar0 = _impulse_preserving_start(initial, knots)
+    shooting = _Shooting(system, initial, knots, rho_max, min_step_length, step, penalty, executor)
+    pv, it, status, msg = _trust_region(
+        shooting,
+        ubar0.ravel().copy(),
+        rho_max,
+        min_step_length,
+        torque_limit,
+        max_iterations,
+        initial_radius,
+        max_radius,
+        min_radius,
+        progress,
+    )
+    return _shooting_result(shooting, pv, it, status, msg, knots, n_u)
+
+
+def _impulse_preserving_start(initial: Gait, knots: int) -> Array:
+    """The initial gait's torques on ``knots`` uniform intervals, each the average of the
+    torque over its interval (same impulse; 6-point Gauss-Legendre): ``(knots, n_u)``."""
     ubar0 = np.array(
         [initial.sample(t)[2] for t in (np.arange(knots) + 0.5) * initial.step_time / knots]
     )
@@ -288,52 +202,95 @@ def stability_aware_gait(
     for k in range(knots):
         ts = 0.5 * (edges[k] + edges[k + 1]) + 0.5 * (edges[k + 1] - edges[k]) * GAUSS_X
         ubar0[k] = 0.5 * sum(w * ref0.input(t) for w, t in zip(GAUSS_W, ts, strict=True))
-    cache: dict[bytes, _ShootingValue] = {}
-    guess = [initial.start_state.copy()]
-    count = [0]
+    return ubar0
 
-    def evaluate(pv: Array) -> _ShootingValue:
+
+class _Shooting:
+    """The shooting problem of :func:`stability_aware_gait`: the limit cycle of each torque
+    profile ``pv`` (cached by its bytes, Newton warm-started at the last fixed point), the
+    values ``(eta, rho_max - rho, d - d_min)``, their forward-difference gradient (columns
+    as jobs on ``executor``) and the merit ``eta + P sum max(-c, 0)``."""
+
+    def __init__(
+        self,
+        system: SimpleHybridSystem,
+        initial: Gait,
+        knots: int,
+        rho_max: float,
+        min_step_length: float,
+        step: float,
+        penalty: float,
+        executor: Executor | None,
+    ) -> None:
+        self.system, self.initial, self.knots = system, initial, knots
+        self.rho_max, self.min_step_length = rho_max, min_step_length
+        self.step, self.penalty, self.executor = step, penalty, executor
+        self.cache: dict[bytes, _ShootingValue] = {}
+        self.guess = initial.start_state.copy()
+        self.count = 0
+
+    def evaluate(self, pv: Array) -> _ShootingValue:
         key = np.round(pv, 12).tobytes()
-        if key in cache:
-            return cache[key]
-        count[0] += 1
-        val = _shooting_point(system, initial, pv, knots, guess[0])
+        if key in self.cache:
+            return self.cache[key]
+        self.count += 1
+        val = _shooting_point(self.system, self.initial, pv, self.knots, self.guess)
         if val[3] is not None:
-            guess[0] = val[3].post_impact.copy()
-        cache[key] = val
+            self.guess = val[3].post_impact.copy()
+        self.cache[key] = val
         return val
 
-    def values_of(val: _ShootingValue) -> Array:
+    def values_of(self, val: _ShootingValue) -> Array:
         eta, rho, d, _ = val
-        return np.array([eta if math.isfinite(eta) else 10.0, rho_max - rho, d - min_step_length])
+        return np.array(
+            [eta if math.isfinite(eta) else 10.0, self.rho_max - rho, d - self.min_step_length]
+        )
 
-    def values(pv: Array) -> Array:
-        return values_of(evaluate(pv))
+    def values(self, pv: Array) -> Array:
+        return self.values_of(self.evaluate(pv))
 
-    def gradient(pv: Array, f0: Array) -> Array:
+    def gradient(self, pv: Array, f0: Array) -> Array:
         # the columns are independent jobs, each Newton from the fixed point at pv
+        step, cache = self.step, self.cache
         points = [pv + step * np.eye(pv.size)[j] for j in range(pv.size)]
         todo = [p for p in points if np.round(p, 12).tobytes() not in cache]
-        jobs: list[Job] = [(_shooting_point, (system, initial, p, knots, guess[0])) for p in todo]
-        for p, val in zip(todo, run_jobs(executor, jobs), strict=True):
+        jobs: list[Job] = [
+            (_shooting_point, (self.system, self.initial, p, self.knots, self.guess)) for p in todo
+        ]
+        for p, val in zip(todo, run_jobs(self.executor, jobs), strict=True):
             cache[np.round(p, 12).tobytes()] = val
-        count[0] += len(todo)
+        self.count += len(todo)
         g = np.empty((3, pv.size))
         for j, p in enumerate(points):
-            g[:, j] = (values_of(cache[np.round(p, 12).tobytes()]) - f0) / step
+            g[:, j] = (self.values_of(cache[np.round(p, 12).tobytes()]) - f0) / step
         return g
 
-    def merit(f: Array) -> float:
-        return float(f[0] + penalty * np.sum(np.maximum(-f[1:], 0.0)))
+    def merit(self, f: Array) -> float:
+        return float(f[0] + self.penalty * np.sum(np.maximum(-f[1:], 0.0)))
 
-    pv = ubar0.ravel().copy()
+
+def _trust_region(
+    shooting: _Shooting,
+    pv: Array,
+    rho_max: float,
+    min_step_length: float,
+    torque_limit: float,
+    max_iterations: int,
+    initial_radius: float,
+    max_radius: float,
+    min_radius: float,
+    progress: Callable[[str], None] | None,
+) -> tuple[Array, int, str, str]:
+    """The sequential linear programming of :func:`stability_aware_gait` from ``pv``:
+    ``(last accepted pv, iterations, status, message)``."""
+    penalty = shooting.penalty
     lo, hi = -torque_limit, torque_limit
     radius, status, msg, it = initial_radius, "max_iterations", "iteration limit reached", 0
-    f = values(pv)
+    f = shooting.values(pv)
     try:
         while it < max_iterations:
             it += 1
-            g = gradient(pv, f)
+            g = shooting.gradient(pv, f)
             # LP in (delta, slack): min g0 . delta + P sum(slack)
             # s.t. c + J delta + slack >= 0, |delta| <= radius, torque bounds, slack >= 0
             n = pv.size
@@ -347,8 +304,8 @@ def stability_aware_gait(
                 status, msg = "failed", f"trust-region LP failed: {lp.message}"
                 break
             trial = pv + lp.x[:n]
-            ft = values(trial)
-            if merit(ft) < merit(f) - 1e-12:
+            ft = shooting.values(trial)
+            if shooting.merit(ft) < shooting.merit(f) - 1e-12:
                 pv, f = trial, ft
                 radius = min(2.0 * radius, max_radius)
             else:
@@ -363,17 +320,26 @@ def stability_aware_gait(
                 break
     except (ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
         status, msg = "failed", f"optimizer error: {exc}"
+    return pv, it, status, msg
+
+
+def _shooting_result(
+    shooting: _Shooting, pv: Array, it: int, status: str, msg: str, knots: int, n_u: int
+) -> StableGaitResult:
+    """The result at ``pv``, or at the cheapest feasible iterate if ``pv`` is not feasible
+    (``status`` ``"infeasible"`` if none is)."""
+    rho_max, min_step_length = shooting.rho_max, shooting.min_step_length
     p_best = pv
-    eta, rho, d, cycle = evaluate(p_best)
+    eta, rho, d, cycle = shooting.evaluate(p_best)
     if cycle is None or rho > rho_max + 1e-6 or d < min_step_length - 1e-6:
         feasible = [
-            (v[0], k) for k, v in cache.items()
+            (v[0], k) for k, v in shooting.cache.items()
             if v[3] is not None and v[1] <= rho_max and v[2] >= min_step_length
         ]  # fmt: skip
         if feasible:
             _, key = min(feasible, key=lambda item: item[0])
             p_best = np.frombuffer(key, dtype=float).copy()
-            eta, rho, d, cycle = evaluate(p_best)
+            eta, rho, d, cycle = shooting.evaluate(p_best)
             msg += "; returned the best feasible iterate"
         else:
             status = "infeasible"
@@ -390,7 +356,7 @@ def stability_aware_gait(
         if cycle is not None
         else None,
         iterations=it,
-        evaluations=count[0],
+        evaluations=shooting.count,
     )
 
 
@@ -541,28 +507,3 @@ def optimize_stable_gait(
         progress=progress,
     )
     return optimum, stable
-
-
-def optimal_gait_family(
-    min_step_lengths: Sequence[float],
-    actuation: str = "full",
-    *,
-    intervals: int = 30,
-    valid_only: bool = True,
-    progress: Callable[[str], None] | None = None,
-) -> list[tuple[str, Gait]]:
-    """Optimal periodic gaits (:func:`compass_dmoc.hybrid_dmoc.optimize_gait`, one-shot,
-    from the controlled-symmetries guess) for a sweep of the step-length bound [m]: the
-    family over which :func:`stability_tradeoff` trades the optimizer's eta for rho.
-    Gaits that fail the optimizer's validation are left out when ``valid_only``."""
-    fam = []
-    for d in min_step_lengths:
-        settings = GaitSettings(
-            actuation=actuation, intervals=intervals, bounds=GaitBounds(min_step_length=float(d))
-        )
-        res = optimize_gait(settings, validate=valid_only)
-        if progress is not None:
-            progress(f"  d >= {d:g} m: eta = {res.eta:.5f}, valid = {res.valid}")
-        if res.valid or not valid_only:
-            fam.append((f"min_step_length={d:g}", res.gait))
-    return fam

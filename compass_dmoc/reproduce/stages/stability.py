@@ -20,7 +20,8 @@ from ...analysis.pushes import push_recovery_runs
 from ...analysis.report import analyze
 from ...control.factory import make_controller
 from ...control.reference import GaitReferenceError, reference_system, with_actuation
-from ...design.stable_gait import TradeoffPoint, pareto_front, stability_aware_gait
+from ...design.stable_gait import stability_aware_gait
+from ...design.tradeoff import TradeoffPoint, pareto_front
 from ...gaits.registry import gait_names, load_gait
 from ...parallel import (
     InlineExecutor,
