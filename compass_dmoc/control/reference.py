@@ -281,6 +281,8 @@ class GaitReference:
     phase_indexable : bool; :attr:`phase_error` says why not
     """
 
+    phase_variable: str
+
     def __init__(self, gait: Gait, phase: str = "auto", phase_slope: float | None = None) -> None:
         if phase not in PHASE_VARIABLES:
             raise ValueError(f"phase must be one of {', '.join(PHASE_VARIABLES)}, got {phase!r}")
@@ -313,30 +315,7 @@ class GaitReference:
         self.phase_margin = math.nan
         self.phase_error = ""
         self._tau: ScalarPPoly | None = None
-        stance_ok = bool(np.all(np.diff(gait.q[:, 0]) < 0.0))
-        if phase_slope is not None:
-            if not math.isfinite(phase_slope):
-                raise ValueError(f"phase_slope must be finite, got {phase_slope}")
-            phase = "linear"
-        if phase == "stance" or (phase == "auto" and stance_ok):
-            self.phase_variable = "stance"
-            if not stance_ok:
-                self.phase_error = (
-                    f"gait {gait.name!r}: the stance angle theta_s does not decrease strictly "
-                    "over the step, so it cannot serve as a phase variable (phase='auto' or "
-                    "'linear' builds one that can)"
-                )
-        else:
-            self.phase_variable = "linear"
-            if phase_slope is None:
-                phase_slope, self.phase_margin = max_margin_phase_slope(self)
-                if not math.isfinite(phase_slope):
-                    self.phase_error = (
-                        f"gait {gait.name!r}: its configuration velocity turns through more "
-                        "than 180 degrees over the step, so no linear phase variable "
-                        "theta_s - kappa theta_ns decreases along it"
-                    )
-            self.phase_slope = float(phase_slope) if math.isfinite(phase_slope) else 0.0
+        self._choose_phase_variable(phase, phase_slope)
         self.phase_direction = np.array([1.0, -self.phase_slope])
         self._c = (1.0, -self.phase_slope)
         phi = gait.q @ self.phase_direction
@@ -367,6 +346,36 @@ class GaitReference:
         signals = _stacked(u_phase_pp, q_pp, dq_pp)
         self._phase_signals = ScalarPPoly(signals) if signals is not None else None
         self._phi_range = (float(phi[-1]), float(phi[0]))
+
+    def _choose_phase_variable(self, phase: str, phase_slope: float | None) -> None:
+        """Set :attr:`phase_variable`, :attr:`phase_slope`, :attr:`phase_margin` and
+        :attr:`phase_error` for the requested ``phase`` and ``phase_slope`` (module
+        docstring: ``"auto"`` takes the stance angle when it decreases strictly)."""
+        gait = self.gait
+        stance_ok = bool(np.all(np.diff(gait.q[:, 0]) < 0.0))
+        if phase_slope is not None:
+            if not math.isfinite(phase_slope):
+                raise ValueError(f"phase_slope must be finite, got {phase_slope}")
+            phase = "linear"
+        if phase == "stance" or (phase == "auto" and stance_ok):
+            self.phase_variable = "stance"
+            if not stance_ok:
+                self.phase_error = (
+                    f"gait {gait.name!r}: the stance angle theta_s does not decrease strictly "
+                    "over the step, so it cannot serve as a phase variable (phase='auto' or "
+                    "'linear' builds one that can)"
+                )
+        else:
+            self.phase_variable = "linear"
+            if phase_slope is None:
+                phase_slope, self.phase_margin = max_margin_phase_slope(self)
+                if not math.isfinite(phase_slope):
+                    self.phase_error = (
+                        f"gait {gait.name!r}: its configuration velocity turns through more "
+                        "than 180 degrees over the step, so no linear phase variable "
+                        "theta_s - kappa theta_ns decreases along it"
+                    )
+            self.phase_slope = float(phase_slope) if math.isfinite(phase_slope) else 0.0
 
     def phase(self, q: ArrayLike) -> float:
         """The phase variable ``phi = theta_s - kappa theta_ns`` [rad] at ``q`` (2,) rad."""

@@ -184,8 +184,6 @@ def write_bag(
     ("mcap" or "sqlite3") is taken from the suffix for ``.mcap`` / ``.db3`` files and
     defaults to "mcap" for a bag directory.
     """
-    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
-    from rosbags.interfaces import QosTime as QT
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -196,54 +194,10 @@ def write_bag(
         times = sample_times(rate, steps * walk.step_time)
     except WalkingError as exc:
         raise BagError(str(exc)) from exc
-    target = Path(path)
-    single = STORAGE_BY_SUFFIX.get(target.suffix)
-    if single is not None and storage is not None and storage != single:
-        raise BagError(
-            f"{target.name!r} has suffix {target.suffix!r} (storage {single}) but storage "
-            f"{storage!r} was asked for"
-        )
-    kind = single or storage or "mcap"
-    if kind not in STORAGE_BY_SUFFIX.values():
-        raise BagError(f"storage must be 'mcap' or 'sqlite3', got {kind!r}")
-    if single is None and target.exists():
-        raise BagError(f"bag directory {str(target)!r} exists already; not overwriting it")
-    if target.is_dir():
-        raise BagError(f"{str(target)!r} is a directory; expected a bag file name")
+    target, single, kind = _bag_target(path, storage)
     names = {**DEFAULT_TOPICS, **(topics or {})}
     t0 = time.time_ns() if start_time_ns is None else int(start_time_ns)
-
     ts = get_typestore(getattr(Stores, TYPESTORE_NAME))
-    types = ts.types
-    header_t = types["std_msgs/msg/Header"]
-    time_t = types["builtin_interfaces/msg/Time"]
-    duration_t = types["builtin_interfaces/msg/Duration"]
-    joint_state_t = types["sensor_msgs/msg/JointState"]
-    array_t = types["std_msgs/msg/Float64MultiArray"]
-    layout_t = types["std_msgs/msg/MultiArrayLayout"]
-    dim_t = types["std_msgs/msg/MultiArrayDimension"]
-    traj_t = types["trajectory_msgs/msg/JointTrajectory"]
-    point_t = types["trajectory_msgs/msg/JointTrajectoryPoint"]
-    uint32_t = types["std_msgs/msg/UInt32"]
-    string_t = types["std_msgs/msg/String"]
-
-    def stamp(ns: int) -> Any:
-        return time_t(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-    def qos(durability: Any) -> Any:
-        never = QT(sec=0, nsec=0)
-        return Qos(
-            history=QosHistory.KEEP_LAST,
-            depth=1 if durability is QosDurability.TRANSIENT_LOCAL else 50,
-            reliability=QosReliability.RELIABLE,
-            durability=durability,
-            deadline=never,
-            lifespan=never,
-            liveliness=QosLiveliness.AUTOMATIC,
-            liveliness_lease_duration=never,
-            avoid_ros_namespace_conventions=False,
-        )
-
     s = walk.sample(times, steps)
     stamps = t0 + np.round(times * 1e9).astype(np.int64)
     traj = walk.trajectory(steps)
@@ -255,17 +209,6 @@ def write_bag(
         joint_names = leg_names = list(joints.names)
         position, velocity, effort = joints.joint_states(s)
         traj = joints.trajectory(traj, walk)
-    layout = layout_t(
-        dim=[
-            dim_t(
-                label=",".join(ACTUATOR_TORQUE_NAMES),
-                size=len(ACTUATOR_TORQUE_NAMES),
-                stride=len(ACTUATOR_TORQUE_NAMES),
-            )
-        ],
-        data_offset=0,
-    )
-    empty = np.zeros(0, dtype=np.float64)
 
     parent = target.parent if str(target.parent) else Path(".")
     parent.mkdir(parents=True, exist_ok=True)
@@ -275,73 +218,17 @@ def write_bag(
     try:
         plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
         with Writer(bag_dir, version=9, storage_plugin=plugin) as writer:
-            latched, stream = qos(QosDurability.TRANSIENT_LOCAL), qos(QosDurability.VOLATILE)
-            streamed = ("joint_states", "torques")  # the others are transient local
-            conns = {
-                key: writer.add_connection(
-                    _absolute(names[key]),
-                    msgtype.__msgtype__,
-                    msgdef=ts.generate_msgdef(msgtype.__msgtype__, ros_version=2)[0],
-                    rihs01=installed_type_hash(msgtype.__msgtype__)
-                    or ts.hash_rihs01(msgtype.__msgtype__),
-                    offered_qos_profiles=[stream if key in streamed else latched],
-                )
-                for key, msgtype in (
-                    ("trajectory", traj_t),
-                    ("step", uint32_t),
-                    ("stance_leg", string_t),
-                    ("joint_states", joint_state_t),
-                    ("torques", array_t),
-                )
-            }
+            conns = _connections(writer, ts, names)
             hashes = {conn.topic: conn.digest for conn in conns.values()}
 
             def put(key: str, ns: int, msg: Any) -> None:
                 writer.write(conns[key], ns, ts.serialize_cdr(msg, msg.__msgtype__))
                 counts[_absolute(names[key])] = counts.get(_absolute(names[key]), 0) + 1
 
-            points = []
-            for j in range(traj.time_from_start.shape[0]):
-                ns = int(round(float(traj.time_from_start[j]) * 1e9))
-                points.append(
-                    point_t(
-                        positions=traj.position[j].copy(),
-                        velocities=traj.velocity[j].copy(),
-                        accelerations=empty,
-                        effort=traj.effort[j].copy(),
-                        time_from_start=duration_t(
-                            sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000
-                        ),
-                    )
-                )
-            put(
-                "trajectory",
-                int(stamps[0]),
-                traj_t(
-                    header=header_t(stamp=time_t(sec=0, nanosec=0), frame_id=frame_id),
-                    joint_names=leg_names,
-                    points=points,
-                ),
+            _write_trajectory(put, ts.types, traj, int(stamps[0]), leg_names, frame_id)
+            _write_samples(
+                put, ts.types, s, stamps, joint_names, position, velocity, effort, frame_id
             )
-            current = -1
-            for i in range(len(s)):
-                ns = int(stamps[i])
-                if int(s.step[i]) != current:
-                    current = int(s.step[i])
-                    put("step", ns, uint32_t(data=current))
-                    put("stance_leg", ns, string_t(data=s.stance_leg(i)))
-                put(
-                    "joint_states",
-                    ns,
-                    joint_state_t(
-                        header=header_t(stamp=stamp(ns), frame_id=frame_id),
-                        name=joint_names,
-                        position=position[i].copy(),
-                        velocity=velocity[i].copy(),
-                        effort=effort[i].copy(),
-                    ),
-                )
-                put("torques", ns, array_t(layout=layout, data=s.actuator_torques[i].copy()))
         if kind == "mcap":
             _add_channel_type_hashes(bag_dir / f"{bag_dir.name}.mcap", hashes)
         if single:
@@ -359,3 +246,158 @@ def write_bag(
         steps=steps,
         rate=float(rate),
     )
+
+
+def _bag_target(path: str | os.PathLike[str], storage: str | None) -> tuple[Path, str | None, str]:
+    """``(target, single-file storage from the suffix or None, storage)`` of
+    :func:`write_bag`'s ``path`` and ``storage``; :class:`BagError` for a conflict."""
+    target = Path(path)
+    single = STORAGE_BY_SUFFIX.get(target.suffix)
+    if single is not None and storage is not None and storage != single:
+        raise BagError(
+            f"{target.name!r} has suffix {target.suffix!r} (storage {single}) but storage "
+            f"{storage!r} was asked for"
+        )
+    kind = single or storage or "mcap"
+    if kind not in STORAGE_BY_SUFFIX.values():
+        raise BagError(f"storage must be 'mcap' or 'sqlite3', got {kind!r}")
+    if single is None and target.exists():
+        raise BagError(f"bag directory {str(target)!r} exists already; not overwriting it")
+    if target.is_dir():
+        raise BagError(f"{str(target)!r} is a directory; expected a bag file name")
+    return target, single, kind
+
+
+def _qos(durability: Any) -> Any:
+    """The QoS profile of a topic of the bag: reliable, keep last (1 for transient local,
+    50 for volatile), no deadline or lifespan."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
+    from rosbags.interfaces import QosTime as QT
+
+    never = QT(sec=0, nsec=0)
+    return Qos(
+        history=QosHistory.KEEP_LAST,
+        depth=1 if durability is QosDurability.TRANSIENT_LOCAL else 50,
+        reliability=QosReliability.RELIABLE,
+        durability=durability,
+        deadline=never,
+        lifespan=never,
+        liveliness=QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=never,
+        avoid_ros_namespace_conventions=False,
+    )
+
+
+def _connections(writer: Any, ts: Any, names: dict[str, str]) -> dict[str, Any]:
+    """The bag's connections by topic key, the streamed topics volatile, the others
+    transient local, each with its message definition and RIHS01 type hash."""
+    from rosbags.interfaces import QosDurability
+
+    types = ts.types
+    latched, stream = _qos(QosDurability.TRANSIENT_LOCAL), _qos(QosDurability.VOLATILE)
+    streamed = ("joint_states", "torques")  # the others are transient local
+    return {
+        key: writer.add_connection(
+            _absolute(names[key]),
+            msgtype.__msgtype__,
+            msgdef=ts.generate_msgdef(msgtype.__msgtype__, ros_version=2)[0],
+            rihs01=installed_type_hash(msgtype.__msgtype__) or ts.hash_rihs01(msgtype.__msgtype__),
+            offered_qos_profiles=[stream if key in streamed else latched],
+        )
+        for key, msgtype in (
+            ("trajectory", types["trajectory_msgs/msg/JointTrajectory"]),
+            ("step", types["std_msgs/msg/UInt32"]),
+            ("stance_leg", types["std_msgs/msg/String"]),
+            ("joint_states", types["sensor_msgs/msg/JointState"]),
+            ("torques", types["std_msgs/msg/Float64MultiArray"]),
+        )
+    }
+
+
+def _write_trajectory(
+    put: Any, types: Any, traj: Any, stamp_ns: int, leg_names: list[str], frame_id: str
+) -> None:
+    """The whole step's JointTrajectory, once, at the first sample's stamp."""
+    header_t = types["std_msgs/msg/Header"]
+    time_t = types["builtin_interfaces/msg/Time"]
+    duration_t = types["builtin_interfaces/msg/Duration"]
+    traj_t = types["trajectory_msgs/msg/JointTrajectory"]
+    point_t = types["trajectory_msgs/msg/JointTrajectoryPoint"]
+    empty = np.zeros(0, dtype=np.float64)
+    points = []
+    for j in range(traj.time_from_start.shape[0]):
+        ns = int(round(float(traj.time_from_start[j]) * 1e9))
+        points.append(
+            point_t(
+                positions=traj.position[j].copy(),
+                velocities=traj.velocity[j].copy(),
+                accelerations=empty,
+                effort=traj.effort[j].copy(),
+                time_from_start=duration_t(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000),
+            )
+        )
+    put(
+        "trajectory",
+        stamp_ns,
+        traj_t(
+            header=header_t(stamp=time_t(sec=0, nanosec=0), frame_id=frame_id),
+            joint_names=leg_names,
+            points=points,
+        ),
+    )
+
+
+def _write_samples(
+    put: Any,
+    types: Any,
+    s: Any,
+    stamps: Any,
+    joint_names: list[str],
+    position: Any,
+    velocity: Any,
+    effort: Any,
+    frame_id: str,
+) -> None:
+    """Per sample: the joint states and actuator torques; the step number and stance leg
+    whenever a step begins."""
+    header_t = types["std_msgs/msg/Header"]
+    time_t = types["builtin_interfaces/msg/Time"]
+    joint_state_t = types["sensor_msgs/msg/JointState"]
+    array_t = types["std_msgs/msg/Float64MultiArray"]
+    layout_t = types["std_msgs/msg/MultiArrayLayout"]
+    dim_t = types["std_msgs/msg/MultiArrayDimension"]
+    uint32_t = types["std_msgs/msg/UInt32"]
+    string_t = types["std_msgs/msg/String"]
+
+    def stamp(ns: int) -> Any:
+        return time_t(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    layout = layout_t(
+        dim=[
+            dim_t(
+                label=",".join(ACTUATOR_TORQUE_NAMES),
+                size=len(ACTUATOR_TORQUE_NAMES),
+                stride=len(ACTUATOR_TORQUE_NAMES),
+            )
+        ],
+        data_offset=0,
+    )
+    current = -1
+    for i in range(len(s)):
+        ns = int(stamps[i])
+        if int(s.step[i]) != current:
+            current = int(s.step[i])
+            put("step", ns, uint32_t(data=current))
+            put("stance_leg", ns, string_t(data=s.stance_leg(i)))
+        put(
+            "joint_states",
+            ns,
+            joint_state_t(
+                header=header_t(stamp=stamp(ns), frame_id=frame_id),
+                name=joint_names,
+                position=position[i].copy(),
+                velocity=velocity[i].copy(),
+                effort=effort[i].copy(),
+            ),
+        )
+        put("torques", ns, array_t(layout=layout, data=s.actuator_torques[i].copy()))
