@@ -159,7 +159,7 @@ def _stability_stage(ctx: StageContext, executor: Executor, gradients: Executor 
         "max push = smaller of the forward/backward mid-step hip impulses recovered; eta of "
         "the simulated steps (cost_of_tracking_steps; |power| quadrature) on the nominal plant "
         "and with the leg mass, hip mass or leg length off by 10 %; lqr-time gains by the "
-        "periodic discrete-time LQR (compass_dmoc.control)",
+        "periodic discrete-time LQR (compass_dmoc.control.lqr)",
     )
     # every gait x controller is one job on ``executor``; meanwhile the trade-off's chain of
     # searches runs here (its gradients on ``gradients``); the numbers are recorded here, in
