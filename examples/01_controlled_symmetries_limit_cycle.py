@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from compass_dmoc import plots
-from compass_dmoc.controllers import controlled_symmetries_limit_cycle
+from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
 from compass_dmoc.conventions import STATE_FIELDS
 from compass_dmoc.dmoc import effort_integrals
 from compass_dmoc.paper import PAPER

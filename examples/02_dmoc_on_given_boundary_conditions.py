@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from compass_dmoc import plots
-from compass_dmoc.controllers import controlled_symmetries_limit_cycle
+from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
 from compass_dmoc.dmoc import DMOCProblem, effort_integrals, solve_dmoc
 from compass_dmoc.paper import PAPER
 

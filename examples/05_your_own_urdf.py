@@ -17,7 +17,7 @@ The command line does the same: ``compass-dmoc limit-cycle --urdf FILE ...``,
 import argparse
 from pathlib import Path
 
-from compass_dmoc.controllers import controlled_symmetries_limit_cycle
+from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
 from compass_dmoc.dmoc import DMOCProblem, solve_dmoc
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid.limit_cycle import passive_limit_cycle

@@ -69,19 +69,19 @@ NAMES: dict[str, str] = {
     "validate_gait": "compass_dmoc.hybrid_dmoc:validate_gait",
     "passive_limit_cycle": "compass_dmoc.hybrid.limit_cycle:passive_limit_cycle",
     "controlled_symmetries_limit_cycle": (
-        "compass_dmoc.controllers:controlled_symmetries_limit_cycle"
+        "compass_dmoc.control.symmetries:controlled_symmetries_limit_cycle"
     ),
-    "PASSIVE_SLOPE": "compass_dmoc.gaits:PASSIVE_SLOPE",
-    "DATA_DIR": "compass_dmoc.gaits:DATA_DIR",
+    "PASSIVE_SLOPE": "compass_dmoc.gaits.registry:PASSIVE_SLOPE",
+    "DATA_DIR": "compass_dmoc.gaits.registry:DATA_DIR",
     "Gait": "compass_dmoc.gait_file:Gait",
     "closed_form_impact_map": "compass_dmoc.hybrid.impact:closed_form_impact_map",
     "closed_form_impact_jacobian": "compass_dmoc.hybrid.impact:closed_form_impact_jacobian",
     "impact_map": "compass_dmoc.hybrid.impact:impact_map",
-    "gait_cost_of_transport": "compass_dmoc.cost_of_transport:gait_cost_of_transport",
-    "named_gait": "compass_dmoc.gaits:named_gait",
+    "gait_cost_of_transport": "compass_dmoc.analysis.cost_of_transport:gait_cost_of_transport",
+    "named_gait": "compass_dmoc.gaits.registry:named_gait",
     "compass_gait_system": "compass_dmoc.hybrid.system:compass_gait_system",
-    "make_controller": "compass_dmoc.tracking:make_controller",
-    "floquet_analysis": "compass_dmoc.stability:floquet_analysis",
+    "make_controller": "compass_dmoc.control.factory:make_controller",
+    "floquet_analysis": "compass_dmoc.analysis.floquet:floquet_analysis",
 }
 
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compass_dmoc.conventions import input_map
-from compass_dmoc.cost_of_transport import (
+from compass_dmoc.analysis.cost_of_transport import (
     cost_of_transport,
     endpoint_power_work,
     impact_loss_lower_bound,
     interval_work,
 )
+from compass_dmoc.conventions import input_map
 from compass_dmoc.hybrid import closed_form_impact_map
 from compass_dmoc.model import AnalyticCompassModel
 from compass_dmoc.parameters import CompassParameters
@@ -81,7 +81,7 @@ def test_endpoint_power_sees_a_sign_change_the_interval_work_hides() -> None:
 def test_endpoint_power_is_the_trapezoid_of_the_power_on_a_smooth_step() -> None:
     # controlled-symmetries step, N = 200: power of one sign almost everywhere, so both
     # quadratures give the same eta to O(h^2)
-    from compass_dmoc.gaits import named_gait
+    from compass_dmoc.gaits.registry import named_gait
 
     g = named_gait("controlled-symmetries", 200)
     a = cost_of_transport(g.q, g.u, g.actuation, g.params).eta

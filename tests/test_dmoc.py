@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compass_dmoc.controllers import controlled_symmetries_limit_cycle
+from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
 from compass_dmoc.dmoc import (
     DMOCProblem,
     effort_integrals,

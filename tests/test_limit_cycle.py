@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from compass_dmoc.cli import main
-from compass_dmoc.controllers import ControlledSymmetries, controlled_symmetries_limit_cycle
+from compass_dmoc.control.symmetries import ControlledSymmetries, controlled_symmetries_limit_cycle
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid import compass_gait_system, impact_map
 from compass_dmoc.hybrid.limit_cycle import (

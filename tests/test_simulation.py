@@ -11,7 +11,7 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 from scipy.optimize import brentq
 
-from compass_dmoc.controllers import ControlledSymmetries
+from compass_dmoc.control.symmetries import ControlledSymmetries
 from compass_dmoc.conventions import input_map
 from compass_dmoc.hybrid import (
     LinearSection,

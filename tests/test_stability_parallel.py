@@ -11,22 +11,18 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from compass_dmoc.controllers import controlled_symmetries_limit_cycle
+from compass_dmoc.analysis.basins import basin_radii
+from compass_dmoc.analysis.cost_of_transport import SETTLED_TOL, tracking_cost
+from compass_dmoc.analysis.floquet import WALK_RTOL, floquet_analysis, run_steps
+from compass_dmoc.analysis.pushes import max_push
+from compass_dmoc.analysis.report import analyze
+from compass_dmoc.analysis.robustness import robustness
+from compass_dmoc.control.factory import make_controller
+from compass_dmoc.control.reference import reference_system
+from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
 from compass_dmoc.hybrid.simulation import REFERENCE_RTOL
 from compass_dmoc.parallel import InlineExecutor, default_executor, run_jobs
 from compass_dmoc.parameters import CompassParameters
-from compass_dmoc.stability import (
-    SETTLED_TOL,
-    WALK_RTOL,
-    analyze,
-    basin_radii,
-    floquet_analysis,
-    max_push,
-    robustness,
-    run_steps,
-    tracking_cost,
-)
-from compass_dmoc.tracking import make_controller, reference_system
 
 
 @pytest.fixture(scope="module")
@@ -131,7 +127,7 @@ def test_settled_walk_counts_its_remaining_steps_as_copies(open_loop):
 def test_reproduce_tradeoff_chain_on_a_fork_server_pool_equals_the_serial_one():
     # the stability stage's trade-off searches with their gradients on a second pool whose
     # workers come from a fork server (the stage's gait x controller pool runs meanwhile)
-    from compass_dmoc.reproduce import _tradeoff_searches
+    from compass_dmoc.reproduce.stages.stability import _tradeoff_searches
 
     settings = {
         "tradeoff_start": "controlled-symmetries",

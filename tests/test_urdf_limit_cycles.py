@@ -23,7 +23,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import root
 
 from compass_dmoc.cli import main
-from compass_dmoc.controllers import controlled_symmetries_limit_cycle
+from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
 from compass_dmoc.hybrid.limit_cycle import passive_limit_cycle
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
 

@@ -24,8 +24,11 @@ import pytest
 import compass_dmoc.gait_file as gait_file_module
 import compass_dmoc.hybrid_dmoc.validation as validation_module
 from compass_dmoc.cli import main
-from compass_dmoc.controllers import controlled_symmetries_limit_cycle
+from compass_dmoc.control.factory import make_controller
+from compass_dmoc.control.reference import reference_system, with_actuation
+from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
 from compass_dmoc.gait_file import Gait, GaitFileError, robot_record
+from compass_dmoc.gaits.walking import RobotJoints, Walk
 from compass_dmoc.hybrid.poincare import poincare_map
 from compass_dmoc.hybrid_dmoc import validate_gait
 from compass_dmoc.model import (
@@ -35,8 +38,6 @@ from compass_dmoc.model import (
     load_compass_urdf,
 )
 from compass_dmoc.parameters import CompassParameters
-from compass_dmoc.tracking import make_controller, reference_system, with_actuation
-from compass_dmoc.walking import RobotJoints, Walk
 
 DATA = Path(__file__).parent / "data"
 ROD = DATA / "compass_rod_legs_continuous.urdf"

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..controllers import controlled_symmetries_limit_cycle
+from ..control.symmetries import controlled_symmetries_limit_cycle
 from ..conventions import Actuation, input_map
 from ..dmoc import OBJECTIVES, DMOCProblem, effort_integrals, mesh_study, solve_dmoc
 from ..io import atomic_write_json

@@ -2,7 +2,7 @@
 
 Controlled symmetries (default, flat ground, gamma = pi/50) or the passive walker on a
 downhill slope; the paper's parameters by default. ``--json`` writes the summary
-(:meth:`compass_dmoc.periodic.LimitCycle.to_dict`), ``--npz`` the step as a gait file
+(:meth:`compass_dmoc.hybrid.limit_cycle.LimitCycle.to_dict`), ``--npz`` the step as a gait file
 on 100 intervals.
 """
 
@@ -14,7 +14,7 @@ import sys
 import time
 from typing import Any
 
-from ..controllers import controlled_symmetries_limit_cycle
+from ..control.symmetries import controlled_symmetries_limit_cycle
 from ..conventions import STATE_FIELDS
 from ..hybrid.limit_cycle import LimitCycle, passive_limit_cycle
 from ..hybrid.poincare import LimitCycleError

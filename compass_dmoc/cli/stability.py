@@ -1,12 +1,12 @@
 """``compass-dmoc stability``: stability, robustness and cost of tracking of a gait.
 
 GAIT is a gait file (``.npz``) or a registered gait name. The gait is replayed or tracked
-by ``--controller`` (:mod:`compass_dmoc.tracking`: ``feedforward``, ``feedforward-phase``,
+by ``--controller`` (:mod:`compass_dmoc.control`: ``feedforward``, ``feedforward-phase``,
 ``pd-time``, ``phase``, or ``lqr-time``, whose gains come from a periodic discrete-time LQR
 on the linearized step-to-step map; a DMOC gait's torques are replayed piecewise-constant
 by default, see ``--interpolation``; the phase-indexed ones use ``--phase``, the stance
 angle or, for a gait whose stance angle is not monotone, a linear phase variable) and
-analysed (:mod:`compass_dmoc.stability`): Floquet multipliers of the closed-loop Poincare map,
+analysed (:mod:`compass_dmoc.analysis`): Floquet multipliers of the closed-loop Poincare map,
 basin slices, push recovery, robustness to +-10% model errors, and the cost of tracking
 over ``--steps`` steps against the gait's own eta. A gait stored with generalized forces
 (the controlled-symmetries gait) is converted to ``--actuation`` (full by default).
@@ -28,34 +28,27 @@ from typing import Any
 
 import numpy as np
 
-from ..gait_file import Gait, GaitFileError
-from ..gaits import UnknownGaitError, load_gait
-from ..io import atomic_write_json
-from ..parallel import InlineExecutor, default_executor
-from ..stability import (
-    DEFAULT_MODEL_ERRORS,
-    StabilityReport,
-    analyze,
-    basin_grid,
-    format_table,
-    push_recovery_runs,
-    stability_aware_gait,
-    table_row,
-)
-from ..tracking import (
-    CONTROLLER_NAMES,
+from ..analysis.basins import basin_grid
+from ..analysis.pushes import push_recovery_runs
+from ..analysis.report import StabilityReport, analyze, format_table, table_row
+from ..analysis.robustness import DEFAULT_MODEL_ERRORS
+from ..control.factory import CONTROLLER_NAMES, make_controller
+from ..control.gains import PDGains, PhaseGains
+from ..control.lqr import LQRWeights
+from ..control.reference import (
     INTERPOLATIONS,
     PHASE_VARIABLES,
     GaitReference,
     GaitReferenceError,
-    LQRWeights,
-    PDGains,
-    PhaseGains,
-    make_controller,
     reference_system,
-    tune_gains,
     with_actuation,
 )
+from ..control.tuning import tune_gains
+from ..design.stable_gait import stability_aware_gait
+from ..gait_file import Gait, GaitFileError
+from ..gaits.registry import UnknownGaitError, load_gait
+from ..io import atomic_write_json
+from ..parallel import InlineExecutor, default_executor
 from . import MAX_INTERVALS, UserError, check_count
 from .executors import add_scheduler_argument, scheduler_executor
 from .progress import Progress, is_iteration
@@ -248,8 +241,8 @@ def summary_table(report: StabilityReport) -> str:
 
 
 def _figures(report: StabilityReport, system: Any, controller: Any, out: Path) -> list[Path]:
-    from ..plots import new_figure, save_figure
-    from ..stability_plots import (
+    from ..plots.figure import new_figure, save_figure
+    from ..plots.stability import (
         plot_basin_grid,
         plot_basin_radii,
         plot_multipliers,
@@ -369,7 +362,7 @@ def _analysis(
     executor: Executor,
     progress: Callable[[str], None] | None = None,
 ) -> StabilityReport:
-    """:func:`~compass_dmoc.stability.analyze` with the command's options (``--quick``:
+    """:func:`~compass_dmoc.analysis.report.analyze` with the command's options (``--quick``:
     Floquet multipliers and the cost of tracking only; ``--steps``), its walks on
     ``executor``."""
     return analyze(

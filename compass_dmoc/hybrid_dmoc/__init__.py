@@ -28,7 +28,7 @@ velocities ``dq_1..dq_{N-1}`` (rad/s).
 
 Objective
 ---------
-``eta = sum_i (e_i^+ + e_i^-) / (W d(q_N))`` (:mod:`compass_dmoc.cost_of_transport`), the
+``eta = sum_i (e_i^+ + e_i^-) / (W d(q_N))`` (:mod:`compass_dmoc.analysis.cost_of_transport`), the
 exact split of ``|e_i|`` (at an optimum one of each pair is zero), with
 ``GaitSettings.cost_quadrature``:
 
@@ -45,7 +45,7 @@ Constraints (rows in this order)
 --------------------------------
 1. start Legendre ``M(q_0) dq(0) + D1 L_d(q_0, q_1) + u_0^- = 0``; forced DEL at
    ``k = 1..N-1``; end Legendre ``-M(q_N) dq(T) + D2 L_d(q_{N-1}, q_N) + u_{N-1}^+ = 0``
-   (:mod:`compass_dmoc.discrete_mechanics`; ``h`` is a variable here, its derivatives are
+   (:mod:`compass_dmoc.discrete.mechanics`; ``h`` is a variable here, its derivatives are
    :func:`slot_time_step_derivatives`);
 2. gauge ``sum_k (-1)^k u_k = 0`` (one row per input): the nodal inputs enter only
    through the interval averages, this removes the one null direction (see
@@ -61,7 +61,7 @@ Constraints (rows in this order)
    the nonlinear form is degenerate (``grad H = 0`` where the legs are parallel and
    vertical) and breaks the QP subproblems;
 6. reset ``q_0 - S q_N = 0`` (leg swap) and ``dq(0) - P(q_N) dq(T) = 0`` (plastic impact,
-   :func:`compass_dmoc.hybrid.closed_form_impact_map`, equal to Pinocchio's impulse
+   :func:`compass_dmoc.hybrid.impact.closed_form_impact_map`, equal to Pinocchio's impulse
    balance);
 7. step length ``d(q_N) - s_d = 0`` with ``d_min <= s_d <= d_max``: the swing foot strikes
    ahead, at least ``d_min`` from the stance foot;

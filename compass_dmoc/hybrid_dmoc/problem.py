@@ -16,8 +16,8 @@ from scipy.interpolate import CubicSpline
 from scipy.sparse.linalg import spsolve
 
 from .. import discrete as dm
+from ..analysis.cost_of_transport import endpoint_power_work
 from ..conventions import LEG_SWAP, Actuation, input_map, input_names
-from ..cost_of_transport import endpoint_power_work
 from ..gait_file import Gait, robot_record
 from ..hybrid import ground_distance
 from ..model import AnalyticCompassModel
@@ -94,7 +94,7 @@ def impact_velocity_matrix_derivatives(
     r"""``P(c)``, ``dP/dc``, ``d^2P/dc^2`` (each (2, 2)) of ``dtheta^+ = P dtheta^-``,
     ``c = cos(theta_s - theta_ns)``.
 
-    ``Q^+ P = Q^-`` (:func:`compass_dmoc.hybrid.impact_matrices`, the general compass) with
+    ``Q^+ P = Q^-`` (:func:`compass_dmoc.hybrid.impact.impact_matrices`, the general compass) with
     ``Q^\pm`` affine in ``c``: ``dQ^-/dc = [[2 m a l + M l^2, 0], [0, 0]]``,
     ``dQ^+/dc = -m l b [[1, 1], [1, 0]]``, so ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)`` and
     ``d^2P/dc^2 = -2 (Q^+)^{-1} dQ^+/dc dP/dc``.
@@ -876,7 +876,7 @@ class PeriodicGaitProblem:
     # -- reading a solution ------------------------------------------------------------------------
     def nodal_velocities(self, z: ArrayLike) -> Array:
         """Nodal velocities (N+1, 2) rad/s: ``dq(0)``, discrete Legendre transforms inside
-        (:func:`compass_dmoc.discrete_mechanics.nodal_velocities`), ``dq(T)``."""
+        (:func:`compass_dmoc.discrete.mechanics.nodal_velocities`), ``dq(T)``."""
         v = self.unpack(z)
         if self.endpoint_power:
             return self._velocities(v).copy()

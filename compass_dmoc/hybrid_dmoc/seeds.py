@@ -17,7 +17,7 @@ from .settings import GaitBounds
 
 @lru_cache(maxsize=8)
 def _cs_gait(params: CompassParameters) -> Gait:
-    from ..controllers import controlled_symmetries_limit_cycle
+    from ..control.symmetries import controlled_symmetries_limit_cycle
     from ..parameters import PAPER_GAMMA
 
     return controlled_symmetries_limit_cycle(
@@ -71,7 +71,7 @@ def passive_seed(
     slope: float = PASSIVE_SEED_SLOPE,
     intervals: int = 200,
 ) -> Gait:
-    """The passive walker's limit cycle down ``slope`` (:func:`compass_dmoc.periodic.
+    """The passive walker's limit cycle down ``slope`` (:func:`compass_dmoc.hybrid.limit_cycle.
     passive_limit_cycle`), placed on the ground of ``params`` by :func:`on_slope`, as a
     hip-only gait with zero torque: a natural underactuated guess (an exact periodic orbit
     of the hip-only biped on that slope; the gravity work ``W d sin(slope)`` per step

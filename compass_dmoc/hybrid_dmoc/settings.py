@@ -115,9 +115,9 @@ class GaitSettings:
     intervals : N >= 4 [30]
     bounds : GaitBounds
     params : CompassParameters (the paper's)
-    model : the robot's model, e.g. a :class:`~compass_dmoc.model.PinocchioCompassModel` of
-        a loaded URDF (its ``params`` must equal ``params``); None: the analytic compass of
-        ``params``
+    model : the robot's model, e.g. a
+        :class:`~compass_dmoc.model.pinocchio.PinocchioCompassModel` of a loaded URDF (its
+        ``params`` must equal ``params``); None: the analytic compass of ``params``
     sqp : SQPOptions of the one-shot solve and of the nested outer solve
     cost_quadrature : how ``int |dtheta^T B u| dt`` is discretized (:data:`COST_QUADRATURES`,
         :mod:`compass_dmoc.hybrid_dmoc`): "endpoint-power" [default], the trapezoid of

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from ..analysis.cost_of_transport import gait_cost_of_transport
 from ..conventions import state_to_dict
-from ..cost_of_transport import gait_cost_of_transport
 from ..gait_file import Gait
 from ..hybrid import (
     SCUFF_TOLERANCE,
@@ -66,8 +66,8 @@ class GaitValidation:
     replay_time_error : s, T_sim - T
     eta_N, eta_2N : cost of transport at N and 2N intervals; mesh_change : relative
     eta_replay : the replayed step's continuous-time cost of transport (``int |p| dt`` by
-        :func:`compass_dmoc.stability.absolute_work`, ``sum_i int |p_i| dt`` for a gait
-        whose ``meta["work_per_actuator"]`` is true, over ``W`` times the replayed step
+        :func:`compass_dmoc.analysis.cost_of_transport.absolute_work`, ``sum_i int |p_i| dt``
+        for a gait whose ``meta["work_per_actuator"]`` is true, over ``W`` times the replayed step
         length); NaN without a replayed step
     """
 
@@ -126,7 +126,7 @@ def validate_gait(
     at rtol 1e-11) from its start state, compared with its end state and step time, (3) the
     mesh check ``|eta(2N) - eta(N)| / eta(N)`` when both values are given.
 
-    The replay is :class:`compass_dmoc.tracking.FeedForward` with
+    The replay is :class:`compass_dmoc.control.feedback.FeedForward` with
     ``interpolation="piecewise-constant"``: ``u = (u_k + u_{k+1})/2`` on ``[t_k, t_{k+1})``
     as DMOC defines it (held at the last interval's value after ``T``), integrated knot to
     knot.
@@ -139,7 +139,7 @@ def validate_gait(
     node, touch, hmin = guard_check(gait, tol.guard)
     if node is not None:
         reasons.append(f"premature guard crossing at node {node} of {gait.intervals}")
-    from ..tracking import FeedForward
+    from ..control.feedback import FeedForward
 
     system = compass_gait_system(model=model or gait.model(), actuation=gait.actuation)
     controller = FeedForward(gait, "time", "piecewise-constant")
@@ -153,7 +153,7 @@ def validate_gait(
     iv = flow.intervals[-1]
     eta_replay = math.nan
     if flow.success and iv.pre_impact is not None:
-        from ..stability import absolute_work
+        from ..analysis.cost_of_transport import absolute_work
 
         xs = iv.pre_impact
         err = float(np.max(np.abs(xs - gait.end_state)))

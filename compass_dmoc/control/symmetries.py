@@ -13,11 +13,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .conventions import Actuation, input_map
-from .hybrid.limit_cycle import LimitCycle, find_limit_cycle
-from .hybrid.system import compass_gait_system
-from .model import CompassModel
-from .parameters import PAPER_GAMMA, CompassParameters
+from ..conventions import Actuation, input_map
+from ..hybrid.limit_cycle import LimitCycle, find_limit_cycle
+from ..hybrid.system import compass_gait_system
+from ..model import CompassModel
+from ..parameters import PAPER_GAMMA, CompassParameters
 
 Array = NDArray[np.float64]
 

@@ -4,7 +4,8 @@ The ROS 2 node (parameter ``gait``) and ``compass-dmoc export-bag`` accept these
 besides gait files. Built in:
 
 * ``controlled-symmetries``: the limit cycle of the paper's controlled-symmetries walker
-  (level ground, gamma = pi/50), :func:`compass_dmoc.controllers.controlled_symmetries_limit_cycle`;
+  (level ground, gamma = pi/50),
+  :func:`compass_dmoc.control.symmetries.controlled_symmetries_limit_cycle`;
 * ``passive``: the passive limit cycle down a slope of :data:`PASSIVE_SLOPE`,
   :func:`compass_dmoc.hybrid.limit_cycle.passive_limit_cycle`;
 * ``optimal-full``: the fully actuated Simple Hybrid DMOC optimum (step length >= 0.35 m,
@@ -36,8 +37,8 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from .gait_file import Gait, GaitFileError
-from .parameters import PAPER_GAMMA, CompassParameters
+from ..gait_file import Gait, GaitFileError
+from ..parameters import PAPER_GAMMA, CompassParameters
 
 #: A function ``n_intervals -> Gait``.
 GaitFactory = Callable[[int], Gait]
@@ -110,21 +111,23 @@ def load_gait(spec: str | os.PathLike[str], n_intervals: int = DEFAULT_INTERVALS
 
 
 def _controlled_symmetries(n_intervals: int) -> Gait:
-    from .controllers import controlled_symmetries_limit_cycle
+    # the simulator (and scipy) is imported when a gait is computed: a shipped gait, and the
+    # ROS node's start, need none of it
+    from ..control.symmetries import controlled_symmetries_limit_cycle
 
     cycle = controlled_symmetries_limit_cycle(CompassParameters(), gamma=PAPER_GAMMA)
     return cycle.to_gait(n_intervals, "controlled-symmetries")
 
 
 def _passive(n_intervals: int) -> Gait:
-    from .hybrid.limit_cycle import passive_limit_cycle
+    from ..hybrid.limit_cycle import passive_limit_cycle  # as in _controlled_symmetries
 
     cycle = passive_limit_cycle(CompassParameters(slope=PASSIVE_SLOPE))
     return cycle.to_gait(n_intervals, "passive")
 
 
 #: Gait files shipped with the package.
-DATA_DIR: Path = Path(__file__).resolve().parent / "data"
+DATA_DIR: Path = Path(__file__).resolve().parents[1] / "data"
 
 
 def _optimal_full(n_intervals: int) -> Gait:
