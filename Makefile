@@ -27,6 +27,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check $(LINT)
 	$(VENV)/bin/ruff format --check $(LINT)
 	$(VENV)/bin/mypy compass_dmoc
+	$(VENV)/bin/lint-imports
 
 # The API reference from the docstrings and the pages of docs/ (open $(DOCS)/index.html).
 docs: $(STAMP)
