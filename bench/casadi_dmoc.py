@@ -58,7 +58,7 @@ def build_and_solve(
 ) -> CasadiResult:
     """Solve ``min sum_k h ||ubar_k||^2`` s.t. DEL + Legendre BCs (``B = I``).
 
-    The unknowns are laid out as in :class:`compass_dmoc.dmoc.DMOCProblem`: interior
+    The unknowns are laid out as in :class:`compass_dmoc.ocp.dmoc.DMOCProblem`: interior
     configurations and interval-average generalized forces ``ubar_k`` [N m].
     ``q_guess`` is (N+1, 2) (the ends are fixed to the boundary states), ``u_guess``
     (N, 2) interval averages.

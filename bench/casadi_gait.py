@@ -1,7 +1,7 @@
 r"""The one-shot periodic-gait NLP written once more in CasADi, for IPOPT with CasADi's AD.
 
-The NLP of :class:`compass_dmoc.hybrid_dmoc.PeriodicGaitProblem` (its rows are listed in
-:mod:`compass_dmoc.hybrid_dmoc`), rebuilt from the physics rather than from our code, so
+The NLP of :class:`compass_dmoc.ocp.periodic_gait.PeriodicGaitProblem` (its rows are listed in
+:mod:`compass_dmoc.ocp.periodic_gait`), rebuilt from the physics rather than from our code, so
 that an agreement of the two is a check of both:
 
 * the Lagrangian ``L = T - V`` of the general compass from its bodies: stance-leg centre
@@ -22,13 +22,13 @@ that an agreement of the two is a check of both:
   split of the configured quadrature (endpoint power: the trapezoid ``(h/2) dq_{k+s}^T B
   ubar_k`` at both ends of each interval, per input with ``work_per_actuator``; interval
   work ``(q_k+1 - q_k)^T B ubar_k``);
-* the variable bounds of :class:`~compass_dmoc.hybrid_dmoc.GaitBounds` and the linear
+* the variable bounds of :class:`~compass_dmoc.ocp.settings.GaitBounds` and the linear
   rows (torque limits on the interval averages, the foot-clearance half-planes about the
   crossing node, or the nonlinear clearance rows with a scuff allowance).
 
 Variables and rows are laid out as in our problem's docstring (so that one vector is a
 point of both). The NLP is built on the scaled variables ``y = z / s`` with the objective
-times ``objective_scale``, as :func:`compass_dmoc.hybrid_dmoc.solve_nlp` gives it to our
+times ``objective_scale``, as :func:`compass_dmoc.design.nlp.solve_nlp` gives it to our
 SQP. Benchmark peer only (``bench/gait_solvers.py``).
 """
 
@@ -42,7 +42,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from compass_dmoc.hybrid_dmoc import GaitSettings
+from compass_dmoc.ocp import GaitSettings
 
 Array = NDArray[Any]
 

@@ -46,8 +46,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ipopt_adapter import solve_cyipopt  # noqa: E402
 
 from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle  # noqa: E402
-from compass_dmoc.dmoc import DMOCProblem  # noqa: E402
 from compass_dmoc.io import atomic_write_json  # noqa: E402
+from compass_dmoc.ocp import DMOCProblem  # noqa: E402
 from compass_dmoc.sqp import SQPOptions, solve_sqp  # noqa: E402
 
 Row = dict[str, Any]

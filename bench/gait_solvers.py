@@ -1,17 +1,17 @@
 """Benchmark: the one-shot periodic-gait NLP, from the same start, with three solvers.
 
 * ``sqp``: our SQP, ``solve_nlp(problem, z0, method="sqp")`` (scaled variables, the
-  options of :data:`compass_dmoc.hybrid_dmoc.GAIT_SQP_OPTIONS`, no trust-constr finish);
+  options of :data:`compass_dmoc.design.nlp.GAIT_SQP_OPTIONS`, no trust-constr finish);
 * ``ipopt-cyipopt``: IPOPT through cyipopt with OUR callbacks (objective, gradient,
   constraints, sparse Jacobian, the problem's exact Lagrangian Hessian), on the same
-  scaled variables and objective (:func:`compass_dmoc.hybrid_dmoc.variable_scales`,
-  :data:`~compass_dmoc.hybrid_dmoc.OBJECTIVE_SCALE`): the same derivatives, so this
+  scaled variables and objective (:func:`compass_dmoc.design.nlp.variable_scales`,
+  :data:`~compass_dmoc.design.nlp.OBJECTIVE_SCALE`): the same derivatives, so this
   compares algorithms;
 * ``ipopt-casadi``: IPOPT on the same NLP written once more in CasADi
   (:mod:`casadi_gait`, built from the physics with CasADi's AD; same scaling), what a user
   would write instead of our SQP.
 
-The problem is what ``compass-dmoc gait`` solves (:func:`compass_dmoc.hybrid_dmoc.solve_one_shot`'s
+The problem is what ``compass-dmoc gait`` solves (:func:`compass_dmoc.design.solve_one_shot`'s
 building blocks: :class:`PeriodicGaitProblem` around the controlled-symmetries seed and its
 crossing node, ``problem.initial_guess(seed)`` as the start), fully actuated and hip only,
 default :class:`GaitBounds` with the step-length floor varied, at N intervals. Before
@@ -59,19 +59,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from casadi_gait import CasadiIpopt, build_gait_nlp, compare_with  # noqa: E402
 from ipopt_adapter import Row, interleaved_medians, solve_cyipopt  # noqa: E402
 
-from compass_dmoc.hybrid_dmoc import (  # noqa: E402
+from compass_dmoc.design import (
     OBJECTIVE_SCALE,
-    GaitBounds,
-    GaitSettings,
-    PeriodicGaitProblem,
     controlled_symmetries_guess,
-    crossing_node,
-    resample_path,
     solve_nlp,
     total_violation,
     variable_scales,
 )
 from compass_dmoc.io import atomic_write_json  # noqa: E402
+from compass_dmoc.ocp import (
+    GaitBounds,
+    GaitSettings,
+    PeriodicGaitProblem,
+    crossing_node,
+    resample_path,
+)
 
 SOLVERS = ("sqp", "ipopt-cyipopt", "ipopt-casadi")
 #: Largest relative difference between the CasADi NLP and ours that counts as the same NLP.
@@ -80,7 +82,7 @@ SAME_NLP_TOL = 1e-10
 #: relative (bound_relax_factor), 1e-6 on the 100 N m torque limits.
 FEASIBILITY_TOL = 1e-6
 #: Same optimum: eta within this relative tolerance, T and the pre-impact state within 10x
-#: it (the criterion of compass_dmoc.hybrid_dmoc.same_optimum).
+#: it (the criterion of compass_dmoc.design.multistart.same_optimum).
 SAME_OPTIMUM_TOL = 1e-5
 
 
@@ -399,7 +401,7 @@ def _summary(
         ),
         "scaling": {
             "objective_scale": OBJECTIVE_SCALE,
-            "variables": "compass_dmoc.hybrid_dmoc.variable_scales (as solve_nlp)",
+            "variables": "compass_dmoc.design.nlp.variable_scales (as solve_nlp)",
         },
         "ipopt_options": ipopt_options,
         "criteria": {

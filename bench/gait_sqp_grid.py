@@ -1,9 +1,9 @@
 """Does our SQP alone converge on the one-shot periodic-gait NLP? (issue 13)
 
 For each actuation, step-length floor and N of the grid: the one-shot problem
-(:class:`compass_dmoc.hybrid_dmoc.PeriodicGaitProblem`) from the seed ``compass-dmoc gait``
+(:class:`compass_dmoc.ocp.periodic_gait.PeriodicGaitProblem`) from the seed ``compass-dmoc gait``
 uses (the controlled-symmetries gait; hip-only: its least-squares hip torque), solved by
-:func:`compass_dmoc.hybrid_dmoc.solve_nlp` with ``method="sqp"`` (no trust-constr).
+:func:`compass_dmoc.design.nlp.solve_nlp` with ``method="sqp"`` (no trust-constr).
 Records the status, SQP iterations, eta, process time of the solve (its own worker's CPU,
 so that solves running side by side do not inflate each other's figure) and the SQP's
 message. The grid points run in a process pool (``--jobs``); the records and a summary per
@@ -26,7 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from compass_dmoc.cli.gait import DEFAULT_SCUFF_DEPTH, DEFAULT_TORQUE_LIMIT
-from compass_dmoc.hybrid_dmoc import GaitBounds, GaitSettings, solve_one_shot
+from compass_dmoc.design import solve_one_shot
+from compass_dmoc.ocp import GaitBounds, GaitSettings
 
 DEFAULT_OUT = Path(__file__).parent / "results" / "gait_sqp_grid.json"
 

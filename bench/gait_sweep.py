@@ -1,7 +1,7 @@
 """eta against the step-length floor, both actuations, in one figure.
 
 Issue "Simple Hybrid DMOC", beyond the paper's two points: for each floor d_min in
-0.1..0.6 m a multi-start search (:func:`compass_dmoc.hybrid_dmoc.sweep_step_length`), its
+0.1..0.6 m a multi-start search (:func:`compass_dmoc.design.multistart.sweep_step_length`), its
 lowest converged optimum's discrete eta (validated or not), the continuous-time eta of its
 replayed torques, T and speed, and the impact-loss lower bound beside it.
 Fully actuated on N = 24 intervals with the default bounds; hip only as the gait
@@ -34,15 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from compass_dmoc.hybrid_dmoc import (
-    GaitBounds,
-    GaitSettings,
-    SweepPoint,
-    multi_start,
-    plot_eta_sweep,
-    start_table,
-)
+from compass_dmoc.design import SweepPoint, multi_start, start_table
 from compass_dmoc.io import atomic_write_json
+from compass_dmoc.ocp import GaitBounds, GaitSettings
 from compass_dmoc.parallel import (
     InlineExecutor,
     available_cores,
@@ -50,6 +44,7 @@ from compass_dmoc.parallel import (
     job_result,
     submit_jobs,
 )
+from compass_dmoc.plots import plot_eta_sweep
 
 CASES: dict[str, GaitSettings] = {
     "full": GaitSettings(actuation="full", intervals=24),
@@ -64,7 +59,7 @@ CASES: dict[str, GaitSettings] = {
 def sweep_point(
     settings: GaitSettings, floor: float, starts: int
 ) -> tuple[SweepPoint, list[dict[str, Any]], float, float]:
-    """One floor of the sweep (a job), as :func:`~compass_dmoc.hybrid_dmoc.sweep_step_length`
+    """One floor of the sweep (a job), as :func:`~compass_dmoc.design.multistart.sweep_step_length`
     does it: its :class:`SweepPoint`, one row per start (:func:`start_table` with the
     solver's method and message and the validation's reasons, so that a floor without a
     converged or valid optimum says why), its wall time and the worker's CPU time for it [s]."""

@@ -27,16 +27,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from compass_dmoc.hybrid_dmoc import (
-    GaitBounds,
-    GaitSettings,
-    PeriodicGaitProblem,
-    SolverReport,
-    solve_nested,
-    solve_one_shot,
-)
-from compass_dmoc.hybrid_dmoc.nested import NESTED_CPU_BUDGET_S, NESTED_OUTER_OPTIONS
+from compass_dmoc.design import SolverReport, solve_nested, solve_one_shot
+from compass_dmoc.design.nested import NESTED_CPU_BUDGET_S, NESTED_OUTER_OPTIONS
 from compass_dmoc.io import atomic_write_json
+from compass_dmoc.ocp import GaitBounds, GaitSettings, PeriodicGaitProblem
 
 
 def run(

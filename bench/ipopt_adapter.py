@@ -4,7 +4,7 @@
 The NLP (``objective``, ``gradient``, ``constraints`` = 0, sparse ``jacobian``,
 ``lagrangian_hessian(z, lam[, obj_factor])``, ``bounds``, ``linear_inequalities``) is
 given to IPOPT in the variables ``y = z / scales`` with the objective times
-``objective_scale`` (what :func:`compass_dmoc.hybrid_dmoc.solve_nlp` gives our SQP):
+``objective_scale`` (what :func:`compass_dmoc.design.nlp.solve_nlp` gives our SQP):
 rows are the equalities, then the linear rows ``l <= C z <= u``; the Hessian is the
 problem's exact Lagrangian Hessian ``S W S`` (lower triangle, IPOPT's convention).
 """

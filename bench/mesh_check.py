@@ -3,12 +3,12 @@ N optimum's multipliers as its dual start? (issue 13)
 
 For each actuation (the CLI's defaults: N = 30; hip only 1 cm scuff allowance, 30 N m): the
 one-shot problem solved by our SQP from the controlled-symmetries seed, then the 2N
-continuation of :func:`compass_dmoc.hybrid_dmoc.mesh_check_eta` (the N optimum prolonged by
-:meth:`~compass_dmoc.hybrid_dmoc.PeriodicGaitProblem.initial_guess`, our SQP with
-:data:`~compass_dmoc.hybrid_dmoc.solver.GAIT_SQP_CONTINUATION_OPTIONS`) with two dual starts:
+continuation of :func:`compass_dmoc.design.optimize.mesh_check_eta` (the N optimum prolonged by
+:meth:`~compass_dmoc.ocp.periodic_gait.PeriodicGaitProblem.initial_guess`, our SQP with
+:data:`~compass_dmoc.design.nlp.GAIT_SQP_CONTINUATION_OPTIONS`) with two dual starts:
 ``"own"`` (the SQP's least-squares multipliers, as without ``multipliers``) and
-``"prolonged"`` (:meth:`~compass_dmoc.hybrid_dmoc.PeriodicGaitProblem.prolong_multipliers`),
-and the replay of :func:`~compass_dmoc.hybrid_dmoc.validate_gait`.
+``"prolonged"`` (:meth:`~compass_dmoc.ocp.periodic_gait.PeriodicGaitProblem.prolong_multipliers`),
+and the replay of :func:`~compass_dmoc.analysis.validation.validate_gait`.
 
 The SQP's iteration count on this NLP changes with round-off (a QP that ProxQP finishes
 within its small budget at one ``delta`` and not at another), so each 2N solve is repeated
@@ -34,24 +34,22 @@ from typing import Any
 
 import numpy as np
 
+from compass_dmoc.analysis import validate_gait
 from compass_dmoc.cli.gait import (
     DEFAULT_INTERVALS,
     DEFAULT_MIN_STEP,
     DEFAULT_SCUFF_DEPTH,
     DEFAULT_TORQUE_LIMIT,
 )
-from compass_dmoc.hybrid_dmoc import (
+from compass_dmoc.design import controlled_symmetries_guess, inside_step_time, solve_nlp
+from compass_dmoc.design.nlp import GAIT_SQP_CONTINUATION_OPTIONS
+from compass_dmoc.ocp import (
     GaitBounds,
     GaitSettings,
     PeriodicGaitProblem,
-    controlled_symmetries_guess,
     crossing_node,
-    inside_step_time,
     resample_path,
-    solve_nlp,
-    validate_gait,
 )
-from compass_dmoc.hybrid_dmoc.solver import GAIT_SQP_CONTINUATION_OPTIONS
 
 DEFAULT_OUT = Path(__file__).parent / "results" / "mesh_check.json"
 DUAL_STARTS = ("own", "prolonged")

@@ -1,6 +1,6 @@
 """Fixed sparsity patterns: assemble CSC matrices from COO values without re-sorting.
 
-The NLPs of :mod:`compass_dmoc.dmoc` and :mod:`compass_dmoc.hybrid_dmoc` compute their
+The NLPs of :mod:`compass_dmoc.ocp.dmoc` and :mod:`compass_dmoc.ocp.periodic_gait` compute their
 Jacobian and Hessian entries as flat COO value arrays in an order fixed at construction;
 this map sums duplicates and lays them out as CSC data in one ``bincount``. Entries
 whose row or column is negative (e.g. derivatives with respect to fixed variables) are

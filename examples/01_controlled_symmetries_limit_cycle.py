@@ -11,7 +11,7 @@ import numpy as np
 from compass_dmoc import plots
 from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
 from compass_dmoc.conventions import STATE_FIELDS
-from compass_dmoc.dmoc import effort_integrals
+from compass_dmoc.ocp import effort_integrals
 from compass_dmoc.paper import PAPER
 from compass_dmoc.parameters import PAPER_GAMMA, CompassParameters
 

@@ -10,7 +10,8 @@ import numpy as np
 
 from compass_dmoc import plots
 from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
-from compass_dmoc.dmoc import DMOCProblem, effort_integrals, solve_dmoc
+from compass_dmoc.design import solve_dmoc
+from compass_dmoc.ocp import DMOCProblem, effort_integrals
 from compass_dmoc.paper import PAPER
 
 parser = argparse.ArgumentParser(description=__doc__)

@@ -12,7 +12,8 @@ Run: python examples/03_optimal_gait.py [--quick] [--out DIR]
 import argparse
 from pathlib import Path
 
-from compass_dmoc.hybrid_dmoc import GaitBounds, GaitSettings, optimize_gait
+from compass_dmoc.design import optimize_gait
+from compass_dmoc.ocp import GaitBounds, GaitSettings
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--quick", action="store_true", help="12 intervals instead of 24")

@@ -18,11 +18,11 @@ import argparse
 from pathlib import Path
 
 from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
-from compass_dmoc.dmoc import DMOCProblem, solve_dmoc
+from compass_dmoc.design import optimize_gait, solve_dmoc
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid.limit_cycle import passive_limit_cycle
-from compass_dmoc.hybrid_dmoc import GaitBounds, GaitSettings, optimize_gait
 from compass_dmoc.model import load_compass_urdf
+from compass_dmoc.ocp import DMOCProblem, GaitBounds, GaitSettings
 
 URDF = """<?xml version="1.0"?>
 <robot name="my_rod_walker">

@@ -3,9 +3,9 @@
 Usage: ``python scripts/regenerate_gaits.py [optimal-full] [optimal-under]
 [optimal-under-strict]`` (all three by default; about 1, 5 and 2 minutes on 2 cores).
 
-Each file is the production path's result (:func:`compass_dmoc.hybrid_dmoc.optimize_gait`,
-:func:`~compass_dmoc.hybrid_dmoc.underactuated_optimum`,
-:func:`~compass_dmoc.hybrid_dmoc.underactuated_optimum_strict`) with its validation
+Each file is the production path's result (:func:`compass_dmoc.design.optimize.optimize_gait`,
+:func:`~compass_dmoc.design.continuation.underactuated_optimum`,
+:func:`~compass_dmoc.design.continuation.underactuated_optimum_strict`) with its validation
 figures in ``meta`` (``valid``, ``eta``, ``eta_2N``, ``eta_replay``); a gait that fails
 validation is written all the same, marked ``valid = False``, and the script exits 1.
 """
@@ -17,14 +17,14 @@ import sys
 import time
 from collections.abc import Callable
 
-from compass_dmoc.gaits.registry import DATA_DIR
-from compass_dmoc.hybrid_dmoc import (
-    GaitSettings,
+from compass_dmoc.design import (
     OptimalGait,
     optimize_gait,
     underactuated_optimum,
     underactuated_optimum_strict,
 )
+from compass_dmoc.gaits.registry import DATA_DIR
+from compass_dmoc.ocp import GaitSettings
 
 PRODUCERS: dict[str, tuple[str, Callable[[], OptimalGait]]] = {
     "optimal-full": (

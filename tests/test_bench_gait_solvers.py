@@ -20,15 +20,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from casadi_gait import EQUALITY_GROUPS, build_gait_nlp, compare_with  # noqa: E402
 from ipopt_adapter import IpoptCallbacks  # noqa: E402
 
-from compass_dmoc.hybrid_dmoc import (  # noqa: E402
-    OBJECTIVE_SCALE,
+from compass_dmoc.design import OBJECTIVE_SCALE, controlled_symmetries_guess, variable_scales
+from compass_dmoc.ocp import (
     GaitBounds,
     GaitSettings,
     PeriodicGaitProblem,
-    controlled_symmetries_guess,
     crossing_node,
     resample_path,
-    variable_scales,
 )
 from compass_dmoc.parameters import CompassParameters  # noqa: E402
 

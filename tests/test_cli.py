@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from compass_dmoc.cli import build_parser, main, parameters_from_args
-from compass_dmoc.hybrid_dmoc import GaitBounds
+from compass_dmoc.ocp import GaitBounds
 from compass_dmoc.parameters import CompassParameters
 
 

@@ -17,7 +17,7 @@ from compass_dmoc.cli.gait import request_settings
 from compass_dmoc.conventions import LEG_SWAP
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid import closed_form_impact_map, swing_foot_height
-from compass_dmoc.hybrid_dmoc import GaitBounds
+from compass_dmoc.ocp import GaitBounds
 
 #: The smallest gait request that solves in a second or two (fully actuated, N = 8).
 TINY = ["gait", "--intervals", "8", "--max-step-time", "0.8", "--cost-quadrature", "interval-work"]

@@ -7,14 +7,10 @@ import numpy as np
 import pytest
 
 from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
-from compass_dmoc.dmoc import (
-    DMOCProblem,
-    effort_integrals,
-    nodal_inputs,
-    solve_dmoc,
-)
+from compass_dmoc.design import solve_dmoc
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.model import PinocchioCompassModel
+from compass_dmoc.ocp import DMOCProblem, effort_integrals, nodal_inputs
 from compass_dmoc.paper import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
 
 N = 25  # enough for the comparison (the mesh study converges at second order)

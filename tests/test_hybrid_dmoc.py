@@ -9,25 +9,22 @@ import numpy as np
 import pytest
 
 from compass_dmoc import discrete as dm
+from compass_dmoc.analysis import guard_check, validate_gait
 from compass_dmoc.cli import main
 from compass_dmoc.conventions import LEG_SWAP
+from compass_dmoc.design import optimize_gait, solve_one_shot
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid import closed_form_impact_map, impact_map, swing_foot_height
-from compass_dmoc.hybrid_dmoc import (
-    ConvexifiedProblem,
+from compass_dmoc.model import AnalyticCompassModel, PinocchioCompassModel
+from compass_dmoc.ocp import (
     GaitBounds,
     GaitRequestError,
     GaitSettings,
     PeriodicGaitProblem,
-    guard_check,
     impact_velocity_matrix_derivatives,
     nodal_from_averages,
-    optimize_gait,
     slot_time_step_derivatives,
-    solve_one_shot,
-    validate_gait,
 )
-from compass_dmoc.model import AnalyticCompassModel, PinocchioCompassModel
 from compass_dmoc.parameters import CompassParameters
 
 PARAMS = CompassParameters()
@@ -119,16 +116,6 @@ def test_jacobian_gradient_and_hessian_match_finite_differences(
     np.testing.assert_allclose(hess, hess.T, atol=1e-12)
     grad_l = lambda x: prob.gradient(x) + prob.jacobian(x).T @ lam  # noqa: E731
     np.testing.assert_allclose(hess, _fd(grad_l, z), rtol=0, atol=2e-5 * max(1, abs(hess).max()))
-
-
-def test_convexified_hessian_is_positive_definite_and_keeps_the_pattern() -> None:
-    prob = PeriodicGaitProblem(GaitSettings(actuation="full", intervals=6), crossing_node=3)
-    rng = np.random.default_rng(3)
-    z = prob.default_point()
-    cp = ConvexifiedProblem(prob, objective_scale=100.0)
-    w = cp.lagrangian_hessian(z, rng.standard_normal(prob.n_equalities)).toarray()
-    assert np.linalg.eigvalsh(w).min() > 0
-    assert cp.objective(z) == pytest.approx(100.0 * prob.objective(z))
 
 
 def test_nodal_inputs_from_averages_keep_the_averages_and_the_gauge() -> None:
@@ -235,12 +222,8 @@ def test_optimize_gait_validates_and_serializes(tmp_path) -> None:  # type: igno
 
 # -- nested (two-layer) formulation --------------------------------------------------------
 def _outer_at_cs(n: int):  # type: ignore[no-untyped-def]
-    from compass_dmoc.hybrid_dmoc import (
-        OuterGaitProblem,
-        controlled_symmetries_guess,
-        crossing_node,
-        resample_path,
-    )
+    from compass_dmoc.design import OuterGaitProblem, controlled_symmetries_guess
+    from compass_dmoc.ocp import crossing_node, resample_path
 
     settings = GaitSettings(actuation="full", intervals=n, bounds=GaitBounds(max_step_time=0.8))
     g = controlled_symmetries_guess()
@@ -266,7 +249,7 @@ def test_envelope_gradient_matches_finite_differences_of_inner_optima() -> None:
 
 
 def test_nested_started_at_the_one_shot_optimum_stays_there(small_full_solution) -> None:  # type: ignore[no-untyped-def]
-    from compass_dmoc.hybrid_dmoc import solve_nested
+    from compass_dmoc.design import solve_nested
     from compass_dmoc.sqp import SQPOptions
 
     # start from trust-constr's (interior-point) one-shot optimum: our active-set SQP's lands
@@ -284,7 +267,7 @@ def test_nested_started_at_the_one_shot_optimum_stays_there(small_full_solution)
 @pytest.mark.slow
 @pytest.mark.timeout(1800)  # the nested solve takes ~9 min with the endpoint-power cost
 def test_one_shot_and_nested_reach_the_same_optimum_from_the_same_start() -> None:
-    from compass_dmoc.hybrid_dmoc import solve_nested
+    from compass_dmoc.design import solve_nested
 
     settings = GaitSettings(actuation="full", intervals=8, bounds=GaitBounds(max_step_time=0.8))
     p1, z1, r1 = solve_one_shot(settings)
@@ -305,7 +288,7 @@ def test_multi_start_is_reproducible_and_executor_independent() -> None:
 
     from dask.distributed import Client, LocalCluster
 
-    from compass_dmoc.hybrid_dmoc import initial_guesses, multi_start
+    from compass_dmoc.design import initial_guesses, multi_start
 
     settings = GaitSettings(actuation="full", intervals=8, bounds=GaitBounds(max_step_time=0.8))
     a = initial_guesses(settings, 4, seed=7)
@@ -344,11 +327,12 @@ def test_sweep_point_and_plot(small_full_solution, tmp_path) -> None:  # type: i
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from compass_dmoc.hybrid_dmoc import SweepPoint, plot_eta_sweep
-    from compass_dmoc.hybrid_dmoc.optimize import _optimal_gait
+    from compass_dmoc.design import SweepPoint
+    from compass_dmoc.design.optimize import optimal_gait_result
+    from compass_dmoc.plots import plot_eta_sweep
 
     prob, z, rep = small_full_solution
-    og = _optimal_gait(prob, z, rep, "one-shot", "controlled-symmetries", None)
+    og = optimal_gait_result(prob, z, rep, "one-shot", "controlled-symmetries", None)
     pts = [SweepPoint(0.35, og, 1), SweepPoint(0.5, None, 0)]
     d = pts[0].to_dict()
     assert d["eta"] == pytest.approx(prob.objective(z), rel=1e-6)  # |e| vs e+ + e-

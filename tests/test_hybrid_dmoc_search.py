@@ -7,16 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compass_dmoc.hybrid_dmoc import (
-    GaitBounds,
-    GaitSettings,
+from compass_dmoc.design import (
     controlled_symmetries_guess,
     crossing_fraction,
-    crossing_node,
     crossing_shifted,
     initial_guesses,
-    resample_path,
 )
+from compass_dmoc.ocp import GaitBounds, GaitSettings, crossing_node, resample_path
 
 
 @pytest.mark.parametrize("fraction", [0.2, 0.3, 0.45, 0.6])

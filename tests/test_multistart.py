@@ -13,23 +13,25 @@ import numpy as np
 import pytest
 
 from compass_dmoc.cli import main
-from compass_dmoc.gait_file import Gait
-from compass_dmoc.hybrid_dmoc import (
+from compass_dmoc.design import (
     Continuation,
-    GaitBounds,
-    GaitRequestError,
-    GaitSettings,
-    PeriodicGaitProblem,
     continued_guess,
     controlled_symmetries_guess,
-    crossing_node,
     multi_start,
-    resample_path,
     same_optimum,
     search_starts,
     total_violation,
 )
-from compass_dmoc.hybrid_dmoc.nested import one_shot_kkt_residual
+from compass_dmoc.design.nested import one_shot_kkt_residual
+from compass_dmoc.gait_file import Gait
+from compass_dmoc.ocp import (
+    GaitBounds,
+    GaitRequestError,
+    GaitSettings,
+    PeriodicGaitProblem,
+    crossing_node,
+    resample_path,
+)
 from compass_dmoc.parallel import InlineExecutor
 
 SMALL = GaitSettings(actuation="full", intervals=8, bounds=GaitBounds(max_step_time=0.8))

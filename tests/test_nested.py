@@ -8,16 +8,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from compass_dmoc.hybrid_dmoc import GaitBounds, GaitSettings, solve_nested, solve_one_shot
-from compass_dmoc.hybrid_dmoc.nested import (
+from compass_dmoc.design import solve_nested, solve_one_shot
+from compass_dmoc.design.nested import (
     NESTED_OUTER_OPTIONS,
     BoundaryFeasibilityProblem,
     OuterGaitProblem,
     one_shot_kkt_residual,
 )
-from compass_dmoc.hybrid_dmoc.problem import PeriodicGaitProblem, crossing_node, resample_path
-from compass_dmoc.hybrid_dmoc.seeds import controlled_symmetries_guess
-from compass_dmoc.hybrid_dmoc.solver import solve_nlp, total_violation
+from compass_dmoc.design.nlp import solve_nlp, total_violation
+from compass_dmoc.design.seeds import controlled_symmetries_guess
+from compass_dmoc.ocp import GaitBounds, GaitSettings
+from compass_dmoc.ocp.periodic_gait import PeriodicGaitProblem, crossing_node, resample_path
 
 
 @pytest.fixture(scope="module")

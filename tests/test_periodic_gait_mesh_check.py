@@ -8,17 +8,14 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from compass_dmoc.hybrid_dmoc import (
-    GaitSettings,
-    PeriodicGaitProblem,
+from compass_dmoc.design import (
     controlled_symmetries_guess,
-    crossing_node,
     inside_step_time,
     mesh_check_eta,
-    resample_path,
     solve_nlp,
 )
-from compass_dmoc.hybrid_dmoc.solver import GAIT_SQP_CONTINUATION_OPTIONS
+from compass_dmoc.design.nlp import GAIT_SQP_CONTINUATION_OPTIONS
+from compass_dmoc.ocp import GaitSettings, PeriodicGaitProblem, crossing_node, resample_path
 
 Array = NDArray[np.float64]
 N = 12

@@ -11,17 +11,14 @@ import pytest
 import scipy.sparse as sp
 
 from compass_dmoc.conventions import LEG_SWAP
-from compass_dmoc.hybrid import closed_form_impact_map
-from compass_dmoc.hybrid_dmoc import (
+from compass_dmoc.design import (
     GAIT_SQP_OPTIONS,
-    GaitSettings,
-    PeriodicGaitProblem,
     controlled_symmetries_guess,
-    crossing_node,
-    resample_path,
     solve_nlp,
     variable_scales,
 )
+from compass_dmoc.hybrid import closed_form_impact_map
+from compass_dmoc.ocp import GaitSettings, PeriodicGaitProblem, crossing_node, resample_path
 from compass_dmoc.sqp import SQPOptions, solve_sqp
 
 N_SMALL = 8

@@ -12,13 +12,8 @@ import numpy as np
 import pytest
 
 from compass_dmoc.analysis.cost_of_transport import impact_loss_lower_bound
-from compass_dmoc.hybrid_dmoc import (
-    GaitBounds,
-    GaitRequestError,
-    GaitSettings,
-    PeriodicGaitProblem,
-    solve_one_shot,
-)
+from compass_dmoc.design import solve_one_shot
+from compass_dmoc.ocp import GaitBounds, GaitRequestError, GaitSettings, PeriodicGaitProblem
 
 DEPTH = 0.01  # m
 

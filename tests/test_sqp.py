@@ -9,7 +9,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import minimize
 
-from compass_dmoc.hybrid_dmoc import GAIT_SQP_OPTIONS
+from compass_dmoc.design import GAIT_SQP_OPTIONS
 from compass_dmoc.sqp import SQPOptions, _Evaluator, _restoration, solve_sqp
 
 

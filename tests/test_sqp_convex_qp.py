@@ -12,7 +12,7 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from compass_dmoc.hybrid_dmoc import GAIT_SQP_OPTIONS
+from compass_dmoc.design import GAIT_SQP_OPTIONS
 from compass_dmoc.sqp import (
     SQPOptions,
     _bound_curvature,

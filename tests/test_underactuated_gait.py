@@ -6,11 +6,7 @@ import numpy as np
 import pytest
 
 from compass_dmoc.conventions import input_map
-from compass_dmoc.hybrid import closed_form_impact_map, ground_distance, swing_foot_height
-from compass_dmoc.hybrid_dmoc import (
-    GaitBounds,
-    GaitRequestError,
-    GaitSettings,
+from compass_dmoc.design import (
     hip_only,
     inside_step_time,
     on_slope,
@@ -18,6 +14,8 @@ from compass_dmoc.hybrid_dmoc import (
     solve_one_shot,
     underactuated_by_slope_continuation,
 )
+from compass_dmoc.hybrid import closed_form_impact_map, ground_distance, swing_foot_height
+from compass_dmoc.ocp import GaitBounds, GaitRequestError, GaitSettings
 from compass_dmoc.parameters import CompassParameters
 
 SLOPE = 0.02
@@ -111,8 +109,8 @@ def test_shipped_underactuated_gait_is_a_hip_only_periodic_orbit(name: str) -> N
     error of the discretization)."""
     from compass_dmoc.analysis.cost_of_transport import impact_loss_lower_bound
     from compass_dmoc.control.reference import with_actuation
+    from compass_dmoc.design import UNDER_BOUNDS, UNDER_SCUFF_BOUNDS
     from compass_dmoc.gaits.registry import named_gait
-    from compass_dmoc.hybrid_dmoc import UNDER_BOUNDS, UNDER_SCUFF_BOUNDS
 
     gait = named_gait(name)
     bounds = UNDER_SCUFF_BOUNDS if name == "optimal-under" else UNDER_BOUNDS
@@ -144,8 +142,8 @@ def test_shipped_underactuated_gait_is_a_hip_only_periodic_orbit(name: str) -> N
 @pytest.mark.parametrize("name", ["optimal-under", "optimal-under-strict"])
 def test_underactuated_optimum_reproduces_the_shipped_gait(name: str) -> None:
     """The production path of the shipped file (~5-15 s): same gait, validated."""
+    from compass_dmoc.design import underactuated_optimum, underactuated_optimum_strict
     from compass_dmoc.gaits.registry import named_gait
-    from compass_dmoc.hybrid_dmoc import underactuated_optimum, underactuated_optimum_strict
 
     shipped = named_gait(name)
     opt = underactuated_optimum() if name == "optimal-under" else underactuated_optimum_strict()
@@ -170,8 +168,8 @@ def test_underactuated_optimum_reproduces_the_shipped_gait(name: str) -> None:
 def test_shipped_gait_validity_is_what_its_recorded_figures_give(name: str) -> None:
     """meta["valid"] is validate_gait's verdict on the file's own path and torques (replay,
     guard check, replayed eta) with the recorded 2N eta."""
+    from compass_dmoc.analysis import validate_gait
     from compass_dmoc.gaits.registry import named_gait
-    from compass_dmoc.hybrid_dmoc import validate_gait
 
     gait = named_gait(name)
     v = validate_gait(gait, float(gait.meta["eta_2N"]), float(gait.meta["eta"]))
@@ -183,8 +181,8 @@ def test_shipped_gait_validity_is_what_its_recorded_figures_give(name: str) -> N
 def test_shipped_underactuated_gait_replays_open_loop(name: str) -> None:
     """Its torques, replayed piecewise constant in the continuous hybrid simulation, end the
     step within the validation tolerance (0.05) with no premature heel strike."""
+    from compass_dmoc.analysis import validate_gait
     from compass_dmoc.gaits.registry import named_gait
-    from compass_dmoc.hybrid_dmoc import validate_gait
 
     gait = named_gait(name)
     v = validate_gait(gait)

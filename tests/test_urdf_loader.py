@@ -27,12 +27,6 @@ from compass_dmoc.hybrid import (
     impact_map,
     swing_foot_height,
 )
-from compass_dmoc.hybrid_dmoc import (
-    GaitBounds,
-    GaitSettings,
-    PeriodicGaitProblem,
-    impact_velocity_matrix_derivatives,
-)
 from compass_dmoc.model import (
     AnalyticCompassModel,
     PinocchioCompassModel,
@@ -41,6 +35,12 @@ from compass_dmoc.model import (
     load_compass_urdf,
 )
 from compass_dmoc.model.loading import URDFModelError, urdf_sha256
+from compass_dmoc.ocp import (
+    GaitBounds,
+    GaitSettings,
+    PeriodicGaitProblem,
+    impact_velocity_matrix_derivatives,
+)
 from compass_dmoc.parameters import CompassParameters
 
 DATA = Path(__file__).parent / "data"

@@ -21,8 +21,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+import compass_dmoc.analysis.validation as validation_module
 import compass_dmoc.gait_file as gait_file_module
-import compass_dmoc.hybrid_dmoc.validation as validation_module
+from compass_dmoc.analysis import validate_gait
 from compass_dmoc.cli import main
 from compass_dmoc.control.factory import make_controller
 from compass_dmoc.control.reference import reference_system, with_actuation
@@ -30,7 +31,6 @@ from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle
 from compass_dmoc.gait_file import Gait, GaitFileError, robot_record
 from compass_dmoc.gaits.walking import RobotJoints, Walk
 from compass_dmoc.hybrid.poincare import poincare_map
-from compass_dmoc.hybrid_dmoc import validate_gait
 from compass_dmoc.model import (
     AnalyticCompassModel,
     PinocchioCompassModel,

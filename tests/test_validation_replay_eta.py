@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
+from compass_dmoc.analysis import ValidationTolerances, validate_gait
 from compass_dmoc.analysis.cost_of_transport import cost_of_transport
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.gaits.registry import named_gait
-from compass_dmoc.hybrid_dmoc import ValidationTolerances, validate_gait
 
 DATA = Path(__file__).parent / "data"
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from compass_dmoc.analysis.cost_of_transport import cost_of_transport
-from compass_dmoc.hybrid_dmoc import GaitRequestError, GaitSettings, solve_one_shot
+from compass_dmoc.design import solve_one_shot
+from compass_dmoc.ocp import GaitRequestError, GaitSettings
 
 
 def test_per_actuator_optimum_costs_at_least_the_shared_power_optimum() -> None:

@@ -24,12 +24,10 @@ from .cost_of_transport import (
     TrackingCost,
     absolute_work,
     cost_of_transport,
-    endpoint_power_work,
     flow_cost,
     gait_cost_of_transport,
     gait_eta,
     impact_loss_lower_bound,
-    interval_work,
     tracking_cost,
 )
 from .floquet import (
@@ -68,8 +66,18 @@ from .robustness import (
     robustness_jobs,
     say_case,
 )
+from .validation import (
+    GaitValidation,
+    ValidationTolerances,
+    guard_check,
+    validate_gait,
+)
 
 __all__ = [
+    "GaitValidation",
+    "ValidationTolerances",
+    "guard_check",
+    "validate_gait",
     "BasinGrid",
     "BasinSlice",
     "ConvergenceRun",
@@ -99,7 +107,6 @@ __all__ = [
     "basin_slice",
     "bisect_radius",
     "cost_of_transport",
-    "endpoint_power_work",
     "finite_difference_poincare_jacobian",
     "floquet_analysis",
     "flow_cost",
@@ -108,7 +115,6 @@ __all__ = [
     "gait_eta",
     "hip_impulse_velocity_change",
     "impact_loss_lower_bound",
-    "interval_work",
     "max_push",
     "perturbed_system",
     "push_bisection",

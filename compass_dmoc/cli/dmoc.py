@@ -24,8 +24,9 @@ import numpy as np
 
 from ..control.symmetries import controlled_symmetries_limit_cycle
 from ..conventions import Actuation, input_map
-from ..dmoc import OBJECTIVES, DMOCProblem, effort_integrals, mesh_study, solve_dmoc
+from ..design import mesh_study, solve_dmoc
 from ..io import atomic_write_json
+from ..ocp import OBJECTIVES, DMOCProblem, effort_integrals
 from ..paper import PAPER
 from ..parameters import CompassParameters
 from ..sqp import SQPOptions

@@ -1,7 +1,7 @@
 """``compass-dmoc gait``: an optimal periodic gait by specific cost of transport.
 
 Simple Hybrid DMOC (the paper's section IV-V) in its one-shot formulation
-(:mod:`compass_dmoc.hybrid_dmoc`): minimizes eta = (1/(W d)) int |dtheta^T B u| dt over one
+(:mod:`compass_dmoc.ocp.periodic_gait`): minimizes eta = (1/(W d)) int |dtheta^T B u| dt over one
 step whose end is a heel strike and whose start is its reset, from the controlled-symmetries
 gait as initial guess, then validates the result (guard, replay in the hybrid simulation,
 eta at N and 2N intervals). ``--starts K`` runs a seeded multi-start search over a process
@@ -21,23 +21,19 @@ from dataclasses import replace
 from typing import Any
 
 from ..conventions import STATE_FIELDS
-from ..hybrid_dmoc import (
-    COST_QUADRATURES,
-    FORMULATIONS,
+from ..design import (
     START_ITERATIONS,
     UNDER_SCUFF_BOUNDS,
-    GaitBounds,
-    GaitRequestError,
-    GaitSettings,
     OptimalGait,
     multi_start,
     optima_distribution,
     optimize_gait,
-    plot_eta_sweep,
     start_table,
     sweep_step_length,
 )
 from ..io import atomic_write_json
+from ..ocp import COST_QUADRATURES, FORMULATIONS, GaitBounds, GaitRequestError, GaitSettings
+from ..plots import plot_eta_sweep
 from . import (
     MAX_INTERVALS,
     HelpFormatter,
@@ -54,7 +50,7 @@ DEFAULT_MIN_STEP = {"full": 0.35, "under": 0.37}
 #: Default time intervals per actuation.
 DEFAULT_INTERVALS = {"full": GaitSettings().intervals, "under": 30}
 #: Default scuff allowance per actuation [m] (``GaitBounds.scuff_depth``): none fully actuated;
-#: hip only, the 1 cm of :data:`~compass_dmoc.hybrid_dmoc.UNDER_SCUFF_BOUNDS`. A rigid compass
+#: hip only, the 1 cm of :data:`~compass_dmoc.design.UNDER_SCUFF_BOUNDS`. A rigid compass
 #: keeps ``H >= 0`` at every node only by passing both legs through the vertical together;
 #: the hip alone times that only at a high cost that grows with N (strict clearance, N = 30:
 #: eta 0.119 against an impact-loss bound of 0.027, not mesh-converged).

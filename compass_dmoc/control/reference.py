@@ -33,7 +33,7 @@ Interpolation of the torques (``interpolation=``, :data:`INTERPOLATIONS`)
   last one's after ``T``). Time-indexed only. The controller lists the interior knots
   as ``breakpoints``, so :mod:`compass_dmoc.hybrid.simulation` integrates knot to knot
   (restarting the solver at every jump) instead of stalling its error control on them.
-  This is the replay :func:`compass_dmoc.hybrid_dmoc.validate_gait` uses. On a coarse
+  This is the replay :func:`compass_dmoc.analysis.validation.validate_gait` uses. On a coarse
   DMOC gait (N = 24) it is the faithful one: the spline changes the torque within each
   interval (same impulse, different timing) and its open-loop replay of the interval-work
   optimum of the fully actuated gait (N = 24, ``tests/data/optimal_full_interval_work.npz``)

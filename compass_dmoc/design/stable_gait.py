@@ -30,8 +30,9 @@ from ..control.reference import GaitReference, reference_system
 from ..gait_file import Gait
 from ..hybrid import SimpleHybridSystem
 from ..hybrid.limit_cycle import LimitCycle
-from ..hybrid_dmoc import nodal_from_averages, optimize_gait
+from ..ocp import nodal_from_averages
 from ..parallel import Job, run_jobs
+from .optimize import optimize_gait
 
 Array = NDArray[Any]
 
@@ -491,7 +492,7 @@ def optimize_stable_gait(
 ) -> tuple[Any, StabilityAwareOptimum]:
     """The library form of ``compass-dmoc gait ... --max-spectral-radius RHO``.
 
-    :func:`compass_dmoc.hybrid_dmoc.optimize_gait` with ``settings`` (a ``GaitSettings``),
+    :func:`compass_dmoc.design.optimize.optimize_gait` with ``settings`` (a ``GaitSettings``),
     then :func:`stability_aware_optimum` from its gait with the same step-length floor and
     torque bound. Returns ``(OptimalGait, StabilityAwareOptimum)``.
     """

@@ -20,8 +20,9 @@ from ..control.factory import make_controller
 from ..control.reference import reference_system
 from ..control.symmetries import controlled_symmetries_limit_cycle
 from ..gait_file import Gait
-from ..hybrid_dmoc import GaitBounds, GaitSettings, optimize_gait
+from ..ocp import GaitBounds, GaitSettings
 from ..parameters import CompassParameters
+from .optimize import optimize_gait
 
 
 @dataclass
@@ -134,7 +135,7 @@ def optimal_gait_family(
     valid_only: bool = True,
     progress: Callable[[str], None] | None = None,
 ) -> list[tuple[str, Gait]]:
-    """Optimal periodic gaits (:func:`compass_dmoc.hybrid_dmoc.optimize_gait`, one-shot,
+    """Optimal periodic gaits (:func:`compass_dmoc.design.optimize.optimize_gait`, one-shot,
     from the controlled-symmetries guess) for a sweep of the step-length bound [m]: the
     family over which :func:`stability_tradeoff` trades the optimizer's eta for rho.
     Gaits that fail the optimizer's validation are left out when ``valid_only``."""

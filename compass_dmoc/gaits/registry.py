@@ -16,11 +16,11 @@ besides gait files. Built in:
 * ``optimal-under``: the hip-only (underactuated) optimum on flat ground (step length >=
   0.37 m, the swing foot allowed 1 cm below the ground at a node, N = 60; validated: eta
   0.0184, 0.0175 at 2N, 0.0183 replayed), shipped as ``compass_dmoc/data/optimal_under.npz``
-  from :func:`compass_dmoc.hybrid_dmoc.underactuated_optimum` (~5 min with validation).
+  from :func:`compass_dmoc.design.continuation.underactuated_optimum` (~5 min with validation).
   Its ankle torque is identically zero (actuation ``under``);
 * ``optimal-under-strict``: the same with the swing foot at or above the ground at every
   node (T <= 1.5 s, |u_hip| <= 50 N m, heel strike at >= 0.1 m/s), from
-  :func:`~compass_dmoc.hybrid_dmoc.underactuated_optimum_strict` (N = 60; validated: eta
+  :func:`~compass_dmoc.design.continuation.underactuated_optimum_strict` (N = 60; validated: eta
   0.106): about 6x the cost of transport, because hip-only actuation must then pass both
   legs through the vertical together.
 

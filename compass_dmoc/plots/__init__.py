@@ -9,7 +9,7 @@ Inputs are :class:`~compass_dmoc.gait_file.Gait` objects, or plain arrays where 
 does not fit (a dense simulated interval, a mesh study, an energy history).
 
 One module per kind of figure: :mod:`.figure` (canvas, saving, shared styles),
-:mod:`.trajectories`, :mod:`.biped`, :mod:`.mesh`, :mod:`.stability`.
+:mod:`.trajectories`, :mod:`.biped`, :mod:`.mesh`, :mod:`.stability`, :mod:`.sweeps`.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from .stability import (  # noqa: E402
     plot_push_recovery,
     plot_stability_tradeoff,
 )
+from .sweeps import plot_eta_sweep  # noqa: E402
 from .trajectories import (  # noqa: E402
     comparison_figure,
     plot_hybrid_flow,
@@ -67,6 +68,7 @@ __all__ = [
     "plot_basin_grid",
     "plot_basin_radii",
     "plot_energy_error",
+    "plot_eta_sweep",
     "plot_hybrid_flow",
     "plot_inputs",
     "plot_mesh_convergence",

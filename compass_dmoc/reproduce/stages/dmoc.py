@@ -12,7 +12,8 @@ import numpy as np
 
 from ... import plots
 from ...control.symmetries import controlled_symmetries_limit_cycle
-from ...dmoc import DMOCProblem, effort_integrals, solve_dmoc
+from ...design import solve_dmoc
+from ...ocp import DMOCProblem, effort_integrals
 from ...parameters import CompassParameters
 from ...sqp import SQPOptions
 from ..report import cmp, fmt, fmt_paper, fmt_rel, val

@@ -16,8 +16,8 @@ import numpy as np
 from ... import plots
 from ...control.symmetries import controlled_symmetries_limit_cycle
 from ...conventions import STATE_FIELDS
-from ...dmoc import effort_integrals
 from ...hybrid.simulation import integrate_interval
+from ...ocp import effort_integrals
 from ...paper import PAPER
 from ...parameters import PAPER_GAMMA, CompassParameters
 from ..report import cmp, fmt, fmt_paper, fmt_rel, val

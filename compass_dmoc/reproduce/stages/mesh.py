@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from ... import plots
-from ...dmoc import mesh_study
+from ...design import mesh_study
 from ...gait_file import Gait
 from ...paper import PAPER
 from ..report import cmp, fmt, fmt_paper, fmt_rel, val

@@ -12,9 +12,11 @@ from dataclasses import asdict, replace
 from typing import Any
 
 from ... import plots
+from ...analysis import ValidationTolerances
 from ...analysis.cost_of_transport import cost_of_transport
+from ...design import optimize_gait
 from ...gait_file import Gait
-from ...hybrid_dmoc import GaitBounds, GaitSettings, ValidationTolerances, optimize_gait
+from ...ocp import GaitBounds, GaitSettings
 from ...paper import PAPER
 from ...parallel import Job, available_cores, default_executor, job_result, submit_jobs
 from ...parameters import CompassParameters
@@ -97,7 +99,7 @@ def _opt_run(ctx: StageContext) -> None:
     ctx.value("cs.step_length", cs_cot.step_length, "m", "controlled-symmetries step length")
     ctx.setting(
         "solver",
-        "one-shot periodic NLP (compass_dmoc.hybrid_dmoc) solved by our SQP (compass_dmoc.sqp, "
+        "one-shot periodic NLP (compass_dmoc.ocp) solved by our SQP (compass_dmoc.sqp, "
         "ProxQP subproblems) with exact sparse derivatives, SciPy trust-constr finishing where "
         "the SQP does not converge (each gait's solver_method says which); validation: guard "
         "check, replay in the hybrid simulation, eta at N and 2N",

@@ -9,17 +9,16 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..control.symmetries import controlled_symmetries_limit_cycle
 from ..conventions import Actuation, input_map
 from ..gait_file import Gait
-from ..parameters import CompassParameters
-from .settings import GaitBounds
+from ..hybrid.limit_cycle import passive_limit_cycle
+from ..ocp.settings import GaitBounds
+from ..parameters import PAPER_GAMMA, CompassParameters
 
 
 @lru_cache(maxsize=8)
 def _cs_gait(params: CompassParameters) -> Gait:
-    from ..control.symmetries import controlled_symmetries_limit_cycle
-    from ..parameters import PAPER_GAMMA
-
     return controlled_symmetries_limit_cycle(
         params.with_(slope=0.0), PAPER_GAMMA, actuation="full"
     ).to_gait(200, "controlled-symmetries")
@@ -76,8 +75,6 @@ def passive_seed(
     hip-only gait with zero torque: a natural underactuated guess (an exact periodic orbit
     of the hip-only biped on that slope; the gravity work ``W d sin(slope)`` per step
     is what the hip must supply on the target ground)."""
-    from ..hybrid.limit_cycle import passive_limit_cycle
-
     base = params or CompassParameters()
     cyc = passive_limit_cycle(base.with_(slope=float(slope)))
     g = cyc.to_gait(intervals, f"passive (slope {slope:g} rad)")

@@ -8,7 +8,7 @@ import math
 import os
 import statistics
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Any
@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..gait_file import Gait
+from ..ocp.settings import GaitRequestError, GaitSettings
 from .optimize import OptimalGait, optimize_gait, solve_one_shot
 from .seeds import (
     controlled_symmetries_guess,
@@ -24,7 +25,6 @@ from .seeds import (
     linear_guess,
     passive_seed,
 )
-from .settings import GaitRequestError, GaitSettings
 
 
 def initial_guesses(settings: GaitSettings, count: int, seed: int = 0) -> list[tuple[str, Gait]]:
@@ -192,7 +192,7 @@ def continuation_starts(settings: GaitSettings) -> list[SearchStart]:
     away: not validated), the optimum of the default command (eta 0.119), in 59 iterations
     in all, 29 s of CPU with the validation; the default command from the seed itself
     reaches the same optimum in 22 iterations, 16 s of CPU with the validation (ProxQP's
-    inner budget of 12, :data:`~compass_dmoc.hybrid_dmoc.solver.GAIT_SQP_OPTIONS`; with
+    inner budget of 12, :data:`~compass_dmoc.design.nlp.GAIT_SQP_OPTIONS`; with
     30 it had not finished after 18 min). From N = 10 the same optimum, 64 s. The
     1 cm scuff optimum (eta 0.0218) as a start crosses its legs at node 7 and ends at
     0.286; the other starts of the search (seed 0) end at 0.189 (linear), 0.101 (legs
@@ -482,33 +482,3 @@ def sweep_step_length(
                 + why
             )
     return out
-
-
-def plot_eta_sweep(ax: Any, sweeps: Mapping[str, Sequence[SweepPoint | Mapping[str, Any]]]) -> Any:
-    """eta against the step-length floor, per actuation: the lowest converged optimum's
-    discrete eta (filled marker: validated, open: not), the continuous-time eta of its
-    replayed torques (dotted), and its impact-loss lower bound (dashed); T / speed annotated.
-
-    The points are :class:`SweepPoint` or their :meth:`SweepPoint.to_dict` (a sweep's JSON
-    file, reloaded)."""
-    for label, pts in sweeps.items():
-        rows = [p.to_dict() if isinstance(p, SweepPoint) else dict(p) for p in pts]
-        found = [(r["min_step_length_m"], r["lowest_converged"]) for r in rows]
-        d = [x for x, o in found if o]
-        opt = [o for _, o in found if o]
-        eta = [o["eta"] for o in opt]
-        (line,) = ax.plot(d, eta, "-", label=f"{label}: discrete eta (DMOC optimum)")
-        c = line.get_color()
-        for x, o in zip(d, opt, strict=True):
-            ax.plot([x], [o["eta"]], "o", color=c, mfc=c if o["valid"] else "none")
-            ax.annotate(f"T={o['step_time_s']:.2f}s\nv={o['speed_mps']:.2f}m/s", (x, o["eta"]),
-                        fontsize=6, textcoords="offset points", xytext=(2, 4))  # fmt: skip
-        rep = [o.get("eta_replay", math.nan) for o in opt]
-        ax.plot(d, rep, "s:", color=c, ms=3, label=f"{label}: eta of the replayed torques")
-        lb = [o["impact_loss_lower_bound"] for o in opt]
-        ax.plot(d, lb, "--", color=c, label=f"{label}: impact-loss bound")
-    ax.set_xlabel("step-length bound d_min [m]")
-    ax.set_ylabel("specific cost of transport eta [1]")
-    ax.legend(fontsize=7)
-    ax.grid(True, alpha=0.3)
-    return ax

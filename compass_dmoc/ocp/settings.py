@@ -12,7 +12,6 @@ import numpy as np
 
 from ..conventions import Actuation
 from ..parameters import CompassParameters
-from ..sqp import SQPOptions
 
 FORMULATIONS: tuple[str, str] = ("one-shot", "nested")
 
@@ -27,7 +26,7 @@ class GaitRequestError(ValueError):
 @dataclass(frozen=True)
 class GaitBounds:
     """Bounds of the periodic-gait search (defaults in brackets; why: the docstring of
-    :mod:`compass_dmoc.hybrid_dmoc`).
+    :mod:`compass_dmoc.ocp.periodic_gait`).
 
     Attributes
     ----------
@@ -107,7 +106,7 @@ class GaitBounds:
 
 @dataclass(frozen=True)
 class GaitSettings:
-    """What to optimize: actuation, grid, bounds, physics and solver settings.
+    """What to optimize: actuation, grid, bounds, physics and cost.
 
     Attributes
     ----------
@@ -118,9 +117,8 @@ class GaitSettings:
     model : the robot's model, e.g. a
         :class:`~compass_dmoc.model.pinocchio.PinocchioCompassModel` of a loaded URDF (its
         ``params`` must equal ``params``); None: the analytic compass of ``params``
-    sqp : SQPOptions of the one-shot solve and of the nested outer solve
     cost_quadrature : how ``int |dtheta^T B u| dt`` is discretized (:data:`COST_QUADRATURES`,
-        :mod:`compass_dmoc.hybrid_dmoc`): "endpoint-power" [default], the trapezoid of
+        :mod:`compass_dmoc.ocp.periodic_gait`): "endpoint-power" [default], the trapezoid of
         ``|power|`` at both ends of every interval from the nodal Legendre velocities;
         "interval-work", the paper's ``sum_k |(q_{k+1} - q_k)^T B ubar_k|``, which cannot see
         the power change sign inside an interval (its optima cost 1.4-6x more when replayed)
@@ -135,11 +133,6 @@ class GaitSettings:
     intervals: int = 30
     bounds: GaitBounds = field(default_factory=GaitBounds)
     params: CompassParameters = field(default_factory=CompassParameters)
-    sqp: SQPOptions = field(
-        default_factory=lambda: SQPOptions(
-            max_iterations=300, tol_stationarity=1e-8, qp_eps_abs=1e-9
-        )
-    )
     cost_quadrature: str = "endpoint-power"
     work_per_actuator: bool = False
     model: Any = None

@@ -1,7 +1,6 @@
 """Solving a periodic-gait NLP: :func:`solve_nlp` (our SQP on scaled variables with
 :data:`GAIT_SQP_OPTIONS`, SciPy's trust-constr as finish or alternative), its
-:class:`SolverReport`, :func:`variable_scales`, :func:`total_violation` and the
-(unused by default) :class:`ConvexifiedProblem`."""
+:class:`SolverReport`, :func:`variable_scales` and :func:`total_violation`."""
 
 from __future__ import annotations
 
@@ -17,126 +16,6 @@ from numpy.typing import ArrayLike, NDArray
 from ..sqp import SQPOptions, solve_sqp
 
 Array = NDArray[Any]
-
-
-# ============================================================================================
-# The SQP's view of a problem: scaled objective and a convexified QP Hessian
-# ============================================================================================
-class ConvexifiedProblem:
-    r"""What :func:`solve_sqp` is given: ``problem`` with a scaled objective and a positive
-    definite QP Hessian.
-
-    (Written when ``solve_sqp``'s curvature test ignored its own ``delta I``; it now tests
-    ``d^T (W + delta I) d >= kappa d^T d``.) The
-    periodic-gait Lagrangian has exactly flat directions (``e^+`` and ``e^-`` raised together
-    leave every constraint unchanged; the objective is linear in them) and, away from a
-    minimum, negative curvature, so the exact ``W`` fails the test. The matrix returned here is
-
-    .. math::
-
-        W_c = W + \rho J^T J + \sigma I,
-
-    with ``J`` the constraint Jacobian: on the QP's feasible set ``J d = -c`` the term
-    ``rho d^T J^T J d = rho ||c||^2`` is a constant, so it changes **no** QP step (only the
-    equality multipliers, by ``rho c``, which vanishes at a solution), and it makes ``W_c``
-    positive definite wherever the reduced Hessian is (Finsler's lemma). ``rho`` starts at
-    ``rho0`` and grows x10 (up to ``rho_max``) while a dense Cholesky factorization of
-    ``W_c`` fails; only if it still fails, ``sigma`` (from ``sigma0``, x10) is added: a
-    proximal term, needed only away from a strict local minimum. The derivatives of the
-    wrapped problem stay exact; the objective is multiplied by ``objective_scale``.
-
-    Status: kept for the record, not on the default path. Measured on the one-shot problem
-    (N = 12, controlled-symmetries start): ``W + rho J^T J`` stays indefinite for every
-    ``rho`` whose multiplier shift ``rho c`` is tolerable, ``sigma ~ 0.1`` is needed at
-    every iteration and the SQP creeps (eta 0.063 -> 0.018 in 1500 iterations without
-    converging). :func:`solve_nlp` solves the exact problem instead (scaled variables,
-    :data:`GAIT_SQP_OPTIONS`).
-    """
-
-    def __init__(
-        self,
-        problem: Any,
-        objective_scale: float = 1.0,
-        rho0: float = 1e-6,
-        rho_max: float = 1e8,
-        sigma0: float = 1e-8,
-        flat_weight: float = 1.0,
-        modification: str = "cholesky",
-        clip: float = 1e-6,
-        shift_tolerance: float = 1e-4,
-    ) -> None:
-        self.shift_tolerance = shift_tolerance
-        self.modification = modification
-        self.clip = clip
-        self.problem = problem
-        self.scale = float(objective_scale)
-        self.n_variables = problem.n_variables
-        self.n_equalities = problem.n_equalities
-        self.rho0, self.rho_max, self.sigma0 = rho0, rho_max, sigma0
-        self.hessian_shifts: list[tuple[float, float]] = []
-        flat = np.zeros(self.n_variables)
-        flat[np.asarray(getattr(problem, "flat_columns", []), dtype=np.int64)] = flat_weight
-        self._flat = sp.diags(flat, format="csc")
-
-    def objective(self, z: Array) -> float:
-        return self.scale * float(self.problem.objective(z))
-
-    def gradient(self, z: Array) -> Array:
-        return self.scale * np.asarray(self.problem.gradient(z))
-
-    def constraints(self, z: Array) -> Array:
-        return np.asarray(self.problem.constraints(z))
-
-    def jacobian(self, z: Array) -> sp.csc_matrix:
-        return self.problem.jacobian(z)
-
-    def bounds(self) -> tuple[Array, Array]:
-        return self.problem.bounds()  # type: ignore[no-any-return]
-
-    def linear_inequalities(self) -> tuple[sp.csc_matrix, Array, Array] | None:
-        return self.problem.linear_inequalities()  # type: ignore[no-any-return]
-
-    def lagrangian_hessian(self, z: Array, lam: Array) -> sp.csc_matrix:
-        """``W_c`` (class docstring) for the scaled objective."""
-        try:
-            w = (
-                self.problem.lagrangian_hessian(
-                    z, np.asarray(lam) / self.scale, convex_objective=True
-                )
-                * self.scale
-            )
-        except TypeError:  # a problem without the option
-            w = self.problem.lagrangian_hessian(z, np.asarray(lam) / self.scale) * self.scale
-        jac = sp.csc_matrix(self.problem.jacobian(z))
-        jtj = (jac.T @ jac).tocsc()
-        base = w + self._flat
-        cinf = float(np.max(np.abs(self.problem.constraints(z)), initial=0.0))
-        rho_max = min(self.rho_max, self.shift_tolerance / max(cinf, 1e-300))
-        if self.modification == "eigen-clip":
-            lam_w, vec = np.linalg.eigh(base.toarray())
-            floor = self.clip * max(1.0, float(np.max(np.abs(lam_w))))
-            self.hessian_shifts.append((float(np.min(lam_w)), floor))
-            return sp.csc_matrix((vec * np.maximum(lam_w, floor)) @ vec.T)
-        wd = base.toarray()
-        jd = jtj.toarray()
-        eye = np.eye(wd.shape[0])
-        rho, sigma = self.rho0, 0.0
-        while True:
-            try:
-                np.linalg.cholesky(wd + rho * jd + sigma * eye)
-                break
-            except np.linalg.LinAlgError:
-                if rho * 10.0 <= rho_max:
-                    rho *= 10.0
-                else:
-                    sigma = self.sigma0 if sigma == 0.0 else 10.0 * sigma
-                    if sigma > 1e12:
-                        break
-        self.hessian_shifts.append((rho, sigma))
-        out = base + rho * jtj
-        if sigma > 0.0:
-            out = out + sigma * sp.identity(wd.shape[0], format="csc")
-        return sp.csc_matrix(out)
 
 
 # ============================================================================================
@@ -266,7 +145,7 @@ GAIT_SQP_OPTIONS = SQPOptions(
 )
 
 #: :data:`GAIT_SQP_OPTIONS` for a solve started at an optimum of the same NLP on a coarser
-#: grid (the 2N mesh check, :func:`~compass_dmoc.hybrid_dmoc.mesh_check_eta`): after a step
+#: grid (the 2N mesh check, :func:`~compass_dmoc.design.optimize.mesh_check_eta`): after a step
 #: whose first QP needed a larger ``delta``, three iterations keep that ``delta``
 #: (``delta_hold``). Measured, fully actuated default (N = 30 -> 60): at 2N nearly every
 #: step's first QP, at the decreased or KKT-capped ``delta``, was not convex and cost its

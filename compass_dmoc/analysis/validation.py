@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..analysis.cost_of_transport import gait_cost_of_transport
+from ..control.feedback import FeedForward
 from ..conventions import state_to_dict
 from ..gait_file import Gait
 from ..hybrid import (
@@ -20,6 +20,7 @@ from ..hybrid import (
     swing_foot_height,
 )
 from ..hybrid.simulation import simulate_hybrid
+from .cost_of_transport import absolute_work, gait_cost_of_transport
 
 
 @dataclass(frozen=True)
@@ -139,8 +140,6 @@ def validate_gait(
     node, touch, hmin = guard_check(gait, tol.guard)
     if node is not None:
         reasons.append(f"premature guard crossing at node {node} of {gait.intervals}")
-    from ..control.feedback import FeedForward
-
     system = compass_gait_system(model=model or gait.model(), actuation=gait.actuation)
     controller = FeedForward(gait, "time", "piecewise-constant")
     flow = simulate_hybrid(
@@ -153,8 +152,6 @@ def validate_gait(
     iv = flow.intervals[-1]
     eta_replay = math.nan
     if flow.success and iv.pre_impact is not None:
-        from ..analysis.cost_of_transport import absolute_work
-
         xs = iv.pre_impact
         err = float(np.max(np.abs(xs - gait.end_state)))
         t_sim = iv.duration

@@ -1,7 +1,90 @@
-"""The one-shot periodic-gait NLP, :class:`PeriodicGaitProblem` (variables, rows, exact
-derivatives, bounds; :mod:`compass_dmoc.hybrid_dmoc` gives the math), the time-step and
-impact-map derivatives it needs, and the helpers that map a gait onto its layout
-(:func:`nodal_from_averages`, :func:`crossing_node`, :func:`resample_path`)."""
+r"""The one-shot periodic-gait NLP (paper, IV-V): :class:`PeriodicGaitProblem`.
+
+A period-one gait is one step ``[0, T]`` whose pre-impact state ``x^- = (q_N, dq(T))`` is on
+the guard and whose start is its reset, ``(q_0, dq(0)) = R(x^-)``. Here it is one nonlinear
+program: the discrete path, inputs, boundary velocities, ``T`` and all constraints (the
+paper's two layers restrict the same variables, residuals and exact derivatives:
+:mod:`compass_dmoc.design.nested`). The solve, the mesh check and the validation of a
+gait are in :mod:`compass_dmoc.design.optimize`; the time-step and impact-map derivatives
+the rows need, and the helpers that map a gait onto the layout (:func:`nodal_from_averages`,
+:func:`crossing_node`, :func:`resample_path`), are here.
+
+Variables (``N`` intervals, ``n_u`` inputs, ``h = T/N``)
+--------------------------------------------------------
+``q_0..q_N`` (rad), ``u_0..u_N`` (N m, nodal inputs), ``dq(0)``, ``dq(T)`` (rad/s),
+``T`` (s), work slacks ``e_i^+, e_i^- >= 0`` (J; 2N of each, or N with the interval-work
+quadrature), clearance slacks ``s_k >= -scuff_depth`` (m, k = 1..N-1, with a scuff
+allowance), step-length slack ``s_d in [d_min, d_max]`` (m), impact-rate slack
+``s_r <= -r_min`` (m/s) and, with the endpoint-power quadrature, the interior nodal
+velocities ``dq_1..dq_{N-1}`` (rad/s).
+
+Objective
+---------
+``eta = sum_i (e_i^+ + e_i^-) / (W d(q_N))`` (:mod:`compass_dmoc.analysis.cost_of_transport`), the
+exact split of ``|e_i|`` (at an optimum one of each pair is zero), with
+``GaitSettings.cost_quadrature``:
+
+* "endpoint-power" (default): ``e_{2k+s} = (h/2) dq_{k+s}^T B ubar_k``, ``s = 0, 1``, the
+  trapezoid of ``|power|`` at both ends of interval ``k`` with the nodal velocities of the
+  discrete Legendre transforms. It sees the power change sign inside an interval, and the
+  optima's replayed torques cost what the discrete eta says (fully actuated, N = 24:
+  discrete 0.00905, 2N 0.00923, replayed 0.00920);
+* "interval-work" (the paper's): ``e_k = (q_{k+1} - q_k)^T B ubar_k``. Its optimizer drives
+  ``e_k`` to zero while large torques act and the power swings sign inside the interval:
+  the same problem's optimum has discrete eta 0.00846 but costs 0.0509 when replayed.
+
+Constraints (rows in this order)
+--------------------------------
+1. start Legendre ``M(q_0) dq(0) + D1 L_d(q_0, q_1) + u_0^- = 0``; forced DEL at
+   ``k = 1..N-1``; end Legendre ``-M(q_N) dq(T) + D2 L_d(q_{N-1}, q_N) + u_{N-1}^+ = 0``
+   (:mod:`compass_dmoc.discrete.mechanics`; ``h`` is a variable here, its derivatives are
+   :func:`slot_time_step_derivatives`);
+2. gauge ``sum_k (-1)^k u_k = 0`` (one row per input): the nodal inputs enter only
+   through the interval averages, this removes the one null direction (see
+   :mod:`compass_dmoc.ocp.dmoc`);
+3. work split ``e_i - e_i^+ + e_i^- = 0`` (``e_i`` of the quadrature above);
+4. guard ``th_s + th_ns + 2 gamma = 0`` at the last node (with the swing foot ahead,
+   item 6, this is ``H(q_N) = 0``: ``H = -2 l sin((th_s + th_ns)/2 + gamma) sin((th_s -
+   th_ns)/2)``);
+5. foot clearance (optional, default on) as LINEAR inequalities: with ``k_c`` the node
+   after which the swing leg passes the stance leg (from the initial guess),
+   ``th_s - th_ns >= 0`` and ``th_s + th_ns <= -2 gamma`` at nodes ``1..k_c``, the reverse
+   at ``k_c+1..N-1``. Given ``k_c`` this is exactly ``H(q_k) >= 0`` (``|theta| < pi/2``);
+   the nonlinear form is degenerate (``grad H = 0`` where the legs are parallel and
+   vertical) and breaks the QP subproblems;
+6. reset ``q_0 - S q_N = 0`` (leg swap) and ``dq(0) - P(q_N) dq(T) = 0`` (plastic impact,
+   :func:`compass_dmoc.hybrid.impact.closed_form_impact_map`, equal to Pinocchio's impulse
+   balance);
+7. step length ``d(q_N) - s_d = 0`` with ``d_min <= s_d <= d_max``: the swing foot strikes
+   ahead, at least ``d_min`` from the stance foot;
+8. impact rate ``dH/dq(q_N) dq(T) - s_r = 0`` with ``s_r <= -r_min``: the foot comes down;
+9. with a scuff allowance, clearance ``H(q_k) - s_k = 0`` (instead of the half-planes of 5);
+10. with the endpoint-power quadrature, interior Legendre rows ``M(q_k) dq_k + D1 L_d(q_k,
+    q_{k+1}) + u_k^- = 0`` (``k = 1..N-1``; the forced DEL rows make ``dq_k`` also the
+    velocity of ``p_k^-``).
+
+Bounds that exclude degenerate optima (:class:`~compass_dmoc.ocp.settings.GaitBounds`)
+---------------------------------------------------------------------------------------
+Without a step-length floor the cost of transport is minimized by ever shorter, faster
+steps (:doc:`/paper`; the paper's ``||u||^2`` runs collapsed to a zero step in zero time);
+``d_min`` (default 0.35 m, the paper's fully actuated optimum) and ``T_min`` (0.3 s)
+exclude that explicitly. ``T_max`` (1 s: slower steps are cheaper still, but their
+open-loop replay diverges), ``|ubar_k,i| <= torque_limit`` (100 N m, on
+the interval averages that are actually applied), ``|theta| <= 1.2 rad`` and
+``|dq| <= 15 rad/s`` at the boundaries keep the search in a physical region.
+
+Solver: our :func:`compass_dmoc.sqp.solve_sqp` with the options
+:data:`~compass_dmoc.design.nlp.GAIT_SQP_OPTIONS` on scaled variables
+(:func:`~compass_dmoc.design.nlp.solve_nlp`, :func:`~compass_dmoc.design.nlp.variable_scales`);
+SciPy's ``trust-constr`` on the same exact derivatives stays available as
+``solve_nlp(..., method="trust-constr")`` for comparison (fully actuated, N = 24, same run:
+91 vs 482 iterations, 5.0 vs 22 s on a loaded machine, eta equal to 3e-8 relative).
+
+Every returned gait is validated (:func:`~compass_dmoc.analysis.validation.validate_gait`): no
+guard crossing before the last node, replay of its torques in the continuous hybrid
+simulation (end state, step time, and the continuous-time eta of the replayed torques
+against the discrete one), and ``eta`` at ``N`` and ``2N`` intervals.
+"""
 
 from __future__ import annotations
 
@@ -16,13 +99,13 @@ from scipy.interpolate import CubicSpline
 from scipy.sparse.linalg import spsolve
 
 from .. import discrete as dm
-from ..analysis.cost_of_transport import endpoint_power_work
 from ..conventions import LEG_SWAP, Actuation, input_map, input_names
 from ..gait_file import Gait, robot_record
 from ..hybrid import ground_distance
 from ..model import AnalyticCompassModel
 from ..parameters import CompassParameters
 from ..sparsity import SparsityPattern
+from .costs import endpoint_power_work
 from .settings import GaitRequestError, GaitSettings
 
 Array = NDArray[Any]
@@ -153,7 +236,7 @@ def _consecutive_slices(sizes: Sequence[tuple[str, int]]) -> tuple[dict[str, sli
 
 
 class PeriodicGaitProblem:
-    r"""The one-shot periodic-gait NLP (:mod:`compass_dmoc.hybrid_dmoc`) in :func:`solve_sqp`'s
+    r"""The one-shot periodic-gait NLP (module docstring) in :func:`solve_sqp`'s
     protocol.
 
     Parameters
@@ -241,7 +324,7 @@ class PeriodicGaitProblem:
     @property
     def flat_columns(self) -> Array:
         """Columns of the work slacks ``e^+, e^-``: the objective is linear in them and
-        ``e^+ = e^- + const`` is an exactly flat direction (see :class:`ConvexifiedProblem`)."""
+        ``e^+ = e^- + const`` is an exactly flat direction."""
         return np.concatenate(
             [
                 np.arange(self.n_variables)[self.slices["ep"]],
@@ -433,7 +516,7 @@ class PeriodicGaitProblem:
 
     # -- constraints ---------------------------------------------------------------------------
     def constraints(self, z: ArrayLike) -> Array:
-        """All residuals in the row order of :mod:`compass_dmoc.hybrid_dmoc`; (n_equalities,)."""
+        """All residuals in the row order of the module docstring; (n_equalities,)."""
         v = self.unpack(z)
         q, u, n = v["q"], v["u"], self.N
         h = v["T"] / n
@@ -621,7 +704,7 @@ class PeriodicGaitProblem:
         return self._jac_pattern.matrix(self._jacobian_triplets(np.asarray(z, dtype=float))[2])
 
     def _hessian_triplets(
-        self, z: Array, lam: Array, obj_factor: float, convex_objective: bool = False
+        self, z: Array, lam: Array, obj_factor: float
     ) -> tuple[Array, Array, Array]:
         v = self.unpack(z)
         q, n, nu = v["q"], self.N, self.n_u
@@ -754,7 +837,7 @@ class PeriodicGaitProblem:
         gd = self._dd(qn)
         w = self.weight
         wcols = self.flat_columns
-        cross = 0.0 if convex_objective else -obj_factor / (w * d * d)
+        cross = -obj_factor / (w * d * d)
         tr.add(wcols[:, None], qnc[None, :], cross * gd[None, :], sym=True)
         hqq = obj_factor * s / w * (2.0 * np.outer(gd, gd) / d**3 - np.diag(self._d2d(qn)) / d**2)
         tr.add(qnc[:, None], qnc[None, :], hqq)
@@ -762,10 +845,6 @@ class PeriodicGaitProblem:
         diag_all = np.arange(self.n_variables)
         tr.add(diag_all, diag_all, 0.0)
         return tr.arrays()
-
-    def _d2h_diag(self, q: Array) -> Array:
-        """Diagonal of ``d^2H/dq^2``: ``l (-cos(th_s + g), cos(th_ns + g))``."""
-        return self._d2h(q)
 
     def _d2h_rate_diag(self, q: Array) -> Array:
         """Diagonal of ``d^3H/dq^3`` contracted with ``dq``: ``l (sin(th_s+g), -sin(th_ns+g))``."""
@@ -777,25 +856,16 @@ class PeriodicGaitProblem:
         z: ArrayLike,
         lam: ArrayLike,
         obj_factor: float = 1.0,
-        convex_objective: bool = False,
     ) -> sp.csc_matrix:
-        """``d^2/dz^2 [obj_factor f + lam^T c]`` (full symmetric CSC, fixed pattern).
-
-        ``convex_objective=True`` drops the objective's cross term ``d^2 f/de dq_N =
-        -grad d/(W d^2)`` (what remains of ``d^2 f`` is positive semi-definite at a heel
-        strike): the ratio ``sum e / d`` is not convex, and with the flat direction of the
-        work slacks that term gives the QP model negative curvature (used by
-        :class:`ConvexifiedProblem`; the exact Hessian is the default)."""
+        """``d^2/dz^2 [obj_factor f + lam^T c]`` (full symmetric CSC, fixed pattern)."""
         la = np.asarray(lam, dtype=float)
         if la.shape != (self.n_equalities,):
             raise ValueError(f"lam must have shape ({self.n_equalities},), got {la.shape}")
-        vals = self._hessian_triplets(np.asarray(z, dtype=float), la, obj_factor, convex_objective)[
-            2
-        ]
+        vals = self._hessian_triplets(np.asarray(z, dtype=float), la, obj_factor)[2]
         return self._hess_pattern.matrix(vals)
 
     def bounds(self) -> tuple[Array, Array]:
-        """Variable bounds (:mod:`compass_dmoc.hybrid_dmoc`, :class:`GaitBounds`)."""
+        """Variable bounds (:mod:`compass_dmoc.ocp.periodic_gait`, :class:`GaitBounds`)."""
         b = self.settings.bounds
         lb = np.full(self.n_variables, -np.inf)
         ub = np.full(self.n_variables, np.inf)
@@ -890,7 +960,7 @@ class PeriodicGaitProblem:
         r"""This problem's equality multipliers at ``z`` from the multipliers ``lam`` of
         ``coarse``, the same NLP on ``N_c = N / r`` intervals (``r >= 1`` an integer): the dual
         start of a solve on this grid from the coarse optimum prolonged to it
-        (:meth:`initial_guess`), :func:`~compass_dmoc.hybrid_dmoc.mesh_check_eta`.
+        (:meth:`initial_guess`), :func:`~compass_dmoc.design.optimize.mesh_check_eta`.
 
         In ``L = f + lam^T c`` every row keeps the units of its residual, so the multiplier
         of a row that approximates a density on ``[0, T]`` keeps its value at the row's time:

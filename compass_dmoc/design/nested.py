@@ -15,11 +15,11 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import lsq_linear
 
 from ..gait_file import Gait
+from ..ocp.periodic_gait import PeriodicGaitProblem, crossing_node, resample_path
+from ..ocp.settings import GaitSettings
 from ..sqp import SQPOptions, SQPResult, solve_sqp
-from .problem import PeriodicGaitProblem, crossing_node, resample_path
+from .nlp import SolverReport, solve_nlp, total_violation
 from .seeds import controlled_symmetries_guess
-from .settings import GaitSettings
-from .solver import SolverReport, solve_nlp, total_violation
 
 Array = NDArray[Any]
 
@@ -101,11 +101,11 @@ class InnerGaitProblem:
         return sp.csc_matrix(self.core.jacobian(self.full(x)).tocsr()[self.rows][:, self.fcols])
 
     def lagrangian_hessian(
-        self, x: ArrayLike, lam: ArrayLike, obj_factor: float = 1.0, convex_objective: bool = False
+        self, x: ArrayLike, lam: ArrayLike, obj_factor: float = 1.0
     ) -> sp.csc_matrix:
         lf = np.zeros(self.core.n_equalities)
         lf[self.rows] = np.asarray(lam, dtype=float)
-        h = self.core.lagrangian_hessian(self.full(x), lf, obj_factor, convex_objective)
+        h = self.core.lagrangian_hessian(self.full(x), lf, obj_factor)
         return sp.csc_matrix(h.tocsr()[self.fcols][:, self.fcols])
 
     def bounds(self) -> tuple[Array, Array]:
@@ -191,7 +191,7 @@ class BoundaryFeasibilityProblem:
     controlled-symmetries seed): our SQP converges in 8 iterations, 0.3 s; projecting the
     boundary data alone (``P`` = ``p``) needed trust-constr (323 iterations, 7 s) and gave
     a path whose inner optimum costs eta 2.6 (0.32 from this one).
-    Protocol of :func:`~compass_dmoc.hybrid_dmoc.solver.solve_nlp`.
+    Protocol of :func:`~compass_dmoc.design.nlp.solve_nlp`.
     """
 
     def __init__(self, core: PeriodicGaitProblem, z0: ArrayLike) -> None:
@@ -228,7 +228,7 @@ class BoundaryFeasibilityProblem:
         return self.core.jacobian(z)
 
     def lagrangian_hessian(
-        self, z: ArrayLike, lam: ArrayLike, obj_factor: float = 1.0, convex_objective: bool = False
+        self, z: ArrayLike, lam: ArrayLike, obj_factor: float = 1.0
     ) -> sp.csc_matrix:
         diag = np.zeros(self.n_variables)
         diag[self.cols] = obj_factor / self.scale**2
@@ -261,8 +261,8 @@ class OuterGaitProblem:
     point); ``gradient`` is the envelope-theorem gradient (:class:`InnerGaitProblem`); the
     Hessian is a damped BFGS model of ``J*`` (started from central differences of the
     envelope gradient) plus the exact Hessians of the outer constraints, with its negative
-    eigenvalues clipped (our SQP needs a positive definite model, see
-    :class:`ConvexifiedProblem`).
+    eigenvalues clipped (our SQP needs a positive definite model: the ratio ``sum e / d`` is
+    not convex).
     """
 
     def __init__(

@@ -1,0 +1,63 @@
+"""The optimal control problems, each an NLP in the form our SQP takes (exact derivatives,
+fixed sparsity patterns); nothing here knows a solver:
+
+* :mod:`.dmoc`: :class:`DMOCProblem`, DMOC between two given boundary states (paper, III);
+* :mod:`.periodic_gait`: :class:`PeriodicGaitProblem`, the one-shot optimal periodic gait
+  by specific cost of transport (paper, IV-V), its variables, rows and derivatives;
+* :mod:`.settings`: :class:`GaitSettings`, :class:`GaitBounds`, :class:`GaitRequestError`,
+  what a periodic-gait request says;
+* :mod:`.costs`: the discrete costs (effort, interval work, endpoint-power work).
+
+Solving them (:func:`~compass_dmoc.design.dmoc.solve_dmoc`,
+:func:`~compass_dmoc.design.optimize.optimize_gait`) is :mod:`compass_dmoc.design`.
+"""
+
+from __future__ import annotations
+
+from .costs import (
+    effort_integrals,
+    endpoint_power_work,
+    interval_work,
+)
+from .dmoc import (
+    EFFORT_EPSILON,
+    OBJECTIVES,
+    DMOCProblem,
+    nodal_inputs,
+)
+from .periodic_gait import (
+    PeriodicGaitProblem,
+    crossing_node,
+    impact_velocity_matrix_derivatives,
+    nodal_from_averages,
+    resample_path,
+    slot_time_step_derivatives,
+)
+from .settings import (
+    COST_QUADRATURES,
+    FORMULATIONS,
+    GaitBounds,
+    GaitRequestError,
+    GaitSettings,
+)
+
+__all__ = [
+    "COST_QUADRATURES",
+    "DMOCProblem",
+    "EFFORT_EPSILON",
+    "FORMULATIONS",
+    "GaitBounds",
+    "GaitRequestError",
+    "GaitSettings",
+    "OBJECTIVES",
+    "PeriodicGaitProblem",
+    "crossing_node",
+    "effort_integrals",
+    "endpoint_power_work",
+    "impact_velocity_matrix_derivatives",
+    "interval_work",
+    "nodal_from_averages",
+    "nodal_inputs",
+    "resample_path",
+    "slot_time_step_derivatives",
+]
