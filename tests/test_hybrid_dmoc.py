@@ -13,18 +13,23 @@ from compass_dmoc.analysis import guard_check, validate_gait
 from compass_dmoc.cli import main
 from compass_dmoc.conventions import LEG_SWAP
 from compass_dmoc.design import optimize_gait, solve_one_shot
+from compass_dmoc.discrete import slot_time_step_derivatives
 from compass_dmoc.gait_file import Gait
-from compass_dmoc.hybrid import closed_form_impact_map, impact_map, swing_foot_height
+from compass_dmoc.hybrid import (
+    closed_form_impact_map,
+    impact_map,
+    impact_velocity_matrix_derivatives,
+    swing_foot_height,
+)
 from compass_dmoc.model import AnalyticCompassModel, PinocchioCompassModel
 from compass_dmoc.ocp import (
     GaitBounds,
     GaitRequestError,
     GaitSettings,
     PeriodicGaitProblem,
-    impact_velocity_matrix_derivatives,
     nodal_from_averages,
-    slot_time_step_derivatives,
 )
+from compass_dmoc.ocp.residuals import foot_height_gradient
 from compass_dmoc.parameters import CompassParameters
 
 PARAMS = CompassParameters()
@@ -139,7 +144,7 @@ def test_one_shot_optimum_satisfies_guard_reset_and_dynamics(small_full_solution
     # guard: heel strike at the last node, foot ahead, coming down
     assert abs(float(swing_foot_height(PARAMS, q[-1]))) <= 1e-8
     assert v["sd"] >= 0.35 - 1e-9
-    assert float(prob._dh(q[-1]) @ v["vT"]) <= -0.01 + 1e-9
+    assert float(foot_height_gradient(PARAMS, q[-1]) @ v["vT"]) <= -0.01 + 1e-9
     # reset: leg swap and the plastic impact (closed form and Pinocchio's impulse balance)
     np.testing.assert_allclose(q[0], LEG_SWAP @ q[-1], atol=1e-8)
     x_minus = np.concatenate([q[-1], v["vT"]])

@@ -25,6 +25,7 @@ from compass_dmoc.hybrid import (
     compass_gait_system,
     ground_distance,
     impact_map,
+    impact_velocity_matrix_derivatives,
     swing_foot_height,
 )
 from compass_dmoc.model import (
@@ -35,12 +36,7 @@ from compass_dmoc.model import (
     load_compass_urdf,
 )
 from compass_dmoc.model.loading import URDFModelError, urdf_sha256
-from compass_dmoc.ocp import (
-    GaitBounds,
-    GaitSettings,
-    PeriodicGaitProblem,
-    impact_velocity_matrix_derivatives,
-)
+from compass_dmoc.ocp import GaitBounds, GaitSettings, PeriodicGaitProblem
 from compass_dmoc.parameters import CompassParameters
 
 DATA = Path(__file__).parent / "data"

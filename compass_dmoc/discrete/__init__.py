@@ -22,7 +22,12 @@ from .mechanics import (
     slot_parts,
     variational_integrator,
 )
-from .slot_terms import CompassStructure, SlotTerms, compass_structure
+from .slot_terms import (
+    CompassStructure,
+    SlotTerms,
+    compass_structure,
+    slot_time_step_derivatives,
+)
 
 __all__ = [
     "CompassStructure",
@@ -32,6 +37,7 @@ __all__ = [
     "VariationalIntegration",
     "boundary_residuals",
     "compass_structure",
+    "slot_time_step_derivatives",
     "discrete_euler_lagrange_residuals",
     "discrete_forces",
     "discrete_lagrangian",

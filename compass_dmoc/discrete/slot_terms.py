@@ -29,7 +29,7 @@ from .mechanics import (
 
 Array = NDArray[np.float64]
 
-__all__ = ["CompassStructure", "SlotTerms", "compass_structure"]
+__all__ = ["CompassStructure", "SlotTerms", "compass_structure", "slot_time_step_derivatives"]
 
 
 @dataclass(frozen=True)
@@ -276,3 +276,60 @@ def _structured_bases(st: CompassStructure, h: float) -> tuple[Array, Array, Arr
     for arr in (const_j, lin_j, lin_h):
         arr.setflags(write=False)
     return const_j, lin_j, lin_h
+
+
+def slot_time_step_derivatives(
+    model: Any, q0: ArrayLike, q1: ArrayLike, h: float
+) -> tuple[Array, Array, Array, Array, Array, Array]:
+    r"""``d/dh`` of ``D1 L_d``, ``D2 L_d`` (midpoint rule) and their mixed second derivatives.
+
+    With ``m = (q0 + q1)/2``, ``Delta = q1 - q0``, ``a_c = Delta^T dM/dq_c(m) Delta``,
+    ``p = M(m) Delta``:
+
+    .. math::
+
+        D_{1,2} L_d = \frac{a}{4h} - \frac h2 N(m) \mp \frac{p}{h}, \qquad
+        \partial_h D_{1,2} = -\frac{a}{4h^2} - \frac{N}{2} \pm \frac{p}{h^2}, \qquad
+        \partial_h^2 D_{1,2} = \frac{a}{2h^3} \mp \frac{2p}{h^3},
+
+    and ``d/d(q0, q1) = (d/dm / 2 - d/dDelta, d/dm / 2 + d/dDelta)`` of ``partial_h D`` with
+    ``da_c/dm_d = Delta^T d^2M/dq_c dq_d Delta``, ``da_c/dDelta_e = 2 (dM/dq_c Delta)_e``,
+    ``dp_c/dm_d = (dM/dq_d Delta)_c``, ``dp/dDelta = M``.
+
+    Parameters
+    ----------
+    model : AnalyticCompassModel or PinocchioCompassModel (``mass_matrix_derivatives``,
+        ``gravity_jacobian``)
+    q0, q1 : (..., 2) rad; h : s
+
+    Returns
+    -------
+    (D1_h, D2_h) : (..., 2) [N m]; (D1_hx, D2_hx) : (..., 2, 4) [N m/rad], derivative of
+    ``partial_h D`` w.r.t. ``x = (q0, q1)``; (D1_hh, D2_hh) : (..., 2) [N m / s].
+    """
+    q0a = np.asarray(q0, dtype=float)
+    q1a = np.asarray(q1, dtype=float)
+    m = 0.5 * (q0a + q1a)
+    dlt = q1a - q0a
+    mm = model.mass_matrix(m)
+    d1m = model.mass_matrix_derivatives(m, 1)
+    d2m = model.mass_matrix_derivatives(m, 2)
+    a = np.einsum("...i,...ijc,...j->...c", dlt, d1m, dlt)
+    p = np.einsum("...ij,...j->...i", mm, dlt)
+    nn = np.asarray(model.gravity(m))
+    h2, h3 = h * h, h * h * h
+    g_h = -a / (4.0 * h2) - 0.5 * nn
+    d1_h, d2_h = g_h + p / h2, g_h - p / h2
+    d1_hh, d2_hh = a / (2.0 * h3) - 2.0 * p / h3, a / (2.0 * h3) + 2.0 * p / h3
+    a_m = np.einsum("...i,...ijcd,...j->...cd", dlt, d2m, dlt)
+    a_d = 2.0 * np.einsum("...ejc,...j->...ce", d1m, dlt)
+    p_m = np.einsum("...cjd,...j->...cd", d1m, dlt)
+    gh_m = -a_m / (4.0 * h2) - 0.5 * np.asarray(model.gravity_jacobian(m))
+    gh_d = -a_d / (4.0 * h2)
+
+    def to_slots(f_m: Array, f_d: Array) -> Array:
+        return np.concatenate([0.5 * f_m - f_d, 0.5 * f_m + f_d], axis=-1)
+
+    d1_hx = to_slots(gh_m + p_m / h2, gh_d + mm / h2)
+    d2_hx = to_slots(gh_m - p_m / h2, gh_d - mm / h2)
+    return d1_h, d2_h, d1_hx, d2_hx, d1_hh, d2_hh

@@ -28,6 +28,7 @@ from .impact import (
     impact_map,
     impact_matrices,
     impact_velocity_matrix,
+    impact_velocity_matrix_derivatives,
 )
 from .limit_cycle import (
     LimitCycle,
@@ -91,6 +92,7 @@ __all__ = [
     "impact_map",
     "impact_matrices",
     "impact_velocity_matrix",
+    "impact_velocity_matrix_derivatives",
     "integrate_interval",
     "mechanical_vector_field",
     "newton_limit_cycle",

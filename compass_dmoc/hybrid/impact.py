@@ -10,6 +10,8 @@ form balances two angular momenta (:func:`impact_matrices`,
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -109,3 +111,23 @@ def impact_energy_loss(model: CompassModel, x: ArrayLike) -> float:
     x = np.asarray(x, dtype=float).reshape(4)
     xp = impact_map(model, x)
     return float(model.kinetic_energy(x[:2], x[2:]) - model.kinetic_energy(xp[:2], xp[2:]))
+
+
+def impact_velocity_matrix_derivatives(
+    params: CompassParameters, q: ArrayLike
+) -> tuple[NDArray[Any], NDArray[Any], NDArray[Any]]:
+    r"""``P(c)``, ``dP/dc``, ``d^2P/dc^2`` (each (2, 2)) of ``dtheta^+ = P dtheta^-``,
+    ``c = cos(theta_s - theta_ns)``.
+
+    ``Q^+ P = Q^-`` (:func:`compass_dmoc.hybrid.impact.impact_matrices`, the general compass) with
+    ``Q^\pm`` affine in ``c``: ``dQ^-/dc = [[2 m a l + M l^2, 0], [0, 0]]``,
+    ``dQ^+/dc = -m l b [[1, 1], [1, 0]]``, so ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)`` and
+    ``d^2P/dc^2 = -2 (Q^+)^{-1} dQ^+/dc dP/dc``.
+    """
+    twin = AnalyticCompassModel(params)
+    q_plus, q_minus = twin.impact_matrices(q)
+    pm = np.linalg.solve(q_plus, q_minus)
+    dq_plus, dq_minus = twin.impact_matrices_cos_derivatives()
+    dp = np.linalg.solve(q_plus, dq_minus - dq_plus @ pm)
+    d2p = np.linalg.solve(q_plus, -2.0 * dq_plus @ dp)
+    return pm, dp, d2p

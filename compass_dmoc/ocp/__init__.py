@@ -3,7 +3,8 @@ fixed sparsity patterns); nothing here knows a solver:
 
 * :mod:`.dmoc`: :class:`DMOCProblem`, DMOC between two given boundary states (paper, III);
 * :mod:`.periodic_gait`: :class:`PeriodicGaitProblem`, the one-shot optimal periodic gait
-  by specific cost of transport (paper, IV-V), its variables, rows and derivatives;
+  by specific cost of transport (paper, IV-V), its variables and rows; its layout
+  (:mod:`.layout`) and the derivatives of its residual groups (:mod:`.residuals`);
 * :mod:`.settings`: :class:`GaitSettings`, :class:`GaitBounds`, :class:`GaitRequestError`,
   what a periodic-gait request says;
 * :mod:`.costs`: the discrete costs (effort, interval work, endpoint-power work).
@@ -28,10 +29,8 @@ from .dmoc import (
 from .periodic_gait import (
     PeriodicGaitProblem,
     crossing_node,
-    impact_velocity_matrix_derivatives,
     nodal_from_averages,
     resample_path,
-    slot_time_step_derivatives,
 )
 from .settings import (
     COST_QUADRATURES,
@@ -54,10 +53,8 @@ __all__ = [
     "crossing_node",
     "effort_integrals",
     "endpoint_power_work",
-    "impact_velocity_matrix_derivatives",
     "interval_work",
     "nodal_from_averages",
     "nodal_inputs",
     "resample_path",
-    "slot_time_step_derivatives",
 ]

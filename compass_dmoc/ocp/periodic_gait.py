@@ -38,7 +38,7 @@ Constraints (rows in this order)
 1. start Legendre ``M(q_0) dq(0) + D1 L_d(q_0, q_1) + u_0^- = 0``; forced DEL at
    ``k = 1..N-1``; end Legendre ``-M(q_N) dq(T) + D2 L_d(q_{N-1}, q_N) + u_{N-1}^+ = 0``
    (:mod:`compass_dmoc.discrete.mechanics`; ``h`` is a variable here, its derivatives are
-   :func:`slot_time_step_derivatives`);
+   :func:`~compass_dmoc.discrete.slot_terms.slot_time_step_derivatives`);
 2. gauge ``sum_k (-1)^k u_k = 0`` (one row per input): the nodal inputs enter only
    through the interval averages, this removes the one null direction (see
    :mod:`compass_dmoc.ocp.dmoc`);
@@ -88,8 +88,6 @@ against the discrete one), and ``eta`` at ``N`` and ``2N`` intervals.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -99,219 +97,47 @@ from scipy.interpolate import CubicSpline
 from scipy.sparse.linalg import spsolve
 
 from .. import discrete as dm
-from ..conventions import LEG_SWAP, Actuation, input_map, input_names
+from ..conventions import LEG_SWAP, input_names
 from ..gait_file import Gait, robot_record
-from ..hybrid import ground_distance
-from ..model import AnalyticCompassModel
-from ..parameters import CompassParameters
+from ..hybrid import ground_distance, impact_velocity_matrix_derivatives
 from ..sparsity import SparsityPattern
 from .costs import endpoint_power_work
-from .settings import GaitRequestError, GaitSettings
+from .layout import GaitLayout, Triplets
+from .residuals import (
+    boundary_hessian,
+    boundary_jacobian,
+    clearance_hessian,
+    clearance_jacobian,
+    dynamics_hessian,
+    dynamics_jacobian,
+    foot_height,
+    foot_height_gradient,
+    gauge_jacobian,
+    legendre_hessian,
+    legendre_jacobian,
+    objective_hessian,
+    step_length_gradient,
+    work_hessian,
+    work_jacobian,
+)
+from .settings import GaitSettings
 
 Array = NDArray[Any]
 
 
-# ============================================================================================
-# Derivatives of the discrete Lagrangian's slot derivatives with respect to the time step
-# ============================================================================================
-def slot_time_step_derivatives(
-    model: Any, q0: ArrayLike, q1: ArrayLike, h: float
-) -> tuple[Array, Array, Array, Array, Array, Array]:
-    r"""``d/dh`` of ``D1 L_d``, ``D2 L_d`` (midpoint rule) and their mixed second derivatives.
-
-    With ``m = (q0 + q1)/2``, ``Delta = q1 - q0``, ``a_c = Delta^T dM/dq_c(m) Delta``,
-    ``p = M(m) Delta``:
-
-    .. math::
-
-        D_{1,2} L_d = \frac{a}{4h} - \frac h2 N(m) \mp \frac{p}{h}, \qquad
-        \partial_h D_{1,2} = -\frac{a}{4h^2} - \frac{N}{2} \pm \frac{p}{h^2}, \qquad
-        \partial_h^2 D_{1,2} = \frac{a}{2h^3} \mp \frac{2p}{h^3},
-
-    and ``d/d(q0, q1) = (d/dm / 2 - d/dDelta, d/dm / 2 + d/dDelta)`` of ``partial_h D`` with
-    ``da_c/dm_d = Delta^T d^2M/dq_c dq_d Delta``, ``da_c/dDelta_e = 2 (dM/dq_c Delta)_e``,
-    ``dp_c/dm_d = (dM/dq_d Delta)_c``, ``dp/dDelta = M``.
-
-    Parameters
-    ----------
-    model : AnalyticCompassModel or PinocchioCompassModel (``mass_matrix_derivatives``,
-        ``gravity_jacobian``)
-    q0, q1 : (..., 2) rad; h : s
-
-    Returns
-    -------
-    (D1_h, D2_h) : (..., 2) [N m]; (D1_hx, D2_hx) : (..., 2, 4) [N m/rad], derivative of
-    ``partial_h D`` w.r.t. ``x = (q0, q1)``; (D1_hh, D2_hh) : (..., 2) [N m / s].
-    """
-    q0a = np.asarray(q0, dtype=float)
-    q1a = np.asarray(q1, dtype=float)
-    m = 0.5 * (q0a + q1a)
-    dlt = q1a - q0a
-    mm = model.mass_matrix(m)
-    d1m = model.mass_matrix_derivatives(m, 1)
-    d2m = model.mass_matrix_derivatives(m, 2)
-    a = np.einsum("...i,...ijc,...j->...c", dlt, d1m, dlt)
-    p = np.einsum("...ij,...j->...i", mm, dlt)
-    nn = np.asarray(model.gravity(m))
-    h2, h3 = h * h, h * h * h
-    g_h = -a / (4.0 * h2) - 0.5 * nn
-    d1_h, d2_h = g_h + p / h2, g_h - p / h2
-    d1_hh, d2_hh = a / (2.0 * h3) - 2.0 * p / h3, a / (2.0 * h3) + 2.0 * p / h3
-    a_m = np.einsum("...i,...ijcd,...j->...cd", dlt, d2m, dlt)
-    a_d = 2.0 * np.einsum("...ejc,...j->...ce", d1m, dlt)
-    p_m = np.einsum("...cjd,...j->...cd", d1m, dlt)
-    gh_m = -a_m / (4.0 * h2) - 0.5 * np.asarray(model.gravity_jacobian(m))
-    gh_d = -a_d / (4.0 * h2)
-
-    def to_slots(f_m: Array, f_d: Array) -> Array:
-        return np.concatenate([0.5 * f_m - f_d, 0.5 * f_m + f_d], axis=-1)
-
-    d1_hx = to_slots(gh_m + p_m / h2, gh_d + mm / h2)
-    d2_hx = to_slots(gh_m - p_m / h2, gh_d - mm / h2)
-    return d1_h, d2_h, d1_hx, d2_hx, d1_hh, d2_hh
-
-
-def impact_velocity_matrix_derivatives(
-    params: CompassParameters, q: ArrayLike
-) -> tuple[Array, Array, Array]:
-    r"""``P(c)``, ``dP/dc``, ``d^2P/dc^2`` (each (2, 2)) of ``dtheta^+ = P dtheta^-``,
-    ``c = cos(theta_s - theta_ns)``.
-
-    ``Q^+ P = Q^-`` (:func:`compass_dmoc.hybrid.impact.impact_matrices`, the general compass) with
-    ``Q^\pm`` affine in ``c``: ``dQ^-/dc = [[2 m a l + M l^2, 0], [0, 0]]``,
-    ``dQ^+/dc = -m l b [[1, 1], [1, 0]]``, so ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)`` and
-    ``d^2P/dc^2 = -2 (Q^+)^{-1} dQ^+/dc dP/dc``.
-    """
-    twin = AnalyticCompassModel(params)
-    q_plus, q_minus = twin.impact_matrices(q)
-    pm = np.linalg.solve(q_plus, q_minus)
-    dq_plus, dq_minus = twin.impact_matrices_cos_derivatives()
-    dp = np.linalg.solve(q_plus, dq_minus - dq_plus @ pm)
-    d2p = np.linalg.solve(q_plus, -2.0 * dq_plus @ dp)
-    return pm, dp, d2p
-
-
-# ============================================================================================
-# Sparse pattern helper
-# ============================================================================================
-
-
-class _Triplets:
-    """Collects COO blocks ``(rows, cols, values)`` in a fixed order."""
-
-    def __init__(self) -> None:
-        self.r: list[Array] = []
-        self.c: list[Array] = []
-        self.v: list[Array] = []
-
-    def add(self, rows: ArrayLike, cols: ArrayLike, vals: ArrayLike, sym: bool = False) -> None:
-        rr, cc, vv = np.broadcast_arrays(
-            np.asarray(rows, dtype=np.int64),
-            np.asarray(cols, dtype=np.int64),
-            np.asarray(vals, dtype=float),
-        )
-        self.r.append(rr.ravel())
-        self.c.append(cc.ravel())
-        self.v.append(vv.ravel())
-        if sym:
-            self.r.append(cc.ravel())
-            self.c.append(rr.ravel())
-            self.v.append(vv.ravel())
-
-    def arrays(self) -> tuple[Array, Array, Array]:
-        return np.concatenate(self.r), np.concatenate(self.c), np.concatenate(self.v)
-
-
-# ============================================================================================
-# The periodic-gait NLP (one-shot) and its layout
-# ============================================================================================
-def _consecutive_slices(sizes: Sequence[tuple[str, int]]) -> tuple[dict[str, slice], int]:
-    """Named blocks laid end to end: ``{name: slice}`` and the total length."""
-    slices: dict[str, slice] = {}
-    o = 0
-    for name, size in sizes:
-        slices[name] = slice(o, o + size)
-        o += size
-    return slices, o
-
-
-class PeriodicGaitProblem:
+class PeriodicGaitProblem(GaitLayout):
     r"""The one-shot periodic-gait NLP (module docstring) in :func:`solve_sqp`'s
-    protocol.
+    protocol. The blocks of ``z`` and ``c`` and their index maps are :class:`GaitLayout`'s;
+    the rows' derivatives are the groups of :mod:`compass_dmoc.ocp.residuals`.
 
     Parameters
     ----------
     settings : GaitSettings
-
-    Attributes
-    ----------
-    n_variables, n_equalities : sizes; N : intervals; n_u : inputs; B : (2, n_u)
-    slices : dict name -> slice of the variable vector (``q``, ``u``, ``v0``, ``vT``,
-        ``T``, ``ep``, ``em``, ``sd``, ``sr``, ``sc``, ``vn``; empty blocks stay in the dict)
-    row_slices : dict name -> slice of the constraint vector (``dynamics``, ``gauge``,
-        ``work``, ``guard``, ``reset_q``, ``reset_dq``, ``length``, ``rate``, ``clearance``,
-        ``legendre``)
+    crossing_node : the node ``k_c`` after which the swing leg passes the stance leg (row 5)
     """
 
     def __init__(self, settings: GaitSettings, crossing_node: int | None = None) -> None:
-        settings.check()
-        self.settings = settings
-        self.params = settings.params
-        # the robot's model when the settings carry one (a loaded URDF), else the analytic
-        # general compass of the parameters
-        self.model: Any = (
-            settings.model if settings.model is not None else AnalyticCompassModel(self.params)
-        )
-        self.actuation = Actuation(settings.actuation)
-        self.B = input_map(self.actuation)
-        self.N = n = int(settings.intervals)
-        self.n_u = nu = self.B.shape[1]
-        self.clearance = bool(settings.bounds.foot_clearance)
-        # a scuff allowance turns the clearance half-planes into H(q_k) - s_k = 0 with
-        # s_k >= -depth: away from H = 0 the degenerate point (legs parallel and vertical,
-        # grad H = 0) is strictly feasible, so the nonlinear rows are regular where active
-        self.scuff = self.clearance and settings.bounds.scuff_depth > 0.0
-        m_sc = n - 1 if self.scuff else 0
-        if crossing_node is None:
-            crossing_node = n // 2
-        if not 0 <= int(crossing_node) <= n - 1:
-            raise GaitRequestError(f"crossing_node must be in [0, {n - 1}], got {crossing_node}")
-        self.crossing_node = int(crossing_node)
-        # endpoint power needs the interior nodal velocities as variables (with their
-        # Legendre rows) and two power slacks pairs per interval instead of one work pair
-        self.endpoint_power = settings.cost_quadrature == "endpoint-power"
-        # with work per actuator every (interval, end, input) has its own split
-        self.per_actuator = bool(settings.work_per_actuator)
-        n_w = (2 * n * (nu if self.per_actuator else 1)) if self.endpoint_power else n
-        m_leg = 2 * (n - 1) if self.endpoint_power else 0
-        sizes = [
-            ("q", 2 * (n + 1)),
-            ("u", nu * (n + 1)),
-            ("v0", 2),
-            ("vT", 2),
-            ("T", 1),
-            ("ep", n_w),
-            ("em", n_w),
-            ("sd", 1),
-            ("sr", 1),
-            ("sc", m_sc),
-            ("vn", m_leg),
-        ]
-        self.slices, self.n_variables = _consecutive_slices(sizes)
-        rows = [
-            ("dynamics", 2 * (n + 1)),
-            ("gauge", nu),
-            ("work", n_w),
-            ("guard", 1),
-            ("reset_q", 2),
-            ("reset_dq", 2),
-            ("length", 1),
-            ("rate", 1),
-            ("clearance", m_sc),
-            ("legendre", m_leg),
-        ]
-        self.row_slices, self.n_equalities = _consecutive_slices(rows)
-        self.weight = self.params.weight
+        super().__init__(settings, crossing_node)
         z = self.default_point()
         jr, jc, _ = self._jacobian_triplets(z)
         self._jac_rows, self._jac_cols = jr, jc
@@ -320,50 +146,6 @@ class PeriodicGaitProblem:
         self._hess_rows, self._hess_cols = hr, hc
         self._hess_pattern = SparsityPattern(hr, hc, (self.n_variables, self.n_variables))
         self._ineq = self._linear_rows()
-
-    @property
-    def flat_columns(self) -> Array:
-        """Columns of the work slacks ``e^+, e^-``: the objective is linear in them and
-        ``e^+ = e^- + const`` is an exactly flat direction."""
-        return np.concatenate(
-            [
-                np.arange(self.n_variables)[self.slices["ep"]],
-                np.arange(self.n_variables)[self.slices["em"]],
-            ]
-        )
-
-    @property
-    def positive_columns(self) -> Array:
-        """Columns that must stay inside their bounds during a solve (``T > 0``)."""
-        return np.arange(self.n_variables)[self.slices["T"]]
-
-    # -- index helpers -------------------------------------------------------------------------
-    def col(self, name: str, index: ArrayLike = 0) -> Array:
-        """Column(s) of variable block ``name`` at flat position(s) ``index``."""
-        return self.slices[name].start + np.asarray(index, dtype=np.int64)
-
-    def qcol(self, node: ArrayLike, comp: ArrayLike) -> Array:
-        return 2 * np.asarray(node, dtype=np.int64) + np.asarray(comp, dtype=np.int64)
-
-    def ucol(self, node: ArrayLike, comp: ArrayLike) -> Array:
-        return (
-            self.slices["u"].start
-            + self.n_u * np.asarray(node, dtype=np.int64)
-            + np.asarray(comp, dtype=np.int64)
-        )
-
-    def row(self, name: str, index: ArrayLike = 0) -> Array:
-        return self.row_slices[name].start + np.asarray(index, dtype=np.int64)
-
-    def vcol(self, node: ArrayLike, comp: ArrayLike) -> Array:
-        """Column(s) of the nodal velocity ``dq_k`` (``dq(0)``, interior ``vn``, ``dq(T)``;
-        endpoint-power quadrature only for the interior nodes)."""
-        k = np.asarray(node, dtype=np.int64)
-        c = np.asarray(comp, dtype=np.int64)
-        inner = self.slices["vn"].start + 2 * (k - 1) + c
-        first = self.slices["v0"].start + c
-        last = self.slices["vT"].start + c
-        return np.where(k == 0, first, np.where(k == self.N, last, inner))
 
     # -- variables -----------------------------------------------------------------------------
     def default_point(self) -> Array:
@@ -398,7 +180,7 @@ class PeriodicGaitProblem:
             )
             vn = np.linalg.solve(mdl.mass_matrix(qa[1:-1]), p_plus[..., None])[..., 0]
             z[self.slices["vn"]] = vn.ravel()
-            vel = self._velocities(self.unpack(z))
+            vel = self.velocities(self.unpack(z))
             e = endpoint_power_work(
                 vel, ua, self.actuation, float(step_time), self.per_actuator
             ).ravel()
@@ -411,40 +193,12 @@ class PeriodicGaitProblem:
         z[self.slices["sd"]] = np.clip(
             ground_distance(p, qa[-1]), b.min_step_length, b.max_step_length
         )
-        rate = float(self._dh(qa[-1]) @ z[self.slices["vT"]])
+        rate = float(foot_height_gradient(self.params, qa[-1]) @ z[self.slices["vT"]])
         z[self.slices["sr"]] = min(rate, -b.min_impact_rate)
         if self.scuff:
-            z[self.slices["sc"]] = self._height(qa[1:-1])
+            z[self.slices["sc"]] = foot_height(self.params, qa[1:-1])
         lb, ub = self.bounds()
         return np.clip(z, lb, ub)
-
-    def unpack(self, z: ArrayLike) -> dict[str, Any]:
-        """Named pieces of ``z``: ``q`` (N+1, 2), ``u`` (N+1, n_u), ``v0``, ``vT`` (2,),
-        ``T``, ``ep``, ``em`` (N, or 2N with the endpoint-power quadrature), ``sd``, ``sr``,
-        ``sc`` (N-1 with a scuff allowance, else 0), ``vn`` (N-1, 2) interior nodal velocities
-        (endpoint-power quadrature, else (0, 2))."""
-        za = np.asarray(z, dtype=float)
-        if za.shape != (self.n_variables,):
-            raise ValueError(f"z must have shape ({self.n_variables},), got {za.shape}")
-        s = self.slices
-        return {
-            "q": za[s["q"]].reshape(self.N + 1, 2),
-            "u": za[s["u"]].reshape(self.N + 1, self.n_u),
-            "v0": za[s["v0"]],
-            "vT": za[s["vT"]],
-            "T": float(za[s["T"]][0]),
-            "ep": za[s["ep"]],
-            "em": za[s["em"]],
-            "sd": float(za[s["sd"]][0]),
-            "sr": float(za[s["sr"]][0]),
-            "sc": za[s["sc"]],
-            "vn": za[s["vn"]].reshape(-1, 2),
-        }
-
-    @staticmethod
-    def _velocities(v: dict[str, Any]) -> Array:
-        """Nodal velocity variables (N+1, 2) rad/s: ``dq(0)``, ``vn``, ``dq(T)``."""
-        return np.concatenate([v["v0"][None, :], v["vn"], v["vT"][None, :]])
 
     def initial_guess(self, gait: Gait) -> Array:
         """Resample a gait (any grid, any actuation) onto this problem's grid.
@@ -474,28 +228,6 @@ class PeriodicGaitProblem:
         u = nodal_from_averages(ubar)
         return self.pack(q, u, gait.dq[0], gait.dq[-1], gait.step_time)
 
-    # -- geometry ------------------------------------------------------------------------------
-    def _height(self, q: Array) -> Array:
-        """Swing-foot height above the ground ``H = l (cos(th_s + g) - cos(th_ns + g))`` [m]."""
-        g, l = self.params.slope, self.params.leg_length
-        return l * (np.cos(q[..., 0] + g) - np.cos(q[..., 1] + g))
-
-    def _dh(self, q: Array) -> Array:
-        g, l = self.params.slope, self.params.leg_length
-        return l * np.stack([-np.sin(q[..., 0] + g), np.sin(q[..., 1] + g)], axis=-1)
-
-    def _d2h(self, q: Array) -> Array:
-        g, l = self.params.slope, self.params.leg_length
-        return l * np.stack([-np.cos(q[..., 0] + g), np.cos(q[..., 1] + g)], axis=-1)
-
-    def _dd(self, q: Array) -> Array:
-        g, l = self.params.slope, self.params.leg_length
-        return l * np.stack([-np.cos(q[..., 0] + g), np.cos(q[..., 1] + g)], axis=-1)
-
-    def _d2d(self, q: Array) -> Array:
-        g, l = self.params.slope, self.params.leg_length
-        return l * np.stack([np.sin(q[..., 0] + g), -np.sin(q[..., 1] + g)], axis=-1)
-
     # -- objective -----------------------------------------------------------------------------
     def objective(self, z: ArrayLike) -> float:
         """``eta = sum (e^+ + e^-) / (W d(q_N))`` (dimensionless)."""
@@ -511,7 +243,9 @@ class PeriodicGaitProblem:
         g = np.zeros(self.n_variables)
         g[self.slices["ep"]] = 1.0 / (self.weight * d)
         g[self.slices["em"]] = 1.0 / (self.weight * d)
-        g[self.qcol(self.N, np.arange(2))] = -s / (self.weight * d * d) * self._dd(qn)
+        g[self.qcol(self.N, np.arange(2))] = (
+            -s / (self.weight * d * d) * step_length_gradient(self.params, qn)
+        )
         return g
 
     # -- constraints ---------------------------------------------------------------------------
@@ -532,7 +266,7 @@ class PeriodicGaitProblem:
         gauge = ((-1.0) ** np.arange(n + 1)) @ u
         if self.endpoint_power:
             halves = endpoint_power_work(
-                self._velocities(v), u, self.actuation, v["T"], self.per_actuator
+                self.velocities(v), u, self.actuation, v["T"], self.per_actuator
             )
             work = halves.ravel() - v["ep"] + v["em"]
             legendre = np.einsum("kij,kj->ki", mdl.mass_matrix(q[1:-1]), v["vn"]) + d1[1:] + f[1:]
@@ -552,151 +286,21 @@ class PeriodicGaitProblem:
                 q[0] - LEG_SWAP @ qn,
                 v["v0"] - pm @ vt,
                 [float(ground_distance(p, qn)) - v["sd"]],
-                [float(self._dh(qn) @ vt) - v["sr"]],
-                self._height(q[1:-1]) - v["sc"] if self.scuff else np.zeros(0),
+                [float(foot_height_gradient(self.params, qn) @ vt) - v["sr"]],
+                foot_height(self.params, q[1:-1]) - v["sc"] if self.scuff else np.zeros(0),
                 legendre.ravel(),
             ]
         )
 
     def _jacobian_triplets(self, z: Array) -> tuple[Array, Array, Array]:
         v = self.unpack(z)
-        q, u, n, nu = v["q"], v["u"], self.N, self.n_u
-        t_step = v["T"]
-        h = t_step / n
-        mdl, b = self.model, self.B
-        tr = _Triplets()
-        j = np.arange(n)
-        c2 = np.arange(2)
-        # -- dynamics rows: slot Jacobians
-        j1, j2 = dm.slot_derivative_jacobians(mdl, q[:-1], q[1:], h)
-        xcol = self.qcol(np.stack([j, j, j + 1, j + 1], 1), np.tile([0, 1, 0, 1], (n, 1)))
-        rows_a = self.row("dynamics", 2 * j[:, None] + c2[None, :])  # node j
-        rows_b = rows_a + 2  # node j+1
-        tr.add(rows_a[:, :, None], xcol[:, None, :], j1)
-        tr.add(rows_b[:, :, None], xcol[:, None, :], j2)
-        # time-step column (d/dT = d/dh / N)
-        d1_h, d2_h, _, _, _, _ = slot_time_step_derivatives(mdl, q[:-1], q[1:], h)
-        f_h = 0.25 * (u[:-1] + u[1:]) @ b.T
-        tcol = self.col("T")
-        tr.add(rows_a, tcol, (d1_h + f_h) / n)
-        tr.add(rows_b, tcol, (d2_h + f_h) / n)
-        # forces (h/4) B on u_j and u_j+1 into nodes j and j+1
-        quarter = 0.25 * h * b
-        for rows in (rows_a, rows_b):
-            for src in (j, j + 1):
-                cols = self.ucol(src[:, None, None], np.arange(nu)[None, None, :])
-                tr.add(rows[:, :, None], cols, np.broadcast_to(quarter, (n, 2, nu)))
-        # boundary momenta
-        d1m0 = mdl.mass_matrix_derivatives(q[0], 1)
-        d1mn = mdl.mass_matrix_derivatives(q[-1], 1)
-        r0 = self.row("dynamics", c2)
-        rn = self.row("dynamics", 2 * n + c2)
-        tr.add(r0[:, None], self.qcol(0, c2)[None, :], np.einsum("cja,j->ca", d1m0, v["v0"]))
-        tr.add(r0[:, None], self.col("v0", c2)[None, :], mdl.mass_matrix(q[0]))
-        tr.add(rn[:, None], self.qcol(n, c2)[None, :], -np.einsum("cja,j->ca", d1mn, v["vT"]))
-        tr.add(rn[:, None], self.col("vT", c2)[None, :], -mdl.mass_matrix(q[-1]))
-        # -- gauge
-        k = np.arange(n + 1)
-        tr.add(
-            self.row("gauge", np.arange(nu))[None, :],
-            self.ucol(k[:, None], np.arange(nu)[None, :]),
-            ((-1.0) ** k)[:, None],
-        )
-        # -- work split
-        ubar = 0.5 * (u[:-1] + u[1:])
-        bu = ubar @ b.T  # (n, 2)
-        if self.endpoint_power and self.per_actuator:
-            # (h/2) (B^T dq_{k+s})_i ubar_k,i - e^+ + e^-, row (2k + s) n_u + i
-            sides, ia = np.arange(2), np.arange(nu)
-            slot = (2 * j[:, None, None] + sides[None, :, None]) * nu + ia[None, None, :]
-            rw3 = self.row("work", slot)  # (n, 2, nu)
-            nodes = j[:, None] + sides[None, :]
-            btv = self._velocities(v)[nodes] @ b  # (n, 2, nu)
-            tr.add(rw3, tcol, (0.5 / n) * btv * ubar[:, None, :])
-            tr.add(
-                rw3[..., None],
-                self.vcol(nodes[:, :, None, None], c2[None, None, None, :]),
-                0.5 * h * b.T[None, None, :, :] * ubar[:, None, :, None],
-            )
-            for src in (j, j + 1):
-                tr.add(rw3, self.ucol(src[:, None, None], ia[None, None, :]), 0.25 * h * btv)
-            tr.add(rw3, self.col("ep", slot), -1.0)
-            tr.add(rw3, self.col("em", slot), 1.0)
-        elif self.endpoint_power:
-            # (h/2) dq_{k+s}^T B ubar_k - e^+ + e^- for side s = 0 (start), 1 (end)
-            sides = np.arange(2)
-            rw2 = self.row("work", 2 * j[:, None] + sides[None, :])  # (n, 2)
-            nodes = j[:, None] + sides[None, :]
-            vel = self._velocities(v)[nodes]  # (n, 2 sides, 2)
-            tr.add(rw2, tcol, (0.5 / n) * np.einsum("ksc,kc->ks", vel, bu))
-            tr.add(
-                rw2[:, :, None],
-                self.vcol(nodes[:, :, None], c2[None, None, :]),
-                0.5 * h * np.broadcast_to(bu[:, None, :], (n, 2, 2)),
-            )
-            for src in (j, j + 1):
-                tr.add(
-                    rw2[:, :, None],
-                    self.ucol(src[:, None, None], np.arange(nu)[None, None, :]),
-                    0.25 * h * (vel @ b),
-                )
-            tr.add(rw2, self.col("ep", 2 * j[:, None] + sides[None, :]), -1.0)
-            tr.add(rw2, self.col("em", 2 * j[:, None] + sides[None, :]), 1.0)
-        if self.endpoint_power:
-            # interior Legendre rows M(q_k) dq_k + D1 L_d(q_k, q_k+1) + u_k^- = 0
-            ki = np.arange(1, n)
-            rl = self.row("legendre", 2 * (ki - 1)[:, None] + c2[None, :])  # (n-1, 2)
-            tr.add(rl[:, :, None], xcol[ki][:, None, :], j1[ki])
-            tr.add(rl, tcol, (d1_h[ki] + f_h[ki]) / n)
-            for src in (ki, ki + 1):
-                cols = self.ucol(src[:, None, None], np.arange(nu)[None, None, :])
-                tr.add(rl[:, :, None], cols, np.broadcast_to(quarter, (n - 1, 2, nu)))
-            vk = self._velocities(v)[ki]
-            d1mk = mdl.mass_matrix_derivatives(q[ki], 1)
-            tr.add(
-                rl[:, :, None],
-                self.qcol(ki[:, None, None], c2[None, None, :]),
-                np.einsum("kcja,kj->kca", d1mk, vk),
-            )
-            tr.add(
-                rl[:, :, None],
-                self.vcol(ki[:, None, None], c2[None, None, :]),
-                mdl.mass_matrix(q[ki]),
-            )
-        else:
-            dq = np.diff(q, axis=0)
-            btdq = 0.5 * dq @ b  # (n, nu)
-            rw = self.row("work", j)
-            tr.add(rw[:, None], self.qcol(j[:, None], c2[None, :]), -bu)
-            tr.add(rw[:, None], self.qcol(j[:, None] + 1, c2[None, :]), bu)
-            tr.add(rw[:, None], self.ucol(j[:, None], np.arange(nu)[None, :]), btdq)
-            tr.add(rw[:, None], self.ucol(j[:, None] + 1, np.arange(nu)[None, :]), btdq)
-            tr.add(rw, self.col("ep", j), -1.0)
-            tr.add(rw, self.col("em", j), 1.0)
-        # -- guard, reset, length, rate
-        qn, vt = q[-1], v["vT"]
-        qn_cols = self.qcol(n, c2)
-        tr.add(self.row("guard"), qn_cols, 1.0)
-        rq = self.row("reset_q", c2)
-        tr.add(rq, self.qcol(0, c2), 1.0)
-        tr.add(rq[:, None], qn_cols[None, :], -LEG_SWAP)
-        pm, dp, _ = impact_velocity_matrix_derivatives(self.params, qn)
-        sdel = math.sin(qn[0] - qn[1])
-        dc = np.array([-sdel, sdel])
-        rv = self.row("reset_dq", c2)
-        tr.add(rv, self.col("v0", c2), 1.0)
-        tr.add(rv[:, None], qn_cols[None, :], -np.outer(dp @ vt, dc))
-        tr.add(rv[:, None], self.col("vT", c2)[None, :], -pm)
-        tr.add(self.row("length"), qn_cols, self._dd(qn))
-        tr.add(self.row("length"), self.col("sd"), -1.0)
-        tr.add(self.row("rate"), qn_cols, self._d2h(qn) * vt)
-        tr.add(self.row("rate"), self.col("vT", c2), self._dh(qn))
-        tr.add(self.row("rate"), self.col("sr"), -1.0)
-        if self.scuff:
-            ki = np.arange(1, n)
-            rc = self.row("clearance", ki - 1)
-            tr.add(rc[:, None], self.qcol(ki[:, None], c2[None, :]), self._dh(q[1:-1]))
-            tr.add(rc, self.col("sc", ki - 1), -1.0)
+        tr = Triplets()
+        slots = dynamics_jacobian(self, v, tr)
+        gauge_jacobian(self, v, tr)
+        work_jacobian(self, v, tr)
+        legendre_jacobian(self, v, slots, tr)
+        boundary_jacobian(self, v, tr)
+        clearance_jacobian(self, v, tr)
         return tr.arrays()
 
     def jacobian(self, z: ArrayLike) -> sp.csc_matrix:
@@ -707,149 +311,17 @@ class PeriodicGaitProblem:
         self, z: Array, lam: Array, obj_factor: float
     ) -> tuple[Array, Array, Array]:
         v = self.unpack(z)
-        q, n, nu = v["q"], self.N, self.n_u
-        h = v["T"] / n
-        mdl, b = self.model, self.B
-        tr = _Triplets()
-        j = np.arange(n)
-        c2 = np.arange(2)
-        ln = lam[self.row_slices["dynamics"]].reshape(n + 1, 2)
-        mu1, mu2 = ln[:-1], ln[1:]
-        # -- dynamics: slot Hessians (q_j, q_j+1), time-step terms, force/time coupling
-        h1, h2 = dm.slot_derivative_hessians(mdl, q[:-1], q[1:], h)
-        _, _, d1_hx, d2_hx, d1_hh, d2_hh = slot_time_step_derivatives(mdl, q[:-1], q[1:], h)
-        xcol = self.qcol(np.stack([j, j, j + 1, j + 1], 1), np.tile([0, 1, 0, 1], (n, 1)))
-        hxx = np.einsum("jc,jcab->jab", mu1, h1) + np.einsum("jc,jcab->jab", mu2, h2)
-        tr.add(xcol[:, :, None], xcol[:, None, :], hxx)
-        hxt = (np.einsum("jc,jca->ja", mu1, d1_hx) + np.einsum("jc,jca->ja", mu2, d2_hx)) / n
-        tcol = self.col("T")
-        tr.add(xcol, tcol, hxt, sym=True)
-        htt = float(np.sum(mu1 * d1_hh) + np.sum(mu2 * d2_hh)) / (n * n)
-        tr.add(tcol, tcol, htt)
-        htu = 0.25 * (mu1 + mu2) @ b / n  # (n, nu)
-        for src in (j, j + 1):
-            tr.add(tcol, self.ucol(src[:, None], np.arange(nu)[None, :]), htu, sym=True)
-        # boundary momenta: lam . M(q) v
-        d1m0 = mdl.mass_matrix_derivatives(q[0], 1)
-        d2m0 = mdl.mass_matrix_derivatives(q[0], 2)
-        d1mn = mdl.mass_matrix_derivatives(q[-1], 1)
-        d2mn = mdl.mass_matrix_derivatives(q[-1], 2)
-        l0, lnn = ln[0], ln[-1]
-        q0c, qnc = self.qcol(0, c2), self.qcol(n, c2)
-        tr.add(q0c[:, None], q0c[None, :], np.einsum("c,cjab,j->ab", l0, d2m0, v["v0"]))
-        tr.add(q0c[:, None], self.col("v0", c2)[None, :], np.einsum("c,cja->aj", l0, d1m0), True)
-        tr.add(qnc[:, None], qnc[None, :], -np.einsum("c,cjab,j->ab", lnn, d2mn, v["vT"]))
-        tr.add(qnc[:, None], self.col("vT", c2)[None, :], -np.einsum("c,cja->aj", lnn, d1mn), True)
-        mw = lam[self.row_slices["work"]]
-        if self.endpoint_power and self.per_actuator:
-            # -- per input: mu_ksi (T/2N) (B^T dq_{k+s})_i (u_k,i + u_k+1,i)/2, trilinear
-            mu3 = mw.reshape(n, 2, nu)
-            ia = np.arange(nu)
-            nodes = j[:, None] + np.arange(2)[None, :]
-            btv = self._velocities(v)[nodes] @ b  # (n, 2, nu)
-            ubar = 0.5 * (v["u"][:-1] + v["u"][1:])
-            vc4 = self.vcol(nodes[:, :, None, None], c2[None, None, None, :])  # (n, 2, 1, 2)
-            tr.add(tcol, vc4, (0.5 / n) * mu3[..., None] * b.T[None, None] * ubar[:, None, :, None],
-                   sym=True)  # fmt: skip
-            for src in (j, j + 1):
-                tr.add(tcol, self.ucol(src[:, None, None], ia[None, None, :]),
-                       (0.25 / n) * mu3 * btv, sym=True)  # fmt: skip
-                tr.add(
-                    vc4,
-                    self.ucol(src[:, None, None, None], ia[None, None, :, None]),
-                    0.25 * h * mu3[..., None] * b.T[None, None, :, :],
-                    sym=True,
-                )
-        elif self.endpoint_power:
-            # -- power split: mu_ks (T/2N) dq_{k+s}^T B (u_k + u_k+1)/2, trilinear
-            mu = mw.reshape(n, 2)
-            nodes = j[:, None] + np.arange(2)[None, :]
-            vel = self._velocities(v)[nodes]  # (n, 2, 2)
-            bu = 0.5 * (v["u"][:-1] + v["u"][1:]) @ b.T
-            vc = self.vcol(nodes[:, :, None], c2[None, None, :])  # (n, 2, 2)
-            tr.add(tcol, vc, (0.5 / n) * mu[:, :, None] * bu[:, None, :], sym=True)
-            for src in (j, j + 1):
-                ucols = self.ucol(src[:, None, None], np.arange(nu)[None, None, :])
-                tr.add(tcol, ucols, (0.25 / n) * mu[:, :, None] * (vel @ b), sym=True)
-                tr.add(
-                    vc[:, :, :, None],
-                    self.ucol(src[:, None, None, None], np.arange(nu)[None, None, None, :]),
-                    0.25 * h * mu[:, :, None, None] * b[None, None, :, :],
-                    sym=True,
-                )
-        if self.endpoint_power:
-            # -- interior Legendre rows: as the start row, at every interior node
-            ki = np.arange(1, n)
-            ll = lam[self.row_slices["legendre"]].reshape(n - 1, 2)
-            xk = xcol[ki]
-            tr.add(xk[:, :, None], xk[:, None, :], np.einsum("kc,kcab->kab", ll, h1[ki]))
-            tr.add(xk, tcol, np.einsum("kc,kca->ka", ll, d1_hx[ki]) / n, sym=True)
-            tr.add(tcol, tcol, float(np.sum(ll * d1_hh[ki])) / (n * n))
-            for src in (ki, ki + 1):
-                ucols = self.ucol(src[:, None], np.arange(nu)[None, :])
-                tr.add(tcol, ucols, 0.25 * ll @ b / n, sym=True)
-            vk = self._velocities(v)[ki]
-            qk = self.qcol(ki[:, None], c2[None, :])
-            d1mk = mdl.mass_matrix_derivatives(q[ki], 1)
-            d2mk = mdl.mass_matrix_derivatives(q[ki], 2)
-            tr.add(qk[:, :, None], qk[:, None, :], np.einsum("kc,kcjab,kj->kab", ll, d2mk, vk))
-            tr.add(
-                qk[:, :, None],
-                self.vcol(ki[:, None], c2[None, :])[:, None, :],
-                np.einsum("kc,kcja->kaj", ll, d1mk),
-                sym=True,
-            )
-        else:
-            # -- work split: mu_k (q_k+1 - q_k)^T B (u_k + u_k+1)/2
-            half_b = 0.5 * mw[:, None, None] * b[None, :, :]  # (n, 2, nu)
-            for qn_, sgn in ((j, -1.0), (j + 1, 1.0)):
-                for un_ in (j, j + 1):
-                    tr.add(
-                        self.qcol(qn_[:, None, None], c2[None, :, None]),
-                        self.ucol(un_[:, None, None], np.arange(nu)[None, None, :]),
-                        sgn * half_b,
-                        sym=True,
-                    )
-        # -- reset velocity, length, rate (all at q_N, dq(T)); the guard row is linear
-        qn, vt = q[-1], v["vT"]
-        m_len = lam[self.row_slices["length"]][0]
-        m_rate = lam[self.row_slices["rate"]][0]
-        diag = m_len * self._d2d(qn) + m_rate * (self._d2h_rate_diag(qn) * vt)
-        tr.add(qnc, qnc, diag)
-        tr.add(qnc, self.col("vT", c2), m_rate * self._d2h(qn), sym=True)
-        mv = lam[self.row_slices["reset_dq"]]
-        _, dp, d2p = impact_velocity_matrix_derivatives(self.params, qn)
-        delta = qn[0] - qn[1]
-        dc = np.array([-math.sin(delta), math.sin(delta)])
-        d2c = -math.cos(delta) * np.array([[1.0, -1.0], [-1.0, 1.0]])
-        phi1 = float(mv @ dp @ vt)
-        phi2 = float(mv @ d2p @ vt)
-        tr.add(qnc[:, None], qnc[None, :], -(phi2 * np.outer(dc, dc) + phi1 * d2c))
-        tr.add(qnc[:, None], self.col("vT", c2)[None, :], -np.outer(dc, mv @ dp), sym=True)
-        if self.scuff:
-            ki = np.arange(1, n)
-            mc = lam[self.row_slices["clearance"]]
-            tr.add(self.qcol(ki[:, None], c2[None, :]), self.qcol(ki[:, None], c2[None, :]),
-                   mc[:, None] * self._d2h(q[1:-1]))  # fmt: skip
-        # -- objective: obj_factor * S / (W d(q_N))
-        d = float(ground_distance(self.params, qn))
-        s = float(np.sum(v["ep"]) + np.sum(v["em"]))
-        gd = self._dd(qn)
-        w = self.weight
-        wcols = self.flat_columns
-        cross = -obj_factor / (w * d * d)
-        tr.add(wcols[:, None], qnc[None, :], cross * gd[None, :], sym=True)
-        hqq = obj_factor * s / w * (2.0 * np.outer(gd, gd) / d**3 - np.diag(self._d2d(qn)) / d**2)
-        tr.add(qnc[:, None], qnc[None, :], hqq)
-        # -- the whole diagonal (the SQP adds delta I)
+        tr = Triplets()
+        slots = dynamics_hessian(self, v, lam, tr)
+        work_hessian(self, v, lam, tr)
+        legendre_hessian(self, v, lam, slots, tr)
+        boundary_hessian(self, v, lam, tr)
+        clearance_hessian(self, v, lam, tr)
+        objective_hessian(self, v, obj_factor, tr)
+        # the whole diagonal (the SQP adds delta I)
         diag_all = np.arange(self.n_variables)
         tr.add(diag_all, diag_all, 0.0)
         return tr.arrays()
-
-    def _d2h_rate_diag(self, q: Array) -> Array:
-        """Diagonal of ``d^3H/dq^3`` contracted with ``dq``: ``l (sin(th_s+g), -sin(th_ns+g))``."""
-        g, l = self.params.slope, self.params.leg_length
-        return l * np.stack([np.sin(q[..., 0] + g), -np.sin(q[..., 1] + g)], axis=-1)
 
     def lagrangian_hessian(
         self,
@@ -949,7 +421,7 @@ class PeriodicGaitProblem:
         (:func:`compass_dmoc.discrete.mechanics.nodal_velocities`), ``dq(T)``."""
         v = self.unpack(z)
         if self.endpoint_power:
-            return self._velocities(v).copy()
+            return self.velocities(v).copy()
         dq = dm.nodal_velocities(self.model, v["q"], v["u"], v["T"] / self.N, self.B)
         dq[0], dq[-1] = v["v0"], v["vT"]
         return dq
