@@ -88,6 +88,26 @@ def test_exact_derivatives_match_finite_differences(actuation: str, objective: s
     _fd_check(prob)
 
 
+def test_with_objective_is_a_copy_with_the_other_cost() -> None:
+    prob = DMOCProblem(PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME, 6, "full")
+    rng = np.random.default_rng(4)
+    z = prob.initial_guess_linear() + 0.3 * rng.normal(size=prob.n_variables)
+    _, ubar = prob.split(z)
+    squared = prob.h * np.sum(ubar * ubar)
+    other = prob.with_objective("effort", 0.25)
+    # the smoothed norm sum_k h sqrt(||ubar_k||^2 + eps^2), written out here
+    smoothed = prob.h * np.sum(np.sqrt(np.sum(ubar * ubar, axis=1) + 0.25**2))
+    assert other.objective(z) == pytest.approx(smoothed, rel=1e-14)
+    assert prob.objective(z) == pytest.approx(squared, rel=1e-14)
+    assert (prob.objective_name, prob.effort_epsilon) == ("effort-squared", 1e-6)
+    np.testing.assert_array_equal(other.constraints(z), prob.constraints(z))
+    _fd_check(other)
+    with pytest.raises(ValueError, match="objective must be one of"):
+        prob.with_objective("speed")
+    with pytest.raises(ValueError, match="effort_epsilon"):
+        prob.with_objective("effort", 0.0)
+
+
 def test_sparsity_pattern_is_fixed_and_banded(problem) -> None:
     z0 = problem.initial_guess_linear()
     z1 = z0 + 0.01

@@ -109,24 +109,22 @@ def solve_dmoc(
     line if omitted). The ``"effort"`` objective is reached by continuation in its
     smoothing: first the squared effort from ``z0``, then ``eps`` = 1, 1e-1, ... down to
     ``problem.effort_epsilon`` N m, each stage warm-started from the previous one; the
-    reported iterations and times are the sums over the stages."""
+    reported iterations and times are the sums over the stages. Each stage solves a copy
+    (:meth:`DMOCProblem.with_objective`): ``problem`` is not changed."""
     opts = options or SQPOptions(verbose=verbose)
     z = problem.initial_guess_linear() if z0 is None else np.asarray(z0, dtype=float)
     if problem.objective_name != "effort":
         return _solution(problem, solve_sqp(problem, z, options=opts))
     target = problem.effort_epsilon
     # stage 0: the squared effort (a well-conditioned problem) from z0
-    problem.objective_name = "effort-squared"
-    first = solve_sqp(problem, z, options=opts)
-    problem.objective_name = "effort"
+    first = solve_sqp(problem.with_objective("effort-squared"), z, options=opts)
     stages = [first]
     if first.status in ("converged", "max_iterations"):
         z = first.x
     schedule = [e for e in (1.0, 1e-1, 1e-2, 1e-3, 1e-4, 1e-5) if e > target] + [target]
     lam = None
     for eps in schedule:
-        problem.effort_epsilon = eps
-        result = solve_sqp(problem, z, lam0=lam, options=opts)
+        result = solve_sqp(problem.with_objective("effort", eps), z, lam0=lam, options=opts)
         stages.append(result)
         if opts.verbose:
             print(
@@ -137,7 +135,6 @@ def solve_dmoc(
         if result.status in ("infeasible", "qp_failed"):
             break
         z, lam = result.x, result.multipliers_eq
-    problem.effort_epsilon = target
     result = result.with_totals(
         sum(r.iterations for r in stages),
         sum(r.time_total for r in stages),

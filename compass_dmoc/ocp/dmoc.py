@@ -44,6 +44,7 @@ constraints, the Jacobian and the Hessian at that iterate.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -177,6 +178,21 @@ class DMOCProblem:
         self._terms_key: bytes | None = None
         self._terms: dm.SlotTerms | None = None
         self._build_patterns()
+
+    def with_objective(self, objective: str, effort_epsilon: float | None = None) -> DMOCProblem:
+        """This problem with another objective (and ``"effort"`` smoothing ``effort_epsilon``
+        N m, default this problem's): a copy that shares the model, the boundary data and the
+        sparsity patterns; this problem is unchanged (the stages of an effort continuation
+        are such copies)."""
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+        eps = self.effort_epsilon if effort_epsilon is None else float(effort_epsilon)
+        if not eps > 0.0:
+            raise ValueError(f"effort_epsilon must be > 0 N m, got {effort_epsilon}")
+        other = copy.copy(self)
+        other.objective_name = objective
+        other.effort_epsilon = eps
+        return other
 
     # -- indexing ------------------------------------------------------------------------------
     def _q_col(self, node: NDArray[Any], comp: NDArray[Any]) -> NDArray[np.int64]:
