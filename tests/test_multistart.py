@@ -22,7 +22,7 @@ from compass_dmoc.design import (
     search_starts,
     total_violation,
 )
-from compass_dmoc.design.nested import one_shot_kkt_residual
+from compass_dmoc.design.kkt import one_shot_kkt_residual
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.ocp import (
     GaitBounds,

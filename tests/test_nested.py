@@ -9,15 +9,11 @@ import numpy as np
 import pytest
 
 from compass_dmoc.design import solve_nested, solve_one_shot
-from compass_dmoc.design.nested import (
-    NESTED_OUTER_OPTIONS,
-    BoundaryFeasibilityProblem,
-    OuterGaitProblem,
-    one_shot_kkt_residual,
-)
+from compass_dmoc.design.kkt import one_shot_kkt_residual
+from compass_dmoc.design.nested import NESTED_OUTER_OPTIONS, OuterGaitProblem
 from compass_dmoc.design.nlp import solve_nlp, total_violation
 from compass_dmoc.design.seeds import controlled_symmetries_guess
-from compass_dmoc.ocp import GaitBounds, GaitSettings
+from compass_dmoc.ocp import BoundaryFeasibilityProblem, GaitBounds, GaitSettings
 from compass_dmoc.ocp.periodic_gait import PeriodicGaitProblem, crossing_node, resample_path
 
 

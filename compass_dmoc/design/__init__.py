@@ -8,7 +8,8 @@
   :class:`OptimalGait`, :func:`solve_one_shot`;
 * :mod:`.continuation`: the continuations to hip-only actuation and the shipped hip-only
   optima;
-* :mod:`.nested`: the paper's two-layer formulation, :func:`solve_nested`;
+* :mod:`.nested`: the paper's two-layer formulation, :func:`solve_nested`, and its KKT
+  certificates (:mod:`.kkt`);
 * :mod:`.multistart`: :func:`multi_start`, :func:`sweep_step_length`;
 * :mod:`.seeds`: initial guesses;
 * gaits chosen (:mod:`.tradeoff`) or optimized (:mod:`.stable_gait`) for cost of transport
@@ -28,6 +29,7 @@ from .continuation import (
     underactuated_optimum_strict,
 )
 from .dmoc import DMOCSolution, MeshStudy, mesh_study, solve_dmoc
+from .kkt import kkt_fit_residual, one_shot_kkt_residual
 from .multistart import (
     CONTINUATION_PARAMETERS,
     START_ITERATIONS,
@@ -49,13 +51,8 @@ from .nested import (
     NESTED_CPU_BUDGET_S,
     NESTED_OUTER_OPTIONS,
     ONE_SHOT_KKT_TOLERANCE,
-    PARAMETER_NAMES,
-    BoundaryFeasibilityProblem,
-    InnerGaitProblem,
     InnerSolution,
     OuterGaitProblem,
-    kkt_fit_residual,
-    one_shot_kkt_residual,
     outer_kkt_residual,
     solve_nested,
 )
@@ -106,13 +103,11 @@ from .tradeoff import (
 
 __all__ = [
     "ANKLE_SCHEDULE",
-    "BoundaryFeasibilityProblem",
     "CONTINUATION_PARAMETERS",
     "Continuation",
     "DMOCSolution",
     "GAIT_SQP_CONTINUATION_OPTIONS",
     "GAIT_SQP_OPTIONS",
-    "InnerGaitProblem",
     "InnerSolution",
     "MeshStudy",
     "MultiStartResult",
@@ -123,7 +118,6 @@ __all__ = [
     "ONE_SHOT_KKT_TOLERANCE",
     "OptimalGait",
     "OuterGaitProblem",
-    "PARAMETER_NAMES",
     "PASSIVE_SEED_SLOPE",
     "SLOPE_SCHEDULE",
     "START_ITERATIONS",

@@ -5,6 +5,8 @@ fixed sparsity patterns); nothing here knows a solver:
 * :mod:`.periodic_gait`: :class:`PeriodicGaitProblem`, the one-shot optimal periodic gait
   by specific cost of transport (paper, IV-V), its variables and rows; its layout
   (:mod:`.layout`) and the derivatives of its residual groups (:mod:`.residuals`);
+* :mod:`.inner_gait`: :class:`InnerGaitProblem` and :class:`BoundaryFeasibilityProblem`,
+  the restrictions of that NLP the two-layer method solves;
 * :mod:`.settings`: :class:`GaitSettings`, :class:`GaitBounds`, :class:`GaitRequestError`,
   what a periodic-gait request says;
 * :mod:`.costs`: the discrete costs (effort, interval work, endpoint-power work).
@@ -26,6 +28,12 @@ from .dmoc import (
     DMOCProblem,
     nodal_inputs,
 )
+from .inner_gait import (
+    PARAMETER_NAMES,
+    BoundaryFeasibilityProblem,
+    InnerGaitProblem,
+    parameter_columns,
+)
 from .periodic_gait import (
     PeriodicGaitProblem,
     crossing_node,
@@ -41,6 +49,10 @@ from .settings import (
 )
 
 __all__ = [
+    "BoundaryFeasibilityProblem",
+    "InnerGaitProblem",
+    "PARAMETER_NAMES",
+    "parameter_columns",
     "COST_QUADRATURES",
     "DMOCProblem",
     "EFFORT_EPSILON",
