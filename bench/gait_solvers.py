@@ -156,16 +156,18 @@ def _check_same_nlp(diffs: dict[str, float], what: str) -> None:
 def _same_optimum(problem: PeriodicGaitProblem, za: np.ndarray, zb: np.ndarray) -> Row:
     a, b = problem.unpack(za), problem.unpack(zb)
     ea, eb = problem.objective(za), problem.objective(zb)
-    end = float(np.max(np.abs(np.r_[a["q"][-1], a["vT"]] - np.r_[b["q"][-1], b["vT"]])))
+    end = float(
+        np.max(np.abs(np.r_[a["q"][-1], a["end_velocity"]] - np.r_[b["q"][-1], b["end_velocity"]]))
+    )
     rel = abs(ea - eb) / max(abs(eb), 1e-12)
     return {
         "eta_diff_to_sqp": float(ea - eb),
         "eta_rel_diff_to_sqp": float(rel),
-        "step_time_diff_to_sqp_s": float(a["T"] - b["T"]),
+        "step_time_diff_to_sqp_s": float(a["step_time"] - b["step_time"]),
         "end_state_diff_to_sqp": end,
         "same_optimum_as_sqp": bool(
             rel <= SAME_OPTIMUM_TOL
-            and abs(a["T"] - b["T"]) <= 10 * SAME_OPTIMUM_TOL
+            and abs(a["step_time"] - b["step_time"]) <= 10 * SAME_OPTIMUM_TOL
             and end <= 10 * SAME_OPTIMUM_TOL
         ),
     }

@@ -125,8 +125,8 @@ def _row(
         "iterations": rep.iterations,
         "inner_solves": rep.inner_solves,
         "eta": prob.objective(z),
-        "step_time_s": v["T"],
-        "step_length_m": v["sd"],
+        "step_time_s": v["step_time"],
+        "step_length_m": v["step_length"],
         "violation": rep.violation,
         "method": rep.method,
         # solve_nlp's method of the one-shot NLP ("sqp", or "sqp+trust-constr"

@@ -140,28 +140,30 @@ def test_one_shot_optimum_satisfies_guard_reset_and_dynamics(small_full_solution
     prob, z, report = small_full_solution
     assert report.status == "converged", report.message
     v = prob.unpack(z)
-    q, u, t = v["q"], v["u"], v["T"]
+    q, u, t = v["q"], v["u"], v["step_time"]
     # guard: heel strike at the last node, foot ahead, coming down
     assert abs(float(swing_foot_height(PARAMS, q[-1]))) <= 1e-8
-    assert v["sd"] >= 0.35 - 1e-9
-    assert float(foot_height_gradient(PARAMS, q[-1]) @ v["vT"]) <= -0.01 + 1e-9
+    assert v["step_length"] >= 0.35 - 1e-9
+    assert float(foot_height_gradient(PARAMS, q[-1]) @ v["end_velocity"]) <= -0.01 + 1e-9
     # reset: leg swap and the plastic impact (closed form and Pinocchio's impulse balance)
     np.testing.assert_allclose(q[0], LEG_SWAP @ q[-1], atol=1e-8)
-    x_minus = np.concatenate([q[-1], v["vT"]])
-    np.testing.assert_allclose(v["v0"], closed_form_impact_map(PARAMS, x_minus)[2:], atol=1e-8)
+    x_minus = np.concatenate([q[-1], v["end_velocity"]])
+    np.testing.assert_allclose(
+        v["start_velocity"], closed_form_impact_map(PARAMS, x_minus)[2:], atol=1e-8
+    )
     pin_reset = impact_map(PinocchioCompassModel(PARAMS), x_minus)
-    np.testing.assert_allclose(v["v0"], pin_reset[2:], atol=1e-8)
+    np.testing.assert_allclose(v["start_velocity"], pin_reset[2:], atol=1e-8)
     # dynamics re-checked with the discrete-mechanics layer
-    h = t / prob.N
+    h = t / prob.intervals
     assert np.abs(dm.discrete_euler_lagrange_residuals(MODEL, q, u, h, prob.B)).max() <= 1e-8
     start, end = dm.boundary_residuals(
-        MODEL, q, u, h, np.concatenate([q[0], v["v0"]]), x_minus, prob.B
+        MODEL, q, u, h, np.concatenate([q[0], v["start_velocity"]]), x_minus, prob.B
     )
     assert max(np.abs(start).max(), np.abs(end).max()) <= 1e-8
     # bounds: time range, torque limit on interval averages, exact |.| split
     assert 0.3 - 1e-9 <= t <= 1.0 + 1e-9
     assert np.abs(0.5 * (u[:-1] + u[1:])).max() <= 100.0 + 1e-6
-    assert np.abs(np.minimum(v["ep"], v["em"])).max() <= 1e-6
+    assert np.abs(np.minimum(v["work_positive"], v["work_negative"])).max() <= 1e-6
     assert 0.0 < prob.objective(z) < 0.0628  # cheaper than the controlled-symmetries step
 
 
@@ -171,7 +173,7 @@ def test_validation_catches_a_planted_premature_guard_crossing(small_full_soluti
     node, _, hmin = guard_check(gait)
     assert node is None and hmin >= -1e-9
     q = gait.q.copy()
-    k = prob.N - 2  # after the legs cross: lower the swing foot through the ground
+    k = prob.intervals - 2  # after the legs cross: lower the swing foot through the ground
     q[k, 1] = -q[k, 0] - 0.02  # th_s + th_ns < 0 with the swing leg ahead
     planted = Gait("planted", gait.time, q, gait.dq, gait.u, gait.actuation, gait.params)
     node, _, _ = guard_check(planted)
@@ -265,7 +267,9 @@ def test_nested_started_at_the_one_shot_optimum_stays_there(small_full_solution)
     core, zn, rep = solve_nested(prob.settings, prob.to_gait(z), opts, hessian_init="identity")
     assert rep.status == "converged", rep.message
     assert core.objective(zn) == pytest.approx(prob.objective(z), rel=1e-6)
-    np.testing.assert_allclose(core.unpack(zn)["vT"], prob.unpack(z)["vT"], atol=1e-5)
+    np.testing.assert_allclose(
+        core.unpack(zn)["end_velocity"], prob.unpack(z)["end_velocity"], atol=1e-5
+    )
     assert rep.inner_solves >= 1
 
 
@@ -283,8 +287,10 @@ def test_one_shot_and_nested_reach_the_same_optimum_from_the_same_start() -> Non
     assert r1.status == "converged"
     assert r2.status in ("converged", "max_iterations"), r2.message
     assert p2.objective(z2) == pytest.approx(p1.objective(z1), rel=1e-6)
-    np.testing.assert_allclose(p2.unpack(z2)["vT"], p1.unpack(z1)["vT"], atol=1e-5)
-    assert p2.unpack(z2)["T"] == pytest.approx(p1.unpack(z1)["T"], abs=1e-6)
+    np.testing.assert_allclose(
+        p2.unpack(z2)["end_velocity"], p1.unpack(z1)["end_velocity"], atol=1e-5
+    )
+    assert p2.unpack(z2)["step_time"] == pytest.approx(p1.unpack(z1)["step_time"], abs=1e-6)
 
 
 # -- multi-start ---------------------------------------------------------------------------

@@ -114,8 +114,10 @@ def test_nested_started_at_the_one_shot_optimum_stays_there() -> None:
     core, zn, nrep = solve_nested(prob.settings, prob.to_gait(z), hessian_init="identity")
     assert nrep.status == "converged", nrep.message
     assert core.objective(zn) == pytest.approx(prob.objective(z), rel=1e-6)
-    np.testing.assert_allclose(core.unpack(zn)["vT"], prob.unpack(z)["vT"], atol=1e-5)
-    assert core.unpack(zn)["T"] == pytest.approx(prob.unpack(z)["T"], abs=1e-6)
+    np.testing.assert_allclose(
+        core.unpack(zn)["end_velocity"], prob.unpack(z)["end_velocity"], atol=1e-5
+    )
+    assert core.unpack(zn)["step_time"] == pytest.approx(prob.unpack(z)["step_time"], abs=1e-6)
 
 
 def test_nested_outer_budgets_end_with_the_best_feasible_iterate(

@@ -78,7 +78,7 @@ def test_prolonged_multipliers_are_close_to_the_fine_optimum_multipliers(
     # measured: 0.036 (a zero start is 1 away)
     assert np.linalg.norm(lam0 - lam_ref) <= 0.1 * np.linalg.norm(lam_ref)
     # the work multipliers are d eta / d e^+- of the fine grid, in [-1, 1] / (W d)
-    d = fine.settings.params.weight * float(fine.unpack(z_ref)["sd"])
+    d = fine.settings.params.weight * float(fine.unpack(z_ref)["step_length"])
     work = lam0[fine.row_slices["work"]]
     assert np.max(np.abs(work)) <= (1.0 + 1e-6) / d
 

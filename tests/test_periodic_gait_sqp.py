@@ -51,8 +51,10 @@ def test_sqp_is_the_default_and_agrees_with_trust_constr(full_problem, both_solu
     # same local optimum: eta to 1e-6 relative (trust-constr's own accuracy is ~3e-7 here),
     # step time on its upper bound, step length within 1e-6 m
     assert abs(eta_s - eta_t) / eta_t <= 1e-6
-    assert prob.unpack(z_s)["T"] == pytest.approx(1.0, abs=1e-9)
-    assert prob.unpack(z_s)["sd"] == pytest.approx(prob.unpack(z_t)["sd"], abs=1e-6)
+    assert prob.unpack(z_s)["step_time"] == pytest.approx(1.0, abs=1e-9)
+    assert prob.unpack(z_s)["step_length"] == pytest.approx(
+        prob.unpack(z_t)["step_length"], abs=1e-6
+    )
     # the SQP's KKT test: stationarity of the scaled Lagrangian and violation, re-checked
     assert rep_s.violation <= 1e-10 and rep_s.stationarity <= 1e-8
     assert lam_s.shape == (prob.n_equalities,) and np.all(np.isfinite(lam_s))
@@ -68,8 +70,8 @@ def test_guard_and_reset_hold_at_the_sqp_solution(full_problem, both_solutions) 
     assert abs(q[-1, 0] + q[-1, 1] + 2 * p.slope) <= 1e-8  # guard at the last node
     assert q[-1, 1] > q[-1, 0]  # swing foot ahead
     np.testing.assert_allclose(q[0], LEG_SWAP @ q[-1], atol=1e-8)  # reset of positions
-    x_plus = closed_form_impact_map(p, np.concatenate([q[-1], v["vT"]]))
-    np.testing.assert_allclose(np.concatenate([q[0], v["v0"]]), x_plus, atol=1e-8)
+    x_plus = closed_form_impact_map(p, np.concatenate([q[-1], v["end_velocity"]]))
+    np.testing.assert_allclose(np.concatenate([q[0], v["start_velocity"]]), x_plus, atol=1e-8)
     c = prob.constraints(z)
     assert np.max(np.abs(c[prob.row_slices["dynamics"]])) <= 1e-8
 

@@ -41,12 +41,12 @@ def test_clearance_rows_derivatives_match_finite_differences(actuation: str) -> 
     grad_l = lambda x: prob.gradient(x) + prob.jacobian(x).T @ lam  # noqa: E731
     np.testing.assert_allclose(hess, _fd(grad_l, z), atol=2e-5 * max(1.0, abs(hess).max()))
     lb, _ = prob.bounds()
-    assert np.all(lb[prob.slices["sc"]] == -DEPTH)
+    assert np.all(lb[prob.slices["clearance"]] == -DEPTH)
 
 
 def test_zero_depth_keeps_the_exact_half_plane_form() -> None:
     prob = PeriodicGaitProblem(GaitSettings(intervals=6), crossing_node=3)
-    assert prob.slices["sc"].stop == prob.slices["sc"].start
+    assert prob.slices["clearance"].stop == prob.slices["clearance"].start
     lin = prob.linear_inequalities()
     assert lin is not None and lin[0].shape[0] == 6 * 2 + 2 * 5  # torques, then half-planes
 
@@ -79,11 +79,11 @@ def test_underactuated_gait_with_scuff_allowance_against_the_impact_loss_bound(
     eta = prob.objective(z)
     bound = impact_loss_lower_bound(gait.end_state, settings.params)
     if quadrature == "interval-work":
-        assert float(np.sum(v["em"])) < 1e-6  # J of negative work
+        assert float(np.sum(v["work_negative"])) < 1e-6  # J of negative work
         assert eta == pytest.approx(bound, rel=0.02)
         assert eta < 0.027  # the paper's underactuated optimum
     else:
-        assert float(np.sum(v["em"])) > 0.1  # J: braking near the heel strike
+        assert float(np.sum(v["work_negative"])) > 0.1  # J: braking near the heel strike
         assert bound * 1.5 < eta < 0.035
     height = np.cos(gait.q[1:-1, 0]) - np.cos(gait.q[1:-1, 1])
     assert height.min() >= -DEPTH - 1e-8

@@ -36,8 +36,8 @@ def test_per_actuator_optimum_costs_at_least_the_shared_power_optimum() -> None:
     assert again == pytest.approx(eta_per, rel=1e-6)
     # slacks: one +/- pair per interval end and input
     v = p_per.unpack(z_per)
-    assert v["ep"].shape == (2 * 8 * 2,)
-    assert np.min(np.minimum(v["ep"], v["em"])) <= 1e-6
+    assert v["work_positive"].shape == (2 * 8 * 2,)
+    assert np.min(np.minimum(v["work_positive"], v["work_negative"])) <= 1e-6
 
 
 def test_hip_only_is_the_same_either_way() -> None:

@@ -66,7 +66,11 @@ class OuterGaitProblem:
         z = np.asarray(z0, dtype=float)
         self.inner = InnerGaitProblem(core, z)
         self.ecols = np.concatenate(
-            [self.inner.pcols, core.col("sd", np.arange(1)), core.col("sr", np.arange(1))]
+            [
+                self.inner.pcols,
+                core.col("step_length", np.arange(1)),
+                core.col("impact_rate", np.arange(1)),
+            ]
         )
         rs = core.row_slices
         self.rows = np.concatenate(

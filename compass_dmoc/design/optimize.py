@@ -121,10 +121,10 @@ def optimal_gait_result(
         v["u"],
         problem.actuation,
         p,
-        v["vT"],
+        v["end_velocity"],
         quadrature=problem.settings.cost_quadrature,
         dq=problem.nodal_velocities(z),
-        step_time=v["T"],
+        step_time=v["step_time"],
         per_actuator=problem.per_actuator,
     )
     ubar = 0.5 * (v["u"][:-1] + v["u"][1:])
@@ -140,7 +140,7 @@ def optimal_gait_result(
     valid = bool(validation.valid) if validation is not None else False
     if report.status != "converged":
         valid = False
-    meta.update({"valid": valid, "step_length_m": d, "step_time_s": v["T"]})
+    meta.update({"valid": valid, "step_length_m": d, "step_time_s": v["step_time"]})
     if validation is not None:
         meta.update({"eta_2N": validation.eta_2N, "eta_replay": validation.eta_replay,
                      "replay_state_error": validation.replay_state_error})  # fmt: skip
@@ -148,12 +148,12 @@ def optimal_gait_result(
     return OptimalGait(
         eta=cot.eta,
         step_length=d,
-        step_time=v["T"],
-        speed=d / v["T"],
+        step_time=v["step_time"],
+        speed=d / v["step_time"],
         peak_torque=peak,
         hip_torque_start=hip0,
-        start_state=np.concatenate([v["q"][0], v["v0"]]),
-        end_state=np.concatenate([v["q"][-1], v["vT"]]),
+        start_state=np.concatenate([v["q"][0], v["start_velocity"]]),
+        end_state=np.concatenate([v["q"][-1], v["end_velocity"]]),
         impact_loss_bound=cot.lower_bound,
         positive_work=cot.positive_work,
         negative_work=cot.negative_work,

@@ -19,15 +19,15 @@ Array = NDArray[Any]
 #: Outer-layer parameters, in order: q(0) (2), q(T) (2), dq(0) (2), dq(T) (2), T (1).
 PARAMETER_NAMES: tuple[str, ...] = (
     "theta_s(0)", "theta_ns(0)", "theta_s(T)", "theta_ns(T)",
-    "dtheta_s(0)", "dtheta_ns(0)", "dtheta_s(T)", "dtheta_ns(T)", "T",
+    "dtheta_s(0)", "dtheta_ns(0)", "dtheta_s(T)", "dtheta_ns(T)", "step_time",
 )  # fmt: skip
 
 
 def parameter_columns(core: PeriodicGaitProblem) -> Array:
     c2 = np.arange(2)
     return np.concatenate(
-        [core.qcol(0, c2), core.qcol(core.N, c2), core.col("v0", c2), core.col("vT", c2),
-         core.col("T", np.arange(1))]
+        [core.qcol(0, c2), core.qcol(core.intervals, c2), core.col("start_velocity", c2),
+         core.col("end_velocity", c2), core.col("step_time", np.arange(1))]
     )  # fmt: skip
 
 
@@ -49,7 +49,9 @@ class InnerGaitProblem:
         self.core = core
         self.z = np.asarray(z, dtype=float).copy()
         self.pcols = parameter_columns(core)
-        outer_only = np.concatenate([core.col("sd", np.arange(1)), core.col("sr", np.arange(1))])
+        outer_only = np.concatenate(
+            [core.col("step_length", np.arange(1)), core.col("impact_rate", np.arange(1))]
+        )
         mask = np.ones(core.n_variables, dtype=bool)
         mask[self.pcols] = False
         mask[outer_only] = False
@@ -188,10 +190,10 @@ class BoundaryFeasibilityProblem:
 
     def __init__(self, core: PeriodicGaitProblem, z0: ArrayLike) -> None:
         self.core = core
-        n_q, n_u = 2 * (core.N + 1), core.n_u * (core.N + 1)
+        n_q, n_u = 2 * (core.intervals + 1), core.n_u * (core.intervals + 1)
         self.cols = np.concatenate(
-            [core.col("q", np.arange(n_q)), core.col("v0", np.arange(2)),
-             core.col("vT", np.arange(2)), core.col("T", np.arange(1)),
+            [core.col("q", np.arange(n_q)), core.col("start_velocity", np.arange(2)),
+             core.col("end_velocity", np.arange(2)), core.col("step_time", np.arange(1)),
              core.col("u", np.arange(n_u))]
         )  # fmt: skip
         self.scale = np.ones(self.cols.size)

@@ -59,9 +59,13 @@ class GaitLayout:
 
     Attributes
     ----------
-    n_variables, n_equalities : sizes; N : intervals; n_u : inputs; B : (2, n_u)
-    slices : dict name -> slice of the variable vector (``q``, ``u``, ``v0``, ``vT``,
-        ``T``, ``ep``, ``em``, ``sd``, ``sr``, ``sc``, ``vn``; empty blocks stay in the dict)
+    n_variables, n_equalities : sizes; intervals : N; n_u : inputs; B : (2, n_u)
+    slices : dict name -> slice of the variable vector: ``q`` (rad), ``u`` (N m, nodal
+        inputs), ``start_velocity``, ``end_velocity`` (``dq(0)``, ``dq(T)``, rad/s),
+        ``step_time`` (s), ``work_positive``, ``work_negative`` (the slacks ``e^+, e^-``,
+        J), ``step_length`` (``s_d``, m), ``impact_rate`` (``s_r``, m/s), ``clearance``
+        (``s_k``, m) and ``interior_velocity`` (``dq_1..dq_{N-1}``, rad/s); empty blocks
+        stay in the dict
     row_slices : dict name -> slice of the constraint vector (``dynamics``, ``gauge``,
         ``work``, ``guard``, ``reset_q``, ``reset_dq``, ``length``, ``rate``, ``clearance``,
         ``legendre``)
@@ -78,7 +82,7 @@ class GaitLayout:
         )
         self.actuation = Actuation(settings.actuation)
         self.B = input_map(self.actuation)
-        self.N = n = int(settings.intervals)
+        self.intervals = n = int(settings.intervals)
         self.n_u = nu = self.B.shape[1]
         self.clearance = bool(settings.bounds.foot_clearance)
         # a scuff allowance turns the clearance half-planes into H(q_k) - s_k = 0 with
@@ -101,15 +105,15 @@ class GaitLayout:
         sizes = [
             ("q", 2 * (n + 1)),
             ("u", nu * (n + 1)),
-            ("v0", 2),
-            ("vT", 2),
-            ("T", 1),
-            ("ep", n_w),
-            ("em", n_w),
-            ("sd", 1),
-            ("sr", 1),
-            ("sc", m_sc),
-            ("vn", m_leg),
+            ("start_velocity", 2),
+            ("end_velocity", 2),
+            ("step_time", 1),
+            ("work_positive", n_w),
+            ("work_negative", n_w),
+            ("step_length", 1),
+            ("impact_rate", 1),
+            ("clearance", m_sc),
+            ("interior_velocity", m_leg),
         ]
         self.slices, self.n_variables = consecutive_slices(sizes)
         rows = [
@@ -133,15 +137,15 @@ class GaitLayout:
         ``e^+ = e^- + const`` is an exactly flat direction."""
         return np.concatenate(
             [
-                np.arange(self.n_variables)[self.slices["ep"]],
-                np.arange(self.n_variables)[self.slices["em"]],
+                np.arange(self.n_variables)[self.slices["work_positive"]],
+                np.arange(self.n_variables)[self.slices["work_negative"]],
             ]
         )
 
     @property
     def positive_columns(self) -> Array:
         """Columns that must stay inside their bounds during a solve (``T > 0``)."""
-        return np.arange(self.n_variables)[self.slices["T"]]
+        return np.arange(self.n_variables)[self.slices["step_time"]]
 
     # -- index helpers -------------------------------------------------------------------------
     def col(self, name: str, index: ArrayLike = 0) -> Array:
@@ -162,39 +166,43 @@ class GaitLayout:
         return self.row_slices[name].start + np.asarray(index, dtype=np.int64)
 
     def vcol(self, node: ArrayLike, comp: ArrayLike) -> Array:
-        """Column(s) of the nodal velocity ``dq_k`` (``dq(0)``, interior ``vn``, ``dq(T)``;
+        """Column(s) of the nodal velocity ``dq_k`` (``dq(0)``, ``interior_velocity``, ``dq(T)``;
         endpoint-power quadrature only for the interior nodes)."""
         k = np.asarray(node, dtype=np.int64)
         c = np.asarray(comp, dtype=np.int64)
-        inner = self.slices["vn"].start + 2 * (k - 1) + c
-        first = self.slices["v0"].start + c
-        last = self.slices["vT"].start + c
-        return np.where(k == 0, first, np.where(k == self.N, last, inner))
+        inner = self.slices["interior_velocity"].start + 2 * (k - 1) + c
+        first = self.slices["start_velocity"].start + c
+        last = self.slices["end_velocity"].start + c
+        return np.where(k == 0, first, np.where(k == self.intervals, last, inner))
 
     def unpack(self, z: ArrayLike) -> dict[str, Any]:
-        """Named pieces of ``z``: ``q`` (N+1, 2), ``u`` (N+1, n_u), ``v0``, ``vT`` (2,),
-        ``T``, ``ep``, ``em`` (N, or 2N with the endpoint-power quadrature), ``sd``, ``sr``,
-        ``sc`` (N-1 with a scuff allowance, else 0), ``vn`` (N-1, 2) interior nodal velocities
+        """Named pieces of ``z`` (the blocks of :attr:`slices`): ``q`` (N+1, 2), ``u`` (N+1,
+        n_u), ``start_velocity``, ``end_velocity`` (2,), ``step_time``, ``work_positive``,
+        ``work_negative`` (N, or 2N with the endpoint-power quadrature), ``step_length``,
+        ``impact_rate``, ``clearance`` (N-1 with a scuff allowance, else 0),
+        ``interior_velocity`` (N-1, 2) interior nodal velocities
         (endpoint-power quadrature, else (0, 2))."""
         za = np.asarray(z, dtype=float)
         if za.shape != (self.n_variables,):
             raise ValueError(f"z must have shape ({self.n_variables},), got {za.shape}")
         s = self.slices
         return {
-            "q": za[s["q"]].reshape(self.N + 1, 2),
-            "u": za[s["u"]].reshape(self.N + 1, self.n_u),
-            "v0": za[s["v0"]],
-            "vT": za[s["vT"]],
-            "T": float(za[s["T"]][0]),
-            "ep": za[s["ep"]],
-            "em": za[s["em"]],
-            "sd": float(za[s["sd"]][0]),
-            "sr": float(za[s["sr"]][0]),
-            "sc": za[s["sc"]],
-            "vn": za[s["vn"]].reshape(-1, 2),
+            "q": za[s["q"]].reshape(self.intervals + 1, 2),
+            "u": za[s["u"]].reshape(self.intervals + 1, self.n_u),
+            "start_velocity": za[s["start_velocity"]],
+            "end_velocity": za[s["end_velocity"]],
+            "step_time": float(za[s["step_time"]][0]),
+            "work_positive": za[s["work_positive"]],
+            "work_negative": za[s["work_negative"]],
+            "step_length": float(za[s["step_length"]][0]),
+            "impact_rate": float(za[s["impact_rate"]][0]),
+            "clearance": za[s["clearance"]],
+            "interior_velocity": za[s["interior_velocity"]].reshape(-1, 2),
         }
 
     @staticmethod
     def velocities(v: dict[str, Any]) -> Array:
-        """Nodal velocity variables (N+1, 2) rad/s: ``dq(0)``, ``vn``, ``dq(T)``."""
-        return np.concatenate([v["v0"][None, :], v["vn"], v["vT"][None, :]])
+        """Nodal velocity variables (N+1, 2) rad/s: ``dq(0)``, ``interior_velocity``, ``dq(T)``."""
+        return np.concatenate(
+            [v["start_velocity"][None, :], v["interior_velocity"], v["end_velocity"][None, :]]
+        )

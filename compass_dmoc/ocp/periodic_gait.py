@@ -150,7 +150,7 @@ class PeriodicGaitProblem(GaitLayout):
     # -- variables -----------------------------------------------------------------------------
     def default_point(self) -> Array:
         """A generic point (for building patterns): a straight step of mid-range length."""
-        n = self.N
+        n = self.intervals
         a = 0.3
         s = np.linspace(0.0, 1.0, n + 1)[:, None]
         q = (1 - s) * np.array([a, -a]) + s * np.array([-a, a])
@@ -163,15 +163,15 @@ class PeriodicGaitProblem(GaitLayout):
     ) -> Array:
         """Variable vector from a path; work and inequality slacks from their residuals
         (clipped into their bounds)."""
-        n, nu = self.N, self.n_u
+        n, nu = self.intervals, self.n_u
         qa = np.asarray(q, dtype=float).reshape(n + 1, 2)
         ua = np.asarray(u, dtype=float).reshape(n + 1, nu)
         z = np.zeros(self.n_variables)
         z[self.slices["q"]] = qa.ravel()
         z[self.slices["u"]] = ua.ravel()
-        z[self.slices["v0"]] = np.asarray(v0, dtype=float).reshape(2)
-        z[self.slices["vT"]] = np.asarray(vt, dtype=float).reshape(2)
-        z[self.slices["T"]] = float(step_time)
+        z[self.slices["start_velocity"]] = np.asarray(v0, dtype=float).reshape(2)
+        z[self.slices["end_velocity"]] = np.asarray(vt, dtype=float).reshape(2)
+        z[self.slices["step_time"]] = float(step_time)
         if self.endpoint_power:
             h = float(step_time) / n
             mdl = self.model
@@ -179,24 +179,24 @@ class PeriodicGaitProblem(GaitLayout):
                 ua[1:], h, self.B
             )
             vn = np.linalg.solve(mdl.mass_matrix(qa[1:-1]), p_plus[..., None])[..., 0]
-            z[self.slices["vn"]] = vn.ravel()
+            z[self.slices["interior_velocity"]] = vn.ravel()
             vel = self.velocities(self.unpack(z))
             e = endpoint_power_work(
                 vel, ua, self.actuation, float(step_time), self.per_actuator
             ).ravel()
         else:
             e = np.einsum("ki,ij,kj->k", np.diff(qa, axis=0), self.B, 0.5 * (ua[:-1] + ua[1:]))
-        z[self.slices["ep"]] = np.maximum(e, 0.0)
-        z[self.slices["em"]] = np.maximum(-e, 0.0)
+        z[self.slices["work_positive"]] = np.maximum(e, 0.0)
+        z[self.slices["work_negative"]] = np.maximum(-e, 0.0)
         p = self.params
         b = self.settings.bounds
-        z[self.slices["sd"]] = np.clip(
+        z[self.slices["step_length"]] = np.clip(
             ground_distance(p, qa[-1]), b.min_step_length, b.max_step_length
         )
-        rate = float(foot_height_gradient(self.params, qa[-1]) @ z[self.slices["vT"]])
-        z[self.slices["sr"]] = min(rate, -b.min_impact_rate)
+        rate = float(foot_height_gradient(self.params, qa[-1]) @ z[self.slices["end_velocity"]])
+        z[self.slices["impact_rate"]] = min(rate, -b.min_impact_rate)
         if self.scuff:
-            z[self.slices["sc"]] = foot_height(self.params, qa[1:-1])
+            z[self.slices["clearance"]] = foot_height(self.params, qa[1:-1])
         lb, ub = self.bounds()
         return np.clip(z, lb, ub)
 
@@ -211,7 +211,7 @@ class PeriodicGaitProblem(GaitLayout):
         """
         from scipy.interpolate import CubicHermiteSpline
 
-        n = self.N
+        n = self.intervals
         s = np.linspace(0.0, 1.0, n + 1)
         # positions: cubic Hermite through the nodal positions and velocities (a coarse
         # optimum keeps its curvature at the nodes; linear interpolation would put all of
@@ -233,17 +233,17 @@ class PeriodicGaitProblem(GaitLayout):
         """``eta = sum (e^+ + e^-) / (W d(q_N))`` (dimensionless)."""
         v = self.unpack(z)
         d = float(ground_distance(self.params, v["q"][-1]))
-        return float((np.sum(v["ep"]) + np.sum(v["em"])) / (self.weight * d))
+        return float((np.sum(v["work_positive"]) + np.sum(v["work_negative"])) / (self.weight * d))
 
     def gradient(self, z: ArrayLike) -> Array:
         v = self.unpack(z)
         qn = v["q"][-1]
         d = float(ground_distance(self.params, qn))
-        s = float(np.sum(v["ep"]) + np.sum(v["em"]))
+        s = float(np.sum(v["work_positive"]) + np.sum(v["work_negative"]))
         g = np.zeros(self.n_variables)
-        g[self.slices["ep"]] = 1.0 / (self.weight * d)
-        g[self.slices["em"]] = 1.0 / (self.weight * d)
-        g[self.qcol(self.N, np.arange(2))] = (
+        g[self.slices["work_positive"]] = 1.0 / (self.weight * d)
+        g[self.slices["work_negative"]] = 1.0 / (self.weight * d)
+        g[self.qcol(self.intervals, np.arange(2))] = (
             -s / (self.weight * d * d) * step_length_gradient(self.params, qn)
         )
         return g
@@ -252,8 +252,8 @@ class PeriodicGaitProblem(GaitLayout):
     def constraints(self, z: ArrayLike) -> Array:
         """All residuals in the row order of the module docstring; (n_equalities,)."""
         v = self.unpack(z)
-        q, u, n = v["q"], v["u"], self.N
-        h = v["T"] / n
+        q, u, n = v["q"], v["u"], self.intervals
+        h = v["step_time"] / n
         mdl = self.model
         d1 = dm.D1_discrete_lagrangian(mdl, q[:-1], q[1:], h)
         d2 = dm.D2_discrete_lagrangian(mdl, q[:-1], q[1:], h)
@@ -261,21 +261,29 @@ class PeriodicGaitProblem(GaitLayout):
         r = np.zeros((n + 1, 2))
         r[:-1] += d1 + f
         r[1:] += d2 + f
-        r[0] += mdl.mass_matrix(q[0]) @ v["v0"]
-        r[-1] -= mdl.mass_matrix(q[-1]) @ v["vT"]
+        r[0] += mdl.mass_matrix(q[0]) @ v["start_velocity"]
+        r[-1] -= mdl.mass_matrix(q[-1]) @ v["end_velocity"]
         gauge = ((-1.0) ** np.arange(n + 1)) @ u
         if self.endpoint_power:
             halves = endpoint_power_work(
-                self.velocities(v), u, self.actuation, v["T"], self.per_actuator
+                self.velocities(v), u, self.actuation, v["step_time"], self.per_actuator
             )
-            work = halves.ravel() - v["ep"] + v["em"]
-            legendre = np.einsum("kij,kj->ki", mdl.mass_matrix(q[1:-1]), v["vn"]) + d1[1:] + f[1:]
+            work = halves.ravel() - v["work_positive"] + v["work_negative"]
+            legendre = (
+                np.einsum("kij,kj->ki", mdl.mass_matrix(q[1:-1]), v["interior_velocity"])
+                + d1[1:]
+                + f[1:]
+            )
         else:
             ubar = 0.5 * (u[:-1] + u[1:])
-            work = np.einsum("ki,ij,kj->k", np.diff(q, axis=0), self.B, ubar) - v["ep"] + v["em"]
+            work = (
+                np.einsum("ki,ij,kj->k", np.diff(q, axis=0), self.B, ubar)
+                - v["work_positive"]
+                + v["work_negative"]
+            )
             legendre = np.zeros((0, 2))
         p = self.params
-        qn, vt = q[-1], v["vT"]
+        qn, vt = q[-1], v["end_velocity"]
         pm, _, _ = impact_velocity_matrix_derivatives(p, qn)
         return np.concatenate(
             [
@@ -284,10 +292,10 @@ class PeriodicGaitProblem(GaitLayout):
                 work,
                 [float(qn[0] + qn[1] + 2.0 * p.slope)],
                 q[0] - LEG_SWAP @ qn,
-                v["v0"] - pm @ vt,
-                [float(ground_distance(p, qn)) - v["sd"]],
-                [float(foot_height_gradient(self.params, qn) @ vt) - v["sr"]],
-                foot_height(self.params, q[1:-1]) - v["sc"] if self.scuff else np.zeros(0),
+                v["start_velocity"] - pm @ vt,
+                [float(ground_distance(p, qn)) - v["step_length"]],
+                [float(foot_height_gradient(self.params, qn) @ vt) - v["impact_rate"]],
+                foot_height(self.params, q[1:-1]) - v["clearance"] if self.scuff else np.zeros(0),
                 legendre.ravel(),
             ]
         )
@@ -343,14 +351,14 @@ class PeriodicGaitProblem(GaitLayout):
         ub = np.full(self.n_variables, np.inf)
         s = self.slices
         lb[s["q"]], ub[s["q"]] = -b.max_angle, b.max_angle
-        for name in ("v0", "vT"):
+        for name in ("start_velocity", "end_velocity"):
             lb[s[name]], ub[s[name]] = -b.max_rate, b.max_rate
-        lb[s["T"]], ub[s["T"]] = b.min_step_time, b.max_step_time
-        lb[s["ep"]] = 0.0
-        lb[s["em"]] = 0.0
-        lb[s["sd"]], ub[s["sd"]] = b.min_step_length, b.max_step_length
-        ub[s["sr"]] = -b.min_impact_rate
-        lb[s["sc"]] = -b.scuff_depth
+        lb[s["step_time"]], ub[s["step_time"]] = b.min_step_time, b.max_step_time
+        lb[s["work_positive"]] = 0.0
+        lb[s["work_negative"]] = 0.0
+        lb[s["step_length"]], ub[s["step_length"]] = b.min_step_length, b.max_step_length
+        ub[s["impact_rate"]] = -b.min_impact_rate
+        lb[s["clearance"]] = -b.scuff_depth
         return lb, ub
 
     def torque_limits(self) -> Array:
@@ -364,7 +372,7 @@ class PeriodicGaitProblem(GaitLayout):
 
     def _linear_rows(self) -> tuple[sp.csc_matrix, Array, Array] | None:
         """Torque limits on the interval averages, then the foot-clearance half-planes."""
-        n, nu = self.N, self.n_u
+        n, nu = self.intervals, self.n_u
         rows: list[Array] = []
         cols: list[Array] = []
         vals: list[Array] = []
@@ -422,8 +430,10 @@ class PeriodicGaitProblem(GaitLayout):
         v = self.unpack(z)
         if self.endpoint_power:
             return self.velocities(v).copy()
-        dq = dm.nodal_velocities(self.model, v["q"], v["u"], v["T"] / self.N, self.B)
-        dq[0], dq[-1] = v["v0"], v["vT"]
+        dq = dm.nodal_velocities(
+            self.model, v["q"], v["u"], v["step_time"] / self.intervals, self.B
+        )
+        dq[0], dq[-1] = v["start_velocity"], v["end_velocity"]
         return dq
 
     def prolong_multipliers(
@@ -458,42 +468,42 @@ class PeriodicGaitProblem(GaitLayout):
         tolerance). ``lam`` : (coarse.n_equalities,), ``z`` : (n_variables,); returns
         (n_equalities,).
         """
-        ratio, rest = divmod(self.N, coarse.N)
+        ratio, rest = divmod(self.intervals, coarse.intervals)
         layout = ("actuation", "endpoint_power", "per_actuator", "scuff")
         if rest or ratio < 1 or any(getattr(self, a) != getattr(coarse, a) for a in layout):
             raise ValueError(
                 f"the coarse problem must be this NLP on N / r intervals, r >= 1 an integer "
-                f"(same {', '.join(layout)}); got N = {coarse.N} for N = {self.N}"
+                f"(same {', '.join(layout)}); got N = {coarse.intervals} for N = {self.intervals}"
             )
         lc = np.asarray(lam, dtype=float)
         if lc.shape != (coarse.n_equalities,):
             raise ValueError(f"lam must have shape ({coarse.n_equalities},), got {lc.shape}")
         rc, rf = coarse.row_slices, self.row_slices
         out = np.zeros(self.n_equalities)
-        nodes_c = np.arange(coarse.N + 1) / coarse.N
-        nodes_f = np.arange(self.N + 1) / self.N
-        costates = lc[rc["dynamics"]].reshape(coarse.N + 1, 2)
+        nodes_c = np.arange(coarse.intervals + 1) / coarse.intervals
+        nodes_f = np.arange(self.intervals + 1) / self.intervals
+        costates = lc[rc["dynamics"]].reshape(coarse.intervals + 1, 2)
         out[rf["dynamics"]] = CubicSpline(nodes_c, costates, axis=0)(nodes_f).ravel()
         for name in ("gauge", "guard", "reset_q", "reset_dq", "length", "rate"):
             out[rf[name]] = lc[rc[name]]
-        j = np.arange(self.N)
+        j = np.arange(self.intervals)
         k = j // ratio
         work = lc[rc["work"]]
         if self.endpoint_power:
-            mu = work.reshape(coarse.N, 2, -1)
+            mu = work.reshape(coarse.intervals, 2, -1)
             sides = [(1.0 - tau) * mu[k, 0] + tau * mu[k, 1]
                      for tau in (((j + s) / ratio - k)[:, None] for s in (0, 1))]  # fmt: skip
             out[rf["work"]] = np.stack(sides, axis=1).ravel()
         else:
             out[rf["work"]] = work[k]
         if self.scuff:
-            impulses = np.zeros(self.N + 1)
-            impulses[ratio : self.N : ratio] = lc[rc["clearance"]]
+            impulses = np.zeros(self.intervals + 1)
+            impulses[ratio : self.intervals : ratio] = lc[rc["clearance"]]
             out[rf["clearance"]] = impulses[1:-1]
         if self.endpoint_power:
             za = np.asarray(z, dtype=float)
             jac = self.jacobian(za)
-            vcols = np.arange(self.n_variables)[self.slices["vn"]]
+            vcols = np.arange(self.n_variables)[self.slices["interior_velocity"]]
             jv = sp.csc_matrix(jac[:, vcols])
             legendre = np.arange(self.n_equalities)[rf["legendre"]]
             others = jv.T @ out + self.gradient(za)[vcols]
@@ -506,7 +516,7 @@ class PeriodicGaitProblem(GaitLayout):
         """The step as a :class:`~compass_dmoc.gait_file.Gait` (nodal inputs gauge-fixed); its
         ``meta`` says which cost it minimizes (``cost_quadrature``, ``work_per_actuator``)."""
         v = self.unpack(z)
-        t = np.linspace(0.0, v["T"], self.N + 1)
+        t = np.linspace(0.0, v["step_time"], self.intervals + 1)
         cost = {
             "cost_quadrature": self.settings.cost_quadrature,
             "work_per_actuator": self.per_actuator,

@@ -96,9 +96,9 @@ def dynamics_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> SlotJ
     time-step column (``d/dT = d/dh / N``), the forces ``(h/4) B`` and the boundary momenta."""
     q = v["q"]
     u = v["u"]
-    n = lay.N
+    n = lay.intervals
     nu = lay.n_u
-    h = v["T"] / n
+    h = v["step_time"] / n
     mdl = lay.model
     b = lay.B
     j = np.arange(n)
@@ -113,7 +113,7 @@ def dynamics_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> SlotJ
     # time-step column (d/dT = d/dh / N)
     d1_h, d2_h, _, _, _, _ = slot_time_step_derivatives(mdl, q[:-1], q[1:], h)
     f_h = 0.25 * (u[:-1] + u[1:]) @ b.T
-    tcol = lay.col("T")
+    tcol = lay.col("step_time")
     tr.add(rows_a, tcol, (d1_h + f_h) / n)
     tr.add(rows_b, tcol, (d2_h + f_h) / n)
     # forces (h/4) B on u_j and u_j+1 into nodes j and j+1
@@ -127,16 +127,16 @@ def dynamics_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> SlotJ
     d1mn = mdl.mass_matrix_derivatives(q[-1], 1)
     r0 = lay.row("dynamics", c2)
     rn = lay.row("dynamics", 2 * n + c2)
-    tr.add(r0[:, None], lay.qcol(0, c2)[None, :], np.einsum("cja,j->ca", d1m0, v["v0"]))
-    tr.add(r0[:, None], lay.col("v0", c2)[None, :], mdl.mass_matrix(q[0]))
-    tr.add(rn[:, None], lay.qcol(n, c2)[None, :], -np.einsum("cja,j->ca", d1mn, v["vT"]))
-    tr.add(rn[:, None], lay.col("vT", c2)[None, :], -mdl.mass_matrix(q[-1]))
+    tr.add(r0[:, None], lay.qcol(0, c2)[None, :], np.einsum("cja,j->ca", d1m0, v["start_velocity"]))
+    tr.add(r0[:, None], lay.col("start_velocity", c2)[None, :], mdl.mass_matrix(q[0]))
+    tr.add(rn[:, None], lay.qcol(n, c2)[None, :], -np.einsum("cja,j->ca", d1mn, v["end_velocity"]))
+    tr.add(rn[:, None], lay.col("end_velocity", c2)[None, :], -mdl.mass_matrix(q[-1]))
     return SlotJacobians(xcol, j1, d1_h, f_h)
 
 
 def gauge_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None:
     """Gauge rows ``sum_k (-1)^k u_k = 0`` (row group 2)."""
-    n = lay.N
+    n = lay.intervals
     nu = lay.n_u
     # -- gauge
     k = np.arange(n + 1)
@@ -152,13 +152,13 @@ def work_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None:
     endpoint power per actuator, endpoint power of all inputs, or the interval work."""
     q = v["q"]
     u = v["u"]
-    n = lay.N
+    n = lay.intervals
     nu = lay.n_u
-    h = v["T"] / n
+    h = v["step_time"] / n
     b = lay.B
     j = np.arange(n)
     c2 = np.arange(2)
-    tcol = lay.col("T")
+    tcol = lay.col("step_time")
     # -- work split
     ubar = 0.5 * (u[:-1] + u[1:])
     bu = ubar @ b.T  # (n, 2)
@@ -177,8 +177,8 @@ def work_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None:
         )
         for src in (j, j + 1):
             tr.add(rw3, lay.ucol(src[:, None, None], ia[None, None, :]), 0.25 * h * btv)
-        tr.add(rw3, lay.col("ep", slot), -1.0)
-        tr.add(rw3, lay.col("em", slot), 1.0)
+        tr.add(rw3, lay.col("work_positive", slot), -1.0)
+        tr.add(rw3, lay.col("work_negative", slot), 1.0)
     elif lay.endpoint_power:
         # (h/2) dq_{k+s}^T B ubar_k - e^+ + e^- for side s = 0 (start), 1 (end)
         sides = np.arange(2)
@@ -197,8 +197,8 @@ def work_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None:
                 lay.ucol(src[:, None, None], np.arange(nu)[None, None, :]),
                 0.25 * h * (vel @ b),
             )
-        tr.add(rw2, lay.col("ep", 2 * j[:, None] + sides[None, :]), -1.0)
-        tr.add(rw2, lay.col("em", 2 * j[:, None] + sides[None, :]), 1.0)
+        tr.add(rw2, lay.col("work_positive", 2 * j[:, None] + sides[None, :]), -1.0)
+        tr.add(rw2, lay.col("work_negative", 2 * j[:, None] + sides[None, :]), 1.0)
     else:
         dq = np.diff(q, axis=0)
         btdq = 0.5 * dq @ b  # (n, nu)
@@ -207,8 +207,8 @@ def work_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None:
         tr.add(rw[:, None], lay.qcol(j[:, None] + 1, c2[None, :]), bu)
         tr.add(rw[:, None], lay.ucol(j[:, None], np.arange(nu)[None, :]), btdq)
         tr.add(rw[:, None], lay.ucol(j[:, None] + 1, np.arange(nu)[None, :]), btdq)
-        tr.add(rw, lay.col("ep", j), -1.0)
-        tr.add(rw, lay.col("em", j), 1.0)
+        tr.add(rw, lay.col("work_positive", j), -1.0)
+        tr.add(rw, lay.col("work_negative", j), 1.0)
 
 
 def legendre_jacobian(
@@ -217,13 +217,13 @@ def legendre_jacobian(
     """Interior Legendre rows (row group 10, endpoint-power quadrature only), from the slot
     Jacobians of :func:`dynamics_jacobian`."""
     q = v["q"]
-    n = lay.N
+    n = lay.intervals
     nu = lay.n_u
-    h = v["T"] / n
+    h = v["step_time"] / n
     mdl = lay.model
     b = lay.B
     c2 = np.arange(2)
-    tcol = lay.col("T")
+    tcol = lay.col("step_time")
     quarter = 0.25 * h * b
     xcol, j1, d1_h, f_h = slots
     if lay.endpoint_power:
@@ -253,10 +253,10 @@ def boundary_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None:
     """Guard, reset, step-length and impact-rate rows (row groups 4, 6, 7, 8), all at
     ``q_N, dq(T)``."""
     q = v["q"]
-    n = lay.N
+    n = lay.intervals
     c2 = np.arange(2)
     # -- guard, reset, length, rate
-    qn, vt = q[-1], v["vT"]
+    qn, vt = q[-1], v["end_velocity"]
     qn_cols = lay.qcol(n, c2)
     tr.add(lay.row("guard"), qn_cols, 1.0)
     rq = lay.row("reset_q", c2)
@@ -266,20 +266,20 @@ def boundary_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None:
     sdel = math.sin(qn[0] - qn[1])
     dc = np.array([-sdel, sdel])
     rv = lay.row("reset_dq", c2)
-    tr.add(rv, lay.col("v0", c2), 1.0)
+    tr.add(rv, lay.col("start_velocity", c2), 1.0)
     tr.add(rv[:, None], qn_cols[None, :], -np.outer(dp @ vt, dc))
-    tr.add(rv[:, None], lay.col("vT", c2)[None, :], -pm)
+    tr.add(rv[:, None], lay.col("end_velocity", c2)[None, :], -pm)
     tr.add(lay.row("length"), qn_cols, step_length_gradient(lay.params, qn))
-    tr.add(lay.row("length"), lay.col("sd"), -1.0)
+    tr.add(lay.row("length"), lay.col("step_length"), -1.0)
     tr.add(lay.row("rate"), qn_cols, foot_height_hessian_diagonal(lay.params, qn) * vt)
-    tr.add(lay.row("rate"), lay.col("vT", c2), foot_height_gradient(lay.params, qn))
-    tr.add(lay.row("rate"), lay.col("sr"), -1.0)
+    tr.add(lay.row("rate"), lay.col("end_velocity", c2), foot_height_gradient(lay.params, qn))
+    tr.add(lay.row("rate"), lay.col("impact_rate"), -1.0)
 
 
 def clearance_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None:
     """Clearance rows ``H(q_k) - s_k = 0`` (row group 9, with a scuff allowance only)."""
     q = v["q"]
-    n = lay.N
+    n = lay.intervals
     c2 = np.arange(2)
     if lay.scuff:
         ki = np.arange(1, n)
@@ -289,16 +289,16 @@ def clearance_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None
             lay.qcol(ki[:, None], c2[None, :]),
             foot_height_gradient(lay.params, q[1:-1]),
         )
-        tr.add(rc, lay.col("sc", ki - 1), -1.0)
+        tr.add(rc, lay.col("clearance", ki - 1), -1.0)
 
 
 def dynamics_hessian(lay: GaitLayout, v: dict[str, Any], lam: Array, tr: Triplets) -> SlotHessians:
     """``lam^T c`` of row group 1: slot Hessians of ``(q_j, q_j+1)``, time-step terms,
     force/time coupling and the boundary momenta ``lam . M(q) v``."""
     q = v["q"]
-    n = lay.N
+    n = lay.intervals
     nu = lay.n_u
-    h = v["T"] / n
+    h = v["step_time"] / n
     mdl = lay.model
     b = lay.B
     j = np.arange(n)
@@ -312,7 +312,7 @@ def dynamics_hessian(lay: GaitLayout, v: dict[str, Any], lam: Array, tr: Triplet
     hxx = np.einsum("jc,jcab->jab", mu1, h1) + np.einsum("jc,jcab->jab", mu2, h2)
     tr.add(xcol[:, :, None], xcol[:, None, :], hxx)
     hxt = (np.einsum("jc,jca->ja", mu1, d1_hx) + np.einsum("jc,jca->ja", mu2, d2_hx)) / n
-    tcol = lay.col("T")
+    tcol = lay.col("step_time")
     tr.add(xcol, tcol, hxt, sym=True)
     htt = float(np.sum(mu1 * d1_hh) + np.sum(mu2 * d2_hh)) / (n * n)
     tr.add(tcol, tcol, htt)
@@ -326,23 +326,27 @@ def dynamics_hessian(lay: GaitLayout, v: dict[str, Any], lam: Array, tr: Triplet
     d2mn = mdl.mass_matrix_derivatives(q[-1], 2)
     l0, lnn = ln[0], ln[-1]
     q0c, qnc = lay.qcol(0, c2), lay.qcol(n, c2)
-    tr.add(q0c[:, None], q0c[None, :], np.einsum("c,cjab,j->ab", l0, d2m0, v["v0"]))
-    tr.add(q0c[:, None], lay.col("v0", c2)[None, :], np.einsum("c,cja->aj", l0, d1m0), True)
-    tr.add(qnc[:, None], qnc[None, :], -np.einsum("c,cjab,j->ab", lnn, d2mn, v["vT"]))
-    tr.add(qnc[:, None], lay.col("vT", c2)[None, :], -np.einsum("c,cja->aj", lnn, d1mn), True)
+    tr.add(q0c[:, None], q0c[None, :], np.einsum("c,cjab,j->ab", l0, d2m0, v["start_velocity"]))
+    tr.add(
+        q0c[:, None], lay.col("start_velocity", c2)[None, :], np.einsum("c,cja->aj", l0, d1m0), True
+    )
+    tr.add(qnc[:, None], qnc[None, :], -np.einsum("c,cjab,j->ab", lnn, d2mn, v["end_velocity"]))
+    tr.add(
+        qnc[:, None], lay.col("end_velocity", c2)[None, :], -np.einsum("c,cja->aj", lnn, d1mn), True
+    )
     return SlotHessians(xcol, h1, d1_hx, d1_hh)
 
 
 def work_hessian(lay: GaitLayout, v: dict[str, Any], lam: Array, tr: Triplets) -> None:
     """``lam^T c`` of the work-split rows (row group 3): trilinear in ``T``, the velocities and
     the inputs (endpoint power) or bilinear in ``q`` and ``u`` (interval work)."""
-    n = lay.N
+    n = lay.intervals
     nu = lay.n_u
-    h = v["T"] / n
+    h = v["step_time"] / n
     b = lay.B
     j = np.arange(n)
     c2 = np.arange(2)
-    tcol = lay.col("T")
+    tcol = lay.col("step_time")
     mw = lam[lay.row_slices["work"]]
     if lay.endpoint_power and lay.per_actuator:
         # -- per input: mu_ksi (T/2N) (B^T dq_{k+s})_i (u_k,i + u_k+1,i)/2, trilinear
@@ -399,12 +403,12 @@ def legendre_hessian(
     """``lam^T c`` of the interior Legendre rows (row group 10, endpoint power only), from the
     slot Hessians of :func:`dynamics_hessian`."""
     q = v["q"]
-    n = lay.N
+    n = lay.intervals
     nu = lay.n_u
     mdl = lay.model
     b = lay.B
     c2 = np.arange(2)
-    tcol = lay.col("T")
+    tcol = lay.col("step_time")
     xcol, h1, d1_hx, d1_hh = slots
     if lay.endpoint_power:
         # -- interior Legendre rows: as the start row, at every interior node
@@ -434,18 +438,23 @@ def boundary_hessian(lay: GaitLayout, v: dict[str, Any], lam: Array, tr: Triplet
     """``lam^T c`` of the reset-velocity, step-length and impact-rate rows (all at ``q_N,
     dq(T)``; the guard and the position reset are linear)."""
     q = v["q"]
-    n = lay.N
+    n = lay.intervals
     c2 = np.arange(2)
     qnc = lay.qcol(n, c2)
     # -- reset velocity, length, rate (all at q_N, dq(T)); the guard row is linear
-    qn, vt = q[-1], v["vT"]
+    qn, vt = q[-1], v["end_velocity"]
     m_len = lam[lay.row_slices["length"]][0]
     m_rate = lam[lay.row_slices["rate"]][0]
     diag = m_len * step_length_hessian_diagonal(lay.params, qn) + m_rate * (
         foot_height_third_diagonal(lay.params, qn) * vt
     )
     tr.add(qnc, qnc, diag)
-    tr.add(qnc, lay.col("vT", c2), m_rate * foot_height_hessian_diagonal(lay.params, qn), sym=True)
+    tr.add(
+        qnc,
+        lay.col("end_velocity", c2),
+        m_rate * foot_height_hessian_diagonal(lay.params, qn),
+        sym=True,
+    )
     mv = lam[lay.row_slices["reset_dq"]]
     _, dp, d2p = impact_velocity_matrix_derivatives(lay.params, qn)
     delta = qn[0] - qn[1]
@@ -454,13 +463,13 @@ def boundary_hessian(lay: GaitLayout, v: dict[str, Any], lam: Array, tr: Triplet
     phi1 = float(mv @ dp @ vt)
     phi2 = float(mv @ d2p @ vt)
     tr.add(qnc[:, None], qnc[None, :], -(phi2 * np.outer(dc, dc) + phi1 * d2c))
-    tr.add(qnc[:, None], lay.col("vT", c2)[None, :], -np.outer(dc, mv @ dp), sym=True)
+    tr.add(qnc[:, None], lay.col("end_velocity", c2)[None, :], -np.outer(dc, mv @ dp), sym=True)
 
 
 def clearance_hessian(lay: GaitLayout, v: dict[str, Any], lam: Array, tr: Triplets) -> None:
     """``lam^T c`` of the clearance rows (row group 9, with a scuff allowance only)."""
     q = v["q"]
-    n = lay.N
+    n = lay.intervals
     c2 = np.arange(2)
     if lay.scuff:
         ki = np.arange(1, n)
@@ -473,13 +482,13 @@ def objective_hessian(lay: GaitLayout, v: dict[str, Any], obj_factor: float, tr:
     """``obj_factor d^2 eta``, ``eta = S / (W d(q_N))``, ``S = sum (e^+ + e^-)``: the cross term
     ``-grad d / (W d^2)`` between the work slacks and ``q_N``, and the ``q_N`` block."""
     q = v["q"]
-    n = lay.N
+    n = lay.intervals
     c2 = np.arange(2)
     qnc = lay.qcol(n, c2)
     qn = q[-1]
     # -- objective: obj_factor * S / (W d(q_N))
     d = float(ground_distance(lay.params, qn))
-    s = float(np.sum(v["ep"]) + np.sum(v["em"]))
+    s = float(np.sum(v["work_positive"]) + np.sum(v["work_negative"]))
     gd = step_length_gradient(lay.params, qn)
     w = lay.weight
     wcols = lay.flat_columns
