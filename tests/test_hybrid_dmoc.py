@@ -13,7 +13,7 @@ from compass_dmoc.analysis import guard_check, validate_gait
 from compass_dmoc.cli import main
 from compass_dmoc.conventions import LEG_SWAP
 from compass_dmoc.design import optimize_gait, solve_one_shot
-from compass_dmoc.discrete import slot_time_step_derivatives
+from compass_dmoc.discrete import nodal_from_averages, slot_time_step_derivatives
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid import (
     closed_form_impact_map,
@@ -27,7 +27,6 @@ from compass_dmoc.ocp import (
     GaitRequestError,
     GaitSettings,
     PeriodicGaitProblem,
-    nodal_from_averages,
 )
 from compass_dmoc.ocp.residuals import foot_height_gradient
 from compass_dmoc.parameters import CompassParameters

@@ -140,6 +140,37 @@ def validate_gait(
     node, touch, hmin = guard_check(gait, tol.guard)
     if node is not None:
         reasons.append(f"premature guard crossing at node {node} of {gait.intervals}")
+    flow, err, t_sim, length, end, eta_replay = _replay(gait, eta_coarse, tol, model, reasons)
+    e_n, e_2n, change = _mesh_verdict(eta_fine, eta_coarse, tol, reasons)
+    return GaitValidation(
+        valid=not reasons,
+        reasons=tuple(reasons),
+        premature_guard_node=node,
+        touch_nodes=touch,
+        min_height_after_crossing=hmin,
+        replay_status=flow.status,
+        replay_step_time=float(t_sim),
+        replay_step_length=float(length),
+        replay_state_error=float(err),
+        replay_end_state=end,
+        replay_time_error=float(t_sim - gait.step_time) if math.isfinite(t_sim) else math.nan,
+        eta_N=e_n,
+        eta_2N=e_2n,
+        mesh_change=float(change),
+        eta_replay=float(eta_replay),
+    )
+
+
+def _replay(
+    gait: Gait,
+    eta_coarse: float | None,
+    tol: ValidationTolerances,
+    model: Any,
+    reasons: list[str],
+) -> tuple[Any, float, float, float, dict[str, float] | None, float]:
+    """Item (2) of :func:`validate_gait`: the replay of the gait's torques, its verdicts
+    appended to ``reasons``; returns ``(flow, end-state error, step time, step length, end
+    state, eta of the replayed torques)``."""
     system = compass_gait_system(model=model or gait.model(), actuation=gait.actuation)
     controller = FeedForward(gait, "time", "piecewise-constant")
     flow = simulate_hybrid(
@@ -174,6 +205,17 @@ def validate_gait(
     else:
         err, t_sim, length, end = math.inf, math.nan, math.nan, None
         reasons.append(f"replay did not produce a step: {flow.message}")
+    return flow, err, t_sim, length, end, eta_replay
+
+
+def _mesh_verdict(
+    eta_fine: float | None,
+    eta_coarse: float | None,
+    tol: ValidationTolerances,
+    reasons: list[str],
+) -> tuple[float, float, float]:
+    """Item (3) of :func:`validate_gait`: ``(eta(N), eta(2N), relative change)``, the
+    verdict appended to ``reasons``."""
     e_n = float(eta_coarse) if eta_coarse is not None else math.nan
     e_2n = float(eta_fine) if eta_fine is not None else math.nan
     change = abs(e_2n - e_n) / abs(e_n) if math.isfinite(e_n) and math.isfinite(e_2n) else math.nan
@@ -181,20 +223,4 @@ def validate_gait(
         reasons.append(f"eta changes by {100 * change:.2f}% from N to 2N intervals")
     elif eta_fine is None or not math.isfinite(e_2n):
         reasons.append("no mesh-convergence value (the 2N solve failed or was skipped)")
-    return GaitValidation(
-        valid=not reasons,
-        reasons=tuple(reasons),
-        premature_guard_node=node,
-        touch_nodes=touch,
-        min_height_after_crossing=hmin,
-        replay_status=flow.status,
-        replay_step_time=float(t_sim),
-        replay_step_length=float(length),
-        replay_state_error=float(err),
-        replay_end_state=end,
-        replay_time_error=float(t_sim - gait.step_time) if math.isfinite(t_sim) else math.nan,
-        eta_N=e_n,
-        eta_2N=e_2n,
-        mesh_change=float(change),
-        eta_replay=float(eta_replay),
-    )
+    return e_n, e_2n, change

@@ -90,7 +90,7 @@ def total_violation(problem: Any, z: Array) -> float:
 #: ``delta`` is abandoned early and re-solved with a larger one), plain sparse ProxQP at
 #: every size (the lifted QP of :mod:`compass_dmoc.sqp` is slower here: the ``T`` column
 #: couples every node; measured at N = 24: 140 vs 7 ms per solved QP). Each was needed on
-#: the fully actuated problem at N = 8..24 (measured; see the issue-4 report).
+#: the fully actuated problem at N = 8..24 (measured).
 #:
 #: The budget is 10 outer ProxQP iterations of at most 12 inner (semismooth Newton) ones.
 #: Nearly every gait QP is nonconvex on the null space of its equality rows (reduced

@@ -27,10 +27,10 @@ from ..analysis.floquet import floquet_analysis
 from ..control.factory import make_controller
 from ..control.feedback import FeedForward
 from ..control.reference import GaitReference, reference_system
+from ..discrete import nodal_from_averages
 from ..gait_file import Gait
 from ..hybrid import SimpleHybridSystem
 from ..hybrid.limit_cycle import LimitCycle
-from ..ocp import nodal_from_averages
 from ..parallel import Job, run_jobs
 from .optimize import optimize_gait
 

@@ -58,6 +58,7 @@ __all__ = [
     "discrete_lagrangian",
     "discrete_legendre_transforms",
     "midpoint_and_velocity",
+    "nodal_from_averages",
     "nodal_momenta",
     "nodal_velocities",
     "slot_derivative_hessians",
@@ -390,3 +391,15 @@ def variational_integrator(
     dq = np.asarray(np.linalg.solve(model.mass_matrix(q), p[..., None])[..., 0], dtype=float)
     time = np.linspace(0.0, h * steps, steps + 1)
     return VariationalIntegration(time, q, dq, p, iters, ok)
+
+
+def nodal_from_averages(ubar: ArrayLike) -> Array:
+    """Nodal inputs (N+1, n_u) with interval averages ``ubar`` (N, n_u) and the gauge
+    ``sum_k (-1)^k u_k = 0``: ``u_{k+1} = 2 ubar_k - u_k`` from ``u_0 = 0``, then the
+    alternating shift that fixes the gauge (it leaves every average unchanged)."""
+    ub = np.asarray(ubar, dtype=float)
+    u = np.zeros((ub.shape[0] + 1, ub.shape[1]))
+    for k in range(ub.shape[0]):
+        u[k + 1] = 2.0 * ub[k] - u[k]
+    sign = (-1.0) ** np.arange(u.shape[0])
+    return u - np.outer(sign, sign @ u) / u.shape[0]

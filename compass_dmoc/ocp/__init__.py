@@ -37,7 +37,6 @@ from .inner_gait import (
 from .periodic_gait import (
     PeriodicGaitProblem,
     crossing_node,
-    nodal_from_averages,
     resample_path,
 )
 from .settings import (
@@ -66,7 +65,6 @@ __all__ = [
     "effort_integrals",
     "endpoint_power_work",
     "interval_work",
-    "nodal_from_averages",
     "nodal_inputs",
     "resample_path",
 ]

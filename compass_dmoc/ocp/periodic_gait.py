@@ -6,8 +6,9 @@ program: the discrete path, inputs, boundary velocities, ``T`` and all constrain
 paper's two layers restrict the same variables, residuals and exact derivatives:
 :mod:`compass_dmoc.design.nested`). The solve, the mesh check and the validation of a
 gait are in :mod:`compass_dmoc.design.optimize`; the time-step and impact-map derivatives
-the rows need, and the helpers that map a gait onto the layout (:func:`nodal_from_averages`,
-:func:`crossing_node`, :func:`resample_path`), are here.
+the rows need are in :mod:`compass_dmoc.discrete.slot_terms` and
+:mod:`compass_dmoc.hybrid.impact`; the helpers that map a gait onto the layout
+(:func:`crossing_node`, :func:`resample_path`) are here.
 
 Variables (``N`` intervals, ``n_u`` inputs, ``h = T/N``)
 --------------------------------------------------------
@@ -98,6 +99,7 @@ from scipy.sparse.linalg import spsolve
 
 from .. import discrete as dm
 from ..conventions import LEG_SWAP, input_names
+from ..discrete import nodal_from_averages
 from ..gait_file import Gait, robot_record
 from ..hybrid import ground_distance, impact_velocity_matrix_derivatives
 from ..sparsity import SparsityPattern
@@ -207,7 +209,7 @@ class PeriodicGaitProblem(GaitLayout):
         velocities and ``T`` from the gait; interval-average inputs sampled at this grid's
         interval midpoints as generalized forces ``B_g ubar_g``, mapped by the
         least-squares ``B^+`` of this actuation (hip only: the best-matching hip torque),
-        nodal values rebuilt by :func:`nodal_from_averages`.
+        nodal values rebuilt by :func:`~compass_dmoc.discrete.mechanics.nodal_from_averages`.
         """
         from scipy.interpolate import CubicHermiteSpline
 
@@ -532,18 +534,6 @@ class PeriodicGaitProblem(GaitLayout):
             {**cost, **(meta or {})},
             robot_record(self.model),
         )
-
-
-def nodal_from_averages(ubar: ArrayLike) -> Array:
-    """Nodal inputs (N+1, n_u) with interval averages ``ubar`` (N, n_u) and the gauge
-    ``sum_k (-1)^k u_k = 0``: ``u_{k+1} = 2 ubar_k - u_k`` from ``u_0 = 0``, then the
-    alternating shift that fixes the gauge (it leaves every average unchanged)."""
-    ub = np.asarray(ubar, dtype=float)
-    u = np.zeros((ub.shape[0] + 1, ub.shape[1]))
-    for k in range(ub.shape[0]):
-        u[k + 1] = 2.0 * ub[k] - u[k]
-    sign = (-1.0) ** np.arange(u.shape[0])
-    return u - np.outer(sign, sign @ u) / u.shape[0]
 
 
 def crossing_node(q: ArrayLike) -> int:
