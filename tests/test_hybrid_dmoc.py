@@ -17,9 +17,15 @@ from compass_dmoc.discrete import nodal_from_averages, slot_time_step_derivative
 from compass_dmoc.gait_file import Gait
 from compass_dmoc.hybrid import (
     closed_form_impact_map,
+    ground_distance,
+    ground_distance_gradient,
+    ground_distance_hessian_diagonal,
     impact_map,
     impact_velocity_matrix_derivatives,
     swing_foot_height,
+    swing_foot_height_gradient,
+    swing_foot_height_hessian_diagonal,
+    swing_foot_height_third_diagonal,
 )
 from compass_dmoc.model import AnalyticCompassModel, PinocchioCompassModel
 from compass_dmoc.ocp import (
@@ -28,7 +34,6 @@ from compass_dmoc.ocp import (
     GaitSettings,
     PeriodicGaitProblem,
 )
-from compass_dmoc.ocp.residuals import foot_height_gradient
 from compass_dmoc.parameters import CompassParameters
 
 PARAMS = CompassParameters()
@@ -42,6 +47,32 @@ def _fd(fun, x, eps=1e-6):  # central differences, columns = d/dx_i
         e[i] = eps
         cols.append((np.asarray(fun(x + e)) - np.asarray(fun(x - e))) / (2 * eps))
     return np.stack(cols, axis=-1)
+
+
+def test_foot_height_and_step_length_derivatives_match_finite_differences() -> None:
+    p = PARAMS.with_(slope=0.05)
+    q = np.array([[0.3, -0.2], [-0.25, 0.4], [0.1, 0.1]])
+    eps = 1e-6
+    pairs = [
+        (swing_foot_height, swing_foot_height_gradient),
+        (ground_distance, ground_distance_gradient),
+    ]
+    diagonals = [
+        (swing_foot_height_gradient, swing_foot_height_hessian_diagonal),
+        (swing_foot_height_hessian_diagonal, swing_foot_height_third_diagonal),
+        (ground_distance_gradient, ground_distance_hessian_diagonal),
+    ]
+    for i in range(2):
+        e = np.zeros(2)
+        e[i] = eps
+        for f, grad in pairs:
+            fd = (f(p, q + e) - f(p, q - e)) / (2 * eps)
+            np.testing.assert_allclose(grad(p, q)[:, i], fd, rtol=0, atol=1e-8)
+        for grad, diag in diagonals:
+            # each component depends on its own angle only: the derivative is diagonal
+            fd = (grad(p, q + e) - grad(p, q - e)) / (2 * eps)
+            np.testing.assert_allclose(diag(p, q)[:, i], fd[:, i], rtol=0, atol=1e-8)
+            np.testing.assert_allclose(fd[:, 1 - i], 0.0, atol=1e-8)
 
 
 def test_time_step_derivatives_match_finite_differences() -> None:
@@ -143,7 +174,7 @@ def test_one_shot_optimum_satisfies_guard_reset_and_dynamics(small_full_solution
     # guard: heel strike at the last node, foot ahead, coming down
     assert abs(float(swing_foot_height(PARAMS, q[-1]))) <= 1e-8
     assert v["step_length"] >= 0.35 - 1e-9
-    assert float(foot_height_gradient(PARAMS, q[-1]) @ v["end_velocity"]) <= -0.01 + 1e-9
+    assert float(swing_foot_height_gradient(PARAMS, q[-1]) @ v["end_velocity"]) <= -0.01 + 1e-9
     # reset: leg swap and the plastic impact (closed form and Pinocchio's impulse balance)
     np.testing.assert_allclose(q[0], LEG_SWAP @ q[-1], atol=1e-8)
     x_minus = np.concatenate([q[-1], v["end_velocity"]])

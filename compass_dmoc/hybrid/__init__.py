@@ -16,10 +16,14 @@ r"""The compass gait as a simple hybrid system, its flow and its limit cycles.
 from .geometry import (
     SCUFF_TOLERANCE,
     ground_distance,
+    ground_distance_gradient,
+    ground_distance_hessian_diagonal,
     hip_height,
     step_length,
     swing_foot_height,
     swing_foot_height_gradient,
+    swing_foot_height_hessian_diagonal,
+    swing_foot_height_third_diagonal,
 )
 from .impact import (
     closed_form_impact_jacobian,
@@ -87,6 +91,8 @@ __all__ = [
     "effective_slope",
     "find_limit_cycle",
     "ground_distance",
+    "ground_distance_gradient",
+    "ground_distance_hessian_diagonal",
     "hip_height",
     "impact_energy_loss",
     "impact_map",
@@ -102,5 +108,7 @@ __all__ = [
     "step_length",
     "swing_foot_height",
     "swing_foot_height_gradient",
+    "swing_foot_height_hessian_diagonal",
+    "swing_foot_height_third_diagonal",
     "table_one_vector_field",
 ]

@@ -56,6 +56,26 @@ def swing_foot_height_gradient(params: CompassParameters, q: ArrayLike) -> Array
     )
 
 
+def swing_foot_height_hessian_diagonal(params: CompassParameters, q: ArrayLike) -> Array:
+    """Diagonal of ``d^2H/dq^2`` (the Hessian is diagonal): ``l (-cos(th_s + sigma),
+    cos(th_ns + sigma))`` [m/rad^2], shape ``(..., 2)``."""
+    q = np.asarray(q, dtype=float)
+    slope = params.slope
+    return params.leg_length * np.stack(
+        [-np.cos(q[..., 0] + slope), np.cos(q[..., 1] + slope)], axis=-1
+    )
+
+
+def swing_foot_height_third_diagonal(params: CompassParameters, q: ArrayLike) -> Array:
+    """Diagonal of ``d^3H/dq^3`` (only ``d^3H/dq_i^3`` is nonzero): ``l (sin(th_s + sigma),
+    -sin(th_ns + sigma))`` [m/rad^3], shape ``(..., 2)``."""
+    q = np.asarray(q, dtype=float)
+    slope = params.slope
+    return params.leg_length * np.stack(
+        [np.sin(q[..., 0] + slope), -np.sin(q[..., 1] + slope)], axis=-1
+    )
+
+
 def ground_distance(params: CompassParameters, q: ArrayLike) -> Array:
     r"""``d = l (sin(th_ns + sigma) - sin(th_s + sigma))`` [m]: swing foot ahead of the stance foot.
 
@@ -64,6 +84,19 @@ def ground_distance(params: CompassParameters, q: ArrayLike) -> Array:
     q = np.asarray(q, dtype=float)
     slope = params.slope
     return params.leg_length * (np.sin(q[..., 1] + slope) - np.sin(q[..., 0] + slope))
+
+
+def ground_distance_gradient(params: CompassParameters, q: ArrayLike) -> Array:
+    """``dd/dq = l (-cos(th_s + sigma), cos(th_ns + sigma))`` [m/rad]: the diagonal of
+    ``d^2H/dq^2`` (``d`` and ``H`` are the sine and cosine differences of the same angles),
+    :func:`swing_foot_height_hessian_diagonal`."""
+    return swing_foot_height_hessian_diagonal(params, q)
+
+
+def ground_distance_hessian_diagonal(params: CompassParameters, q: ArrayLike) -> Array:
+    """Diagonal of ``d^2d/dq^2`` (the Hessian is diagonal), ``l (sin(th_s + sigma),
+    -sin(th_ns + sigma))`` [m/rad^2]: :func:`swing_foot_height_third_diagonal`."""
+    return swing_foot_height_third_diagonal(params, q)
 
 
 def step_length(params: CompassParameters, x: ArrayLike) -> float:

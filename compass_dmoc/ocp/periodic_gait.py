@@ -101,7 +101,13 @@ from .. import discrete as dm
 from ..conventions import LEG_SWAP, input_names
 from ..discrete import nodal_from_averages
 from ..gait_file import Gait, robot_record
-from ..hybrid import ground_distance, impact_velocity_matrix_derivatives
+from ..hybrid import (
+    ground_distance,
+    ground_distance_gradient,
+    impact_velocity_matrix_derivatives,
+    swing_foot_height,
+    swing_foot_height_gradient,
+)
 from ..sparsity import SparsityPattern
 from .costs import endpoint_power_work
 from .layout import GaitLayout, Triplets
@@ -112,13 +118,10 @@ from .residuals import (
     clearance_jacobian,
     dynamics_hessian,
     dynamics_jacobian,
-    foot_height,
-    foot_height_gradient,
     gauge_jacobian,
     legendre_hessian,
     legendre_jacobian,
     objective_hessian,
-    step_length_gradient,
     work_hessian,
     work_jacobian,
 )
@@ -195,10 +198,12 @@ class PeriodicGaitProblem(GaitLayout):
         z[self.slices["step_length"]] = np.clip(
             ground_distance(p, qa[-1]), b.min_step_length, b.max_step_length
         )
-        rate = float(foot_height_gradient(self.params, qa[-1]) @ z[self.slices["end_velocity"]])
+        rate = float(
+            swing_foot_height_gradient(self.params, qa[-1]) @ z[self.slices["end_velocity"]]
+        )
         z[self.slices["impact_rate"]] = min(rate, -b.min_impact_rate)
         if self.scuff:
-            z[self.slices["clearance"]] = foot_height(self.params, qa[1:-1])
+            z[self.slices["clearance"]] = swing_foot_height(self.params, qa[1:-1])
         lb, ub = self.bounds()
         return np.clip(z, lb, ub)
 
@@ -246,7 +251,7 @@ class PeriodicGaitProblem(GaitLayout):
         g[self.slices["work_positive"]] = 1.0 / (self.weight * d)
         g[self.slices["work_negative"]] = 1.0 / (self.weight * d)
         g[self.qcol(self.intervals, np.arange(2))] = (
-            -s / (self.weight * d * d) * step_length_gradient(self.params, qn)
+            -s / (self.weight * d * d) * ground_distance_gradient(self.params, qn)
         )
         return g
 
@@ -296,8 +301,10 @@ class PeriodicGaitProblem(GaitLayout):
                 q[0] - LEG_SWAP @ qn,
                 v["start_velocity"] - pm @ vt,
                 [float(ground_distance(p, qn)) - v["step_length"]],
-                [float(foot_height_gradient(self.params, qn) @ vt) - v["impact_rate"]],
-                foot_height(self.params, q[1:-1]) - v["clearance"] if self.scuff else np.zeros(0),
+                [float(swing_foot_height_gradient(self.params, qn) @ vt) - v["impact_rate"]],
+                swing_foot_height(self.params, q[1:-1]) - v["clearance"]
+                if self.scuff
+                else np.zeros(0),
                 legendre.ravel(),
             ]
         )

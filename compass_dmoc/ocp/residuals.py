@@ -7,12 +7,8 @@ each ``*_hessian`` those of ``lam^T d^2c/dz^2`` for its rows (:func:`objective_h
 calls them in a fixed order, so the sparsity patterns computed once stay valid. The
 functions take the unpacked variables ``v`` (:meth:`GaitLayout.unpack`).
 
-Geometry of the rows (``l`` the leg length, ``sigma`` the slope): the swing-foot height
-``H`` (:func:`foot_height`) and the step length ``d``; their Hessians are diagonal. With the
-swing foot ahead, ``dd/dq = diag d^2H/dq^2`` and ``d^2d/dq^2 = diag d^3H/dq^3``, which is
-why :func:`step_length_gradient` and :func:`foot_height_hessian_diagonal` (and
-:func:`step_length_hessian_diagonal`, :func:`foot_height_third_diagonal`) are the same
-formula.
+Geometry of the rows: the swing-foot height ``H`` and the step length ``d`` and their
+derivatives (:mod:`compass_dmoc.hybrid.geometry`).
 """
 
 from __future__ import annotations
@@ -26,8 +22,15 @@ from numpy.typing import NDArray
 from .. import discrete as dm
 from ..conventions import LEG_SWAP
 from ..discrete import slot_time_step_derivatives
-from ..hybrid import ground_distance, impact_velocity_matrix_derivatives
-from ..parameters import CompassParameters
+from ..hybrid import (
+    ground_distance,
+    ground_distance_gradient,
+    ground_distance_hessian_diagonal,
+    impact_velocity_matrix_derivatives,
+    swing_foot_height_gradient,
+    swing_foot_height_hessian_diagonal,
+    swing_foot_height_third_diagonal,
+)
 from .layout import GaitLayout, Triplets
 
 Array = NDArray[Any]
@@ -49,46 +52,6 @@ class SlotHessians(NamedTuple):
     h1: Array  # (N, 2, 4, 4) d^2(D1 L_d)/d(q_j, q_j+1)^2
     d1_hx: Array  # (N, 2, 4) d^2(D1 L_d)/dh d(q_j, q_j+1)
     d1_hh: Array  # (N, 2) d^2(D1 L_d)/dh^2
-
-
-def foot_height(params: CompassParameters, q: Array) -> Array:
-    """Swing-foot height above the ground ``H = l (cos(th_s + sigma) - cos(th_ns + sigma))``
-    [m], ``sigma`` the slope."""
-    slope, leg = params.slope, params.leg_length
-    return leg * (np.cos(q[..., 0] + slope) - np.cos(q[..., 1] + slope))
-
-
-def foot_height_gradient(params: CompassParameters, q: Array) -> Array:
-    """``dH/dq = l (-sin(th_s + sigma), sin(th_ns + sigma))`` [m/rad]."""
-    slope, leg = params.slope, params.leg_length
-    return leg * np.stack([-np.sin(q[..., 0] + slope), np.sin(q[..., 1] + slope)], axis=-1)
-
-
-def foot_height_hessian_diagonal(params: CompassParameters, q: Array) -> Array:
-    """Diagonal of ``d^2H/dq^2``, ``l (-cos(th_s + sigma), cos(th_ns + sigma))`` [m/rad^2]
-    (the Hessian is diagonal)."""
-    slope, leg = params.slope, params.leg_length
-    return leg * np.stack([-np.cos(q[..., 0] + slope), np.cos(q[..., 1] + slope)], axis=-1)
-
-
-def foot_height_third_diagonal(params: CompassParameters, q: Array) -> Array:
-    """Diagonal of ``d^3H/dq^3`` contracted with ``1``: ``l (sin(th_s + sigma),
-    -sin(th_ns + sigma))`` [m/rad^3] (the impact-rate row's Hessian is this times ``dq``)."""
-    slope, leg = params.slope, params.leg_length
-    return leg * np.stack([np.sin(q[..., 0] + slope), -np.sin(q[..., 1] + slope)], axis=-1)
-
-
-def step_length_gradient(params: CompassParameters, q: Array) -> Array:
-    """``dd/dq`` of the step length ``d = l (sin(th_ns + sigma) - sin(th_s + sigma))`` with
-    the swing foot ahead: ``l (-cos(th_s + sigma), cos(th_ns + sigma))`` [m/rad]."""
-    slope, leg = params.slope, params.leg_length
-    return leg * np.stack([-np.cos(q[..., 0] + slope), np.cos(q[..., 1] + slope)], axis=-1)
-
-
-def step_length_hessian_diagonal(params: CompassParameters, q: Array) -> Array:
-    """Diagonal of ``d^2d/dq^2``, ``l (sin(th_s + sigma), -sin(th_ns + sigma))`` [m/rad^2]."""
-    slope, leg = params.slope, params.leg_length
-    return leg * np.stack([np.sin(q[..., 0] + slope), -np.sin(q[..., 1] + slope)], axis=-1)
 
 
 def dynamics_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> SlotJacobians:
@@ -269,10 +232,10 @@ def boundary_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None:
     tr.add(rv, lay.col("start_velocity", c2), 1.0)
     tr.add(rv[:, None], qn_cols[None, :], -np.outer(dp @ vt, dc))
     tr.add(rv[:, None], lay.col("end_velocity", c2)[None, :], -pm)
-    tr.add(lay.row("length"), qn_cols, step_length_gradient(lay.params, qn))
+    tr.add(lay.row("length"), qn_cols, ground_distance_gradient(lay.params, qn))
     tr.add(lay.row("length"), lay.col("step_length"), -1.0)
-    tr.add(lay.row("rate"), qn_cols, foot_height_hessian_diagonal(lay.params, qn) * vt)
-    tr.add(lay.row("rate"), lay.col("end_velocity", c2), foot_height_gradient(lay.params, qn))
+    tr.add(lay.row("rate"), qn_cols, swing_foot_height_hessian_diagonal(lay.params, qn) * vt)
+    tr.add(lay.row("rate"), lay.col("end_velocity", c2), swing_foot_height_gradient(lay.params, qn))
     tr.add(lay.row("rate"), lay.col("impact_rate"), -1.0)
 
 
@@ -287,7 +250,7 @@ def clearance_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> None
         tr.add(
             rc[:, None],
             lay.qcol(ki[:, None], c2[None, :]),
-            foot_height_gradient(lay.params, q[1:-1]),
+            swing_foot_height_gradient(lay.params, q[1:-1]),
         )
         tr.add(rc, lay.col("clearance", ki - 1), -1.0)
 
@@ -445,14 +408,14 @@ def boundary_hessian(lay: GaitLayout, v: dict[str, Any], lam: Array, tr: Triplet
     qn, vt = q[-1], v["end_velocity"]
     m_len = lam[lay.row_slices["length"]][0]
     m_rate = lam[lay.row_slices["rate"]][0]
-    diag = m_len * step_length_hessian_diagonal(lay.params, qn) + m_rate * (
-        foot_height_third_diagonal(lay.params, qn) * vt
+    diag = m_len * ground_distance_hessian_diagonal(lay.params, qn) + m_rate * (
+        swing_foot_height_third_diagonal(lay.params, qn) * vt
     )
     tr.add(qnc, qnc, diag)
     tr.add(
         qnc,
         lay.col("end_velocity", c2),
-        m_rate * foot_height_hessian_diagonal(lay.params, qn),
+        m_rate * swing_foot_height_hessian_diagonal(lay.params, qn),
         sym=True,
     )
     mv = lam[lay.row_slices["reset_dq"]]
@@ -475,7 +438,7 @@ def clearance_hessian(lay: GaitLayout, v: dict[str, Any], lam: Array, tr: Triple
         ki = np.arange(1, n)
         mc = lam[lay.row_slices["clearance"]]
         tr.add(lay.qcol(ki[:, None], c2[None, :]), lay.qcol(ki[:, None], c2[None, :]),
-               mc[:, None] * foot_height_hessian_diagonal(lay.params, q[1:-1]))  # fmt: skip
+               mc[:, None] * swing_foot_height_hessian_diagonal(lay.params, q[1:-1]))  # fmt: skip
 
 
 def objective_hessian(lay: GaitLayout, v: dict[str, Any], obj_factor: float, tr: Triplets) -> None:
@@ -489,7 +452,7 @@ def objective_hessian(lay: GaitLayout, v: dict[str, Any], obj_factor: float, tr:
     # -- objective: obj_factor * S / (W d(q_N))
     d = float(ground_distance(lay.params, qn))
     s = float(np.sum(v["work_positive"]) + np.sum(v["work_negative"]))
-    gd = step_length_gradient(lay.params, qn)
+    gd = ground_distance_gradient(lay.params, qn)
     w = lay.weight
     wcols = lay.flat_columns
     cross = -obj_factor / (w * d * d)
@@ -500,7 +463,7 @@ def objective_hessian(lay: GaitLayout, v: dict[str, Any], obj_factor: float, tr:
         / w
         * (
             2.0 * np.outer(gd, gd) / d**3
-            - np.diag(step_length_hessian_diagonal(lay.params, qn)) / d**2
+            - np.diag(ground_distance_hessian_diagonal(lay.params, qn)) / d**2
         )
     )
     tr.add(qnc[:, None], qnc[None, :], hqq)
