@@ -65,15 +65,11 @@ def closed_form_impact_jacobian(params: CompassParameters, x: ArrayLike) -> Arra
 
     ``dR/dx = [[S, 0], [dP/dtheta dtheta^-, P]]``; ``P`` depends on ``theta`` only through
     ``c = cos(th_s - th_ns)`` and ``Q^\pm`` are affine in ``c``:
-    ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)``, ``dc/dtheta = (-sin(th_s - th_ns),
-    sin(th_s - th_ns))``.
+    ``dP/dc = (Q^+)^{-1}(dQ^-/dc - dQ^+/dc P)`` (:func:`impact_velocity_matrix_derivatives`),
+    ``dc/dtheta = (-sin(th_s - th_ns), sin(th_s - th_ns))``.
     """
     x = np.asarray(x, dtype=float).reshape(4)
-    model = AnalyticCompassModel(params)
-    q_plus, q_minus = model.impact_matrices(x[:2])
-    dq_plus_dc, dq_minus_dc = model.impact_matrices_cos_derivatives()
-    p = np.linalg.solve(q_plus, q_minus)
-    dp_dc = np.linalg.solve(q_plus, dq_minus_dc - dq_plus_dc @ p)
+    p, dp_dc, _ = impact_velocity_matrix_derivatives(params, x[:2])
     s = np.sin(x[0] - x[1])
     dc_dtheta = np.array([-s, s])
     jac = np.zeros((4, 4))
