@@ -1,6 +1,6 @@
 """Benchmark: the same DMOC NLP, from the same initial guess, with four solvers.
 
-* ``sqp``: our hand-written SQP on ProxSuite (:func:`compass_dmoc.sqp.solve_sqp`);
+* ``sqp``: our hand-written SQP on ProxSuite (:func:`compass_dmoc.solvers.sqp.solve_sqp`);
 * ``sqp-direct``: the same SQP with each QP (this NLP has no inequality rows) solved by a
   banded LU of its KKT system instead of ProxQP (``qp_direct=True``, a reference: what
   ProxQP costs on top of one factorization), in the same run;
@@ -23,7 +23,7 @@ N = 100 (more than 3 minutes per solve here), and not beyond ``--slsqp-max-inter
 (default 100; at N = 400 it had not finished after 5 minutes). ``--solvers`` picks a
 subset (e.g. ``--solvers sqp,ipopt-casadi`` while iterating). The SQP's first solve
 at each N builds the QP's symbolic lifting (cached per pattern, see
-:mod:`compass_dmoc.sqp`); ``wall_times_s`` lists every repeat, the first included.
+:mod:`compass_dmoc.solvers.sqp`); ``wall_times_s`` lists every repeat, the first included.
 
 Run: ``make bench`` (or ``python bench/dmoc_solvers.py --out bench/results``).
 """
@@ -48,7 +48,7 @@ from ipopt_adapter import solve_cyipopt  # noqa: E402
 from compass_dmoc.control.symmetries import controlled_symmetries_limit_cycle  # noqa: E402
 from compass_dmoc.dmoc import DMOCProblem  # noqa: E402
 from compass_dmoc.io import atomic_write_json  # noqa: E402
-from compass_dmoc.sqp import SQPOptions, solve_sqp  # noqa: E402
+from compass_dmoc.solvers import SQPOptions, solve_sqp  # noqa: E402
 
 Row = dict[str, Any]
 SOLVERS = ("sqp", "sqp-direct", "ipopt-callbacks", "ipopt-casadi", "slsqp")

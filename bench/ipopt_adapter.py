@@ -1,5 +1,5 @@
 """Shared pieces of the solver benchmarks: IPOPT through cyipopt on an NLP in
-:func:`compass_dmoc.sqp.solve_sqp`'s protocol (our callbacks), and interleaved timing.
+:func:`compass_dmoc.solvers.sqp.solve_sqp`'s protocol (our callbacks), and interleaved timing.
 
 The NLP (``objective``, ``gradient``, ``constraints`` = 0, sparse ``jacobian``,
 ``lagrangian_hessian(z, lam[, obj_factor])``, ``bounds``, ``linear_inequalities``) is

@@ -60,8 +60,8 @@ from .gait_file import Gait, robot_record
 from .model import AnalyticCompassModel
 from .paper import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
 from .parameters import CompassParameters
+from .solvers import SQPOptions, SQPResult, solve_sqp
 from .sparsity import SparsityPattern
-from .sqp import SQPOptions, SQPResult, solve_sqp
 
 Array = NDArray[np.float64]
 

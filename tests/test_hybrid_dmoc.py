@@ -267,7 +267,7 @@ def test_envelope_gradient_matches_finite_differences_of_inner_optima() -> None:
 
 def test_nested_started_at_the_one_shot_optimum_stays_there(small_full_solution) -> None:  # type: ignore[no-untyped-def]
     from compass_dmoc.hybrid_dmoc import solve_nested
-    from compass_dmoc.sqp import SQPOptions
+    from compass_dmoc.solvers import SQPOptions
 
     # start from trust-constr's (interior-point) one-shot optimum: our active-set SQP's lands
     # exactly on a grazing clearance row, where the inner value function J*(p) has a kink

@@ -1,4 +1,4 @@
-"""Our SQP (compass_dmoc.sqp) on the one-shot periodic-gait NLP: the default of solve_nlp,
+"""Our SQP (compass_dmoc.solvers.sqp) on the one-shot periodic-gait NLP: the default of solve_nlp,
 agreement with SciPy's trust-constr, guard/reset at its solution, and the globalization
 options it needs on a planted LP-like, badly scaled problem."""
 
@@ -22,7 +22,7 @@ from compass_dmoc.hybrid_dmoc import (
     solve_nlp,
     variable_scales,
 )
-from compass_dmoc.sqp import SQPOptions, solve_sqp
+from compass_dmoc.solvers import SQPOptions, solve_sqp
 
 N_SMALL = 8
 

@@ -1,4 +1,4 @@
-"""The QP layer of the SQP (:class:`compass_dmoc.sqp._QP`): each route (banded KKT solve,
+"""The QP layer of the SQP (:class:`compass_dmoc.solvers.sqp.qp._QP`): each route (banded KKT solve,
 sparse ProxQP plain and lifted, dense ProxQP) against hand-computed KKT points and against
 each other."""
 
@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from compass_dmoc.sqp import _QP, DIRECT_SOLVED, SQPOptions, _BandedKKT, _kkt_for
+from compass_dmoc.solvers import SQPOptions
+from compass_dmoc.solvers.sqp.lifting import _BandedKKT, _kkt_for
+from compass_dmoc.solvers.sqp.qp import _QP, DIRECT_SOLVED
 
 # ProxQP stops on primal and dual residuals alone; complementarity is tested only with its
 # duality-gap check (without it the QP below ends 3.5e-6 off its KKT point, reported SOLVED)

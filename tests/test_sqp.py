@@ -10,7 +10,9 @@ import scipy.sparse as sp
 from scipy.optimize import minimize
 
 from compass_dmoc.hybrid_dmoc import GAIT_SQP_OPTIONS
-from compass_dmoc.sqp import SQPOptions, _Evaluator, _restoration, solve_sqp
+from compass_dmoc.solvers import SQPOptions, solve_sqp
+from compass_dmoc.solvers.sqp.evaluator import _Evaluator
+from compass_dmoc.solvers.sqp.restoration import _restoration
 
 
 class SmallProblem:

@@ -13,13 +13,12 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from compass_dmoc.hybrid_dmoc import GAIT_SQP_OPTIONS
-from compass_dmoc.sqp import (
-    SQPOptions,
+from compass_dmoc.solvers import SQPOptions, solve_sqp
+from compass_dmoc.solvers.sqp.convexity import (
     _bound_curvature,
     _inertia_delta,
     _negative_curvature_count,
     _shifted,
-    solve_sqp,
 )
 
 

@@ -28,7 +28,7 @@ from ..dmoc import OBJECTIVES, DMOCProblem, effort_integrals, mesh_study, solve_
 from ..io import atomic_write_json
 from ..paper import PAPER
 from ..parameters import CompassParameters
-from ..sqp import SQPOptions
+from ..solvers import SQPOptions
 from . import MAX_INTERVALS, HelpFormatter, UserError, check_count
 from .robot import add_robot_arguments, load_robot
 

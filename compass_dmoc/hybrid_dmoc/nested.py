@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import lsq_linear
 
 from ..gait_file import Gait
-from ..sqp import SQPOptions, SQPResult, solve_sqp
+from ..solvers import SQPOptions, SQPResult, solve_sqp
 from .problem import PeriodicGaitProblem, crossing_node, resample_path
 from .seeds import controlled_symmetries_guess
 from .settings import GaitSettings

@@ -17,7 +17,7 @@ from ..conventions import ACTUATOR_NAMES, input_names, state_to_dict
 from ..gait_file import Gait
 from ..hybrid import ground_distance
 from ..parameters import CompassParameters
-from ..sqp import SQPOptions
+from ..solvers import SQPOptions
 from .nested import solve_nested
 from .problem import PeriodicGaitProblem, crossing_node, resample_path
 from .seeds import (

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..conventions import Actuation
 from ..parameters import CompassParameters
-from ..sqp import SQPOptions
+from ..solvers import SQPOptions
 
 FORMULATIONS: tuple[str, str] = ("one-shot", "nested")
 

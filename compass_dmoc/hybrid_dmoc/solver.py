@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
-from ..sqp import SQPOptions, solve_sqp
+from ..solvers import SQPOptions, solve_sqp
 
 Array = NDArray[Any]
 

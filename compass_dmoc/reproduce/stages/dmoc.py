@@ -14,7 +14,7 @@ from ... import plots
 from ...control.symmetries import controlled_symmetries_limit_cycle
 from ...dmoc import DMOCProblem, effort_integrals, solve_dmoc
 from ...parameters import CompassParameters
-from ...sqp import SQPOptions
+from ...solvers import SQPOptions
 from ..report import cmp, fmt, fmt_paper, fmt_rel, val
 from ..stage import Stage, StageContext
 
@@ -57,7 +57,9 @@ def _dmoc_run(ctx: StageContext) -> None:
         f"SQP {sol.status} after {sol.sqp.iterations} iterations, stationarity "
         f"{sol.sqp.stationarity:.2e}, violation {sol.sqp.violation:.2e}, {sol.sqp.time_total:.2f} s"
     )
-    ctx.setting("solver", "hand-written SQP (compass_dmoc.sqp), QP subproblems by ProxSuite ProxQP")
+    ctx.setting(
+        "solver", "hand-written SQP (compass_dmoc.solvers.sqp), QP subproblems by ProxSuite ProxQP"
+    )
     if not sol.converged:
         ctx.warn(
             f"the SQP did not converge on N = {n} (status {sol.status}: {sol.sqp.message}); the "

@@ -40,7 +40,7 @@ def _mesh_run(ctx: StageContext) -> None:
         guess=lambda prob: prob.initial_guess_from(cs.time, cs.q, cs.u),
         printer=ctx.log,
     )
-    ctx.setting("solver", "hand-written SQP (compass_dmoc.sqp), default SQPOptions")
+    ctx.setting("solver", "hand-written SQP (compass_dmoc.solvers.sqp), default SQPOptions")
     for n, obj, j, status in zip(
         study.intervals, study.objective, study.int_norm_u, study.status, strict=True
     ):

@@ -97,10 +97,10 @@ def _opt_run(ctx: StageContext) -> None:
     ctx.value("cs.step_length", cs_cot.step_length, "m", "controlled-symmetries step length")
     ctx.setting(
         "solver",
-        "one-shot periodic NLP (compass_dmoc.hybrid_dmoc) solved by our SQP (compass_dmoc.sqp, "
-        "ProxQP subproblems) with exact sparse derivatives, SciPy trust-constr finishing where "
-        "the SQP does not converge (each gait's solver_method says which); validation: guard "
-        "check, replay in the hybrid simulation, eta at N and 2N",
+        "one-shot periodic NLP (compass_dmoc.hybrid_dmoc) solved by our SQP "
+        "(compass_dmoc.solvers.sqp, ProxQP subproblems) with exact sparse derivatives, SciPy "
+        "trust-constr finishing where the SQP does not converge (each gait's solver_method "
+        "says which); validation: guard check, replay in the hybrid simulation, eta at N and 2N",
     )
     results = _solve_gaits(ctx, params)
     for (key, _, paper, figures), (r, cpu) in zip(_OPTIMAL_GAITS, results, strict=True):
