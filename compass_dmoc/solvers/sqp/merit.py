@@ -28,6 +28,15 @@ def _l1_infeasibility(pt: dict[str, Any]) -> float:
     return val
 
 
+def _merit(pt: dict[str, Any], weights: Any) -> float:
+    """The l1 merit ``f + nu (||c||_1 + sum(ineq))`` of a point, for a scalar ``nu``, or
+    ``f + nu_c^T |c| + nu_in^T ineq`` for one weight per row (``penalty="powell"``,
+    ``weights = (nu_c, nu_in)``)."""
+    if isinstance(weights, tuple):  # one weight per row (penalty="powell")
+        return pt["f"] + float(weights[0] @ np.abs(pt["c"])) + float(weights[1] @ pt["ineq"])
+    return pt["f"] + weights * _l1_infeasibility(pt)
+
+
 def _powell_penalties(
     nu: tuple[Array, Array] | None, y: Array, z: Array, opts: SQPOptions, relax: bool
 ) -> tuple[Array, Array]:

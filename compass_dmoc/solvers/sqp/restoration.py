@@ -14,13 +14,13 @@ import math
 import sys
 import time
 from dataclasses import replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..nlp import Array
+from ..nlp import NLP, Array
 from .evaluator import _abs_max, _Evaluator, _finite
 from .options import SQPOptions
 from .qp import _QP
@@ -103,8 +103,19 @@ def _solve_in_units_of_c(
     return ok, s * x, s * z
 
 
+class RestorationResult(NamedTuple):
+    """Outcome of :func:`_restoration`: ``state`` is ``"feasible"``, ``"infeasible"`` or
+    ``"stalled"``; ``point`` the last point (with derivatives), ``qp_time`` [s] the time in
+    its QP solves."""
+
+    state: str
+    point: dict[str, Any]
+    message: str
+    qp_time: float
+
+
 def _restoration(
-    problem: Any,
+    problem: NLP,
     ev: _Evaluator,
     pt: dict[str, Any],
     c_in: sp.csc_matrix | None,
@@ -112,7 +123,7 @@ def _restoration(
     up: Array,
     opts: SQPOptions,
     dense: bool,
-) -> tuple[str, dict[str, Any], str, float]:
+) -> RestorationResult:
     r"""Newton / Levenberg-Marquardt on ``theta(x) = 1/2 ||c(x)||^2`` under ``lo <= C x <= up``.
 
     Newton's step (exact Hessian ``J^T J + sum_i c_i grad^2 c_i``, the second term from the
@@ -126,8 +137,6 @@ def _restoration(
     tol_infeasible`` while five Newton steps reduced ``theta`` by less than 1%.
     (Where ``c`` tends to zero, Gauss-Newton converges fast, so a feasible problem does
     not stall.)
-
-    Returns ``("feasible" | "infeasible" | "stalled", point, message, qp_time)``.
     """
     m_in = lo.size
     cur = dict(pt)
@@ -137,22 +146,14 @@ def _restoration(
     t_qp = 0.0
     thetas: list[float] = []
     lm_shift: float | None = None
-    # the restoration QPs (diagonal Hessian, a fresh QP per step) take ProxQP's own mu_eq
-    # schedule and its usual budget: the small one some NLPs give the SQP's QPs (to
-    # abandon nonconvex ones early) left these convex QPs unfinished
-    rest_opts = replace(
-        opts, qp_lift_hessian=False, qp_mu_eq=1e-8, qp_mu_decrease=True, qp_eps_primal_inf=0.0,
-        qp_max_iter=max(opts.qp_max_iter, RESTORATION_QP_MAX_ITER), qp_settings=(),
-    )  # fmt: skip
-    newton_opts = replace(rest_opts, qp_max_iter=RESTORATION_NEWTON_QP_MAX_ITER)
-    n = pt["x"].size
+    rest_opts, newton_opts = _restoration_options(opts)
     for _ in range(opts.restoration_iterations):
         c, jac = cur["c"], cur["J"]
         theta = 0.5 * float(c @ c)
         if float(np.max(np.abs(c), initial=0.0)) <= opts.tol_violation and not np.any(
             cur["ineq"] > opts.tol_violation
         ):
-            return "feasible", cur, "restoration reached a feasible point", t_qp
+            return RestorationResult("feasible", cur, "restoration reached a feasible point", t_qp)
         grad = jac.T @ c
         jscale = max(1.0, float(spla.norm(jac, np.inf)))
         cnorm = float(np.linalg.norm(c))
@@ -160,72 +161,23 @@ def _restoration(
         # c = 0 with a violated linear row: no stationary point of ||c||^2 to certify
         ratio = float(np.max(np.abs(kkt), initial=0.0)) / (jscale * cnorm) if cnorm else math.inf
         thetas.append(theta)
-        stalled = len(thetas) > 5 and thetas[-6] - theta <= 1e-2 * theta
-        cmax = float(np.max(np.abs(c), initial=0.0))
-        if (stalled or ratio <= 1e-12) and cmax <= RESTORATION_ROUNDOFF * opts.tol_violation:
-            # the round-off floor of c, not a minimum of the violation away from zero
-            # (measured on the gait NLP: "infeasible" at ||c|| = 1.5e-9); no certificate
-            # either way (continuing the SQP from here re-met the same failing QPs)
-            return (
-                "stalled",
-                cur,
-                f"restoration stalled at the round-off floor, ||c||_inf = {cmax:.1e}",
-                t_qp,
-            )
-        if ratio <= 1e-12 or (stalled and ratio <= opts.tol_infeasible):
-            return (
-                "infeasible",
-                cur,
-                "stationary point of the constraint violation with ||c||_inf = "
-                f"{float(np.max(np.abs(c))):.3e}",
-                t_qp,
-            )
+        verdict = _verdict(c, ratio, thetas, theta, opts)
+        if verdict is not None:
+            return RestorationResult(verdict[0], cur, verdict[1], t_qp)
         cx = c_in @ cur["x"] if c_in is not None else None
         lo_d = lo - cx if cx is not None else None
         up_d = up - cx if cx is not None else None
-        d = None
-        # Newton's step if ProxQP finishes it within a small budget and it has positive
-        # curvature, else Levenberg-Marquardt on the Gauss-Newton model. Measured: on the
-        # gait NLP (d >= 0.9 m, |u| <= 5 N m, N = 24) Newton with the exact Hessian
-        # shifted until convex crept (||c|| falling 0.1 % per step; 30-5000 ProxQP
-        # iterations per QP, 5 s of QPs in 29 steps), LM took 49 QPs, 0.24 s; on the
-        # hip-only DMOC (N = 25) Newton certifies in a few steps, LM did not in 60
-        w0 = sp.csc_matrix(problem.lagrangian_hessian(cur["x"], np.zeros(c.size)))
-        h_exact = jac.T @ jac + sp.csc_matrix(problem.lagrangian_hessian(cur["x"], c)) - w0
-        t0 = time.perf_counter()
-        qp = _QP(n, 0, m_in, dense, newton_opts)
-        ok, dd, zq = _solve_in_units_of_c(qp, c, h_exact.tocsc(), grad, None, None, c_in,
-                                          lo_d, up_d, (np.zeros(n), np.zeros(0), z))  # fmt: skip
-        t_qp += time.perf_counter() - t0
-        delta = 0.0
-        if ok and float(dd @ (h_exact @ dd)) >= opts.kappa * float(dd @ dd):
-            d, z = dd, zq
-        if d is None and lm_shift is None:
-            lm_shift = 1e-10 * jscale**2
-        for k in range(RESTORATION_LM_SHIFTS if d is None else 0):
-            assert lm_shift is not None
-            delta = lm_shift * 100.0**k
-            t0 = time.perf_counter()
-            found = _restoration_step(jac, c, delta, c_in, lo_d, up_d, z, dense, rest_opts)
-            t_qp += time.perf_counter() - t0
-            if found is not None:
-                d, z = found
-                break
+        # the first Levenberg-Marquardt shift; once a shift was tried, the update below
+        shift = lm_shift if lm_shift is not None else 1e-10 * jscale**2
+        qp_rows = (c_in, lo_d, up_d)
+        d, z, delta, t_qp = _restoration_direction(
+            problem, cur, grad, qp_rows, z, shift, dense, (rest_opts, newton_opts), t_qp
+        )
         if d is None:
-            return "stalled", cur, "restoration QP failed", t_qp
-        alpha = 1.0
-        slope = float(grad @ d)
-        new = None
-        for _ in range(opts.max_backtracks):
-            trial = ev.point(cur["x"] + alpha * d)
-            if _finite(trial["c"]) and (
-                0.5 * float(trial["c"] @ trial["c"]) <= theta + 1e-4 * alpha * min(slope, 0.0)
-            ):
-                new = trial
-                break
-            alpha *= 0.5
+            return RestorationResult("stalled", cur, "restoration QP failed", t_qp)
+        new, alpha = _restoration_backtrack(ev, cur, d, float(grad @ d), theta, opts)
         if new is None:
-            return (
+            return RestorationResult(
                 "infeasible" if cnorm > 1e3 * opts.tol_violation else "stalled",
                 cur,
                 f"restoration cannot reduce ||c|| = {cnorm:.3e} further",
@@ -242,4 +194,98 @@ def _restoration(
             lm_shift = max(1e-16 * jscale**2, delta / 10.0) if alpha == 1.0 else 10.0 * delta
         ev.derivatives(new)
         cur = new
-    return "stalled", cur, "restoration did not converge", t_qp
+    return RestorationResult("stalled", cur, "restoration did not converge", t_qp)
+
+
+def _restoration_options(opts: SQPOptions) -> tuple[SQPOptions, SQPOptions]:
+    """The options of the Levenberg-Marquardt QPs and of Newton's step's QP."""
+    # the restoration QPs (diagonal Hessian, a fresh QP per step) take ProxQP's own mu_eq
+    # schedule and its usual budget: the small one some NLPs give the SQP's QPs (to
+    # abandon nonconvex ones early) left these convex QPs unfinished
+    rest_opts = replace(
+        opts, qp_lift_hessian=False, qp_mu_eq=1e-8, qp_mu_decrease=True, qp_eps_primal_inf=0.0,
+        qp_max_iter=max(opts.qp_max_iter, RESTORATION_QP_MAX_ITER), qp_settings=(),
+    )  # fmt: skip
+    return rest_opts, replace(rest_opts, qp_max_iter=RESTORATION_NEWTON_QP_MAX_ITER)
+
+
+def _verdict(
+    c: Array, ratio: float, thetas: list[float], theta: float, opts: SQPOptions
+) -> tuple[str, str] | None:
+    """``("stalled" | "infeasible", message)`` where the restoration stops at this point
+    (``ratio``: the relative stationarity of ``theta``), None where it goes on."""
+    stalled = len(thetas) > 5 and thetas[-6] - theta <= 1e-2 * theta
+    cmax = float(np.max(np.abs(c), initial=0.0))
+    if (stalled or ratio <= 1e-12) and cmax <= RESTORATION_ROUNDOFF * opts.tol_violation:
+        # the round-off floor of c, not a minimum of the violation away from zero
+        # (measured on the gait NLP: "infeasible" at ||c|| = 1.5e-9); no certificate
+        # either way (continuing the SQP from here re-met the same failing QPs)
+        return "stalled", f"restoration stalled at the round-off floor, ||c||_inf = {cmax:.1e}"
+    if ratio <= 1e-12 or (stalled and ratio <= opts.tol_infeasible):
+        return (
+            "infeasible",
+            "stationary point of the constraint violation with ||c||_inf = "
+            f"{float(np.max(np.abs(c))):.3e}",
+        )
+    return None
+
+
+def _restoration_direction(
+    problem: NLP,
+    cur: dict[str, Any],
+    grad: Array,
+    qp_rows: tuple[sp.csc_matrix | None, Array | None, Array | None],
+    z: Array,
+    lm_shift: float,
+    dense: bool,
+    both_opts: tuple[SQPOptions, SQPOptions],
+    t_qp: float,
+) -> tuple[Array | None, Array, float, float]:
+    """The restoration step from ``cur``: ``(d, z, delta, t_qp)``, ``d`` None when no QP
+    gave one (``delta``: the Levenberg-Marquardt shift, 0 for Newton's step)."""
+    rest_opts, newton_opts = both_opts
+    c_in, lo_d, up_d = qp_rows
+    c, jac = cur["c"], cur["J"]
+    n, m_in = cur["x"].size, z.size
+    d = None
+    # Newton's step if ProxQP finishes it within a small budget and it has positive
+    # curvature, else Levenberg-Marquardt on the Gauss-Newton model. Measured: on the
+    # gait NLP (d >= 0.9 m, |u| <= 5 N m, N = 24) Newton with the exact Hessian
+    # shifted until convex crept (||c|| falling 0.1 % per step; 30-5000 ProxQP
+    # iterations per QP, 5 s of QPs in 29 steps), LM took 49 QPs, 0.24 s; on the
+    # hip-only DMOC (N = 25) Newton certifies in a few steps, LM did not in 60
+    w0 = sp.csc_matrix(problem.lagrangian_hessian(cur["x"], np.zeros(c.size)))
+    h_exact = jac.T @ jac + sp.csc_matrix(problem.lagrangian_hessian(cur["x"], c)) - w0
+    t0 = time.perf_counter()
+    qp = _QP(n, 0, m_in, dense, newton_opts)
+    ok, dd, zq = _solve_in_units_of_c(qp, c, h_exact.tocsc(), grad, None, None, c_in,
+                                      lo_d, up_d, (np.zeros(n), np.zeros(0), z))  # fmt: skip
+    t_qp += time.perf_counter() - t0
+    delta = 0.0
+    if ok and float(dd @ (h_exact @ dd)) >= newton_opts.kappa * float(dd @ dd):
+        d, z = dd, zq
+    for k in range(RESTORATION_LM_SHIFTS if d is None else 0):
+        delta = lm_shift * 100.0**k
+        t0 = time.perf_counter()
+        found = _restoration_step(jac, c, delta, c_in, lo_d, up_d, z, dense, rest_opts)
+        t_qp += time.perf_counter() - t0
+        if found is not None:
+            d, z = found
+            break
+    return d, z, delta, t_qp
+
+
+def _restoration_backtrack(
+    ev: _Evaluator, cur: dict[str, Any], d: Array, slope: float, theta: float, opts: SQPOptions
+) -> tuple[dict[str, Any] | None, float]:
+    """Armijo backtracking on ``theta = 1/2 ||c||^2`` along ``d``: ``(point, alpha)``, the
+    point None when no step of ``max_backtracks`` decreases it enough."""
+    alpha = 1.0
+    for _ in range(opts.max_backtracks):
+        trial = ev.point(cur["x"] + alpha * d)
+        if _finite(trial["c"]) and (
+            0.5 * float(trial["c"] @ trial["c"]) <= theta + 1e-4 * alpha * min(slope, 0.0)
+        ):
+            return trial, alpha
+        alpha *= 0.5
+    return None, alpha
