@@ -32,8 +32,13 @@ The method, one concept per module:
 * :mod:`~compass_dmoc.solvers.sqp.convexity`: convex QPs for ProxQP (bound curvature,
   inertia test);
 * :mod:`~compass_dmoc.solvers.sqp.step`: the QP step with inertia correction;
+* :mod:`~compass_dmoc.solvers.sqp.evaluator`: the NLP at a point, and its norms;
 * :mod:`~compass_dmoc.solvers.sqp.merit`: the l1 merit function and its penalties;
+* :mod:`~compass_dmoc.solvers.sqp.linesearch`: the line search on it (second-order
+  correction, re-solves at a larger ``delta``, backtracking);
 * :mod:`~compass_dmoc.solvers.sqp.restoration`: the restoration phase (infeasibility);
+* :mod:`~compass_dmoc.solvers.sqp.state`: what one solve holds (set-up, state, best
+  iterate);
 * :mod:`~compass_dmoc.solvers.sqp.loop`: :func:`solve_sqp`, the regularized steps and the
   termination test.
 

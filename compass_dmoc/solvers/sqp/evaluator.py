@@ -8,13 +8,13 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ..nlp import Array
+from ..nlp import NLP, Array
 
 
 class _Evaluator:
     """Caches f, grad f, c, J at the current iterate."""
 
-    def __init__(self, problem: Any, c_in: sp.csc_matrix | None, lo: Array, up: Array):
+    def __init__(self, problem: NLP, c_in: sp.csc_matrix | None, lo: Array, up: Array):
         self.p = problem
         self.c_in, self.lo, self.up = c_in, lo, up
 

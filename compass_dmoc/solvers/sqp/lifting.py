@@ -57,6 +57,21 @@ def _pattern(
     return (a.indptr.tobytes(), a.indices.tobytes()), rows, cols
 
 
+def _blocks(
+    ei: NDArray[np.int64], ej: NDArray[np.int64], n: int, max_block: int
+) -> NDArray[np.int64]:
+    """The block of each of the ``n`` variables, given the couplings ``(ei, ej)`` of ``H``."""
+    # blocks: consecutive runs of max_block variables along a reverse Cuthill-McKee
+    # order of the graph of H (so that coupled variables tend to share a block); an
+    # entry inside a block is kept, one between blocks is lifted. A block-diagonal
+    # Hessian keeps the Schur complement as sparse as a diagonal one does.
+    graph = sp.csr_matrix((np.ones(ei.size), (ei, ej)), shape=(n, n))
+    rcm = reverse_cuthill_mckee((graph + graph.T).tocsr(), symmetric_mode=True)
+    block = np.empty(n, dtype=np.int64)
+    block[np.asarray(rcm, dtype=np.int64)] = np.arange(n) // max(1, max_block)
+    return block
+
+
 class _Lifting:
     r"""The QP with a diagonal Hessian that ProxQP's sparse backend factorizes fast.
 
@@ -92,14 +107,7 @@ class _Lifting:
         h_cols = np.repeat(np.arange(n), np.diff(h.indptr))
         off_idx = np.flatnonzero(h.indices < h_cols)  # strict upper triangle in h.data
         ei, ej = h.indices[off_idx].astype(np.int64), h_cols[off_idx].astype(np.int64)
-        # blocks: consecutive runs of max_block variables along a reverse Cuthill-McKee
-        # order of the graph of H (so that coupled variables tend to share a block); an
-        # entry inside a block is kept, one between blocks is lifted. A block-diagonal
-        # Hessian keeps the Schur complement as sparse as a diagonal one does.
-        graph = sp.csr_matrix((np.ones(ei.size), (ei, ej)), shape=(n, n))
-        rcm = reverse_cuthill_mckee((graph + graph.T).tocsr(), symmetric_mode=True)
-        block = np.empty(n, dtype=np.int64)
-        block[np.asarray(rcm, dtype=np.int64)] = np.arange(n) // max(1, max_block)
+        block = _blocks(ei, ej, n, max_block)
         keep = block[ei] == block[ej]
         self.kept_idx, self.lift_idx = off_idx[keep], off_idx[~keep]
         self.rows, self.cols = ei[~keep], ej[~keep]

@@ -184,17 +184,22 @@ def _restoration(
                 t_qp,
             )
         if opts.verbose:
-            print(
-                f"     restoration ||c||={cnorm:.3e} |J^T c|={np.max(np.abs(kkt)):.3e} "
-                f"alpha={alpha:.1e} delta={delta:.1e}",
-                file=sys.stderr,
-            )
+            _print_step(cnorm, kkt, alpha, delta)
         # the usual Levenberg-Marquardt update: a full step trusts the model more
         if delta > 0.0:
             lm_shift = max(1e-16 * jscale**2, delta / 10.0) if alpha == 1.0 else 10.0 * delta
         ev.derivatives(new)
         cur = new
     return RestorationResult("stalled", cur, "restoration did not converge", t_qp)
+
+
+def _print_step(cnorm: float, kkt: Array, alpha: float, delta: float) -> None:
+    """One line of the verbose log per restoration step."""
+    print(
+        f"     restoration ||c||={cnorm:.3e} |J^T c|={np.max(np.abs(kkt)):.3e} "
+        f"alpha={alpha:.1e} delta={delta:.1e}",
+        file=sys.stderr,
+    )
 
 
 def _restoration_options(opts: SQPOptions) -> tuple[SQPOptions, SQPOptions]:
