@@ -1,4 +1,4 @@
-"""Our SQP (compass_dmoc.sqp) on the one-shot periodic-gait NLP: the default of solve_nlp,
+"""Our SQP (compass_dmoc.solvers.sqp) on the one-shot periodic-gait NLP: the default of solve_nlp,
 agreement with SciPy's trust-constr, guard/reset at its solution, and the globalization
 options it needs on a planted LP-like, badly scaled problem."""
 
@@ -19,7 +19,7 @@ from compass_dmoc.design import (
 )
 from compass_dmoc.hybrid import closed_form_impact_map
 from compass_dmoc.ocp import GaitSettings, PeriodicGaitProblem, crossing_node, resample_path
-from compass_dmoc.sqp import SQPOptions, solve_sqp
+from compass_dmoc.solvers import SQPOptions, solve_sqp
 
 N_SMALL = 8
 

@@ -19,7 +19,7 @@ from ..ocp.costs import effort_integrals
 from ..ocp.dmoc import DMOCProblem, nodal_inputs
 from ..paper import PAPER_CS_POST_IMPACT, PAPER_CS_PRE_IMPACT, PAPER_CS_STEP_TIME
 from ..parameters import CompassParameters
-from ..sqp import SQPOptions, SQPResult, solve_sqp
+from ..solvers import SQPOptions, SQPResult, solve_sqp
 
 Array = NDArray[np.float64]
 
@@ -105,7 +105,7 @@ def solve_dmoc(
     options: SQPOptions | None = None,
     verbose: bool = False,
 ) -> DMOCSolution:
-    """Solve ``problem`` with :func:`compass_dmoc.sqp.solve_sqp` from ``z0`` (straight
+    """Solve ``problem`` with :func:`compass_dmoc.solvers.solve_sqp` from ``z0`` (straight
     line if omitted). The ``"effort"`` objective is reached by continuation in its
     smoothing: first the squared effort from ``z0``, then ``eps`` = 1, 1e-1, ... down to
     ``problem.effort_epsilon`` N m, each stage warm-started from the previous one; the

@@ -18,7 +18,7 @@ from ..gait_file import Gait
 from ..ocp.inner_gait import BoundaryFeasibilityProblem, InnerGaitProblem
 from ..ocp.periodic_gait import PeriodicGaitProblem, crossing_node, resample_path
 from ..ocp.settings import GaitSettings
-from ..sqp import SQPOptions, SQPResult, solve_sqp
+from ..solvers import SQPOptions, SQPResult, solve_sqp
 from .kkt import kkt_fit_residual, one_shot_kkt_residual
 from .nlp import SolverReport, solve_nlp, total_violation
 from .seeds import controlled_symmetries_guess
@@ -40,7 +40,7 @@ class OuterGaitProblem:
     r"""The outer layer: boundary data ``p`` and the slacks ``(s_d, s_r)`` under the guard,
     reset, step-length and impact-rate constraints, minimizing the inner optimum ``J*(p)``.
 
-    Protocol of :func:`compass_dmoc.sqp.solve_sqp` (11 variables, 7 rows). ``objective``
+    Protocol of :func:`compass_dmoc.solvers.solve_sqp` (11 variables, 7 rows). ``objective``
     solves the inner problem (warm-started from the inner optimum at the last accepted
     point); ``gradient`` is the envelope-theorem gradient (:class:`InnerGaitProblem`); the
     Hessian is a damped BFGS model of ``J*`` (started from central differences of the

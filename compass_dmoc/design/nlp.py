@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
-from ..sqp import SQPOptions, solve_sqp
+from ..solvers import SQPOptions, solve_sqp
 
 Array = NDArray[Any]
 
@@ -31,7 +31,7 @@ class SolverReport:
 
     Attributes
     ----------
-    method : which solver produced the answer: "sqp" (our :func:`compass_dmoc.sqp.solve_sqp`),
+    method : which solver produced the answer: "sqp" (our :func:`compass_dmoc.solvers.solve_sqp`),
         "sqp+trust-constr" (the SQP did not converge, trust-constr finished: the "auto"
         default of :func:`solve_nlp`), "trust-constr" (SciPy's trust-region SQP / interior
         point, exact derivatives), or the nested formulation's description
@@ -62,7 +62,7 @@ def total_violation(problem: Any, z: Array) -> float:
 
     Parameters
     ----------
-    problem : an NLP in :func:`compass_dmoc.sqp.solve_sqp`'s protocol (``constraints``,
+    problem : an NLP in :func:`compass_dmoc.solvers.solve_sqp`'s protocol (``constraints``,
         ``bounds``, ``linear_inequalities``); z : (n_variables,) its variables
     """
     c = np.asarray(problem.constraints(z))
@@ -81,14 +81,14 @@ def total_violation(problem: Any, z: Array) -> float:
     return viol
 
 
-#: :class:`~compass_dmoc.sqp.SQPOptions` of the one-shot periodic-gait NLP (see
+#: :class:`~compass_dmoc.solvers.SQPOptions` of the one-shot periodic-gait NLP (see
 #: :func:`solve_nlp`): proximal regularization started at 1 and tied to the KKT error,
 #: a rejected step re-solved with a larger regularization before any backtrack, per-row
 #: (Powell) l1 penalties, QP second-order corrections, a 3-step nonmonotone merit test
 #: near the feasible set, least-squares initial multipliers, a relaxed linearization when
 #: no QP step exists, a small ProxQP budget (a QP that is not convex for the current
 #: ``delta`` is abandoned early and re-solved with a larger one), plain sparse ProxQP at
-#: every size (the lifted QP of :mod:`compass_dmoc.sqp` is slower here: the ``T`` column
+#: every size (the lifted QP of :mod:`compass_dmoc.solvers.sqp` is slower here: the ``T`` column
 #: couples every node; measured at N = 24: 140 vs 7 ms per solved QP). Each was needed on
 #: the fully actuated problem at N = 8..24 (measured).
 #:
@@ -107,7 +107,7 @@ def total_violation(problem: Any, z: Array) -> float:
 #: s on the first three, 15: 2.9 / 3.1 / 2.2 s; 4 outer iterations instead of 10, or 5 of
 #: 20 inner ones: more QPs fail and are resumed, 9.6 and 11.7 s on the first.)
 #:
-#: Convex QPs (``qp_bound_curvature`` 2, ``qp_inertia``; :mod:`compass_dmoc.sqp`, "Convex
+#: Convex QPs (``qp_bound_curvature`` 2, ``qp_inertia``; :mod:`compass_dmoc.solvers.sqp`, "Convex
 #: QP subproblems"). Measured, CPU, OMP_NUM_THREADS=1, validation included, ``compass-dmoc
 #: gait``: fully actuated 21.9 -> 5.9 s (QPs 203 -> 109, failed 63 -> 13; N solve 3.3 ->
 #: 1.6 s, eta 0.0087986 -> 0.0087930, a lower neighbouring optimum; 2N solve 18.4 -> 4.1
@@ -240,7 +240,7 @@ def solve_nlp(
     at all six floors fully actuated and at 0.1..0.4 m hip only (at 0.5 and 0.6 m its
     restoration phase does not converge).
 
-    ``method="sqp"``: our :func:`compass_dmoc.sqp.solve_sqp` on
+    ``method="sqp"``: our :func:`compass_dmoc.solvers.solve_sqp` on
     ``objective_scale * f`` in the scaled variables of :func:`variable_scales`, with
     :data:`GAIT_SQP_OPTIONS` (``sqp_options`` replaces them; ``max_iterations`` caps the
     iterations; ``tolerance``, if given, the scaled stationarity tolerance, else the

@@ -18,7 +18,7 @@ from ..gait_file import Gait
 from ..hybrid import ground_distance
 from ..ocp.periodic_gait import PeriodicGaitProblem, crossing_node, resample_path
 from ..ocp.settings import FORMULATIONS, GaitRequestError, GaitSettings
-from ..sqp import SQPOptions
+from ..solvers import SQPOptions
 from .nested import solve_nested
 from .nlp import GAIT_SQP_CONTINUATION_OPTIONS, SolverReport, solve_nlp
 from .seeds import (

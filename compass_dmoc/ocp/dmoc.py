@@ -97,7 +97,7 @@ def nodal_inputs(ubar: ArrayLike) -> Array:
 
 
 class DMOCProblem:
-    r"""The DMOC NLP in the form :func:`compass_dmoc.sqp.solve_sqp` takes.
+    r"""The DMOC NLP in the form :func:`compass_dmoc.solvers.solve_sqp` takes.
 
     Parameters
     ----------

@@ -74,7 +74,7 @@ open-loop replay diverges), ``|ubar_k,i| <= torque_limit`` (100 N m, on
 the interval averages that are actually applied), ``|theta| <= 1.2 rad`` and
 ``|dq| <= 15 rad/s`` at the boundaries keep the search in a physical region.
 
-Solver: our :func:`compass_dmoc.sqp.solve_sqp` with the options
+Solver: our :func:`compass_dmoc.solvers.solve_sqp` with the options
 :data:`~compass_dmoc.design.nlp.GAIT_SQP_OPTIONS` on scaled variables
 (:func:`~compass_dmoc.design.nlp.solve_nlp`, :func:`~compass_dmoc.design.nlp.variable_scales`);
 SciPy's ``trust-constr`` on the same exact derivatives stays available as
