@@ -94,33 +94,7 @@ def run(args: argparse.Namespace) -> int:
     print("controlled-symmetries limit cycle ...", file=sys.stderr)
     lc = controlled_symmetries_limit_cycle(model=model)
     if args.mesh_study:
-        cs_fine = lc.to_gait(400)
-        study = mesh_study(
-            (25, 50, 100, 200, 400),
-            args.objective,
-            lc.post_impact,
-            lc.pre_impact,
-            lc.step_time,
-            args.actuation,
-            guess=lambda prob: prob.initial_guess_from(
-                cs_fine.time, cs_fine.q, cs_fine.u, generalized=True
-            ),
-            printer=print,
-            model=model,
-        )
-        if args.json:
-            atomic_write_json(
-                args.json,
-                {
-                    "intervals": list(study.intervals),
-                    "objective": args.objective,
-                    "objective_values": list(study.objective),
-                    "int_norm_u_Nms": list(study.int_norm_u),
-                    "status": list(study.status),
-                    "observed_order": list(study.observed_order),
-                },
-            )
-        return 0 if all(s == "converged" for s in study.status) else 1
+        return _run_mesh_study(args, lc, model)
     cs = lc.to_gait(n, name="controlled symmetries")
     try:
         prob = DMOCProblem(
@@ -149,7 +123,52 @@ def run(args: argparse.Namespace) -> int:
     # the controlled-symmetries step's inputs in this actuation's input space
     u_cs = cs.u @ np.linalg.pinv(input_map(args.actuation)).T
     cs_costs = effort_integrals(u_cs, prob.h)
-    summary = {
+    summary = _summary(args, prob, sol, cs_costs, model)
+    _print_comparison(sol, cs_costs)
+    if args.json:
+        atomic_write_json(args.json, summary)
+    if args.npz:
+        sol.to_gait(f"dmoc {args.objective} N={n}").save(args.npz)
+    return 0 if sol.converged else 1
+
+
+def _run_mesh_study(args: argparse.Namespace, lc: Any, model: Any) -> int:
+    """``--mesh-study``: the DMOC optimum at N = 25 ... 400, JSON of the study."""
+    cs_fine = lc.to_gait(400)
+    study = mesh_study(
+        (25, 50, 100, 200, 400),
+        args.objective,
+        lc.post_impact,
+        lc.pre_impact,
+        lc.step_time,
+        args.actuation,
+        guess=lambda prob: prob.initial_guess_from(
+            cs_fine.time, cs_fine.q, cs_fine.u, generalized=True
+        ),
+        printer=print,
+        model=model,
+    )
+    if args.json:
+        atomic_write_json(
+            args.json,
+            {
+                "intervals": list(study.intervals),
+                "objective": args.objective,
+                "objective_values": list(study.objective),
+                "int_norm_u_Nms": list(study.int_norm_u),
+                "status": list(study.status),
+                "observed_order": list(study.observed_order),
+            },
+        )
+    return 0 if all(s == "converged" for s in study.status) else 1
+
+
+def _summary(
+    args: argparse.Namespace, prob: DMOCProblem, sol: Any, cs_costs: Any, model: Any
+) -> dict[str, Any]:
+    """The JSON summary of one DMOC solve, with units."""
+    n = prob.intervals
+    return {
         "intervals": n,
         "step_time": prob.step_time,
         "objective": args.objective,
@@ -181,6 +200,10 @@ def run(args: argparse.Namespace) -> int:
             "solve_time_s": "s",
         },
     }
+
+
+def _print_comparison(sol: Any, cs_costs: Any) -> None:
+    """The solver's outcome and the DMOC / controlled-symmetries / paper effort table."""
     print(f"status {sol.status} ({sol.sqp.message}) after {sol.sqp.iterations} SQP iterations")
     print(
         f"  stationarity {sol.sqp.stationarity:.2e}, violation {sol.sqp.violation:.2e} N m s, "
@@ -198,8 +221,3 @@ def run(args: argparse.Namespace) -> int:
     label = "DMOC optimum" if sol.converged else f"DMOC {sol.status} iterate"
     print(f"{label:24s}{sol.int_norm_u:20.4f}{sol.int_norm_u_squared:26.4f}")
     print(f"{'paper (CS / DMOC)':24s}{PAPER_CS_INT_NORM_U:12.4f} / {PAPER_DMOC_INT_NORM_U:.4f}")
-    if args.json:
-        atomic_write_json(args.json, summary)
-    if args.npz:
-        sol.to_gait(f"dmoc {args.objective} N={n}").save(args.npz)
-    return 0 if sol.converged else 1

@@ -75,6 +75,20 @@ def register(subparsers: Any) -> None:
         description=__doc__,
         formatter_class=HelpFormatter,
     )
+    _add_bound_arguments(p)
+    _add_search_arguments(p)
+    _add_cost_arguments(p)
+    add_scheduler_argument(p)
+    add_parameter_arguments(p, slope_help="ground slope, positive downhill (default 0: flat)")
+    add_robot_arguments(p)
+    p.add_argument("--json", default=None, metavar="PATH", help="write the summary as JSON")
+    p.add_argument("--npz", default=None, metavar="PATH", help="write the step as a gait file")
+    _add_stability_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _add_bound_arguments(p: Any) -> None:
+    """The NLP's bounds: grid, step length and time, torque, foot clearance."""
     b = GaitBounds()
     p.add_argument("--actuation", choices=("full", "under"), default="full")
     p.add_argument(
@@ -133,6 +147,10 @@ def register(subparsers: Any) -> None:
         help="swing foot at or above the ground at every node (--scuff-depth 0); hip only, "
         "at a higher cost that is not mesh-converged at N = 30 (NOT VALID)",
     )
+
+
+def _add_search_arguments(p: Any) -> None:
+    """Multi-start search and formulation."""
     p.add_argument(
         "--starts",
         type=int,
@@ -148,6 +166,10 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the guesses")
     p.add_argument("--formulation", choices=FORMULATIONS, default="one-shot")
+
+
+def _add_cost_arguments(p: Any) -> None:
+    """Cost quadrature and the step-length sweep."""
     p.add_argument(
         "--cost-quadrature",
         choices=COST_QUADRATURES,
@@ -173,11 +195,10 @@ def register(subparsers: Any) -> None:
         metavar="PATH",
         help="with --sweep-step-length: write the figure (PNG/SVG)",
     )
-    add_scheduler_argument(p)
-    add_parameter_arguments(p, slope_help="ground slope, positive downhill (default 0: flat)")
-    add_robot_arguments(p)
-    p.add_argument("--json", default=None, metavar="PATH", help="write the summary as JSON")
-    p.add_argument("--npz", default=None, metavar="PATH", help="write the step as a gait file")
+
+
+def _add_stability_arguments(p: Any) -> None:
+    """The stability-aware optimization after the optimum."""
     sa = p.add_argument_group(
         "stability-aware optimization (compass_dmoc.design.stable_gait.stability_aware_optimum)"
     )
@@ -199,7 +220,6 @@ def register(subparsers: Any) -> None:
         metavar="N",
         help="trust-region iterations (default 40)",
     )
-    p.set_defaults(func=run)
 
 
 def _summary(r: OptimalGait) -> str:

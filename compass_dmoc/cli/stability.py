@@ -68,6 +68,32 @@ def register(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("gait", metavar="GAIT", help="gait file (.npz) or registered gait name")
+    _add_controller_arguments(p)
+    _add_gain_arguments(p)
+    p.add_argument("--steps", type=int, default=20, help="steps for the cost of tracking")
+    p.add_argument("--quick", action="store_true", help="Floquet multipliers and eta only")
+    p.add_argument(
+        "--rho-max",
+        default=None,
+        metavar="R[,R...]",
+        help="stability-aware optimization instead of the analysis: minimize eta of the "
+        "open-loop (feed-forward) gait subject to rho <= R, from GAIT, for each bound",
+    )
+    p.add_argument("--knots", type=int, default=8, help="torque knots of --rho-max (default 8)")
+    p.add_argument(
+        "--iterations", type=int, default=40, help="trust-region iterations of --rho-max"
+    )
+    p.add_argument(
+        "--npz-dir", default=None, metavar="DIR", help="--rho-max: write each optimized gait here"
+    )
+    p.add_argument("--json", default=None, metavar="PATH", help="write the report as JSON")
+    p.add_argument("--figures", default=None, metavar="DIR", help="write the figures here")
+    add_scheduler_argument(p)
+    p.set_defaults(func=run)
+
+
+def _add_controller_arguments(p: Any) -> None:
+    """Which controller tracks the gait, with which feed-forward and phase."""
     p.add_argument(
         "--controller",
         choices=(*CONTROLLER_NAMES, "all"),
@@ -97,6 +123,10 @@ def register(subparsers: Any) -> None:
         default=None,
         help="actuation to track with (default: the gait's own; full for generalized gaits)",
     )
+
+
+def _add_gain_arguments(p: Any) -> None:
+    """Feedback gains, their tuning and the torque saturation."""
     p.add_argument("--kp", default=None, metavar="K[,K]", help="proportional gain(s) [N m/rad]")
     p.add_argument("--kd", default=None, metavar="K[,K]", help="derivative gain(s) [N m s/rad]")
     p.add_argument(
@@ -122,26 +152,6 @@ def register(subparsers: Any) -> None:
         metavar="NM",
         help="saturate the feedback controllers' torques at +-NM (default: none)",
     )
-    p.add_argument("--steps", type=int, default=20, help="steps for the cost of tracking")
-    p.add_argument("--quick", action="store_true", help="Floquet multipliers and eta only")
-    p.add_argument(
-        "--rho-max",
-        default=None,
-        metavar="R[,R...]",
-        help="stability-aware optimization instead of the analysis: minimize eta of the "
-        "open-loop (feed-forward) gait subject to rho <= R, from GAIT, for each bound",
-    )
-    p.add_argument("--knots", type=int, default=8, help="torque knots of --rho-max (default 8)")
-    p.add_argument(
-        "--iterations", type=int, default=40, help="trust-region iterations of --rho-max"
-    )
-    p.add_argument(
-        "--npz-dir", default=None, metavar="DIR", help="--rho-max: write each optimized gait here"
-    )
-    p.add_argument("--json", default=None, metavar="PATH", help="write the report as JSON")
-    p.add_argument("--figures", default=None, metavar="DIR", help="write the figures here")
-    add_scheduler_argument(p)
-    p.set_defaults(func=run)
 
 
 def _floats(text: str | None, label: str) -> tuple[float, ...] | None:
