@@ -110,6 +110,7 @@ def _finite_or_none(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
 
+# About 80 lines: the one-call analysis, a sequence of the independent studies it gathers.
 def analyze(
     system: SimpleHybridSystem,
     controller: Controller,

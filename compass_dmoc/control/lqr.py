@@ -152,6 +152,8 @@ def _piecewise_quintic(times: Array, states: Array, ends: Array) -> PPoly:
     return PPoly(np.concatenate(cs, axis=1), np.concatenate(xs))
 
 
+# Over 80 lines with its docstring, which states the periodic Riccati recursion, its
+# discretization and units in full; the body is about 40 lines.
 def lqr_design(
     gait: Gait,
     *,

@@ -379,6 +379,8 @@ def _augmented_start(
     return y0, tolerance
 
 
+# About 80 lines: one event-located integration with its guard, scuff and stop rules
+# side by side, so that their order (which event ends the interval) reads in one place.
 def integrate_interval(
     system: SimpleHybridSystem,
     controller: Controller,
