@@ -379,8 +379,9 @@ def _augmented_start(
     return y0, tolerance
 
 
-# About 80 lines: one event-located integration with its guard, scuff and stop rules
-# side by side, so that their order (which event ends the interval) reads in one place.
+# About 80 lines, half of them signature and docstring: one stepping loop (restarts at the
+# controller's breakpoints, guard detection per step, failure), kept in one place so that
+# the order of the events that end an interval reads at once.
 def integrate_interval(
     system: SimpleHybridSystem,
     controller: Controller,
