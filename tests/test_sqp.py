@@ -511,3 +511,15 @@ def test_gait_qp_budget_ends_nonconvex_qps_and_raises_delta_until_convex() -> No
     moving = [r for r in records if r["step"] > 1e-6]
     assert moving and all(r["delta"] > -lam_min for r in moving)
     assert all(r["qp_iterations"] <= opts.qp_max_iter * inner for r in records)
+
+
+def test_cpu_time_budget_stops_with_the_best_iterate() -> None:
+    """``max_cpu_seconds = 0``: no iteration runs; the status says the budget ended the
+    solve and the start (clipped into the bounds) is the best iterate."""
+    _, prob = _nonconvex_on_a_line()
+    x0 = np.array([0.3, 0.03])
+    res = solve_sqp(prob, x0, options=SQPOptions(max_cpu_seconds=0.0))
+    assert res.status == "max_iterations"
+    assert res.iterations == 0
+    assert "CPU-time limit" in res.message
+    np.testing.assert_array_equal(res.x, x0)

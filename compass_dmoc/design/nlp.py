@@ -116,6 +116,12 @@ def total_violation(problem: Any, z: Array) -> float:
 #: 13.2 and 5.4 s, and on ``min -x0^2 + x1^2 s.t. x1 = 0.1 x0, |x| <= 1`` ProxQP could not
 #: meet its absolute tolerance at the optimum (the step of the bound variable, scaled by
 #: 1e4, in the dual residual): ``qp_failed``.
+#: CPU-time budget [s] of one SQP solve of the gait NLP (``SQPOptions.max_cpu_seconds``). The
+#: CLI's default solves take 1-3 s, N = 48 ones 2-25 s; a solve that stalls (measured: hip
+#: only, d >= 0.5 m, N = 30, a restoration phase creeping along the round-off floor of
+#: ``||c||``, more than 1200 s) stops here with its best iterate instead.
+GAIT_SQP_CPU_SECONDS = 120.0
+
 GAIT_SQP_OPTIONS = SQPOptions(
     max_iterations=500,
     tol_stationarity=1e-8,
@@ -142,6 +148,7 @@ GAIT_SQP_OPTIONS = SQPOptions(
     nonmonotone=3,
     qp_bound_curvature=2.0,
     qp_inertia=True,
+    max_cpu_seconds=GAIT_SQP_CPU_SECONDS,
 )
 
 #: :data:`GAIT_SQP_OPTIONS` for a solve started at an optimum of the same NLP on a coarser

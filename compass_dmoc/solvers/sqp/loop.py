@@ -111,6 +111,7 @@ def _first_point(setup: _Setup, x: Array, lam: Array, zin: Array) -> dict[str, A
 def _iterate(setup: _Setup, s: _State) -> None:
     """SQP iterations from ``s`` until a status is set: QP step, line search, update."""
     opts = setup.opts
+    cpu_start = time.process_time()
     while True:
         s.keep_best()
         if s.viol <= opts.tol_violation and s.stat <= opts.tol_stationarity:
@@ -118,6 +119,12 @@ def _iterate(setup: _Setup, s: _State) -> None:
             return
         if s.it >= opts.max_iterations:
             s.status, s.message = "max_iterations", f"no convergence in {s.it} iterations"
+            return
+        if time.process_time() - cpu_start >= opts.max_cpu_seconds:
+            s.status = "max_iterations"
+            s.message = (
+                f"CPU-time limit of {opts.max_cpu_seconds:g} s reached after {s.it} iterations"
+            )
             return
         sub, delta = _subproblem(setup, s)
         trial, raised = _qp_step(sub, delta)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -81,7 +82,9 @@ class SQPOptions:
     ``W`` to make its row diagonally dominant, times this factor (:func:`_bound_curvature`)
     [0: off],
     qp_inertia: raise ``delta`` before the QP until ``[[H, J^T], [J, -eps I]]`` has ``n``
-    positive and ``m`` negative eigenvalues (a sparse ``LDL^T``) [False].
+    positive and ``m`` negative eigenvalues (a sparse ``LDL^T``) [False],
+    max_cpu_seconds: stop with status ``max_iterations`` (and the best iterate) once the
+    solve has used this much CPU time [s], checked before each iteration [inf].
     """
 
     tol_stationarity: float = 1e-8
@@ -135,6 +138,7 @@ class SQPOptions:
     delta_hold: int = 0
     qp_bound_curvature: float = 0.0
     qp_inertia: bool = False
+    max_cpu_seconds: float = math.inf
 
 
 @dataclass(frozen=True)
