@@ -47,7 +47,7 @@ reproduce: $(STAMP)
 	$(VENV)/bin/compass-dmoc reproduce --out $(OUT)
 
 # Benchmarks compare with IPOPT: cyipopt builds against Debian's coinor-libipopt-dev.
-# bench/gait_solvers.py's default grid (18 cases) took 11 min on 2 cores under a load of ~2-5,
+# bench/gait_solvers.py's default grid (18 cases) took 13 min on 2 cores under a load of ~1-6,
 # most of it our SQP (at N = 96 five of its six solves stop at the 60 s CPU limit);
 # `make bench GAIT_BENCH=--quick` runs N = 24 at one step-length floor (~10 s).
 BENCH_DEBS := coinor-libipopt-dev liblapack-dev libblas-dev pkg-config
