@@ -152,6 +152,14 @@ class GaitLayout:
         """Column(s) of variable block ``name`` at flat position(s) ``index``."""
         return self.slices[name].start + np.asarray(index, dtype=np.int64)
 
+    def slot_columns(self) -> Array:
+        """(N, 4) columns of ``(q_j, q_j+1)`` of each interval j: the variables of its slot
+        terms."""
+        j = np.arange(self.intervals)
+        return self.qcol(
+            np.stack([j, j, j + 1, j + 1], 1), np.tile([0, 1, 0, 1], (self.intervals, 1))
+        )
+
     def qcol(self, node: ArrayLike, comp: ArrayLike) -> Array:
         return 2 * np.asarray(node, dtype=np.int64) + np.asarray(comp, dtype=np.int64)
 

@@ -68,7 +68,7 @@ def dynamics_jacobian(lay: GaitLayout, v: dict[str, Any], tr: Triplets) -> SlotJ
     c2 = np.arange(2)
     # -- dynamics rows: slot Jacobians
     j1, j2 = dm.slot_derivative_jacobians(mdl, q[:-1], q[1:], h)
-    xcol = lay.qcol(np.stack([j, j, j + 1, j + 1], 1), np.tile([0, 1, 0, 1], (n, 1)))
+    xcol = lay.slot_columns()
     rows_a = lay.row("dynamics", 2 * j[:, None] + c2[None, :])  # node j
     rows_b = rows_a + 2  # node j+1
     tr.add(rows_a[:, :, None], xcol[:, None, :], j1)
@@ -271,7 +271,7 @@ def dynamics_hessian(lay: GaitLayout, v: dict[str, Any], lam: Array, tr: Triplet
     # -- dynamics: slot Hessians (q_j, q_j+1), time-step terms, force/time coupling
     h1, h2 = dm.slot_derivative_hessians(mdl, q[:-1], q[1:], h)
     _, _, d1_hx, d2_hx, d1_hh, d2_hh = slot_time_step_derivatives(mdl, q[:-1], q[1:], h)
-    xcol = lay.qcol(np.stack([j, j, j + 1, j + 1], 1), np.tile([0, 1, 0, 1], (n, 1)))
+    xcol = lay.slot_columns()
     hxx = np.einsum("jc,jcab->jab", mu1, h1) + np.einsum("jc,jcab->jab", mu2, h2)
     tr.add(xcol[:, :, None], xcol[:, None, :], hxx)
     hxt = (np.einsum("jc,jca->ja", mu1, d1_hx) + np.einsum("jc,jca->ja", mu2, d2_hx)) / n

@@ -39,6 +39,12 @@ def _shifted(w: sp.csc_matrix, delta: float) -> sp.csc_matrix:
     return out
 
 
+def _raised(delta: float, opts: SQPOptions) -> float:
+    """The next regularization after ``delta``: ``delta_min`` from zero, else
+    ``delta_raise * delta`` (the QP's retries and the inertia test share this sequence)."""
+    return opts.delta_min if delta == 0.0 else opts.delta_raise * delta
+
+
 def _predicted_active(zin: Array, lo_d: Array, up_d: Array, cx: Array) -> NDArray[np.bool_]:
     """The inequality rows ``l <= C x <= u`` predicted active in the next QP: a nonzero
     multiplier estimate, or met with equality at the iterate (``lo_d = l - C x``,
@@ -101,7 +107,8 @@ def _inertia_delta(w: sp.csc_matrix, jac: sp.csc_matrix, delta: float, opts: SQP
     """The first ``delta`` of the sequence ``delta, delta_raise delta, ...`` (from
     ``delta_min`` if ``delta`` = 0) for which ``W + delta I`` is positive definite on the
     null space of ``J`` (IPOPT's inertia correction, Waechter & Biegler 2006, section 3.1);
-    ``delta`` itself where the test cannot be made (a pivoted or failed factorization)."""
+    ``delta`` itself where the test cannot be made (a pivoted or failed factorization) or no
+    member up to ``delta_max`` passes it (the QP's own retries then raise it further)."""
     trial = delta
     while trial <= opts.delta_max:
         neg = _negative_curvature_count(w if trial == 0.0 else _shifted(w, trial), jac)
@@ -109,5 +116,5 @@ def _inertia_delta(w: sp.csc_matrix, jac: sp.csc_matrix, delta: float, opts: SQP
             return delta
         if neg <= 0:
             return trial
-        trial = opts.delta_min if trial == 0.0 else opts.delta_raise * trial
+        trial = _raised(trial, opts)
     return delta

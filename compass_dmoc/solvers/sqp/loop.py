@@ -177,7 +177,14 @@ def _subproblem(setup: _Setup, s: _State) -> tuple[_StepQP, float]:
     t_qp = 0.0
     c_max = _abs_max(pt["c"])
     active_rows = np.zeros(rows.m, dtype=bool)
-    if rows.c is not None and lo_d is not None and up_d is not None and cx is not None:
+    convexify = opts.qp_bound_curvature > 0.0 or opts.qp_inertia
+    if (
+        convexify
+        and rows.c is not None
+        and lo_d is not None
+        and up_d is not None
+        and cx is not None
+    ):
         active_rows = _predicted_active(s.zin, lo_d, up_d, cx)
         if opts.qp_bound_curvature > 0.0 and rows.bidx.size:
             w = _bound_curvature(w, rows.bidx, active_rows[rows.n_lin :], opts.qp_bound_curvature)

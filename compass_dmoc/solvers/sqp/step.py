@@ -18,7 +18,7 @@ from typing import Any
 import scipy.sparse as sp
 
 from ..nlp import Array
-from .convexity import _shifted
+from .convexity import _raised, _shifted
 from .evaluator import _abs_max, _finite
 from .options import SQPOptions
 from .qp import _QP, PRIMAL_INFEASIBLE, _linear_rows_feasible
@@ -99,7 +99,7 @@ class _StepQP:
             # wrong inertia, or a nonconvex QP ProxQP cannot finish: regularize more
             retries += 0 if ok else 1
             if ok or "DUAL_INFEASIBLE" in qst or ("MAX_ITER" in qst and retries <= opts.qp_retries):
-                delta = opts.delta_min if delta == 0.0 else opts.delta_raise * delta
+                delta = _raised(delta, opts)
                 if delta <= opts.delta_max:
                     continue
             return None, str(qst), delta, h_qp
