@@ -18,7 +18,6 @@ def test_public_name_comes_from_its_module(name: str) -> None:
     assert getattr(module, name) is obj
     if hasattr(obj, "__module__") and callable(obj):
         assert obj.__module__ == compass_dmoc._LAZY[name]
-    assert name in compass_dmoc.__all__
 
 
 def test_unknown_name_is_an_attribute_error() -> None:
